@@ -1,0 +1,78 @@
+//! ec-control: robot model from URDF (forward kinematics, Jacobians), Cartesian impedance control,
+//! set-point generation, safety limits and the [`Plant`] trait that steps a robot.
+//!
+//! No IO here: the runtime drives a [`Plant`] over IPC; tests drive pure-Rust test plants.
+
+pub mod impedance;
+pub mod reach;
+pub mod robot;
+pub mod safety;
+pub mod setpoint;
+pub mod wrench;
+
+pub use impedance::{CartesianImpedance, ImpedanceGains, ImpedanceOutput};
+pub use reach::{ReachController, ReachStatus};
+pub use robot::{FrameId, Jacobian, JointVector, ModelError, RobotModel, ARM_DOF};
+pub use safety::{SafetyFlags, TorqueGuard};
+pub use setpoint::MinJerkPose;
+pub use wrench::ToolLoad;
+
+use nalgebra::Vector6;
+
+/// Proprioceptive state of a torque-controlled arm, as a Franka reports it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmState {
+    /// Simulated (or robot) time, s.
+    pub time: f64,
+    pub q: JointVector,
+    pub dq: JointVector,
+    /// Measured joint torques (N·m), gravity excluded.
+    pub tau_measured: JointVector,
+    /// Coriolis and centrifugal torques c(q, q̇) from the robot's model.
+    pub coriolis: JointVector,
+    /// Raw wrist F/T reading in the sensor frame: force (N), torque (N·m) the hand exerts on the flange.
+    pub wrench_sensor: Vector6<f64>,
+    /// Distance between the fingers (m).
+    pub gripper_width: f64,
+}
+
+impl Default for ArmState {
+    fn default() -> Self {
+        Self {
+            time: 0.0,
+            q: JointVector::zeros(),
+            dq: JointVector::zeros(),
+            tau_measured: JointVector::zeros(),
+            coriolis: JointVector::zeros(),
+            wrench_sensor: Vector6::zeros(),
+            gripper_width: 0.0,
+        }
+    }
+}
+
+/// One command to the robot: joint torques on top of gravity compensation, and a gripper target.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ArmCommand {
+    pub tau: JointVector,
+    /// Target finger distance (m).
+    pub gripper_width: f64,
+    /// Maximum grasp force (N).
+    pub gripper_force: f64,
+}
+
+impl Default for ArmCommand {
+    fn default() -> Self {
+        Self { tau: JointVector::zeros(), gripper_width: 0.08, gripper_force: 40.0 }
+    }
+}
+
+/// Something that steps a robot one control period: the MuJoCo sidecar over IPC, or a test plant.
+pub trait Plant {
+    type Error: std::error::Error + Send + Sync + 'static;
+    /// Latest state (after the last step, or the initial state).
+    fn state(&self) -> &ArmState;
+    /// Applies `command` for one control period and returns the new state.
+    fn step(&mut self, command: &ArmCommand) -> Result<&ArmState, Self::Error>;
+    /// Control period, s.
+    fn dt(&self) -> f64;
+}
