@@ -1,4 +1,4 @@
-//! Cartesian impedance control: `τ = Jᵀ(K(x_d ⊖ x) − D ẋ + f_ff) + N(q)·τ_posture + c(q, q̇)`.
+//! Cartesian impedance control: `τ = Jᵀ(K(x_d ⊖ x) + D(ẋ_d − ẋ) + f_ff) + N(q)·τ_posture + c(q, q̇)`.
 //!
 //! Gravity is compensated by the robot (as Franka's firmware does); the Coriolis vector comes with
 //! the robot state. Orientation error lives on SO(3): the rotation vector of `R_d·Rᵀ`.
@@ -94,13 +94,15 @@ impl CartesianImpedance {
         self.frame
     }
 
-    /// One tick: torques that pull `frame` toward `target` with feed-forward wrench `wrench_ff`
-    /// (force, torque in the base frame, applied by the robot to the environment).
+    /// One tick: torques that pull `frame` toward `target` moving with `target_twist` (linear,
+    /// angular; base frame), plus the feed-forward wrench `wrench_ff` (force, torque in the base
+    /// frame, applied by the robot to the environment).
     pub fn compute(
         &self,
         model: &RobotModel,
         state: &ArmState,
         target: &Isometry3<f64>,
+        target_twist: &Vector6<f64>,
         wrench_ff: &Vector6<f64>,
     ) -> ImpedanceOutput {
         let kin = model.kinematics(&state.q, self.frame, 0.5 * state.gripper_width);
@@ -114,7 +116,7 @@ impl CartesianImpedance {
         error.fixed_rows_mut::<3>(0).copy_from(&position_error);
         error.fixed_rows_mut::<3>(3).copy_from(&rotation_error);
 
-        let wrench = self.stiffness.component_mul(&error) - self.damping.component_mul(&twist) + wrench_ff;
+        let wrench = self.stiffness.component_mul(&error) + self.damping.component_mul(&(target_twist - twist)) + wrench_ff;
         let tau_task = j.transpose() * wrench;
 
         // Nullspace projector N = I − Jᵀ J⁺ᵀ with a damped pseudo-inverse J⁺ = Jᵀ (J Jᵀ + λ²I)⁻¹.

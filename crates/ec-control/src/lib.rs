@@ -30,7 +30,7 @@ pub struct ArmState {
     pub tau_measured: JointVector,
     /// Coriolis and centrifugal torques c(q, q̇) from the robot's model.
     pub coriolis: JointVector,
-    /// Raw wrist F/T reading in the sensor frame: force (N), torque (N·m) the hand exerts on the flange.
+    /// Raw wrist F/T reading in the sensor frame: force (N), torque (N·m) the flange exerts on the hand.
     pub wrench_sensor: Vector6<f64>,
     /// Distance between the fingers (m).
     pub gripper_width: f64,

@@ -81,8 +81,10 @@ impl ReachController {
 
     /// Computes the next command for `state`.
     pub fn tick(&mut self, model: &RobotModel, state: &ArmState) -> ReachStatus {
-        let setpoint = self.trajectory.at(state.time - self.start_time);
-        let output = self.impedance.compute(model, state, &setpoint, &Vector6::zeros());
+        let t = state.time - self.start_time;
+        let setpoint = self.trajectory.at(t);
+        let twist = self.trajectory.velocity_at(t);
+        let output = self.impedance.compute(model, state, &setpoint, &twist, &Vector6::zeros());
         let (tau, safety) = self.guard.apply(&output.tau, &state.q, &state.dq);
         let goal = self.trajectory.goal();
         let position_error = (goal.translation.vector - output.pose.translation.vector).norm();

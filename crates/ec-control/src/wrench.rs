@@ -22,14 +22,14 @@ impl ToolLoad {
     }
 
     /// Wrench (force, torque) the environment applies to the hand, in the base frame, about the
-    /// sensor origin. `raw` is what the sensor reads in its own frame (the wrench the hand exerts
-    /// on the flange: weight plus contact), `sensor_pose` the sensor frame in the base frame.
+    /// sensor origin. `raw` is the sensor reading in its own frame (the wrench the flange exerts
+    /// on the hand), `sensor_pose` the sensor frame in the base frame.
     pub fn external_wrench(&self, raw: &Vector6<f64>, sensor_pose: &Isometry3<f64>) -> Vector6<f64> {
+        // Quasi-static balance of the hand: flange + weight + environment = 0.
         let r = sensor_pose.rotation;
         let weight_sensor = r.inverse() * (GRAVITY * self.mass);
-        let force = raw.fixed_rows::<3>(0) - weight_sensor;
-        let torque = raw.fixed_rows::<3>(3) - self.com.cross(&weight_sensor);
-        // The hand exerts on the flange what the environment exerts on the hand (statics).
+        let force = -raw.fixed_rows::<3>(0) - weight_sensor;
+        let torque = -raw.fixed_rows::<3>(3) - self.com.cross(&weight_sensor);
         let mut out = Vector6::zeros();
         out.fixed_rows_mut::<3>(0).copy_from(&(r * force));
         out.fixed_rows_mut::<3>(3).copy_from(&(r * torque));

@@ -1,0 +1,128 @@
+//! `ec bench loop`: the closed loop against in-process Python baselines, all in one run.
+
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::Context;
+use ec_control::{ImpedanceGains, Plant, ReachController, RobotModel};
+use serde::Serialize;
+
+use crate::env;
+use crate::session::{Target, TCP_FRAME};
+use crate::sidecar::{SessionConfig, SimSession};
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LoopBench {
+    pub steps: u64,
+    pub closed_loop_steps_per_s: f64,
+    pub raw_mujoco_steps_per_s: f64,
+    pub python_loop_steps_per_s: f64,
+    pub closed_over_raw: f64,
+    pub closed_over_python: f64,
+    pub rtt_us_p50: f64,
+    pub rtt_us_p99: f64,
+    pub control_us_p50: f64,
+    pub control_us_p99: f64,
+    pub render_fps_320x240: f64,
+    pub scene: String,
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let rank = (p / 100.0 * (sorted.len() - 1) as f64).round() as usize;
+    sorted[rank.min(sorted.len() - 1)]
+}
+
+fn sorted(mut v: Vec<f64>) -> Vec<f64> {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v
+}
+
+#[derive(serde::Deserialize)]
+struct PythonBaselines {
+    raw_mujoco_steps_per_s: f64,
+    python_loop_steps_per_s: f64,
+}
+
+/// Runs every measurement of `ec bench loop`; `progress` is told what is being measured.
+pub fn run_loop(steps: u64, scene: &str, mut progress: impl FnMut(&str)) -> anyhow::Result<LoopBench> {
+    let config = SessionConfig { scene: scene.to_string(), ..SessionConfig::default() };
+    let model = RobotModel::from_urdf_file(&config.urdf, TCP_FRAME)?;
+    let tcp = model.frame(TCP_FRAME)?;
+
+    progress("closed loop (Rust impedance + iceoryx2 + MuJoCo)");
+    let mut sim = SimSession::start(&config)?;
+    let target = Target { position: [0.45, 0.1, 0.35], yaw: 0.3 };
+    let state0 = *sim.state();
+    let mut controller = ReachController::new(&model, tcp, ImpedanceGains::default(), &state0, target.pose(), sim.dt());
+    // Warm-up, then the timed run.
+    for _ in 0..500 {
+        let state = *sim.state();
+        let status = controller.tick(&model, &state);
+        sim.step(&status.command)?;
+    }
+    let mut control_us = Vec::with_capacity(steps as usize);
+    let t0 = Instant::now();
+    for _ in 0..steps {
+        let state = *sim.state();
+        let c0 = Instant::now();
+        let status = controller.tick(&model, &state);
+        control_us.push(c0.elapsed().as_secs_f64() * 1e6);
+        sim.step(&status.command)?;
+    }
+    let closed = steps as f64 / t0.elapsed().as_secs_f64();
+
+    progress("round trip (ping, no stepping)");
+    let pings = steps.clamp(1000, 20000);
+    let mut rtt_us = Vec::with_capacity(pings as usize);
+    for _ in 0..pings {
+        let t = Instant::now();
+        sim.ping()?;
+        rtt_us.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+
+    progress("wrist camera RGB + depth through the loop");
+    let frames = 60;
+    let hold = ec_control::ArmCommand::default();
+    sim.step_rendered(&hold)?; // first frame creates the renderer
+    let t = Instant::now();
+    for _ in 0..frames {
+        let frame = sim.step_rendered(&hold)?.context("the sidecar sent no camera frame")?;
+        std::hint::black_box(frame.rgb[0]);
+    }
+    let render_fps = frames as f64 / t.elapsed().as_secs_f64();
+    sim.shutdown()?;
+
+    progress("in-process Python baselines (raw MuJoCo, numpy impedance)");
+    let output = Command::new(env::python())
+        .args(["-m", "ec_perception.bench", "--steps", &steps.to_string(), "--scene", scene, "--json"])
+        .env("PYTHONPATH", env::perception_package_dir())
+        .env("EC_ROOT", env::project_root())
+        .output()
+        .with_context(|| format!("running the Python baselines with {}", env::python().display()))?;
+    anyhow::ensure!(
+        output.status.success(),
+        "the Python baselines failed: {}",
+        String::from_utf8_lossy(&output.stderr).lines().last().unwrap_or("")
+    );
+    let baselines: PythonBaselines = serde_json::from_slice(&output.stdout).context("parsing the Python baselines' JSON")?;
+
+    let control = sorted(control_us);
+    let rtt = sorted(rtt_us);
+    Ok(LoopBench {
+        steps,
+        closed_loop_steps_per_s: closed,
+        raw_mujoco_steps_per_s: baselines.raw_mujoco_steps_per_s,
+        python_loop_steps_per_s: baselines.python_loop_steps_per_s,
+        closed_over_raw: closed / baselines.raw_mujoco_steps_per_s,
+        closed_over_python: closed / baselines.python_loop_steps_per_s,
+        rtt_us_p50: percentile(&rtt, 50.0),
+        rtt_us_p99: percentile(&rtt, 99.0),
+        control_us_p50: percentile(&control, 50.0),
+        control_us_p99: percentile(&control, 99.0),
+        render_fps_320x240: render_fps,
+        scene: scene.to_string(),
+    })
+}

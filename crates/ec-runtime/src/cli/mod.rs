@@ -1,0 +1,61 @@
+//! Subcommands of `ec`.
+
+mod bench;
+mod doctor;
+mod kin;
+mod msg;
+mod run;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "ec",
+    version,
+    about = "One-shot learning from demonstration with environmental constraints, in MuJoCo",
+    after_help = "Examples:\n  ec doctor\n  ec run --scene empty --target 0.45,0.1,0.35,0.3 --duration 2 --record runs/reach.mcap\n  ec kin fk --q 0,-0.785,0,-2.356,0,1.571,0.785\n  ec bench loop --json"
+)]
+pub struct Cli {
+    /// Print debug logs (also: EC_LOG=debug).
+    #[arg(long, short, global = true)]
+    pub verbose: bool,
+    #[command(subcommand)]
+    pub command: Commands,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Commands {
+    Doctor(doctor::Args),
+    Run(run::Args),
+    #[command(subcommand)]
+    Kin(kin::Command),
+    #[command(subcommand)]
+    Bench(bench::Command),
+    #[command(subcommand)]
+    Msg(msg::Command),
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Commands::Doctor(args) => doctor::run(args),
+        Commands::Run(args) => run::run(args),
+        Commands::Kin(cmd) => kin::run(cmd),
+        Commands::Bench(cmd) => bench::run(cmd),
+        Commands::Msg(cmd) => msg::run(cmd),
+    }
+}
+
+/// Parses "a,b,c" into numbers, naming the option and the offending value on error.
+pub fn parse_numbers(option: &str, text: &str) -> anyhow::Result<Vec<f64>> {
+    text.split(',')
+        .map(|part| {
+            let part = part.trim();
+            part.parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| anyhow::anyhow!("{option}: '{part}' is not a number (expected comma-separated numbers, e.g. {option} 0.4,0,0.3)"))
+        })
+        .collect()
+}

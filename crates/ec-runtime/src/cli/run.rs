@@ -1,0 +1,74 @@
+//! `ec run`: one closed-loop session in the simulator.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use ec_runtime::session::{self, RunOptions, Target};
+use ec_runtime::sidecar::SessionConfig;
+
+#[derive(Debug, clap::Args)]
+#[command(after_help = "Examples:\n  ec run --scene empty --target 0.45,0.1,0.35 --duration 2\n  ec run --target 0.4,-0.15,0.3,0.5 --duration 3 --record runs/reach.mcap --json\n  ec run --duration 5            # hold the start pose")]
+pub struct Args {
+    /// Scene name (`empty`; more come with the mechanisms).
+    #[arg(long, default_value = "empty")]
+    scene: String,
+    /// TCP target X,Y,Z (m, base frame) and optional YAW (rad); gripper pointing down. Omit to hold still.
+    #[arg(long, value_name = "X,Y,Z[,YAW]", allow_hyphen_values = true)]
+    target: Option<String>,
+    /// Simulated duration (s).
+    #[arg(long, default_value_t = 2.0)]
+    duration: f64,
+    /// Record the session to this MCAP file.
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
+    /// Render the wrist camera every N ticks while recording (0 = no images).
+    #[arg(long, default_value_t = 33)]
+    render_every: u64,
+    /// Seed of the scene's random choices.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// URDF (default: assets/robots/panda/panda.urdf).
+    #[arg(long)]
+    urdf: Option<PathBuf>,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn parse_target(text: &str) -> anyhow::Result<Target> {
+    let v = super::parse_numbers("--target", text)?;
+    anyhow::ensure!(v.len() == 3 || v.len() == 4, "--target: expected X,Y,Z or X,Y,Z,YAW, got {} numbers", v.len());
+    Ok(Target { position: [v[0], v[1], v[2]], yaw: v.get(3).copied().unwrap_or(0.0) })
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let target = args.target.as_deref().map(parse_target).transpose()?;
+    let mut session_config = SessionConfig { scene: args.scene, seed: args.seed, ..SessionConfig::default() };
+    if let Some(urdf) = args.urdf {
+        session_config.urdf = urdf;
+    }
+    let options = RunOptions {
+        session: session_config,
+        target,
+        duration: args.duration,
+        record: args.record,
+        render_every: args.render_every,
+        ..RunOptions::default()
+    };
+    let summary = session::run(&options)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        let p = summary.final_position;
+        println!("scene {} seed {}: {} steps ({:.2} s simulated) in {:.2} s wall", summary.scene, summary.seed, summary.steps, summary.sim_time_s, summary.wall_time_s);
+        println!("final TCP position [{:.4}, {:.4}, {:.4}] m, error {:.2} mm / {:.4} rad", p[0], p[1], p[2], summary.final_position_error_m * 1e3, summary.final_orientation_error_rad);
+        match summary.settle_time_s {
+            Some(t) => println!("settled (2 mm / 0.02 rad) after {t:.3} s; max deviation afterwards {:.2} mm", summary.max_deviation_after_settle_m * 1e3),
+            None => println!("did not settle within 2 mm / 0.02 rad"),
+        }
+        if let Some(path) = &summary.recording {
+            println!("recorded {} ({} camera frames)", path.display(), summary.camera_frames);
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,41 @@
+//! Where the project's files are: repository root, assets, the Python venv.
+
+use std::path::{Path, PathBuf};
+
+const URDF_RELATIVE: &str = "assets/robots/panda/panda.urdf";
+/// The Rust iceoryx2 version; the venv's Python package must be the same (DESIGN §9).
+pub const ICEORYX2_VERSION: &str = "0.10.0";
+
+/// The repository root: `EC_ROOT`, else the first ancestor of the executable (or of the current
+/// directory) that holds the robot URDF, else where this crate was built from.
+pub fn project_root() -> PathBuf {
+    if let Some(root) = std::env::var_os("EC_ROOT") {
+        return PathBuf::from(root);
+    }
+    let looks_like_root = |p: &Path| p.join(URDF_RELATIVE).is_file();
+    let starts = [std::env::current_exe().ok(), std::env::current_dir().ok()];
+    for start in starts.into_iter().flatten() {
+        if let Some(found) = start.ancestors().find(|p| looks_like_root(p)) {
+            return found.to_path_buf();
+        }
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap_or_else(|_| PathBuf::from("."))
+}
+
+pub fn default_urdf() -> PathBuf {
+    project_root().join(URDF_RELATIVE)
+}
+
+/// The venv interpreter that hosts the sidecar: `EC_PYTHON`, else `<root>/.venv/bin/python`.
+pub fn python() -> PathBuf {
+    match std::env::var_os("EC_PYTHON") {
+        Some(p) => PathBuf::from(p),
+        None => project_root().join(".venv/bin/python"),
+    }
+}
+
+pub fn perception_package_dir() -> PathBuf {
+    project_root().join("py/perception")
+}
+
+pub const SETUP_HINT: &str = "run ./scripts/setup.sh (or set EC_PYTHON to an interpreter with the pinned packages)";

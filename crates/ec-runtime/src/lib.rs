@@ -1,0 +1,11 @@
+//! ec-runtime: the `ec` binary's library. Message types and iceoryx2 services, the sidecar's
+//! lifecycle and the [`ec_control::Plant`] over IPC, MCAP recording, sessions and benchmarks.
+//! Algorithms live in ec-control and ec-augment; this crate wires them to processes and files.
+
+pub mod bench;
+pub mod env;
+pub mod ipc;
+pub mod messages;
+pub mod recorder;
+pub mod session;
+pub mod sidecar;

@@ -1,0 +1,255 @@
+//! A closed-loop session: start the sidecar, reach a Cartesian target (or hold still) for a
+//! duration of simulated time, optionally recording everything to MCAP.
+
+use std::collections::BTreeMap;
+use std::hash::Hasher;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use ec_control::{ImpedanceGains, ReachController, RobotModel, ToolLoad};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use serde::Serialize;
+
+use crate::recorder::Recorder;
+use crate::sidecar::{SessionConfig, SimSession};
+
+pub const TCP_FRAME: &str = "panda_hand_tcp";
+pub const SENSOR_FRAME: &str = "panda_ft_sensor";
+pub const CAMERA_FRAME: &str = "panda_camera_optical_frame";
+pub const BASE_FRAME: &str = "panda_link0";
+
+/// A Cartesian goal for the TCP: a position and a yaw about the base z axis, gripper pointing down.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Target {
+    pub position: [f64; 3],
+    /// Yaw of the gripper about the base z axis (rad); 0 = fingers open along base y.
+    pub yaw: f64,
+}
+
+impl Target {
+    pub fn pose(&self) -> Isometry3<f64> {
+        let [x, y, z] = self.position;
+        // Pointing down: TCP z along −z of the base; yaw turns about the base z axis.
+        let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.yaw);
+        Isometry3::from_parts(Translation3::new(x, y, z), yaw * down)
+    }
+
+    /// Rejects targets the Panda cannot reach from above (outside its ~0.855 m sphere around the
+    /// shoulder, under the table, or inside its own base).
+    pub fn validate(&self) -> Result<(), String> {
+        let p = Vector3::from(self.position);
+        if !p.iter().all(|v| v.is_finite()) || !self.yaw.is_finite() {
+            return Err(format!("target {:?} is not finite", self.position));
+        }
+        let shoulder = Vector3::new(0.0, 0.0, 0.333);
+        // The TCP sits 0.107 + 0.1034 m beyond the wrist; the wrist reaches ~0.855 m.
+        let wrist = p + Vector3::new(0.0, 0.0, 0.2104);
+        if (wrist - shoulder).norm() > 0.85 {
+            return Err(format!("target {:?} is out of reach (wrist would be {:.3} m from the shoulder, max 0.85 m)", self.position, (wrist - shoulder).norm()));
+        }
+        if p.z < 0.01 {
+            return Err(format!("target z = {:.3} m is at or below the table top (z = 0)", p.z));
+        }
+        if p.x.hypot(p.y) < 0.2 {
+            return Err(format!("target {:?} is within 0.2 m of the base axis", self.position));
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub session: SessionConfig,
+    /// `None` holds the start pose.
+    pub target: Option<Target>,
+    pub duration: f64,
+    pub record: Option<PathBuf>,
+    /// Render the wrist camera every this many ticks when recording (0 = never).
+    pub render_every: u64,
+    pub gains: ImpedanceGains,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        Self {
+            session: SessionConfig::default(),
+            target: None,
+            duration: 2.0,
+            record: None,
+            render_every: 33,
+            gains: ImpedanceGains::default(),
+        }
+    }
+}
+
+/// What a session did, as `ec run --json` prints it.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunSummary {
+    pub scene: String,
+    pub seed: u64,
+    pub steps: u64,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    pub start_position: [f64; 3],
+    pub goal_position: [f64; 3],
+    pub final_position: [f64; 3],
+    pub final_position_error_m: f64,
+    pub final_orientation_error_rad: f64,
+    /// First time after which the TCP stayed within 2 mm / 0.02 rad of the goal (s), if it did.
+    pub settle_time_s: Option<f64>,
+    /// Largest distance of the TCP from the goal after settling, or from the start when holding.
+    pub max_deviation_after_settle_m: f64,
+    pub max_external_force_n: f64,
+    pub torque_clamped_ticks: u64,
+    pub camera_frames: u64,
+    /// FNV-1a over every state the sidecar sent: equal digests = identical state sequences.
+    pub state_digest: String,
+    pub recording: Option<PathBuf>,
+}
+
+/// Runs one session end to end. The sidecar is always stopped, also on error.
+pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
+    let model = RobotModel::from_urdf_file(&options.session.urdf, TCP_FRAME)?;
+    let tcp = model.frame(TCP_FRAME)?;
+    let camera = model.frame(CAMERA_FRAME)?;
+    let (sensor, load) = ToolLoad::from_model(&model, SENSOR_FRAME)?;
+    if let Some(target) = &options.target {
+        target.validate().map_err(anyhow::Error::msg)?;
+    }
+    anyhow::ensure!(options.duration.is_finite() && options.duration > 0.0, "--duration must be a positive number of seconds, got {}", options.duration);
+
+    let wall = std::time::Instant::now();
+    let mut sim = SimSession::start(&options.session)?;
+    let mut recorder = match &options.record {
+        Some(path) => {
+            let mut meta = BTreeMap::new();
+            meta.insert("scene".into(), options.session.scene.clone());
+            meta.insert("seed".into(), options.session.seed.to_string());
+            meta.insert("urdf".into(), options.session.urdf.display().to_string());
+            meta.insert("target".into(), serde_json::to_string(&options.target)?);
+            meta.insert("duration_s".into(), options.duration.to_string());
+            Some(Recorder::create(path, &meta)?)
+        }
+        None => None,
+    };
+
+    use ec_control::Plant;
+    let state0 = *sim.state();
+    let start = model.forward_kinematics(&state0.q, tcp, 0.5 * state0.gripper_width);
+    let goal = options.target.map(|t| t.pose()).unwrap_or(start);
+    let mut controller = ReachController::new(&model, tcp, options.gains, &state0, goal, sim.dt());
+
+    let ticks = (options.duration / sim.dt()).round() as u64;
+    let mut digest = Fnv::default();
+    digest.write_state(sim.raw_state());
+    let mut settle_time = None;
+    let mut max_deviation: f64 = 0.0;
+    let mut max_force: f64 = 0.0;
+    let mut clamped = 0;
+    let mut frames = 0;
+    let mut last = None;
+    for tick in 0..ticks {
+        let state = *sim.state();
+        let status = controller.tick(&model, &state);
+        if status.safety.torque_clamped {
+            clamped += 1;
+        }
+        let render = recorder.is_some() && options.render_every > 0 && tick % options.render_every == 0;
+        let frame = if render { sim.step_rendered(&status.command)? } else {
+            sim.step(&status.command)?;
+            None
+        };
+        digest.write_state(sim.raw_state());
+        let raw = *sim.raw_state();
+        let new_state = *sim.state();
+        let sensor_pose = model.forward_kinematics(&new_state.q, sensor, 0.5 * new_state.gripper_width);
+        let external = load.external_wrench(&new_state.wrench_sensor, &sensor_pose);
+        max_force = max_force.max(external.fixed_rows::<3>(0).norm());
+        if let Some(rec) = recorder.as_mut() {
+            rec.command(state.time, &status.command, &status.safety)?;
+            rec.robot_state(&raw)?;
+            rec.wrench(raw.time, &raw.wrench_sensor, &external)?;
+            let pose = model.forward_kinematics(&new_state.q, tcp, 0.5 * new_state.gripper_width);
+            rec.transform(raw.time, BASE_FRAME, TCP_FRAME, &pose)?;
+            if let Some(frame) = frame {
+                let camera_pose = model.forward_kinematics(&new_state.q, camera, 0.5 * new_state.gripper_width);
+                rec.transform(raw.time, BASE_FRAME, CAMERA_FRAME, &camera_pose)?;
+                rec.camera_frame(&frame, CAMERA_FRAME)?;
+                frames += 1;
+            }
+        }
+        // Settling is judged on the state the controller sees next.
+        let settled = status.settled;
+        match (settled, settle_time) {
+            (true, None) => settle_time = Some(state.time - state0.time),
+            (false, Some(_)) => {
+                settle_time = None;
+                max_deviation = 0.0;
+            }
+            _ => {}
+        }
+        if settle_time.is_some() || options.target.is_none() {
+            max_deviation = max_deviation.max(status.position_error);
+        }
+        last = Some(status);
+    }
+    let final_state = *sim.state();
+    let final_pose = model.forward_kinematics(&final_state.q, tcp, 0.5 * final_state.gripper_width);
+    let sim_time = final_state.time - state0.time;
+    sim.shutdown()?;
+    let recording = match recorder {
+        Some(rec) => Some(rec.finish().context("finishing the recording")?),
+        None => None,
+    };
+    let _ = last;
+    Ok(RunSummary {
+        scene: options.session.scene.clone(),
+        seed: options.session.seed,
+        steps: ticks,
+        sim_time_s: sim_time,
+        wall_time_s: wall.elapsed().as_secs_f64(),
+        start_position: start.translation.vector.into(),
+        goal_position: goal.translation.vector.into(),
+        final_position: final_pose.translation.vector.into(),
+        final_position_error_m: (goal.translation.vector - final_pose.translation.vector).norm(),
+        final_orientation_error_rad: goal.rotation.angle_to(&final_pose.rotation),
+        settle_time_s: settle_time,
+        max_deviation_after_settle_m: max_deviation,
+        max_external_force_n: max_force,
+        torque_clamped_ticks: clamped,
+        camera_frames: frames,
+        state_digest: format!("{:016x}", digest.0),
+        recording,
+    })
+}
+
+/// 64-bit FNV-1a, enough to tell state sequences apart.
+struct Fnv(u64);
+
+impl Default for Fnv {
+    fn default() -> Self {
+        Self(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Hasher for Fnv {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for b in bytes {
+            self.0 ^= u64::from(*b);
+            self.0 = self.0.wrapping_mul(0x100_0000_01b3);
+        }
+    }
+}
+
+impl Fnv {
+    fn write_state(&mut self, s: &crate::messages::RobotState) {
+        self.write_u64(s.step);
+        for v in [s.time, s.gripper_width].iter().chain(&s.q).chain(&s.dq).chain(&s.tau_measured).chain(&s.wrench_sensor) {
+            self.write_u64(v.to_bits());
+        }
+    }
+}

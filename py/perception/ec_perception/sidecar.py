@@ -1,0 +1,277 @@
+"""The simulation sidecar: ``python -m ec_perception.sidecar --prefix P --scene NAME``.
+
+Started by the Rust runtime, which owns time: the world advances one control period (1 ms) only
+when a ``JointCommand`` arrives, and every command is answered by exactly one ``RobotState``
+(lockstep). A command with the RENDER flag also publishes a ``CameraFrame`` before the state.
+
+The sidecar leaves cleanly on a SHUTDOWN command, when its parent process goes away, or on SIGTERM.
+Logs go to stderr (the runtime keeps the last lines for its error messages).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import logging
+import math
+import os
+import signal
+import sys
+import time
+
+import numpy as np
+
+log = logging.getLogger("ec_perception.sidecar")
+
+#: Busy-poll this long for the next command before sleeping between polls: the round trip stays in
+#: the microseconds while the runtime is stepping, and the core is released when it is idle.
+SPIN_SECONDS = 0.002
+IDLE_SLEEP = 0.0002
+
+
+def _die_with_parent() -> None:
+    """Ask Linux to SIGTERM us when the runtime dies (PR_SET_PDEATHSIG)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)
+    except OSError:
+        pass
+
+
+class Sidecar:
+    def __init__(self, prefix: str, scene: str, seed: int, urdf: str | None, parent_pid: int):
+        import iceoryx2 as iox2
+        import mujoco
+
+        from .messages import CameraFrame, JointCommand, RobotState, service_names
+        from .world import CAMERA_NAME, CX, CY, FX, FY, IMAGE_HEIGHT, IMAGE_WIDTH, World
+
+        self.mujoco = mujoco
+        self.parent_pid = parent_pid
+        self.world = World.build(scene, seed, urdf)
+        m, d = self.world.model, self.world.data
+        assert list(self.world.arm_qpos) == list(range(7)) and list(self.world.arm_dof) == list(range(7))
+
+        iox2.set_log_level(iox2.LogLevel.Error)
+        self.node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
+        names = service_names(prefix)
+
+        def service(name: str, payload):
+            return self.node.service_builder(iox2.ServiceName.new(names[name])).publish_subscribe(payload).open_or_create()
+
+        self.commands = service("command", JointCommand).subscriber_builder().create()
+        self.states = service("state", RobotState).publisher_builder().create()
+        self.frames = service("camera", CameraFrame).publisher_builder().create()
+
+        # Fixed buffers and views: the hot loop allocates nothing.
+        self.cmd = JointCommand()
+        self.cmd_addr = ctypes.addressof(self.cmd)
+        self.cmd_size = ctypes.sizeof(JointCommand)
+        self.cmd_tau = np.frombuffer(self.cmd.tau, dtype=np.float64)
+        self.state = RobotState()
+        self.state_addr = ctypes.addressof(self.state)
+        self.state_size = ctypes.sizeof(RobotState)
+        # q, dq, tau_measured, wrench_sensor, gripper_width: one contiguous view, filled from
+        # MuJoCo's sensordata (same order) with a single copy.
+        block = self.world.SENSOR_BLOCK_SIZE
+        assert m.nsensordata >= block
+        self.st_block = np.frombuffer(self.state, dtype=np.float64, count=block, offset=RobotState.q.offset)
+        self.st_cor = np.frombuffer(self.state.coriolis, dtype=np.float64)
+        self.d_sensor = d.sensordata[:block]
+        self.d_bias, self.d_gc = d.qfrc_bias[:7], d.qfrc_gravcomp[:7]
+        self.d_ctrl = d.ctrl[:7]
+        self.gripper_act = m.actuator("gripper").id
+        self.gripper_force = None
+        self.effort = self.world.effort
+
+        self.frame = CameraFrame()
+        self.frame.width, self.frame.height = IMAGE_WIDTH, IMAGE_HEIGHT
+        self.frame.fx, self.frame.fy, self.frame.cx, self.frame.cy = FX, FY, CX, CY
+        self.frame_rgb = np.frombuffer(self.frame.rgb, dtype=np.uint8).reshape(IMAGE_HEIGHT, IMAGE_WIDTH, 3)
+        self.frame_depth = np.frombuffer(self.frame.depth, dtype=np.float32).reshape(IMAGE_HEIGHT, IMAGE_WIDTH)
+        self.frame_seq = 0
+        self.renderer = None
+        self.camera_name = CAMERA_NAME
+        self.image_size = (IMAGE_HEIGHT, IMAGE_WIDTH)
+        self.step_count = 0
+        self.unstable = False
+        self._step1, self._step2 = mujoco.mj_step1, mujoco.mj_step2
+        self._loan = getattr(self.states, "__loan_uninit")
+        probe = self.states.loan_uninit()  # the wrapper's checks, once
+        assert ctypes.sizeof(RobotState) == self.state_size
+        del probe
+        mujoco.mj_step1(m, d)
+
+    # -- state -------------------------------------------------------------------------------------
+    def _fill_state(self, seq: int, status: int) -> None:
+        st = self.state
+        st.seq = seq
+        st.step = self.step_count
+        st.time = self.world.data.time
+        self.st_block[:] = self.d_sensor
+        np.subtract(self.d_bias, self.d_gc, out=self.st_cor)
+        st.status = status
+        st.frame_seq = self.frame_seq
+
+    def _send_state(self) -> None:
+        # send_copy() without the wrapper's per-call type assertions (checked once at start-up).
+        sample = self._loan()
+        ctypes.memmove(sample.payload_ptr, self.state_addr, self.state_size)
+        sample.assume_init().send()
+
+    def _render(self) -> None:
+        mujoco = self.mujoco
+        if self.renderer is None:
+            height, width = self.image_size
+            self.renderer = mujoco.Renderer(self.world.model, height, width)
+            self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+            self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        r = self.renderer
+        r.disable_depth_rendering()
+        r.update_scene(self.world.data, camera=self.camera_name)
+        r.render(out=self.frame_rgb)
+        r.enable_depth_rendering()
+        r.update_scene(self.world.data, camera=self.camera_name)
+        r.render(out=self.frame_depth)
+        r.disable_depth_rendering()
+        self.frame_seq += 1
+        self.frame.frame_seq = self.frame_seq
+        self.frame.step = self.step_count
+        self.frame.time = self.world.data.time
+        self.frames.send_copy(self.frame)
+
+    def _apply(self) -> int:
+        """Applies the command in ``self.cmd`` and advances one period; returns a status code.
+
+        The step is split as MuJoCo's control-loop pattern: ``mj_step1`` already ran for the current
+        state (sensors, bias forces); the command is applied, ``mj_step2`` integrates, and
+        ``mj_step1`` prepares the next state, so the published state is the one after the step.
+        """
+        cmd = self.cmd
+        status = 0
+        tau = self.cmd_tau
+        if tau.dot(tau) < math.inf:  # False for NaN and infinities
+            # The robot enforces its torque limits (motor ctrl range); copy as is.
+            self.d_ctrl[:] = tau
+        else:
+            self.d_ctrl[:] = 0.0
+            status = 2
+        m, d = self.world.model, self.world.data
+        d.ctrl[self.gripper_act] = cmd.gripper_width
+        if cmd.gripper_force != self.gripper_force:
+            self.gripper_force = cmd.gripper_force
+            f = float(min(max(cmd.gripper_force, 0.0), 70.0))
+            m.actuator_forcerange[self.gripper_act] = (-f, f)
+        before = d.time
+        self._step2(m, d)
+        self._step1(m, d)
+        self.step_count += 1
+        if d.time <= before:
+            # MuJoCo resets the data when accelerations blow up (mjWARN_BADQACC).
+            self.unstable = True
+            log.warning("simulation unstable after t=%.3f s (MuJoCo reset the state)", before)
+        return 1 if (self.unstable and status == 0) else status
+
+    def publish_initial(self) -> None:
+        self._fill_state(0, 0)
+        self._send_state()
+
+    # -- loop --------------------------------------------------------------------------------------
+    def run(self) -> int:
+        commands = self.commands
+        cmd, cmd_addr, cmd_size = self.cmd, self.cmd_addr, self.cmd_size
+        send_state, fill_state, apply = self._send_state, self._fill_state, self._apply
+        memmove = ctypes.memmove
+        clock = time.perf_counter
+        self.publish_initial()
+        while True:
+            sample = commands.receive()
+            if sample is None:
+                # Spin briefly, then sleep between polls and watch the parent.
+                deadline = clock() + SPIN_SECONDS
+                while sample is None and clock() < deadline:
+                    sample = commands.receive()
+                while sample is None:
+                    if os.getppid() != self.parent_pid:
+                        log.info("runtime went away; leaving")
+                        return 0
+                    time.sleep(IDLE_SLEEP)
+                    sample = commands.receive()
+            memmove(cmd_addr, sample.payload_ptr, cmd_size)
+            del sample
+            kind = cmd.kind
+            if kind == 0:  # STEP
+                status = apply()
+                if cmd.flags & 1:
+                    self._render()
+            elif kind == 1:  # PING
+                status = 0
+            elif kind == 2:  # RESET
+                self.world.reset()
+                self.mujoco.mj_step1(self.world.model, self.world.data)
+                self.step_count = 0
+                self.unstable = False
+                status = 0
+                if cmd.flags & 1:
+                    self._render()
+            elif kind == 3:  # SHUTDOWN
+                log.info("shutdown requested")
+                fill_state(cmd.seq, 0)
+                send_state()
+                return 0
+            else:
+                log.error("unknown command kind %d", kind)
+                status = 2
+            fill_state(cmd.seq, status)
+            send_state()
+
+    def close(self) -> None:
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m ec_perception.sidecar", description=__doc__)
+    parser.add_argument("--prefix", required=True, help="iceoryx2 service-name prefix of the session")
+    parser.add_argument("--scene", default="empty")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--urdf", default=None)
+    parser.add_argument("--parent-pid", type=int, default=os.getppid())
+    parser.add_argument("--expect-iceoryx2", default=None, help="iceoryx2 version the runtime was built with")
+    args = parser.parse_args(argv)
+    if args.expect_iceoryx2:
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            have = version("iceoryx2")
+        except PackageNotFoundError:
+            have = None
+        if have != args.expect_iceoryx2:
+            print(
+                f"error: iceoryx2 version mismatch: the runtime uses {args.expect_iceoryx2}, the Python "
+                f"environment has {have or 'none'} (fix: pip install iceoryx2=={args.expect_iceoryx2})",
+                file=sys.stderr,
+            )
+            return 3
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="sidecar %(levelname)s %(message)s")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    _die_with_parent()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+
+    from .world import UnknownSceneError
+
+    try:
+        sidecar = Sidecar(args.prefix, args.scene, args.seed, args.urdf, args.parent_pid)
+    except (UnknownSceneError, FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    log.info("ready: scene=%s seed=%d prefix=%s", args.scene, args.seed, args.prefix)
+    try:
+        return sidecar.run()
+    finally:
+        sidecar.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
