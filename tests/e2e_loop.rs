@@ -1,0 +1,214 @@
+//! Cross-process end-to-end tests: the Rust runtime drives the real Python/MuJoCo sidecar through
+//! iceoryx2. Needs the venv (./scripts/setup.sh); run by ./test.sh.
+
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use ec_control::{ArmCommand, Plant};
+use ec_runtime::session::{self, RunOptions, Target};
+use ec_runtime::sidecar::{SessionConfig, SimError, SimSession};
+
+/// Sessions busy-poll; on 2 cores they run one at a time.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+const READY_TCP: [f64; 3] = [0.3069, 0.0, 0.4869];
+
+fn offset(d: [f64; 3], yaw: f64) -> Target {
+    Target { position: [READY_TCP[0] + d[0], READY_TCP[1] + d[1], READY_TCP[2] + d[2]], yaw }
+}
+
+fn alive(pid: u32) -> bool {
+    // A zombie is gone for our purposes; /proc/<pid>/stat field 3 is the state.
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => !stat.split_whitespace().nth(2).is_some_and(|s| s == "Z"),
+        Err(_) => false,
+    }
+}
+
+fn signal(pid: u32, sig: &str) {
+    let status = std::process::Command::new("kill").args([sig, &pid.to_string()]).status().unwrap();
+    assert!(status.success());
+}
+
+#[test]
+fn reaches_targets_10_to_20_cm_away_and_settles_within_2_s() {
+    let _guard = serial();
+    let targets = [
+        offset([0.10, 0.0, 0.0], 0.0),
+        offset([0.0, 0.15, 0.0], 0.0),
+        offset([0.0, -0.12, -0.08], 0.3),
+        offset([0.12, 0.08, -0.12], -0.4),
+        offset([-0.06, 0.0, -0.19], 0.6),
+    ];
+    for target in targets {
+        let options = RunOptions { target: Some(target), duration: 2.5, ..RunOptions::default() };
+        let s = session::run(&options).unwrap();
+        let distance = (0..3).map(|i| (s.goal_position[i] - s.start_position[i]).powi(2)).sum::<f64>().sqrt();
+        assert!((0.099..=0.201).contains(&distance), "test target {target:?} is {distance} m away");
+        let settle = s.settle_time_s.unwrap_or_else(|| panic!("{target:?} never settled: {s:?}"));
+        assert!(settle < 2.0, "{target:?} settled after {settle} s");
+        assert!(s.final_position_error_m < 0.002 && s.final_orientation_error_rad < 0.02, "{s:?}");
+        assert!(s.max_deviation_after_settle_m < 0.002, "{s:?}");
+    }
+}
+
+#[test]
+fn holds_still_with_drift_under_1_mm_over_5_s() {
+    let _guard = serial();
+    let s = session::run(&RunOptions { target: None, duration: 5.0, ..RunOptions::default() }).unwrap();
+    assert_eq!(s.steps, 5000);
+    assert!(s.max_deviation_after_settle_m < 0.001, "drift {} m", s.max_deviation_after_settle_m);
+}
+
+#[test]
+fn same_seed_and_inputs_give_identical_state_sequences() {
+    let _guard = serial();
+    let options = RunOptions { target: Some(offset([0.1, 0.05, -0.05], 0.2)), duration: 0.8, ..RunOptions::default() };
+    let a = session::run(&options).unwrap();
+    let b = session::run(&options).unwrap();
+    assert_eq!(a.state_digest, b.state_digest);
+    assert_eq!(a.final_position, b.final_position);
+    // The digest does see differences: another target gives another sequence.
+    let other = RunOptions { target: Some(offset([0.1, 0.05, -0.04], 0.2)), ..options };
+    assert_ne!(session::run(&other).unwrap().state_digest, a.state_digest);
+}
+
+#[test]
+fn a_killed_sidecar_is_reported_within_1_s_with_its_log() {
+    let _guard = serial();
+    let mut sim = SimSession::start(&SessionConfig::default()).unwrap();
+    sim.step(&ArmCommand::default()).unwrap();
+    let pid = sim.sidecar_pid().unwrap();
+    signal(pid, "-KILL");
+    let t = Instant::now();
+    let err = loop {
+        match sim.step(&ArmCommand::default()) {
+            Ok(_) => assert!(t.elapsed() < Duration::from_secs(1), "still stepping after the kill"),
+            Err(e) => break e,
+        }
+    };
+    assert!(t.elapsed() < Duration::from_secs(1), "detected after {:?}", t.elapsed());
+    assert!(matches!(err, SimError::Died { .. }), "{err}");
+    let text = err.to_string();
+    assert!(text.contains("exited") && text.contains("ready: scene=empty"), "{text}");
+}
+
+#[test]
+fn a_hung_sidecar_is_reported_within_about_1_s_and_never_left_running() {
+    let _guard = serial();
+    let mut sim = SimSession::start(&SessionConfig::default()).unwrap();
+    let pid = sim.sidecar_pid().unwrap();
+    signal(pid, "-STOP");
+    let t = Instant::now();
+    let err = sim.step(&ArmCommand::default()).unwrap_err();
+    let waited = t.elapsed();
+    assert!(matches!(err, SimError::Unresponsive { .. }), "{err}");
+    assert!(waited >= Duration::from_millis(900) && waited < Duration::from_millis(1500), "{waited:?}");
+    drop(sim);
+    assert!(!alive(pid), "sidecar {pid} still running after the session was dropped");
+}
+
+#[test]
+fn shutdown_leaves_no_sidecar_behind() {
+    let _guard = serial();
+    let sim = SimSession::start(&SessionConfig::default()).unwrap();
+    let pid = sim.sidecar_pid().unwrap();
+    assert!(alive(pid));
+    sim.shutdown().unwrap();
+    assert!(!alive(pid));
+}
+
+#[test]
+fn two_sessions_on_one_machine_do_not_cross() {
+    let _guard = serial();
+    let mut a = SimSession::start(&SessionConfig::default()).unwrap();
+    let mut b = SimSession::start(&SessionConfig::default()).unwrap();
+    assert_ne!(a.prefix(), b.prefix());
+    let push = ArmCommand { tau: ec_control::JointVector::from([5.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]), ..ArmCommand::default() };
+    let hold = ArmCommand::default();
+    for _ in 0..200 {
+        a.step(&push).unwrap();
+        b.step(&hold).unwrap();
+    }
+    let (qa, qb) = (a.state().q[0], b.state().q[0]);
+    assert!(qa > 0.01, "pushed joint 1 moved {qa}");
+    assert!(qb.abs() < 1e-6, "held session moved {qb}");
+    assert_eq!(a.raw_state().step, 200);
+    assert_eq!(b.raw_state().step, 200);
+}
+
+#[test]
+fn torque_limits_and_non_finite_commands_are_handled_by_the_robot() {
+    let _guard = serial();
+    let mut sim = SimSession::start(&SessionConfig::default()).unwrap();
+    // Bypassing the runtime's guard: the robot itself clamps to the URDF effort limits.
+    let huge = ArmCommand { tau: ec_control::JointVector::from([500.0, 0.0, 0.0, 0.0, 50.0, 0.0, 0.0]), ..ArmCommand::default() };
+    sim.step(&huge).unwrap();
+    let tau = sim.raw_state().tau_measured;
+    assert!((tau[0] - 87.0).abs() < 1e-9 && (tau[4] - 12.0).abs() < 1e-9, "{tau:?}");
+    let nan = ArmCommand { tau: ec_control::JointVector::from([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]), ..ArmCommand::default() };
+    sim.step(&nan).unwrap();
+    assert_eq!(sim.raw_state().status, ec_runtime::messages::state_status::BAD_COMMAND);
+    assert!(sim.raw_state().tau_measured.iter().all(|t| *t == 0.0));
+}
+
+#[test]
+fn wrist_sensor_reads_the_hand_weight_and_compensation_removes_it() {
+    let _guard = serial();
+    let mut sim = SimSession::start(&SessionConfig::default()).unwrap();
+    for _ in 0..10 {
+        sim.step(&ArmCommand::default()).unwrap();
+    }
+    let model = ec_control::RobotModel::from_urdf_file(ec_runtime::env::default_urdf(), "panda_hand_tcp").unwrap();
+    let (frame, load) = ec_control::ToolLoad::from_model(&model, "panda_ft_sensor").unwrap();
+    let state = *sim.state();
+    let raw = state.wrench_sensor;
+    let force = raw.fixed_rows::<3>(0).norm();
+    assert!((force - load.mass * 9.81).abs() < 0.05, "reading {force} N, hand weighs {} N", load.mass * 9.81);
+    let pose = model.forward_kinematics(&state.q, frame, 0.5 * state.gripper_width);
+    let external = load.external_wrench(&raw, &pose);
+    assert!(external.fixed_rows::<3>(0).norm() < 0.05 && external.fixed_rows::<3>(3).norm() < 0.01, "{external}");
+}
+
+#[test]
+fn stale_shared_memory_of_a_killed_run_is_cleaned_at_start() {
+    let _guard = serial();
+    let count = || std::fs::read_dir("/dev/shm").map(|d| d.filter_map(Result::ok).filter(|e| e.file_name().to_string_lossy().starts_with("iox2_")).count()).unwrap_or(0);
+    let before = count();
+    // A whole `ec run` killed hard, runtime and sidecar both, so neither can clean up.
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ec"))
+        .args(["run", "--duration", "600"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let children = format!("/proc/{0}/task/{0}/children", child.id());
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let sidecar = loop {
+        let listed = std::fs::read_to_string(&children).unwrap_or_default();
+        if let Some(pid) = listed.split_whitespace().next() {
+            if count() >= before + 9 {
+                break pid.parse::<u32>().unwrap();
+            }
+        }
+        assert!(Instant::now() < deadline, "the run did not start");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    signal(sidecar, "-STOP"); // so that its death signal cannot make it clean up either
+    child.kill().unwrap();
+    child.wait().unwrap();
+    signal(sidecar, "-KILL");
+    while alive(sidecar) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let stale = count();
+    assert!(stale > before, "the killed run left nothing to clean ({before} → {stale})");
+    let sim = SimSession::start(&SessionConfig::default()).unwrap();
+    sim.shutdown().unwrap();
+    let after = count();
+    assert!(after <= before, "stale iceoryx2 files remain: {before} before, {stale} after the kill, {after} after a clean run");
+}

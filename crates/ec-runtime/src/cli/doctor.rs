@@ -25,6 +25,7 @@ struct Check {
 /// Printed by the venv's Python as one JSON object.
 const PYTHON_PROBE: &str = r#"
 import json, os, sys
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported
 from importlib.metadata import version, PackageNotFoundError
 out = {"python": sys.version.split()[0], "packages": {}, "errors": {}}
 for name in ["mujoco", "iceoryx2", "numpy", "mcap", "opencv-python-headless", "torch", "torchvision"]:
@@ -39,7 +40,6 @@ except Exception as e:
     out["ec_perception"] = False
     out["errors"]["ec_perception"] = repr(e)
 try:
-    os.environ.setdefault("MUJOCO_GL", "egl")
     import mujoco
     m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><light pos='0 0 1'/><geom size='.1'/></worldbody></mujoco>")
     r = mujoco.Renderer(m, 24, 32)

@@ -16,7 +16,7 @@ pub struct Args {
     #[arg(long, value_name = "X,Y,Z[,YAW]", allow_hyphen_values = true)]
     target: Option<String>,
     /// Simulated duration (s).
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
     duration: f64,
     /// Record the session to this MCAP file.
     #[arg(long, value_name = "FILE.mcap")]
