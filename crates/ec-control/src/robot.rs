@@ -331,16 +331,16 @@ impl RobotModel {
         pose
     }
 
-    /// Total mass and centre of mass (in `frame`'s coordinates) of every link rigidly attached at
-    /// or below `frame`, fingers at `finger`. Used to remove the tool's weight from a wrist F/T
-    /// reading.
+    /// Total mass and centre of mass (in `frame`'s coordinates) of every link below `frame` (not
+    /// `frame` itself: a sensor frame's own link sits on the flange side), fingers at `finger`.
+    /// Used to remove the tool's weight from a wrist F/T reading.
     pub fn subtree_mass(&self, frame: FrameId, finger: f64) -> (f64, Vector3<f64>) {
         let q = JointVector::zeros();
         let base_to_frame_inv = self.forward_kinematics(&q, frame, finger).inverse();
         let mut mass = 0.0;
         let mut moment = Vector3::zeros();
         for (i, link) in self.links.iter().enumerate() {
-            if self.chains[i].contains(&frame.0) && link.mass > 0.0 {
+            if i != frame.0 && self.chains[i].contains(&frame.0) && link.mass > 0.0 {
                 let pose = base_to_frame_inv * self.forward_kinematics(&q, FrameId(i), finger);
                 mass += link.mass;
                 moment += link.mass * (pose * nalgebra::Point3::from(link.com)).coords;
@@ -450,7 +450,7 @@ mod tests {
     fn hand_subtree_mass_includes_fingers() {
         let model = panda();
         let (mass, com) = model.subtree_mass(model.frame("panda_ft_sensor").unwrap(), 0.02);
-        assert!((mass - (0.001 + 0.73 + 0.03)).abs() < 1e-9, "{mass}");
+        assert!((mass - (0.73 + 0.03)).abs() < 1e-9, "{mass}");
         assert!(com.z > 0.02 && com.z < 0.06, "{com}");
     }
 }

@@ -1,0 +1,114 @@
+"""Sessions through the ec_runtime module and the ec binary: recordings, clean exits."""
+
+import base64
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+import ec_runtime
+
+from conftest import EC
+
+
+def read_mcap(path: Path):
+    topics, schemas, messages = {}, {}, {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        for channel in summary.channels.values():
+            topics[channel.topic] = channel.message_encoding
+            schemas[channel.topic] = summary.schemas[channel.schema_id].name
+        for _, channel, message in reader.iter_messages():
+            messages.setdefault(channel.topic, []).append((message.log_time, json.loads(message.data)))
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    return topics, schemas, messages, metadata
+
+
+def test_a_recorded_session_reads_back_with_python_mcap(tmp_path):
+    path = tmp_path / "reach.mcap"
+    summary = ec_runtime.run_session(target=(0.42, 0.08, 0.38, 0.2), duration=1.6, record=str(path), render_every=100)
+    assert summary["recording"] == str(path)
+    topics, schemas, messages, metadata = read_mcap(path)
+    assert set(topics.values()) == {"json"}
+    assert schemas["/tf"] == "foxglove.FrameTransform"
+    assert schemas["/camera/wrist/rgb"] == "foxglove.RawImage"
+    assert schemas["/camera/wrist/depth"] == "foxglove.RawImage"
+    assert schemas["/camera/wrist/calibration"] == "foxglove.CameraCalibration"
+    assert schemas["/robot/state"] == "ec.RobotState"
+    assert schemas["/robot/wrench"] == "ec.Wrench"
+    assert metadata["ec.session"]["scene"] == "empty"
+    states = messages["/robot/state"]
+    assert len(states) == 1600 == len(messages["/robot/command"]) == len(messages["/robot/wrench"])
+    # Log times are simulated time, strictly increasing, 1 kHz.
+    times = np.array([t for t, _ in states])
+    assert np.all(np.diff(times) == 1_000_000)
+    # The TCP transforms agree with forward kinematics of the recorded joint angles.
+    robot = ec_runtime.RobotModel()
+    tcp = [m for _, m in messages["/tf"] if m["child_frame_id"] == "panda_hand_tcp"]
+    assert len(tcp) == 1600
+    last_state, last_tf = states[-1][1], tcp[-1]
+    pos, _ = robot.fk(last_state["q"], "panda_hand_tcp", last_state["gripper_width"] / 2)
+    t = last_tf["translation"]
+    assert np.allclose(pos, [t["x"], t["y"], t["z"]], atol=1e-12)
+    assert np.linalg.norm(np.array(pos) - [0.42, 0.08, 0.38]) < 0.002
+    # Images decode to the documented size; depth is metric and finite.
+    frames = messages["/camera/wrist/rgb"]
+    assert len(frames) == summary["camera_frames"] == 16
+    img = frames[0][1]
+    rgb = np.frombuffer(base64.b64decode(img["data"]), dtype=np.uint8).reshape(img["height"], img["width"], 3)
+    assert rgb.shape == (240, 320, 3) and img["encoding"] == "rgb8" and rgb.std() > 1.0
+    dep = messages["/camera/wrist/depth"][0][1]
+    depth = np.frombuffer(base64.b64decode(dep["data"]), dtype="<f4").reshape(240, 320)
+    assert dep["encoding"] == "32FC1" and np.isfinite(depth).all() and 0.05 < np.median(depth) < 3.0
+    calib = messages["/camera/wrist/calibration"][0][1]
+    assert calib["K"] == [308.0, 0.0, 160.0, 0.0, 308.0, 120.0, 0.0, 0.0, 1.0]
+
+
+def test_run_session_rejects_bad_input():
+    with pytest.raises(ValueError, match="expected"):
+        ec_runtime.run_session(target=(0.4, 0.1))
+    with pytest.raises(RuntimeError, match="unknown scene 'nowhere'"):
+        ec_runtime.run_session(scene="nowhere", duration=0.1)
+
+
+def children(pid: int) -> list[int]:
+    try:
+        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    except FileNotFoundError:
+        return []
+    return [int(p) for p in text.split()]
+
+
+def gone(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().split()[2]
+    except FileNotFoundError:
+        return True
+    return state == "Z"
+
+
+def test_the_sidecar_leaves_when_the_runtime_is_killed():
+    proc = subprocess.Popen([str(EC), "run", "--duration", "600"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 30
+        while not children(proc.pid):
+            assert time.time() < deadline, "no sidecar started"
+            time.sleep(0.05)
+        sidecar = children(proc.pid)[0]
+        time.sleep(1.0)  # let it enter the stepping loop
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        deadline = time.time() + 2.0
+        while not gone(sidecar) and time.time() < deadline:
+            time.sleep(0.02)
+        assert gone(sidecar), f"sidecar {sidecar} still running 2 s after its runtime died"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
