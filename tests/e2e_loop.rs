@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use ec_control::{ArmCommand, Plant};
 use ec_runtime::session::{self, RunOptions, Target};
-use ec_runtime::sidecar::{SessionConfig, SimError, SimSession};
+use ec_runtime::sidecar::{SessionConfig, SimError, SimSession, Stepping};
 
 /// Sessions busy-poll; on 2 cores they run one at a time.
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -75,6 +75,40 @@ fn same_seed_and_inputs_give_identical_state_sequences() {
     // The digest does see differences: another target gives another sequence.
     let other = RunOptions { target: Some(offset([0.1, 0.05, -0.04], 0.2)), ..options };
     assert_ne!(session::run(&other).unwrap().state_digest, a.state_digest);
+}
+
+#[test]
+fn native_and_python_stepping_give_identical_states_and_images() {
+    let _guard = serial();
+    let dir = std::env::temp_dir().join(format!("ec-stepping-{}", std::process::id()));
+    let run = |stepping: Stepping, name: &str| {
+        let options = RunOptions {
+            session: SessionConfig { stepping, ..SessionConfig::default() },
+            target: Some(offset([0.08, -0.05, -0.06], -0.3)),
+            duration: 0.6,
+            record: Some(dir.join(name)),
+            render_every: 100,
+            ..RunOptions::default()
+        };
+        session::run(&options).unwrap()
+    };
+    let native = run(Stepping::Native, "native.mcap");
+    let python = run(Stepping::Python, "python.mcap");
+    assert_eq!(native.state_digest, python.state_digest);
+    assert_eq!(native.camera_frames, 6);
+    assert_eq!(native.camera_frames, python.camera_frames);
+    let images = |path: &std::path::Path| -> Vec<Vec<u8>> {
+        let bytes = std::fs::read(path).unwrap();
+        mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap())
+            .filter(|m| m.channel.topic == "/camera/wrist/rgb")
+            .map(|m| m.data.into_owned())
+            .collect()
+    };
+    let (a, b) = (images(&dir.join("native.mcap")), images(&dir.join("python.mcap")));
+    assert_eq!(a.len(), 6);
+    assert!(a == b, "the two stepping paths rendered different images");
 }
 
 #[test]

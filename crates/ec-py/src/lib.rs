@@ -7,6 +7,8 @@
 //! summary = ec_runtime.run_session(target=(0.45, 0.1, 0.35), duration=2.0, record="reach.mcap")
 //! ```
 
+mod sidecar_loop;
+
 use std::path::PathBuf;
 
 use ec_control::{JointVector, RobotModel as Model};
@@ -120,6 +122,7 @@ fn message_layouts(py: Python<'_>) -> PyResult<Py<PyAny>> {
 #[pymodule(name = "ec_runtime")]
 fn ec_runtime_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<RobotModel>()?;
+    m.add_class::<sidecar_loop::SidecarLoop>()?;
     m.add_function(wrap_pyfunction!(run_session, m)?)?;
     m.add_function(wrap_pyfunction!(message_layouts, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

@@ -9,12 +9,14 @@ use serde::Serialize;
 
 use crate::env;
 use crate::session::{Target, TCP_FRAME};
-use crate::sidecar::{SessionConfig, SimSession};
+use crate::sidecar::{SessionConfig, SimSession, Stepping};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct LoopBench {
     pub steps: u64,
     pub closed_loop_steps_per_s: f64,
+    /// The same closed loop with the sidecar stepping in Python instead of its native loop.
+    pub closed_loop_python_sidecar_steps_per_s: f64,
     pub raw_mujoco_steps_per_s: f64,
     pub python_loop_steps_per_s: f64,
     pub closed_over_raw: f64,
@@ -52,27 +54,36 @@ pub fn run_loop(steps: u64, scene: &str, mut progress: impl FnMut(&str)) -> anyh
     let model = RobotModel::from_urdf_file(&config.urdf, TCP_FRAME)?;
     let tcp = model.frame(TCP_FRAME)?;
 
+    let target = Target { position: [0.45, 0.1, 0.35], yaw: 0.3 };
+    // One reach, timed tick by tick: (steps per second, controller compute times in µs).
+    let closed_loop = |sim: &mut SimSession| -> anyhow::Result<(f64, Vec<f64>)> {
+        let state0 = *sim.state();
+        let mut controller = ReachController::new(&model, tcp, ImpedanceGains::default(), &state0, target.pose(), sim.dt());
+        for _ in 0..500 {
+            let state = *sim.state();
+            let status = controller.tick(&model, &state);
+            sim.step(&status.command)?;
+        }
+        let mut control_us = Vec::with_capacity(steps as usize);
+        let t0 = Instant::now();
+        for _ in 0..steps {
+            let state = *sim.state();
+            let c0 = Instant::now();
+            let status = controller.tick(&model, &state);
+            control_us.push(c0.elapsed().as_secs_f64() * 1e6);
+            sim.step(&status.command)?;
+        }
+        Ok((steps as f64 / t0.elapsed().as_secs_f64(), control_us))
+    };
+
+    progress("closed loop, sidecar stepping in Python");
+    let mut python_sidecar = SimSession::start(&SessionConfig { stepping: Stepping::Python, ..config.clone() })?;
+    let (closed_python_sidecar, _) = closed_loop(&mut python_sidecar)?;
+    python_sidecar.shutdown()?;
+
     progress("closed loop (Rust impedance + iceoryx2 + MuJoCo)");
     let mut sim = SimSession::start(&config)?;
-    let target = Target { position: [0.45, 0.1, 0.35], yaw: 0.3 };
-    let state0 = *sim.state();
-    let mut controller = ReachController::new(&model, tcp, ImpedanceGains::default(), &state0, target.pose(), sim.dt());
-    // Warm-up, then the timed run.
-    for _ in 0..500 {
-        let state = *sim.state();
-        let status = controller.tick(&model, &state);
-        sim.step(&status.command)?;
-    }
-    let mut control_us = Vec::with_capacity(steps as usize);
-    let t0 = Instant::now();
-    for _ in 0..steps {
-        let state = *sim.state();
-        let c0 = Instant::now();
-        let status = controller.tick(&model, &state);
-        control_us.push(c0.elapsed().as_secs_f64() * 1e6);
-        sim.step(&status.command)?;
-    }
-    let closed = steps as f64 / t0.elapsed().as_secs_f64();
+    let (closed, control_us) = closed_loop(&mut sim)?;
 
     progress("round trip (ping, no stepping)");
     let pings = steps.clamp(1000, 20000);
@@ -114,6 +125,7 @@ pub fn run_loop(steps: u64, scene: &str, mut progress: impl FnMut(&str)) -> anyh
     Ok(LoopBench {
         steps,
         closed_loop_steps_per_s: closed,
+        closed_loop_python_sidecar_steps_per_s: closed_python_sidecar,
         raw_mujoco_steps_per_s: baselines.raw_mujoco_steps_per_s,
         python_loop_steps_per_s: baselines.python_loop_steps_per_s,
         closed_over_raw: closed / baselines.raw_mujoco_steps_per_s,

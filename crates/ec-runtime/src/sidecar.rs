@@ -54,17 +54,37 @@ fn format_log(log: &[String]) -> String {
     }
 }
 
+/// Who answers step commands inside the sidecar. Both give identical states (a test).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Stepping {
+    /// The native loop of the `ec_runtime` module (falls back to Python when it is missing).
+    #[default]
+    Native,
+    /// The loop written in Python (reference; about 2× slower per tick).
+    Python,
+}
+
+impl Stepping {
+    fn as_arg(self) -> &'static str {
+        match self {
+            Stepping::Native => "native",
+            Stepping::Python => "python",
+        }
+    }
+}
+
 /// What a session simulates.
 #[derive(Debug, Clone)]
 pub struct SessionConfig {
     pub scene: String,
     pub seed: u64,
     pub urdf: PathBuf,
+    pub stepping: Stepping,
 }
 
 impl Default for SessionConfig {
     fn default() -> Self {
-        Self { scene: "empty".into(), seed: 0, urdf: env::default_urdf() }
+        Self { scene: "empty".into(), seed: 0, urdf: env::default_urdf(), stepping: Stepping::default() }
     }
 }
 
@@ -130,6 +150,7 @@ impl SimSession {
             .arg(&config.urdf)
             .args(["--parent-pid", &std::process::id().to_string()])
             .args(["--expect-iceoryx2", env::ICEORYX2_VERSION])
+            .args(["--stepping", config.stepping.as_arg()])
             .env("PYTHONPATH", pythonpath)
             .env("PYTHONUNBUFFERED", "1")
             .env("EC_ROOT", env::project_root())

@@ -52,16 +52,13 @@ class Sidecar:
         m, d = self.world.model, self.world.data
         assert list(self.world.arm_qpos) == list(range(7)) and list(self.world.arm_dof) == list(range(7))
 
-        iox2.set_log_level(iox2.LogLevel.Error)
-        self.node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
-        names = service_names(prefix)
-
-        def service(name: str, payload):
-            return self.node.service_builder(iox2.ServiceName.new(names[name])).publish_subscribe(payload).open_or_create()
-
-        self.commands = service("command", JointCommand).subscriber_builder().create()
-        self.states = service("state", RobotState).publisher_builder().create()
-        self.frames = service("camera", CameraFrame).publisher_builder().create()
+        # iceoryx2 ports are opened by the loop that runs: this module's Python ports, or the
+        # native loop's own (two iceoryx2 instances in one process must not share a service).
+        self.prefix = prefix
+        self._iox2 = iox2
+        self._service_names = service_names(prefix)
+        self.commands = self.states = self.frames = None
+        self._publish_frame = None
 
         # Fixed buffers and views: the hot loop allocates nothing.
         self.cmd = JointCommand()
@@ -96,10 +93,7 @@ class Sidecar:
         self.step_count = 0
         self.unstable = False
         self._step1, self._step2 = mujoco.mj_step1, mujoco.mj_step2
-        self._loan = getattr(self.states, "__loan_uninit")
-        probe = self.states.loan_uninit()  # the wrapper's checks, once
-        assert ctypes.sizeof(RobotState) == self.state_size
-        del probe
+        self._message_types = (JointCommand, RobotState, CameraFrame)
         mujoco.mj_step1(m, d)
 
     # -- state -------------------------------------------------------------------------------------
@@ -119,7 +113,7 @@ class Sidecar:
         ctypes.memmove(sample.payload_ptr, self.state_addr, self.state_size)
         sample.assume_init().send()
 
-    def _render(self) -> None:
+    def _render(self, step: int) -> None:
         mujoco = self.mujoco
         if self.renderer is None:
             height, width = self.image_size
@@ -136,9 +130,9 @@ class Sidecar:
         r.disable_depth_rendering()
         self.frame_seq += 1
         self.frame.frame_seq = self.frame_seq
-        self.frame.step = self.step_count
+        self.frame.step = step
         self.frame.time = self.world.data.time
-        self.frames.send_copy(self.frame)
+        self._publish_frame(self.frame)
 
     def _apply(self) -> int:
         """Applies the command in ``self.cmd`` and advances one period; returns a status code.
@@ -176,8 +170,93 @@ class Sidecar:
         self._fill_state(0, 0)
         self._send_state()
 
-    # -- loop --------------------------------------------------------------------------------------
-    def run(self) -> int:
+    # -- loops -------------------------------------------------------------------------------------
+    def run(self, stepping: str = "native") -> int:
+        """Serves commands until SHUTDOWN or until the runtime goes away.
+
+        ``stepping="native"`` uses the fast path (``ec_runtime.SidecarLoop``) when that module is
+        installed, else falls back to ``"python"``: the same loop in Python.
+        """
+        if stepping == "native":
+            try:
+                from ec_runtime import SidecarLoop
+            except ImportError:
+                log.info("ec_runtime not installed: stepping in Python")
+            else:
+                return self.run_native(SidecarLoop)
+        return self.run_python()
+
+    def _native_addresses(self) -> dict[str, int]:
+        m, d = self.world.model, self.world.data
+        forcerange = m.actuator_forcerange
+        return {
+            "model": m._address,
+            "data": d._address,
+            "time": _mjdata_time_address(d),
+            "ctrl": d.ctrl.ctypes.data,
+            "gripper_ctrl": d.ctrl.ctypes.data + self.gripper_act * d.ctrl.itemsize,
+            "gripper_forcerange": forcerange.ctypes.data + self.gripper_act * forcerange.strides[0],
+            "sensordata": d.sensordata.ctypes.data,
+            "bias": d.qfrc_bias.ctypes.data,
+            "gravcomp": d.qfrc_gravcomp.ctypes.data,
+        }
+
+    def run_native(self, loop_class) -> int:
+        import glob
+
+        m, d = self.world.model, self.world.data
+        assert d.ctrl.flags.c_contiguous and d.sensordata.flags.c_contiguous
+        assert m.nsensordata >= self.world.SENSOR_BLOCK_SIZE
+        libs = sorted(glob.glob(os.path.join(os.path.dirname(self.mujoco.__file__), "libmujoco.so*")))
+        if not libs:
+            log.info("libmujoco not found next to the bindings: stepping in Python")
+            return self.run_python()
+        loop = loop_class(self.prefix, libs[-1], self._native_addresses(), self.parent_pid)
+        assert loop.frame_size == ctypes.sizeof(self.frame)
+        self._publish_frame = lambda frame: loop.send_frame(ctypes.addressof(frame))
+        log.info("stepping natively (ec_runtime.SidecarLoop)")
+        loop.send_state(0, 0)
+        while True:
+            reason, kind, flags, seq, status = loop.run()
+            if reason == 1:
+                log.info("runtime went away; leaving")
+                return 0
+            if kind == 0:  # STEP with RENDER: the step is taken, the frame is ours to render
+                self._render(loop.step_count)
+                loop.frame_seq = self.frame_seq
+                loop.send_state(seq, status)
+            elif kind == 2:  # RESET
+                self.world.reset()
+                self.mujoco.mj_step1(m, d)
+                loop.reset()
+                if flags & 1:
+                    self._render(0)
+                    loop.frame_seq = self.frame_seq
+                loop.send_state(seq, 0)
+            elif kind == 3:  # SHUTDOWN
+                log.info("shutdown requested")
+                loop.send_state(seq, 0)
+                return 0
+            else:
+                log.error("unknown command kind %d", kind)
+                loop.send_state(seq, 2)
+
+    def run_python(self) -> int:
+        iox2 = self._iox2
+        JointCommand, RobotState, CameraFrame = self._message_types
+        iox2.set_log_level(iox2.LogLevel.Error)
+        self.node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
+
+        def service(name: str, payload):
+            return self.node.service_builder(iox2.ServiceName.new(self._service_names[name])).publish_subscribe(payload).open_or_create()
+
+        self.commands = service("command", JointCommand).subscriber_builder().create()
+        self.states = service("state", RobotState).publisher_builder().create()
+        self.frames = service("camera", CameraFrame).publisher_builder().create()
+        self._publish_frame = self.frames.send_copy
+        self._loan = getattr(self.states, "__loan_uninit")
+        probe = self.states.loan_uninit()  # the wrapper's type checks, once
+        del probe
         commands = self.commands
         cmd, cmd_addr, cmd_size = self.cmd, self.cmd_addr, self.cmd_size
         send_state, fill_state, apply = self._send_state, self._fill_state, self._apply
@@ -203,7 +282,7 @@ class Sidecar:
             if kind == 0:  # STEP
                 status = apply()
                 if cmd.flags & 1:
-                    self._render()
+                    self._render(self.step_count)
             elif kind == 1:  # PING
                 status = 0
             elif kind == 2:  # RESET
@@ -213,7 +292,7 @@ class Sidecar:
                 self.unstable = False
                 status = 0
                 if cmd.flags & 1:
-                    self._render()
+                    self._render(0)
             elif kind == 3:  # SHUTDOWN
                 log.info("shutdown requested")
                 fill_state(cmd.seq, 0)
@@ -231,6 +310,25 @@ class Sidecar:
             self.renderer = None
 
 
+def _mjdata_time_address(d) -> int:
+    """Address of ``mjData.time``. The bindings expose no pointer to scalars, so the field is
+    found by value: a unique number is written and the struct is scanned 8 bytes at a time (never
+    past the field), then the match is confirmed with a second value."""
+    saved = d.time
+    base = d._address
+    try:
+        d.time = 7.291845637211e37
+        for offset in range(0, 1 << 21, 8):
+            if ctypes.c_double.from_address(base + offset).value == d.time:
+                d.time = -3.14159e-33
+                if ctypes.c_double.from_address(base + offset).value == d.time:
+                    return base + offset
+                d.time = 7.291845637211e37
+        raise RuntimeError("mjData.time not found")
+    finally:
+        d.time = saved
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m ec_perception.sidecar", description=__doc__)
     parser.add_argument("--prefix", required=True, help="iceoryx2 service-name prefix of the session")
@@ -239,6 +337,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--urdf", default=None)
     parser.add_argument("--parent-pid", type=int, default=os.getppid())
     parser.add_argument("--expect-iceoryx2", default=None, help="iceoryx2 version the runtime was built with")
+    parser.add_argument(
+        "--stepping", choices=["native", "python"], default="native",
+        help="answer step commands in the native loop of ec_runtime (default) or in Python",
+    )
     args = parser.parse_args(argv)
     if args.expect_iceoryx2:
         from importlib.metadata import PackageNotFoundError, version
@@ -255,6 +357,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             return 3
     logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="sidecar %(levelname)s %(message)s")
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)
     os.environ.setdefault("MUJOCO_GL", "egl")
     _die_with_parent()
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
@@ -268,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     log.info("ready: scene=%s seed=%d prefix=%s", args.scene, args.seed, args.prefix)
     try:
-        return sidecar.run()
+        return sidecar.run(args.stepping)
     finally:
         sidecar.close()
 

@@ -27,7 +27,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     if json {
         println!("{}", serde_json::to_string(&result)?);
     } else {
-        println!("closed loop       {:>10.0} steps/s", result.closed_loop_steps_per_s);
+        println!("closed loop       {:>10.0} steps/s   (sidecar stepping in Python: {:.0})", result.closed_loop_steps_per_s, result.closed_loop_python_sidecar_steps_per_s);
         println!("raw MuJoCo        {:>10.0} steps/s   closed/raw    {:.2} (target >= 0.5)", result.raw_mujoco_steps_per_s, result.closed_over_raw);
         println!("Python loop       {:>10.0} steps/s   closed/python {:.2} (target >= 1.5)", result.python_loop_steps_per_s, result.closed_over_python);
         println!("round trip        p50 {:.1} us, p99 {:.1} us (target p99 <= 50)", result.rtt_us_p50, result.rtt_us_p99);

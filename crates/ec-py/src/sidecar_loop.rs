@@ -1,0 +1,316 @@
+//! The sidecar's stepping fast path: the Python sidecar builds and owns the MuJoCo world and
+//! hands this loop its model and data; the loop answers STEP and PING commands natively
+//! (iceoryx2 receive → `mj_step2` + `mj_step1` → one copy of the sensor block → send) and returns
+//! every other command (render, reset, shutdown) to Python. Without it the sidecar runs the same
+//! loop in Python, about 2× slower per tick; both produce identical states (a test).
+
+use std::ffi::{c_void, CString};
+use std::time::{Duration, Instant};
+
+use ::ec_runtime::ipc::service_name;
+use ::ec_runtime::messages::{command_flags, command_kind, state_status, CameraFrame, JointCommand, RobotState, ARM_DOF};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+
+type MjStep = unsafe extern "C" fn(*const c_void, *mut c_void);
+
+/// Reasons `run()` hands control back to Python.
+pub const RETURN_COMMAND: u32 = 0;
+pub const RETURN_PARENT_GONE: u32 = 1;
+
+const SPIN: Duration = Duration::from_micros(2000);
+const IDLE_SLEEP: Duration = Duration::from_micros(200);
+/// The sensor block (q, dq, tau_measured, wrench_sensor, gripper_width) in f64s.
+const SENSOR_BLOCK: usize = 3 * ARM_DOF + 6 + 1;
+
+fn os_error(what: &str) -> PyErr {
+    PyOSError::new_err(format!("{what}: {}", std::io::Error::last_os_error()))
+}
+
+/// Raw addresses of the MuJoCo arrays the loop reads and writes (from numpy `ctypes.data`).
+#[derive(Clone, Copy)]
+struct Pointers {
+    model: *const c_void,
+    data: *mut c_void,
+    time: *const f64,
+    ctrl: *mut f64,
+    gripper_ctrl: *mut f64,
+    gripper_forcerange: *mut f64,
+    sensordata: *const f64,
+    bias: *const f64,
+    gravcomp: *const f64,
+}
+
+#[pyclass(unsendable)]
+pub struct SidecarLoop {
+    commands: Subscriber<ipc::Service, JointCommand, ()>,
+    states: Publisher<ipc::Service, RobotState, ()>,
+    frames: Publisher<ipc::Service, CameraFrame, ()>,
+    _node: Node<ipc::Service>,
+    step1: MjStep,
+    step2: MjStep,
+    p: Pointers,
+    state: RobotState,
+    gripper_force: f64,
+    parent_pid: i32,
+    unstable: bool,
+    /// The command handed back to Python by the last `run()`.
+    pending: JointCommand,
+    /// Simulation steps since the last reset.
+    #[pyo3(get, set)]
+    step_count: u64,
+    /// Sequence number of the latest camera frame (set by Python after it renders).
+    #[pyo3(get, set)]
+    frame_seq: u32,
+}
+
+#[pymethods]
+impl SidecarLoop {
+    /// `addresses`: model, data, time, ctrl, gripper_ctrl, gripper_forcerange, sensordata, bias,
+    /// gravcomp (integers); `libmujoco`: path of the libmujoco the Python bindings loaded.
+    #[new]
+    fn new(prefix: &str, libmujoco: &str, addresses: std::collections::HashMap<String, usize>, parent_pid: i32) -> PyResult<Self> {
+        let get = |key: &str| {
+            addresses.get(key).copied().filter(|a| *a != 0).ok_or_else(|| PyValueError::new_err(format!("missing address '{key}'")))
+        };
+        let p = Pointers {
+            model: get("model")? as *const c_void,
+            data: get("data")? as *mut c_void,
+            time: get("time")? as *const f64,
+            ctrl: get("ctrl")? as *mut f64,
+            gripper_ctrl: get("gripper_ctrl")? as *mut f64,
+            gripper_forcerange: get("gripper_forcerange")? as *mut f64,
+            sensordata: get("sensordata")? as *const f64,
+            bias: get("bias")? as *const f64,
+            gravcomp: get("gravcomp")? as *const f64,
+        };
+        let path = CString::new(libmujoco).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        // SAFETY: plain dlopen/dlsym; the library is the one the mujoco bindings already loaded,
+        // so this returns the same instance (same global state).
+        let (step1, step2) = unsafe {
+            let handle = libc::dlopen(path.as_ptr(), libc::RTLD_NOW | libc::RTLD_NOLOAD);
+            let handle = if handle.is_null() { libc::dlopen(path.as_ptr(), libc::RTLD_NOW) } else { handle };
+            if handle.is_null() {
+                return Err(os_error(&format!("dlopen {libmujoco}")));
+            }
+            let s1 = libc::dlsym(handle, c"mj_step1".as_ptr());
+            let s2 = libc::dlsym(handle, c"mj_step2".as_ptr());
+            if s1.is_null() || s2.is_null() {
+                return Err(PyRuntimeError::new_err(format!("{libmujoco} has no mj_step1/mj_step2")));
+            }
+            (std::mem::transmute::<*mut c_void, MjStep>(s1), std::mem::transmute::<*mut c_void, MjStep>(s2))
+        };
+        set_log_level(LogLevel::Error);
+        let iox = |what: &'static str| move |e: &dyn std::fmt::Debug| PyRuntimeError::new_err(format!("iceoryx2 {what}: {e:?}"));
+        let node = NodeBuilder::new().create::<ipc::Service>().map_err(|e| iox("node")(&e))?;
+        let name = |channel: &str| -> PyResult<ServiceName> {
+            service_name(prefix, channel).as_str().try_into().map_err(|e| iox("service name")(&e))
+        };
+        let commands = node
+            .service_builder(&name("command")?)
+            .publish_subscribe::<JointCommand>()
+            .open_or_create()
+            .map_err(|e| iox("command service")(&e))?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| iox("command subscriber")(&e))?;
+        let states = node
+            .service_builder(&name("state")?)
+            .publish_subscribe::<RobotState>()
+            .open_or_create()
+            .map_err(|e| iox("state service")(&e))?
+            .publisher_builder()
+            .create()
+            .map_err(|e| iox("state publisher")(&e))?;
+        let frames = node
+            .service_builder(&name("camera")?)
+            .publish_subscribe::<CameraFrame>()
+            .open_or_create()
+            .map_err(|e| iox("camera service")(&e))?
+            .publisher_builder()
+            .create()
+            .map_err(|e| iox("camera publisher")(&e))?;
+        let zero = JointCommand { seq: 0, kind: 0, flags: 0, tau: [0.0; ARM_DOF], gripper_width: 0.0, gripper_force: 0.0 };
+        Ok(Self {
+            commands,
+            states,
+            frames,
+            _node: node,
+            step1,
+            step2,
+            p,
+            state: RobotState {
+                seq: 0,
+                step: 0,
+                time: 0.0,
+                q: [0.0; ARM_DOF],
+                dq: [0.0; ARM_DOF],
+                tau_measured: [0.0; ARM_DOF],
+                wrench_sensor: [0.0; 6],
+                gripper_width: 0.0,
+                coriolis: [0.0; ARM_DOF],
+                status: 0,
+                frame_seq: 0,
+            },
+            gripper_force: f64::NAN,
+            parent_pid,
+            unstable: false,
+            pending: zero,
+            step_count: 0,
+            frame_seq: 0,
+        })
+    }
+
+    /// Answers STEP (without RENDER) and PING commands until another command arrives or the parent
+    /// process goes away. Returns (reason, kind, flags, seq); for a STEP with RENDER the step has
+    /// been taken and Python renders, then calls `send_state(seq, status)`.
+    fn run(&mut self, py: Python<'_>) -> PyResult<(u32, u32, u32, u64, u32)> {
+        loop {
+            let Some(command) = self.next_command(py)? else {
+                return Ok((RETURN_PARENT_GONE, 0, 0, 0, 0));
+            };
+            match command.kind {
+                command_kind::STEP => {
+                    let status = self.apply(&command);
+                    if command.flags & command_flags::RENDER != 0 {
+                        self.pending = command;
+                        return Ok((RETURN_COMMAND, command.kind, command.flags, command.seq, status));
+                    }
+                    self.send_state(command.seq, status)?;
+                    if self.step_count % 1000 == 0 {
+                        py.check_signals()?; // SIGTERM → SystemExit even while busy
+                    }
+                }
+                command_kind::PING => self.send_state(command.seq, state_status::OK)?,
+                _ => {
+                    self.pending = command;
+                    return Ok((RETURN_COMMAND, command.kind, command.flags, command.seq, 0));
+                }
+            }
+        }
+    }
+
+    /// Fills the state from the MuJoCo arrays and publishes it.
+    fn send_state(&mut self, seq: u64, status: u32) -> PyResult<()> {
+        let s = &mut self.state;
+        s.seq = seq;
+        s.step = self.step_count;
+        s.frame_seq = self.frame_seq;
+        s.status = status;
+        // SAFETY: the addresses point into the live MjData the Python sidecar keeps alive; the
+        // sensor block has SENSOR_BLOCK values (checked by the Python side at construction).
+        unsafe {
+            s.time = *self.p.time;
+            let block = std::slice::from_raw_parts(self.p.sensordata, SENSOR_BLOCK);
+            s.q.copy_from_slice(&block[0..7]);
+            s.dq.copy_from_slice(&block[7..14]);
+            s.tau_measured.copy_from_slice(&block[14..21]);
+            s.wrench_sensor.copy_from_slice(&block[21..27]);
+            s.gripper_width = block[27];
+            for i in 0..ARM_DOF {
+                s.coriolis[i] = *self.p.bias.add(i) - *self.p.gravcomp.add(i);
+            }
+        }
+        self.states.send_copy(*s).map_err(|e| PyRuntimeError::new_err(format!("iceoryx2 send state: {e:?}")))?;
+        Ok(())
+    }
+
+    /// Publishes the `CameraFrame` Python rendered at `address` (a ctypes structure of
+    /// `frame_size` bytes with the Rust layout).
+    fn send_frame(&self, address: usize) -> PyResult<()> {
+        if address == 0 {
+            return Err(PyValueError::new_err("null frame address"));
+        }
+        let sample = self.frames.loan_uninit().map_err(|e| PyRuntimeError::new_err(format!("iceoryx2 loan frame: {e:?}")))?;
+        // SAFETY: the caller passes the address of a live ctypes CameraFrame, whose layout the
+        // message drift test keeps equal to this type's; loan_uninit gives room for one.
+        let sample = unsafe {
+            let mut sample = sample;
+            std::ptr::copy_nonoverlapping(
+                address as *const u8,
+                sample.payload_mut().as_mut_ptr() as *mut u8,
+                std::mem::size_of::<CameraFrame>(),
+            );
+            sample.assume_init()
+        };
+        sample.send().map_err(|e| PyRuntimeError::new_err(format!("iceoryx2 send frame: {e:?}")))?;
+        Ok(())
+    }
+
+    /// Size of a `CameraFrame` in bytes (Python checks its mirror against it).
+    #[getter]
+    fn frame_size(&self) -> usize {
+        std::mem::size_of::<CameraFrame>()
+    }
+
+    /// Clears the instability flag after Python reset the world.
+    fn reset(&mut self) {
+        self.unstable = false;
+        self.step_count = 0;
+    }
+}
+
+impl SidecarLoop {
+    fn next_command(&self, py: Python<'_>) -> PyResult<Option<JointCommand>> {
+        let receive = || {
+            self.commands.receive().map_err(|e| PyRuntimeError::new_err(format!("iceoryx2 receive: {e:?}")))
+        };
+        if let Some(sample) = receive()? {
+            return Ok(Some(*sample));
+        }
+        let start = Instant::now();
+        let mut polls: u32 = 0;
+        loop {
+            if let Some(sample) = receive()? {
+                return Ok(Some(*sample));
+            }
+            polls = polls.wrapping_add(1);
+            if polls % 256 == 0 && start.elapsed() > SPIN {
+                // SAFETY: getppid has no preconditions.
+                if unsafe { libc::getppid() } != self.parent_pid {
+                    return Ok(None);
+                }
+                // Let Python's signal handlers run (SIGTERM → SystemExit) while idle.
+                py.check_signals()?;
+                std::thread::sleep(IDLE_SLEEP);
+            }
+            std::hint::spin_loop();
+        }
+    }
+
+    fn apply(&mut self, command: &JointCommand) -> u32 {
+        let finite = command.tau.iter().all(|t| t.is_finite());
+        // SAFETY: see send_state; ctrl has at least 7 entries, forcerange 2.
+        unsafe {
+            for i in 0..ARM_DOF {
+                // The robot enforces its torque limits (motor ctrl range in the model).
+                *self.p.ctrl.add(i) = if finite { command.tau[i] } else { 0.0 };
+            }
+            *self.p.gripper_ctrl = command.gripper_width;
+            if command.gripper_force != self.gripper_force {
+                self.gripper_force = command.gripper_force;
+                let f = command.gripper_force.clamp(0.0, 70.0);
+                *self.p.gripper_forcerange = -f;
+                *self.p.gripper_forcerange.add(1) = f;
+            }
+            let before = *self.p.time;
+            (self.step2)(self.p.model, self.p.data);
+            (self.step1)(self.p.model, self.p.data);
+            if *self.p.time <= before {
+                // MuJoCo resets the data when accelerations blow up (mjWARN_BADQACC).
+                self.unstable = true;
+            }
+        }
+        self.step_count += 1;
+        if !finite {
+            state_status::BAD_COMMAND
+        } else if self.unstable {
+            state_status::SIM_UNSTABLE
+        } else {
+            state_status::OK
+        }
+    }
+}
