@@ -55,6 +55,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         render_every: args.render_every,
         ..RunOptions::default()
     };
+    let options_target_given = options.target.is_some();
     let summary = session::run(&options)?;
     if args.json {
         println!("{}", serde_json::to_string(&summary)?);
@@ -62,9 +63,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let p = summary.final_position;
         println!("scene {} seed {}: {} steps ({:.2} s simulated) in {:.2} s wall", summary.scene, summary.seed, summary.steps, summary.sim_time_s, summary.wall_time_s);
         println!("final TCP position [{:.4}, {:.4}, {:.4}] m, error {:.2} mm / {:.4} rad", p[0], p[1], p[2], summary.final_position_error_m * 1e3, summary.final_orientation_error_rad);
-        match summary.settle_time_s {
-            Some(t) => println!("settled (2 mm / 0.02 rad) after {t:.3} s; max deviation afterwards {:.2} mm", summary.max_deviation_after_settle_m * 1e3),
-            None => println!("did not settle within 2 mm / 0.02 rad"),
+        match (options_target_given, summary.settle_time_s) {
+            (false, _) => println!("held the start pose: largest drift {:.3} mm", summary.max_deviation_after_settle_m * 1e3),
+            (true, Some(t)) => println!("settled within 2 mm / 0.02 rad after {t:.3} s"),
+            (true, None) => println!("did not settle within 2 mm / 0.02 rad"),
         }
         if let Some(path) = &summary.recording {
             println!("recorded {} ({} camera frames)", path.display(), summary.camera_frames);
