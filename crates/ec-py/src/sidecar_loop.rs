@@ -8,7 +8,7 @@ use std::ffi::{c_void, CString};
 use std::time::{Duration, Instant};
 
 use ::ec_runtime::ipc::service_name;
-use ::ec_runtime::messages::{command_flags, command_kind, state_status, CameraFrame, JointCommand, RobotState, ARM_DOF};
+use ::ec_runtime::messages::{command_flags, command_kind, state_status, CameraFrame, JointCommand, PrivilegedState, RobotState, ARM_DOF};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -49,6 +49,7 @@ pub struct SidecarLoop {
     commands: Subscriber<ipc::Service, JointCommand, ()>,
     states: Publisher<ipc::Service, RobotState, ()>,
     frames: Publisher<ipc::Service, CameraFrame, ()>,
+    privileged: Publisher<ipc::Service, PrivilegedState, ()>,
     _node: Node<ipc::Service>,
     step1: MjStep,
     step2: MjStep,
@@ -133,11 +134,20 @@ impl SidecarLoop {
             .publisher_builder()
             .create()
             .map_err(|e| iox("camera publisher")(&e))?;
+        let privileged = node
+            .service_builder(&name("privileged")?)
+            .publish_subscribe::<PrivilegedState>()
+            .open_or_create()
+            .map_err(|e| iox("privileged service")(&e))?
+            .publisher_builder()
+            .create()
+            .map_err(|e| iox("privileged publisher")(&e))?;
         let zero = JointCommand { seq: 0, kind: 0, flags: 0, tau: [0.0; ARM_DOF], gripper_width: 0.0, gripper_force: 0.0 };
         Ok(Self {
             commands,
             states,
             frames,
+            privileged,
             _node: node,
             step1,
             step2,
@@ -175,7 +185,7 @@ impl SidecarLoop {
             match command.kind {
                 command_kind::STEP => {
                     let status = self.apply(&command);
-                    if command.flags & command_flags::RENDER != 0 {
+                    if command.flags & (command_flags::RENDER | command_flags::PRIVILEGED) != 0 {
                         self.pending = command;
                         return Ok((RETURN_COMMAND, command.kind, command.flags, command.seq, status));
                     }
@@ -221,23 +231,12 @@ impl SidecarLoop {
     /// Publishes the `CameraFrame` Python rendered at `address` (a ctypes structure of
     /// `frame_size` bytes with the Rust layout).
     fn send_frame(&self, address: usize) -> PyResult<()> {
-        if address == 0 {
-            return Err(PyValueError::new_err("null frame address"));
-        }
-        let sample = self.frames.loan_uninit().map_err(|e| PyRuntimeError::new_err(format!("iceoryx2 loan frame: {e:?}")))?;
-        // SAFETY: the caller passes the address of a live ctypes CameraFrame, whose layout the
-        // message drift test keeps equal to this type's; loan_uninit gives room for one.
-        let sample = unsafe {
-            let mut sample = sample;
-            std::ptr::copy_nonoverlapping(
-                address as *const u8,
-                sample.payload_mut().as_mut_ptr() as *mut u8,
-                std::mem::size_of::<CameraFrame>(),
-            );
-            sample.assume_init()
-        };
-        sample.send().map_err(|e| PyRuntimeError::new_err(format!("iceoryx2 send frame: {e:?}")))?;
-        Ok(())
+        send_from_address(&self.frames, address, "frame")
+    }
+
+    /// Publishes the `PrivilegedState` Python filled at `address` (ctypes, Rust layout).
+    fn send_privileged(&self, address: usize) -> PyResult<()> {
+        send_from_address(&self.privileged, address, "privileged state")
     }
 
     /// Size of a `CameraFrame` in bytes (Python checks its mirror against it).
@@ -251,6 +250,26 @@ impl SidecarLoop {
         self.unstable = false;
         self.step_count = 0;
     }
+}
+
+/// Copies a ctypes mirror of `T` at `address` into a loaned sample and sends it.
+fn send_from_address<T: std::fmt::Debug + ZeroCopySend>(
+    publisher: &Publisher<ipc::Service, T, ()>,
+    address: usize,
+    what: &str,
+) -> PyResult<()> {
+    if address == 0 {
+        return Err(PyValueError::new_err(format!("null {what} address")));
+    }
+    let mut sample = publisher.loan_uninit().map_err(|e| PyRuntimeError::new_err(format!("iceoryx2 loan {what}: {e:?}")))?;
+    // SAFETY: the caller passes the address of a live ctypes structure whose layout the message
+    // drift test keeps equal to T's; loan_uninit gives room for one T.
+    let sample = unsafe {
+        std::ptr::copy_nonoverlapping(address as *const u8, sample.payload_mut().as_mut_ptr() as *mut u8, std::mem::size_of::<T>());
+        sample.assume_init()
+    };
+    sample.send().map_err(|e| PyRuntimeError::new_err(format!("iceoryx2 send {what}: {e:?}")))?;
+    Ok(())
 }
 
 impl SidecarLoop {

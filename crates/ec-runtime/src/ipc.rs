@@ -5,12 +5,13 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 
-use crate::messages::{CameraFrame, JointCommand, RobotState};
+use crate::messages::{CameraFrame, JointCommand, PrivilegedState, RobotState};
 
 pub type CommandPublisher = Publisher<ipc::Service, JointCommand, ()>;
 pub type StateSubscriber = Subscriber<ipc::Service, RobotState, ()>;
 pub type FrameSubscriber = Subscriber<ipc::Service, CameraFrame, ()>;
 pub type FrameSample = Sample<ipc::Service, CameraFrame, ()>;
+pub type PrivilegedSubscriber = Subscriber<ipc::Service, PrivilegedState, ()>;
 
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
@@ -42,6 +43,8 @@ pub struct Ports {
     pub commands: CommandPublisher,
     pub states: StateSubscriber,
     pub frames: FrameSubscriber,
+    /// Simulator truth, kept apart from the robot state (see `PrivilegedState`).
+    pub privileged: PrivilegedSubscriber,
     // Declared last: ports must drop before their node.
     _node: Node<ipc::Service>,
 }
@@ -82,7 +85,16 @@ impl Ports {
             .subscriber_builder()
             .create()
             .map_err(iox("camera subscriber"))?;
-        Ok(Self { prefix: prefix.to_string(), commands, states, frames, _node: node })
+        let privileged = node
+            .service_builder(&name("privileged")?)
+            .publish_subscribe::<PrivilegedState>()
+            .subscriber_max_buffer_size(2)
+            .open_or_create()
+            .map_err(iox("privileged service"))?
+            .subscriber_builder()
+            .create()
+            .map_err(iox("privileged subscriber"))?;
+        Ok(Self { prefix: prefix.to_string(), commands, states, frames, privileged, _node: node })
     }
 
     pub fn send(&self, command: JointCommand) -> Result<(), IpcError> {
@@ -92,6 +104,15 @@ impl Ports {
 
     pub fn try_state(&self) -> Result<Option<RobotState>, IpcError> {
         Ok(self.states.receive().map_err(iox("receive state"))?.map(|s| *s))
+    }
+
+    /// The newest privileged state waiting, if any.
+    pub fn latest_privileged(&self) -> Result<Option<PrivilegedState>, IpcError> {
+        let mut latest = None;
+        while let Some(sample) = self.privileged.receive().map_err(iox("receive privileged"))? {
+            latest = Some(*sample);
+        }
+        Ok(latest)
     }
 
     /// The newest camera frame waiting, if any (older ones are dropped).

@@ -3,6 +3,7 @@
 //! Algorithms live in ec-control and ec-augment; this crate wires them to processes and files.
 
 pub mod bench;
+pub mod demo;
 pub mod env;
 pub mod ipc;
 pub mod messages;

@@ -25,6 +25,15 @@ pub mod command_kind {
 pub mod command_flags {
     /// Render the wrist camera after the step and publish a `CameraFrame` before the state.
     pub const RENDER: u32 = 1;
+    /// Publish the simulator's privileged truth (`PrivilegedState`) before the state.
+    pub const PRIVILEGED: u32 = 2;
+}
+
+/// `PrivilegedState::kind` values.
+pub mod mechanism_kind {
+    pub const NONE: u32 = 0;
+    pub const LOCK: u32 = 1;
+    pub const DRAWER: u32 = 2;
 }
 
 /// `RobotState::status` values.
@@ -104,6 +113,54 @@ pub struct CameraFrame {
     pub depth: [f32; IMAGE_WIDTH * IMAGE_HEIGHT],
 }
 
+/// Sidecar → runtime, on request: simulator truth. Only the scripted demonstrator and success
+/// evaluation read it; policies never see it (it is not part of [`RobotState`]).
+#[derive(Debug, Clone, Copy, ZeroCopySend, Serialize)]
+#[repr(C)]
+#[type_name("ec::PrivilegedState")]
+pub struct PrivilegedState {
+    pub seq: u64,
+    pub step: u64,
+    pub time: f64,
+    /// Mechanism joints: lock [lift, slide] (m); drawer [handle angle (rad), drawer slide (m)].
+    pub joint_positions: [f64; 2],
+    /// The travel of each joint that opening needs: lock [lift to the junction, slide travel];
+    /// drawer [release angle, drawer travel].
+    pub travels: [f64; 2],
+    /// Mechanism base pose in the robot base frame: x, y, z, qw, qx, qy, qz.
+    pub base_pose: [f64; 7],
+    /// The true grasp pose of the TCP (same layout): z along the approach, y along the fingers.
+    pub grasp_pose: [f64; 7],
+    /// Width of the grasped part between the fingers (m).
+    pub grasp_width: f64,
+    /// Fraction of the last joint's travel that counts as open (lock 0.9, drawer 0.8).
+    pub open_fraction: f64,
+    pub kind: u32,
+    /// Bit 0: the left finger touches the grasped part; bit 1: the right finger does.
+    pub finger_contacts: u32,
+}
+
+impl PrivilegedState {
+    /// Both fingers touch the knob or handle.
+    pub fn grasped(&self) -> bool {
+        self.finger_contacts & 3 == 3
+    }
+
+    /// The last joint has moved at least `open_fraction` of its travel.
+    pub fn opened(&self) -> bool {
+        self.kind != mechanism_kind::NONE && self.joint_positions[1] >= self.open_fraction * self.travels[1]
+    }
+
+    /// Progress of the last joint, 0 (closed) to 1 (full travel).
+    pub fn progress(&self) -> f64 {
+        if self.travels[1] > 0.0 {
+            self.joint_positions[1] / self.travels[1]
+        } else {
+            0.0
+        }
+    }
+}
+
 #[derive(Debug, Serialize)]
 pub struct FieldLayout {
     pub name: &'static str,
@@ -150,6 +207,10 @@ pub fn layouts() -> Vec<MessageLayout> {
             frame_seq
         ),
         layout!(CameraFrame, frame_seq, step, time, fx, fy, cx, cy, width, height, rgb, depth),
+        layout!(
+            PrivilegedState, seq, step, time, joint_positions, travels, base_pose, grasp_pose, grasp_width, open_fraction,
+            kind, finger_contacts
+        ),
     ]
 }
 

@@ -199,6 +199,43 @@ impl Recorder {
         self.write(TOPIC_DEPTH, frame.time, &depth)
     }
 
+    /// Everything about one control tick: the command sent at `command_time`, the state it
+    /// produced (with the external wrench and the TCP pose), and the camera frame if one came.
+    pub fn tick(
+        &mut self,
+        robot: &crate::session::RobotFrames,
+        command_time: f64,
+        command: &ec_control::ArmCommand,
+        safety: &ec_control::SafetyFlags,
+        raw: &RobotState,
+        frame: Option<&CameraFrame>,
+    ) -> Result<(), RecordError> {
+        let state = crate::sidecar::arm_state(raw);
+        self.command(command_time, command, safety)?;
+        self.robot_state(raw)?;
+        self.wrench(raw.time, &raw.wrench_sensor, &robot.external_wrench(&state))?;
+        self.transform(raw.time, crate::session::BASE_FRAME, crate::session::TCP_FRAME, &robot.tcp_pose(&state))?;
+        if let Some(frame) = frame {
+            self.transform(raw.time, crate::session::BASE_FRAME, crate::session::CAMERA_FRAME, &robot.camera_pose(&state))?;
+            self.camera_frame(frame, crate::session::CAMERA_FRAME)?;
+        }
+        Ok(())
+    }
+
+    /// Any JSON message on a project topic registered with [`Recorder::add_topic`].
+    pub fn json(&mut self, topic: &'static str, time: f64, value: &serde_json::Value) -> Result<(), RecordError> {
+        self.write(topic, time, value)
+    }
+
+    /// Registers a further JSON topic with its schema.
+    pub fn add_topic(&mut self, topic: &'static str, schema_name: &str, schema: &str) -> Result<(), RecordError> {
+        let werr = |e: mcap::McapError| RecordError::Write { path: self.path.clone(), message: e.to_string() };
+        let schema_id = self.writer.add_schema(schema_name, "jsonschema", schema.as_bytes()).map_err(werr)?;
+        let id = self.writer.add_channel(schema_id, topic, "json", &BTreeMap::new()).map_err(werr)?;
+        self.channels.insert(topic, Channel { id, sequence: 0 });
+        Ok(())
+    }
+
     /// Writes the summary and index; the file is complete only after this.
     pub fn finish(mut self) -> Result<PathBuf, RecordError> {
         self.writer

@@ -18,6 +18,39 @@ pub const SENSOR_FRAME: &str = "panda_ft_sensor";
 pub const CAMERA_FRAME: &str = "panda_camera_optical_frame";
 pub const BASE_FRAME: &str = "panda_link0";
 
+/// The robot model with the frames every session uses, and the wrist-sensor load.
+pub struct RobotFrames {
+    pub model: RobotModel,
+    pub tcp: ec_control::FrameId,
+    pub camera: ec_control::FrameId,
+    pub sensor: ec_control::FrameId,
+    pub load: ToolLoad,
+}
+
+impl RobotFrames {
+    pub fn load(urdf: &std::path::Path) -> anyhow::Result<Self> {
+        let model = RobotModel::from_urdf_file(urdf, TCP_FRAME)?;
+        let tcp = model.frame(TCP_FRAME)?;
+        let camera = model.frame(CAMERA_FRAME)?;
+        let (sensor, load) = ToolLoad::from_model(&model, SENSOR_FRAME)?;
+        Ok(Self { model, tcp, camera, sensor, load })
+    }
+
+    pub fn tcp_pose(&self, state: &ec_control::ArmState) -> Isometry3<f64> {
+        self.model.forward_kinematics(&state.q, self.tcp, 0.5 * state.gripper_width)
+    }
+
+    pub fn camera_pose(&self, state: &ec_control::ArmState) -> Isometry3<f64> {
+        self.model.forward_kinematics(&state.q, self.camera, 0.5 * state.gripper_width)
+    }
+
+    /// Wrench the environment exerts on the hand (base frame, about the sensor origin).
+    pub fn external_wrench(&self, state: &ec_control::ArmState) -> nalgebra::Vector6<f64> {
+        let sensor_pose = self.model.forward_kinematics(&state.q, self.sensor, 0.5 * state.gripper_width);
+        self.load.external_wrench(&state.wrench_sensor, &sensor_pose)
+    }
+}
+
 /// A Cartesian goal for the TCP: a position and a yaw about the base z axis, gripper pointing down.
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct Target {
@@ -110,10 +143,7 @@ pub struct RunSummary {
 
 /// Runs one session end to end. The sidecar is always stopped, also on error.
 pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
-    let model = RobotModel::from_urdf_file(&options.session.urdf, TCP_FRAME)?;
-    let tcp = model.frame(TCP_FRAME)?;
-    let camera = model.frame(CAMERA_FRAME)?;
-    let (sensor, load) = ToolLoad::from_model(&model, SENSOR_FRAME)?;
+    let robot = RobotFrames::load(&options.session.urdf)?;
     if let Some(target) = &options.target {
         target.validate().map_err(anyhow::Error::msg)?;
     }
@@ -136,9 +166,9 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
 
     use ec_control::Plant;
     let state0 = *sim.state();
-    let start = model.forward_kinematics(&state0.q, tcp, 0.5 * state0.gripper_width);
+    let start = robot.tcp_pose(&state0);
     let goal = options.target.map(|t| t.pose()).unwrap_or(start);
-    let mut controller = ReachController::new(&model, tcp, options.gains, &state0, goal, sim.dt());
+    let mut controller = ReachController::new(&robot.model, robot.tcp, options.gains, &state0, goal, sim.dt());
 
     let ticks = (options.duration / sim.dt()).round() as u64;
     let mut digest = Fnv::default();
@@ -148,10 +178,9 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
     let mut max_force: f64 = 0.0;
     let mut clamped = 0;
     let mut frames = 0;
-    let mut last = None;
     for tick in 0..ticks {
         let state = *sim.state();
-        let status = controller.tick(&model, &state);
+        let status = controller.tick(&robot.model, &state);
         if status.safety.torque_clamped {
             clamped += 1;
         }
@@ -161,27 +190,13 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
             None
         };
         digest.write_state(sim.raw_state());
-        let raw = *sim.raw_state();
-        let new_state = *sim.state();
-        let sensor_pose = model.forward_kinematics(&new_state.q, sensor, 0.5 * new_state.gripper_width);
-        let external = load.external_wrench(&new_state.wrench_sensor, &sensor_pose);
+        let external = robot.external_wrench(sim.state());
         max_force = max_force.max(external.fixed_rows::<3>(0).norm());
         if let Some(rec) = recorder.as_mut() {
-            rec.command(state.time, &status.command, &status.safety)?;
-            rec.robot_state(&raw)?;
-            rec.wrench(raw.time, &raw.wrench_sensor, &external)?;
-            let pose = model.forward_kinematics(&new_state.q, tcp, 0.5 * new_state.gripper_width);
-            rec.transform(raw.time, BASE_FRAME, TCP_FRAME, &pose)?;
-            if let Some(frame) = frame {
-                let camera_pose = model.forward_kinematics(&new_state.q, camera, 0.5 * new_state.gripper_width);
-                rec.transform(raw.time, BASE_FRAME, CAMERA_FRAME, &camera_pose)?;
-                rec.camera_frame(&frame, CAMERA_FRAME)?;
-                frames += 1;
-            }
+            rec.tick(&robot, state.time, &status.command, &status.safety, sim.raw_state(), frame.as_deref())?;
+            frames += u64::from(frame.is_some());
         }
-        // Settling is judged on the state the controller sees next.
-        let settled = status.settled;
-        match (settled, settle_time) {
+        match (status.settled, settle_time) {
             (true, None) => settle_time = Some(state.time - state0.time),
             (false, Some(_)) => {
                 settle_time = None;
@@ -192,17 +207,15 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
         if settle_time.is_some() || options.target.is_none() {
             max_deviation = max_deviation.max(status.position_error);
         }
-        last = Some(status);
     }
     let final_state = *sim.state();
-    let final_pose = model.forward_kinematics(&final_state.q, tcp, 0.5 * final_state.gripper_width);
+    let final_pose = robot.tcp_pose(&final_state);
     let sim_time = final_state.time - state0.time;
     sim.shutdown()?;
     let recording = match recorder {
         Some(rec) => Some(rec.finish().context("finishing the recording")?),
         None => None,
     };
-    let _ = last;
     Ok(RunSummary {
         scene: options.session.scene.clone(),
         seed: options.session.seed,
@@ -225,7 +238,7 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
 }
 
 /// 64-bit FNV-1a, enough to tell state sequences apart.
-struct Fnv(u64);
+pub struct Fnv(pub u64);
 
 impl Default for Fnv {
     fn default() -> Self {
@@ -246,7 +259,7 @@ impl Hasher for Fnv {
 }
 
 impl Fnv {
-    fn write_state(&mut self, s: &crate::messages::RobotState) {
+    pub fn write_state(&mut self, s: &crate::messages::RobotState) {
         self.write_u64(s.step);
         for v in [s.time, s.gripper_width].iter().chain(&s.q).chain(&s.dq).chain(&s.tau_measured).chain(&s.wrench_sensor) {
             self.write_u64(v.to_bits());

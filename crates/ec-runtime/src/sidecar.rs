@@ -16,7 +16,7 @@ use nalgebra::Vector6;
 
 use crate::env;
 use crate::ipc::{FrameSample, IpcError, Ports};
-use crate::messages::{command_flags, command_kind, state_status, JointCommand, RobotState, ARM_DOF};
+use crate::messages::{command_flags, command_kind, state_status, JointCommand, PrivilegedState, RobotState, ARM_DOF};
 
 /// A sidecar that does not answer a command within this time is reported (issue: ≤ 1 s).
 pub const RESPONSE_TIMEOUT: Duration = Duration::from_millis(1000);
@@ -260,6 +260,20 @@ impl SimSession {
     pub fn step_rendered(&mut self, command: &ArmCommand) -> Result<Option<FrameSample>, SimError> {
         self.exchange(command_kind::STEP, command_flags::RENDER, command)?;
         Ok(self.ports.latest_frame()?)
+    }
+
+    /// One step that also returns the simulator's truth (for the scripted demonstrator and success
+    /// evaluation only: policy code steps through [`Plant`]), and renders if `render`.
+    pub fn step_privileged(&mut self, command: &ArmCommand, render: bool) -> Result<(PrivilegedState, Option<FrameSample>), SimError> {
+        let flags = command_flags::PRIVILEGED | if render { command_flags::RENDER } else { 0 };
+        self.exchange(command_kind::STEP, flags, command)?;
+        let truth = self.ports.latest_privileged()?.ok_or_else(|| SimError::Unresponsive {
+            timeout: Duration::ZERO,
+            when: "(no privileged state arrived with the step)",
+            log: Vec::new(),
+        })?;
+        let frame = if render { self.ports.latest_frame()? } else { None };
+        Ok((truth, frame))
     }
 
     /// Round trip without stepping (benchmarks).

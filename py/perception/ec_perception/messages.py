@@ -14,6 +14,9 @@ IMAGE_HEIGHT = 240
 STEP, PING, RESET, SHUTDOWN = 0, 1, 2, 3
 # JointCommand.flags
 FLAG_RENDER = 1
+FLAG_PRIVILEGED = 2
+# PrivilegedState.kind
+MECH_NONE, MECH_LOCK, MECH_DRAWER = 0, 1, 2
 # RobotState.status
 STATUS_OK, STATUS_SIM_UNSTABLE, STATUS_BAD_COMMAND = 0, 1, 2
 
@@ -73,7 +76,27 @@ class CameraFrame(ctypes.Structure):
         return "ec::CameraFrame"
 
 
-MESSAGES = (JointCommand, RobotState, CameraFrame)
+class PrivilegedState(ctypes.Structure):
+    _fields_ = [
+        ("seq", ctypes.c_uint64),
+        ("step", ctypes.c_uint64),
+        ("time", ctypes.c_double),
+        ("joint_positions", ctypes.c_double * 2),
+        ("travels", ctypes.c_double * 2),
+        ("base_pose", ctypes.c_double * 7),
+        ("grasp_pose", ctypes.c_double * 7),
+        ("grasp_width", ctypes.c_double),
+        ("open_fraction", ctypes.c_double),
+        ("kind", ctypes.c_uint32),
+        ("finger_contacts", ctypes.c_uint32),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "ec::PrivilegedState"
+
+
+MESSAGES = (JointCommand, RobotState, CameraFrame, PrivilegedState)
 
 #: RobotState fields the sidecar fills from MuJoCo's sensordata in one copy, in sensor order.
 SENSOR_BLOCK = ("q", "dq", "tau_measured", "wrench_sensor", "gripper_width")
@@ -104,4 +127,5 @@ def service_names(prefix: str) -> dict[str, str]:
         "command": f"{prefix}/command",
         "state": f"{prefix}/state",
         "camera": f"{prefix}/camera",
+        "privileged": f"{prefix}/privileged",
     }

@@ -43,7 +43,7 @@ class Sidecar:
         import iceoryx2 as iox2
         import mujoco
 
-        from .messages import CameraFrame, JointCommand, RobotState, service_names
+        from .messages import CameraFrame, JointCommand, PrivilegedState, RobotState, service_names
         from .world import CAMERA_NAME, CX, CY, FX, FY, IMAGE_HEIGHT, IMAGE_WIDTH, World
 
         self.mujoco = mujoco
@@ -87,13 +87,14 @@ class Sidecar:
         self.frame_rgb = np.frombuffer(self.frame.rgb, dtype=np.uint8).reshape(IMAGE_HEIGHT, IMAGE_WIDTH, 3)
         self.frame_depth = np.frombuffer(self.frame.depth, dtype=np.float32).reshape(IMAGE_HEIGHT, IMAGE_WIDTH)
         self.frame_seq = 0
+        self._init_privileged(m, PrivilegedState)
         self.renderer = None
         self.camera_name = CAMERA_NAME
         self.image_size = (IMAGE_HEIGHT, IMAGE_WIDTH)
         self.step_count = 0
         self.unstable = False
         self._step1, self._step2 = mujoco.mj_step1, mujoco.mj_step2
-        self._message_types = (JointCommand, RobotState, CameraFrame)
+        self._message_types = (JointCommand, RobotState, CameraFrame, PrivilegedState)
         mujoco.mj_step1(m, d)
 
     # -- state -------------------------------------------------------------------------------------
@@ -106,6 +107,54 @@ class Sidecar:
         np.subtract(self.d_bias, self.d_gc, out=self.st_cor)
         st.status = status
         st.frame_seq = self.frame_seq
+
+    def _init_privileged(self, m, PrivilegedState) -> None:
+        from .messages import MECH_DRAWER, MECH_LOCK, MECH_NONE
+
+        self.privileged = PrivilegedState()
+        self._publish_privileged = None
+        mech = self.world.scene.mechanism
+        p = self.privileged
+        if mech is None:
+            p.kind = MECH_NONE
+            self._mech = None
+            return
+        p.kind = MECH_LOCK if mech.kind == "lock" else MECH_DRAWER
+        p.travels[0], p.travels[1] = mech.travels
+        p.grasp_width = mech.grasp_width
+        p.open_fraction = mech.open_fraction
+        fingers = [m.body(n).id for n in ("panda_leftfinger", "panda_rightfinger")]
+        self._mech = {
+            "qpos": [int(m.joint(j).qposadr[0]) for j in mech.joints],
+            "base": m.body(mech.base_body).id,
+            "grasp": m.body(mech.grasp_body).id,
+            "grasp_geoms": {m.geom(g).id for g in mech.grasp_geoms},
+            "finger_bodies": fingers,
+        }
+
+    def _fill_privileged(self, seq: int, step: int) -> None:
+        p, d, m = self.privileged, self.world.data, self.world.model
+        p.seq, p.step, p.time = seq, step, d.time
+        info = self._mech
+        if info is None:
+            return
+        p.joint_positions[0] = d.qpos[info["qpos"][0]]
+        p.joint_positions[1] = d.qpos[info["qpos"][1]]
+        for target, body in ((p.base_pose, info["base"]), (p.grasp_pose, info["grasp"])):
+            target[0:3] = d.xpos[body]
+            target[3:7] = d.xquat[body]
+        contacts = 0
+        geoms = info["grasp_geoms"]
+        left, right = info["finger_bodies"]
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            other = g2 if g1 in geoms else g1 if g2 in geoms else None
+            if other is None:
+                continue
+            body = m.geom_bodyid[other]
+            contacts |= 1 if body == left else 2 if body == right else 0
+        p.finger_contacts = contacts
 
     def _send_state(self) -> None:
         # send_copy() without the wrapper's per-call type assertions (checked once at start-up).
@@ -214,6 +263,7 @@ class Sidecar:
         loop = loop_class(self.prefix, libs[-1], self._native_addresses(), self.parent_pid)
         assert loop.frame_size == ctypes.sizeof(self.frame)
         self._publish_frame = lambda frame: loop.send_frame(ctypes.addressof(frame))
+        self._publish_privileged = lambda p: loop.send_privileged(ctypes.addressof(p))
         log.info("stepping natively (ec_runtime.SidecarLoop)")
         loop.send_state(0, 0)
         while True:
@@ -221,9 +271,13 @@ class Sidecar:
             if reason == 1:
                 log.info("runtime went away; leaving")
                 return 0
-            if kind == 0:  # STEP with RENDER: the step is taken, the frame is ours to render
-                self._render(loop.step_count)
-                loop.frame_seq = self.frame_seq
+            if kind == 0:  # STEP with RENDER or PRIVILEGED: the step is taken, the rest is ours
+                if flags & 1:
+                    self._render(loop.step_count)
+                    loop.frame_seq = self.frame_seq
+                if flags & 2:
+                    self._fill_privileged(seq, loop.step_count)
+                    self._publish_privileged(self.privileged)
                 loop.send_state(seq, status)
             elif kind == 2:  # RESET
                 self.world.reset()
@@ -243,7 +297,7 @@ class Sidecar:
 
     def run_python(self) -> int:
         iox2 = self._iox2
-        JointCommand, RobotState, CameraFrame = self._message_types
+        JointCommand, RobotState, CameraFrame, PrivilegedState = self._message_types
         iox2.set_log_level(iox2.LogLevel.Error)
         self.node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
 
@@ -254,6 +308,7 @@ class Sidecar:
         self.states = service("state", RobotState).publisher_builder().create()
         self.frames = service("camera", CameraFrame).publisher_builder().create()
         self._publish_frame = self.frames.send_copy
+        self._publish_privileged = service("privileged", PrivilegedState).publisher_builder().create().send_copy
         self._loan = getattr(self.states, "__loan_uninit")
         probe = self.states.loan_uninit()  # the wrapper's type checks, once
         del probe
@@ -283,6 +338,9 @@ class Sidecar:
                 status = apply()
                 if cmd.flags & 1:
                     self._render(self.step_count)
+                if cmd.flags & 2:
+                    self._fill_privileged(cmd.seq, self.step_count)
+                    self._publish_privileged(self.privileged)
             elif kind == 1:  # PING
                 status = 0
             elif kind == 2:  # RESET

@@ -11,12 +11,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import mujoco
 import numpy as np
 
-from . import project_root
+from . import project_root, scenes
 
 ARM_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
 FINGER_JOINTS = ["panda_finger_joint1", "panda_finger_joint2"]
@@ -36,44 +35,30 @@ GRIPPER_MAX_FORCE = 70.0
 ARMATURE = 0.1
 
 
-class UnknownSceneError(ValueError):
-    pass
+UnknownSceneError = scenes.UnknownSceneError
 
 
 def default_urdf() -> Path:
     return project_root() / "assets" / "robots" / "panda" / "panda.urdf"
 
 
-def _add_table(spec: mujoco.MjSpec) -> None:
-    """Table top surface at z = 0 of the robot base frame; floor 0.75 m below."""
-    spec.worldbody.add_geom(
-        name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], pos=[0, 0, -0.75], rgba=[0.3, 0.3, 0.32, 1]
-    )
-    spec.worldbody.add_geom(
-        name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.6, 0.8, 0.02], pos=[0.35, 0, -0.02],
-        rgba=[0.62, 0.5, 0.38, 1], friction=[0.8, 0.005, 0.0001],
-    )
-    spec.worldbody.add_light(name="key", pos=[0.6, -0.4, 2.0], dir=[-0.2, 0.2, -1.0], diffuse=[0.7, 0.7, 0.7])
-    spec.worldbody.add_light(name="fill", pos=[-0.5, 0.6, 1.5], dir=[0.4, -0.3, -1.0], diffuse=[0.3, 0.3, 0.3])
-
-
-def _scene_empty(spec: mujoco.MjSpec, rng: np.random.Generator) -> None:
-    del spec, rng  # the table is all there is
-
-
-#: Scene name → builder adding objects to the spec (the robot and table are always there).
-SCENES: dict[str, Callable[[mujoco.MjSpec, np.random.Generator], None]] = {"empty": _scene_empty}
-
-
 def build_spec(scene: str = "empty", seed: int = 0, urdf: Path | None = None) -> mujoco.MjSpec:
-    if scene not in SCENES:
-        raise UnknownSceneError(f"unknown scene '{scene}'; available scenes: {', '.join(sorted(SCENES))}")
+    return build_scene(scene, seed, urdf)[0]
+
+
+def build_scene(scene: str = "empty", seed: int = 0, urdf: Path | None = None) -> tuple[mujoco.MjSpec, scenes.SceneInfo]:
+    scenes.parse(scene)  # unknown names fail before any work
     urdf = Path(urdf) if urdf else default_urdf()
     if not urdf.is_file():
         raise FileNotFoundError(f"URDF not found: {urdf}")
     spec = mujoco.MjSpec.from_file(str(urdf))
     spec.option.timestep = CONTROL_DT
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    # Grasps hold: elliptic friction cones with a high impedance ratio make friction stiff, so a
+    # grasped knob does not creep out of the fingers under a steady load (MuJoCo's soft contacts
+    # otherwise let it slide slowly).
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = 10.0
     spec.visual.global_.offwidth = max(IMAGE_WIDTH, 640)
     spec.visual.global_.offheight = max(IMAGE_HEIGHT, 480)
     spec.visual.quality.shadowsize = 0
@@ -141,9 +126,8 @@ def build_spec(scene: str = "empty", seed: int = 0, urdf: Path | None = None) ->
     # MuJoCo cameras look along −z with y up; the optical frame looks along +z with y down.
     spec.body("panda_camera_optical_frame").add_camera(name=CAMERA_NAME, quat=[0, 1, 0, 0], fovy=fovy)
 
-    _add_table(spec)
-    SCENES[scene](spec, np.random.default_rng(seed))
-    return spec
+    info = scenes.apply(spec, scene, seed)
+    return spec, info
 
 
 @dataclass
@@ -152,6 +136,7 @@ class World:
 
     model: mujoco.MjModel
     data: mujoco.MjData
+    scene: scenes.SceneInfo
     arm_qpos: np.ndarray
     arm_dof: np.ndarray
     finger_qpos: np.ndarray
@@ -159,13 +144,14 @@ class World:
 
     @classmethod
     def build(cls, scene: str = "empty", seed: int = 0, urdf: Path | None = None) -> "World":
-        model = build_spec(scene, seed, urdf).compile()
+        spec, info = build_scene(scene, seed, urdf)
+        model = spec.compile()
         arm_qpos = np.array([model.joint(n).qposadr[0] for n in ARM_JOINTS])
         arm_dof = np.array([model.joint(n).dofadr[0] for n in ARM_JOINTS])
         finger_qpos = np.array([model.joint(n).qposadr[0] for n in FINGER_JOINTS])
         motors = [model.actuator(f"motor_{n}").id for n in ARM_JOINTS]
         effort = model.actuator_ctrlrange[motors, 1].copy()
-        world = cls(model, mujoco.MjData(model), arm_qpos, arm_dof, finger_qpos, effort)
+        world = cls(model, mujoco.MjData(model), info, arm_qpos, arm_dof, finger_qpos, effort)
         world.reset()
         return world
 

@@ -1,6 +1,7 @@
 //! Subcommands of `ec`.
 
 mod bench;
+mod demo;
 mod doctor;
 mod kin;
 mod msg;
@@ -35,6 +36,8 @@ pub enum Commands {
     Bench(bench::Command),
     #[command(subcommand)]
     Msg(msg::Command),
+    #[command(subcommand)]
+    Demo(demo::Command),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
@@ -44,6 +47,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Commands::Kin(cmd) => kin::run(cmd),
         Commands::Bench(cmd) => bench::run(cmd),
         Commands::Msg(cmd) => msg::run(cmd),
+        Commands::Demo(cmd) => demo::run(cmd),
     }
 }
 

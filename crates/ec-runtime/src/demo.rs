@@ -1,0 +1,385 @@
+//! The scripted demonstrator that plays the human (DESIGN §7): it knows the mechanism (it reads
+//! the simulator's privileged truth), so it approaches in a near-straight line, grasps, and opens
+//! along the mechanism's path with low, inconsistent contact forces — a successful demonstration
+//! that carries little force information. Everything is seeded.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use ec_control::{ArmCommand, CartesianImpedance, ImpedanceGains, Plant, TorqueGuard};
+use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion, Vector3, Vector6};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use serde_json::json;
+
+use crate::messages::{mechanism_kind, PrivilegedState};
+use crate::recorder::Recorder;
+use crate::session::RobotFrames;
+use crate::sidecar::{SessionConfig, SimSession};
+
+pub const TOPIC_MARKER: &str = "/demo/marker";
+pub const TOPIC_PRIVILEGED: &str = "/privileged/mechanism";
+pub const MARKER_APPROACH_START: &str = "approach_start";
+pub const MARKER_GRASP_CLOSED: &str = "grasp_closed";
+pub const MARKER_OPENING_DONE: &str = "opening_done";
+
+const SCHEMA_MARKER: &str = r#"{"title":"ec.Marker","description":"An event of a demonstration: approach_start, grasp_closed, opening_done.","type":"object","properties":{"timestamp":{"type":"object"},"name":{"type":"string"},"time":{"type":"number"}}}"#;
+const SCHEMA_PRIVILEGED: &str = r#"{"title":"ec.PrivilegedState","description":"Simulator truth (never used by policies): mechanism joints, travels, base and true grasp poses, finger contacts.","type":"object"}"#;
+
+#[derive(Debug, Clone)]
+pub struct DemoOptions {
+    pub session: SessionConfig,
+    pub out: PathBuf,
+    /// Distance of the start pose from the grasp pose along the approach (m).
+    pub approach_distance: f64,
+    /// Camera frames over the approach.
+    pub approach_frames: u32,
+}
+
+impl Default for DemoOptions {
+    fn default() -> Self {
+        Self { session: SessionConfig::default(), out: PathBuf::from("demo.mcap"), approach_distance: 0.22, approach_frames: 50 }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct DemoSummary {
+    pub scene: String,
+    pub seed: u64,
+    pub out: PathBuf,
+    pub opened: bool,
+    pub grasped: bool,
+    pub progress: f64,
+    pub camera_frames: u32,
+    pub duration_s: f64,
+    /// Largest force the robot applied to the mechanism while opening it (N).
+    pub max_applied_force_n: f64,
+}
+
+/// Why a demonstration could not be recorded.
+#[derive(Debug, thiserror::Error)]
+pub enum DemoError {
+    #[error("scene '{0}' has no mechanism to demonstrate (use lock1 … drawer2)")]
+    NoMechanism(String),
+    #[error("the demonstrator {0}")]
+    Failed(String),
+}
+
+/// Low, smoothly varying, seeded force the "human" happens to apply (N, base frame).
+struct InconsistentForce {
+    amplitude: [f64; 3],
+    frequency: [f64; 3],
+    phase: [f64; 3],
+    bias: Vector3<f64>,
+}
+
+impl InconsistentForce {
+    fn new(rng: &mut ChaCha8Rng) -> Self {
+        let mut f = |lo: f64, hi: f64| rng.random_range(lo..hi);
+        let bias = Vector3::new(f(-0.6, 0.6), f(-0.6, 0.6), f(-0.4, 0.4));
+        Self {
+            amplitude: [f(0.2, 1.2), f(0.2, 1.2), f(0.1, 0.8)],
+            frequency: [f(0.3, 1.5), f(0.3, 1.5), f(0.3, 1.5)],
+            phase: [f(0.0, 6.3), f(0.0, 6.3), f(0.0, 6.3)],
+            bias,
+        }
+    }
+
+    fn at(&self, t: f64) -> Vector3<f64> {
+        let w = |i: usize| self.amplitude[i] * (std::f64::consts::TAU * self.frequency[i] * t + self.phase[i]).sin();
+        self.bias + Vector3::new(w(0), w(1), w(2))
+    }
+}
+
+/// Runs impedance control toward a set point each tick and records it.
+struct Driver<'a> {
+    robot: &'a RobotFrames,
+    sim: SimSession,
+    impedance: CartesianImpedance,
+    guard: TorqueGuard,
+    recorder: Recorder,
+    gripper_width: f64,
+    gripper_force: f64,
+    truth: PrivilegedState,
+    max_force: f64,
+    recording: bool,
+}
+
+impl Driver<'_> {
+    fn pose(&self) -> Isometry3<f64> {
+        self.robot.tcp_pose(self.sim.state())
+    }
+
+    /// One tick toward `setpoint` with feed-forward `force` (base frame, applied by the robot).
+    fn tick(&mut self, setpoint: &Isometry3<f64>, force: &Vector3<f64>, render: bool) -> anyhow::Result<()> {
+        let state = *self.sim.state();
+        let mut wrench = Vector6::zeros();
+        wrench.fixed_rows_mut::<3>(0).copy_from(force);
+        let out = self.impedance.compute(&self.robot.model, &state, setpoint, &Vector6::zeros(), &wrench);
+        let (tau, safety) = self.guard.apply(&out.tau, &state.q, &state.dq);
+        let command = ArmCommand { tau, gripper_width: self.gripper_width, gripper_force: self.gripper_force };
+        let (truth, frame) = self.sim.step_privileged(&command, render && self.recording)?;
+        self.truth = truth;
+        if self.recording {
+            self.recorder.tick(self.robot, state.time, &command, &safety, self.sim.raw_state(), frame.as_deref())?;
+            if self.sim.raw_state().step % 20 == 0 {
+                self.recorder.json(TOPIC_PRIVILEGED, truth.time, &serde_json::to_value(truth)?)?;
+            }
+            let applied = -self.robot.external_wrench(self.sim.state()).fixed_rows::<3>(0).into_owned();
+            self.max_force = self.max_force.max(applied.norm());
+        }
+        Ok(())
+    }
+
+    fn marker(&mut self, name: &str) -> anyhow::Result<()> {
+        let t = self.sim.state().time;
+        let stamp = json!({"sec": (t.floor() as u64), "nsec": ((t.fract() * 1e9).round() as u64)});
+        self.recorder.json(TOPIC_MARKER, t, &json!({"timestamp": stamp, "name": name, "time": t}))?;
+        Ok(())
+    }
+
+    /// Moves the set point from the current pose to `goal` along a minimum-jerk path, rendering
+    /// `frames` images evenly; `wobble` bends the path sideways (m, zero at both ends).
+    fn move_to(&mut self, goal: &Isometry3<f64>, speed: f64, frames: u32, wobble: Vector3<f64>, force: &InconsistentForce) -> anyhow::Result<()> {
+        let start = self.pose();
+        let trajectory = ec_control::MinJerkPose::new(start, *goal, speed, 0.8);
+        let ticks = (trajectory.duration() / self.sim.dt()).ceil() as u64;
+        let every = if frames > 0 { (ticks / u64::from(frames)).max(1) } else { u64::MAX };
+        let t0 = self.sim.state().time;
+        for k in 0..ticks {
+            let t = self.sim.state().time - t0;
+            let s = (t / trajectory.duration()).clamp(0.0, 1.0);
+            let mut setpoint = trajectory.at(t);
+            setpoint.translation.vector += wobble * (std::f64::consts::PI * s).sin();
+            let render = frames > 0 && k % every == 0 && k / every < u64::from(frames);
+            self.tick(&setpoint, &force.at(t), render)?;
+        }
+        Ok(())
+    }
+
+    /// Closes the fingers the way Franka's grasp() does: at a limited speed (5 cm/s), so the first
+    /// finger to touch does not slam the part, then squeezes with the grasp force.
+    fn close_gripper(&mut self, setpoint: &Isometry3<f64>) -> anyhow::Result<()> {
+        self.gripper_force = 15.0;
+        let dt = self.sim.dt();
+        while self.gripper_width > 0.0 {
+            self.gripper_width = (self.gripper_width - 0.05 * dt).max(0.0);
+            self.tick(setpoint, &Vector3::zeros(), false)?;
+        }
+        self.gripper_force = 40.0;
+        self.hold(setpoint, 0.4)
+    }
+
+    fn hold(&mut self, setpoint: &Isometry3<f64>, seconds: f64) -> anyhow::Result<()> {
+        for _ in 0..(seconds / self.sim.dt()).round() as u64 {
+            self.tick(setpoint, &Vector3::zeros(), false)?;
+        }
+        Ok(())
+    }
+}
+
+fn pose_from(array: &[f64; 7]) -> Isometry3<f64> {
+    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(array[3], array[4], array[5], array[6]));
+    Isometry3::from_parts(Translation3::new(array[0], array[1], array[2]), q)
+}
+
+/// The grasp pose, or the same pose turned 180° about the approach (the gripper is symmetric),
+/// whichever is closer to `current`.
+fn nearest_symmetric(grasp: &Isometry3<f64>, current: &Isometry3<f64>) -> Isometry3<f64> {
+    let flipped = grasp * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
+    if flipped.rotation.angle_to(&current.rotation) < grasp.rotation.angle_to(&current.rotation) {
+        flipped
+    } else {
+        *grasp
+    }
+}
+
+/// Records one demonstration of the scene's mechanism.
+pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
+    let robot = RobotFrames::load(&options.session.urdf)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(options.session.seed ^ 0xDE30);
+    let sim = SimSession::start(&options.session)?;
+    let mut meta = BTreeMap::new();
+    meta.insert("scene".into(), options.session.scene.clone());
+    meta.insert("seed".into(), options.session.seed.to_string());
+    meta.insert("kind".into(), "demonstration".into());
+    let mut recorder = Recorder::create(&options.out, &meta)?;
+    recorder.add_topic(TOPIC_MARKER, "ec.Marker", SCHEMA_MARKER)?;
+    recorder.add_topic(TOPIC_PRIVILEGED, "ec.PrivilegedState", SCHEMA_PRIVILEGED)?;
+    let state0 = *sim.state();
+    let gains = ImpedanceGains::default();
+    let mut driver = Driver {
+        robot: &robot,
+        impedance: CartesianImpedance::new(gains, robot.tcp, state0.q),
+        guard: TorqueGuard::new(&robot.model, sim.dt()),
+        sim,
+        recorder,
+        gripper_width: 0.08,
+        gripper_force: 40.0,
+        truth: PrivilegedState {
+            seq: 0, step: 0, time: 0.0, joint_positions: [0.0; 2], travels: [0.0; 2], base_pose: [0.0; 7], grasp_pose: [0.0; 7],
+            grasp_width: 0.0, open_fraction: 1.0, kind: 0, finger_contacts: 0,
+        },
+        max_force: 0.0,
+        recording: false,
+    };
+    let here = driver.pose();
+    driver.tick(&here, &Vector3::zeros(), false)?;
+    let truth = driver.truth;
+    if truth.kind == mechanism_kind::NONE {
+        return Err(DemoError::NoMechanism(options.session.scene.clone()).into());
+    }
+    let grasp = nearest_symmetric(&pose_from(&truth.grasp_pose), &driver.pose());
+    let approach_axis = grasp.rotation * Vector3::z();
+    let start = Isometry3::from_parts(Translation3::from(grasp.translation.vector - approach_axis * options.approach_distance), grasp.rotation);
+    let calm = InconsistentForce { amplitude: [0.0; 3], frequency: [1.0; 3], phase: [0.0; 3], bias: Vector3::zeros() };
+
+    // Setting up (not part of the demonstration): to the start pose, gripper open.
+    driver.gripper_width = (truth.grasp_width + 0.04).min(0.08);
+    driver.move_to(&start, 0.3, 0, Vector3::zeros(), &calm)?;
+    // The nullspace posture follows to here, or it would pull the TCP off the approach line.
+    driver.impedance.posture = driver.sim.state().q;
+    driver.hold(&start, 0.4)?;
+
+    // The demonstration: near-straight approach with the camera on, ~50 frames, no rotation.
+    driver.recording = true;
+    let t_start = driver.sim.state().time;
+    driver.marker(MARKER_APPROACH_START)?;
+    let sideways = approach_axis.cross(&Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)));
+    let wobble = if sideways.norm() > 1e-6 { sideways.normalize() * rng.random_range(0.002..0.006) } else { Vector3::zeros() };
+    driver.move_to(&grasp, rng.random_range(0.16..0.22), options.approach_frames, wobble, &calm)?;
+    driver.hold(&grasp, 0.2)?;
+    driver.close_gripper(&grasp)?;
+    if !driver.truth.grasped() {
+        anyhow::bail!(DemoError::Failed(format!("did not grasp the {} (finger contacts {:#b})", mechanism_name(truth.kind), driver.truth.finger_contacts)));
+    }
+    driver.marker(MARKER_GRASP_CLOSED)?;
+    driver.max_force = 0.0; // the summary reports the forces of the opening
+
+    let force = InconsistentForce::new(&mut rng);
+    let opened = match truth.kind {
+        mechanism_kind::LOCK => open_lock(&mut driver, &grasp, &mut rng, &force)?,
+        _ => open_drawer(&mut driver, &grasp, &mut rng, &force)?,
+    };
+    let truth = driver.truth;
+    if opened {
+        driver.marker(MARKER_OPENING_DONE)?;
+    }
+    let frames = options.approach_frames;
+    let duration = driver.sim.state().time - t_start;
+    let max_force = driver.max_force;
+    let Driver { sim, recorder, .. } = driver;
+    sim.shutdown()?;
+    let out = recorder.finish().context("finishing the demonstration recording")?;
+    if !opened {
+        anyhow::bail!(DemoError::Failed(format!(
+            "did not open the {}: progress {:.0} % (recording kept at {})",
+            mechanism_name(truth.kind),
+            100.0 * truth.progress(),
+            out.display()
+        )));
+    }
+    Ok(DemoSummary {
+        scene: options.session.scene.clone(),
+        seed: options.session.seed,
+        out,
+        opened,
+        grasped: truth.grasped(),
+        progress: truth.progress(),
+        camera_frames: frames,
+        duration_s: duration,
+        max_applied_force_n: max_force,
+    })
+}
+
+fn mechanism_name(kind: u32) -> &'static str {
+    match kind {
+        mechanism_kind::LOCK => "lock",
+        mechanism_kind::DRAWER => "drawer",
+        _ => "mechanism",
+    }
+}
+
+/// Lift to the junction (servoing on the true lift), slide along the channel, let the knob drop
+/// into the notch if there is one.
+fn open_lock(driver: &mut Driver, grasp: &Isometry3<f64>, rng: &mut ChaCha8Rng, force: &InconsistentForce) -> anyhow::Result<bool> {
+    let base = pose_from(&driver.truth.base_pose);
+    let slide_axis = base.rotation * Vector3::x();
+    let lift_target = driver.truth.travels[0];
+    let travel = driver.truth.travels[1];
+    let dt = driver.sim.dt();
+    let mut setpoint = *grasp;
+    let t0 = driver.sim.state().time;
+    let lift_speed = rng.random_range(0.015..0.03);
+    // Lift: raise the set point until the pin is at the junction, then hold it there.
+    let mut settled = 0;
+    for _ in 0..(6.0 / dt) as u64 {
+        let error = lift_target - driver.truth.joint_positions[0];
+        let step = (error * 4.0).clamp(-lift_speed, lift_speed) * dt;
+        setpoint.translation.vector.z += step;
+        driver.tick(&setpoint, &force.at(driver.sim.state().time - t0), false)?;
+        settled = if error.abs() < 0.0002 { settled + 1 } else { 0 };
+        if settled > 100 {
+            break;
+        }
+    }
+    // Slide, keeping the pin on the channel axis with the same servo.
+    let slide_speed = rng.random_range(0.02..0.04);
+    for _ in 0..(8.0 / dt) as u64 {
+        let lift_error = lift_target - driver.truth.joint_positions[0];
+        setpoint.translation.vector.z += (lift_error * 4.0).clamp(-0.01, 0.01) * dt;
+        let remaining = travel - driver.truth.joint_positions[1];
+        setpoint.translation.vector += slide_axis * (remaining * 3.0).clamp(-slide_speed, slide_speed) * dt;
+        driver.tick(&setpoint, &force.at(driver.sim.state().time - t0), false)?;
+        if remaining < 0.0005 {
+            break;
+        }
+    }
+    // Let the knob drop into the notch (if any): lower until the knob stops following, i.e. the
+    // hand feels the notch floor (or the channel floor) push back.
+    for _ in 0..(1.5 / dt) as u64 {
+        setpoint.translation.vector.z -= 0.01 * dt;
+        driver.tick(&setpoint, &force.at(driver.sim.state().time - t0), false)?;
+        let pushed_up = driver.robot.external_wrench(driver.sim.state())[2];
+        if pushed_up > 1.5 {
+            break;
+        }
+    }
+    driver.hold(&setpoint, 0.3)?;
+    Ok(driver.truth.opened())
+}
+
+/// Turn the handle past its release angle (about the approach axis), then pull along it.
+fn open_drawer(driver: &mut Driver, grasp: &Isometry3<f64>, rng: &mut ChaCha8Rng, force: &InconsistentForce) -> anyhow::Result<bool> {
+    let approach = grasp.rotation * Vector3::z();
+    // The handle joint turns about the cabinet's −x axis, which is the approach direction reversed.
+    let handle_axis = Unit::new_normalize(-approach);
+    let release = driver.truth.travels[0];
+    let travel = driver.truth.travels[1];
+    let dt = driver.sim.dt();
+    let mut setpoint = *grasp;
+    let t0 = driver.sim.state().time;
+    let turn_speed: f64 = rng.random_range(0.4..0.7);
+    for _ in 0..(6.0 / dt) as u64 {
+        let remaining = release + 0.12 - driver.truth.joint_positions[0];
+        if remaining < 0.0 {
+            break;
+        }
+        let step = UnitQuaternion::from_axis_angle(&handle_axis, turn_speed.min(remaining * 4.0 + 0.05) * dt);
+        setpoint.rotation = step * setpoint.rotation;
+        driver.tick(&setpoint, &force.at(driver.sim.state().time - t0), false)?;
+    }
+    let pull_speed: f64 = rng.random_range(0.04..0.07);
+    for _ in 0..(10.0 / dt) as u64 {
+        let remaining = 0.95 * travel - driver.truth.joint_positions[1];
+        if remaining < 0.0 {
+            break;
+        }
+        setpoint.translation.vector -= approach * pull_speed.min(remaining * 3.0 + 0.005) * dt;
+        driver.tick(&setpoint, &force.at(driver.sim.state().time - t0), false)?;
+    }
+    driver.hold(&setpoint, 0.3)?;
+    Ok(driver.truth.opened())
+}

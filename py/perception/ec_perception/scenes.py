@@ -1,0 +1,139 @@
+"""Scenes: the table, lights and background, one mechanism placed by a seed, optional clutter.
+
+Scene names: ``empty`` or a mechanism spec name (``lock1`` … ``drawer2``, the files in
+``assets/mechanisms``), optionally followed by ``:clutter`` — distractor objects on the table and
+randomised table colour and texture, background and lighting. Every random choice comes from the
+seed, so a (scene, seed) pair always builds the same world.
+
+Placement region (robot base frame, metres; the table top is z = 0):
+
+* locks: x ∈ [0.45, 0.60], y ∈ [−0.15, 0.15], any yaw;
+* drawers: the cabinet front at x ∈ [0.55, 0.62], y ∈ [−0.08, 0.08], facing the robot within ±0.25 rad.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from . import mechanisms
+
+LOCK_REGION = {"x": (0.45, 0.60), "y": (-0.15, 0.15), "yaw": (-math.pi, math.pi)}
+DRAWER_REGION = {"x": (0.55, 0.62), "y": (-0.08, 0.08), "yaw": (-0.25, 0.25)}
+CLUTTER_SUFFIX = ":clutter"
+N_DISTRACTORS = (4, 7)
+
+
+class UnknownSceneError(ValueError):
+    pass
+
+
+@dataclass
+class SceneInfo:
+    name: str
+    seed: int
+    clutter: bool
+    mechanism: mechanisms.Built | None
+    #: Mechanism base pose on the table: x, y, yaw.
+    placement: tuple[float, float, float] | None
+    distractors: list[str]
+
+
+def available() -> list[str]:
+    return ["empty", *mechanisms.available()]
+
+
+def describe_available() -> str:
+    return f"{', '.join(available())} (append '{CLUTTER_SUFFIX}' for distractors and random appearance)"
+
+
+def parse(scene: str) -> tuple[str, bool]:
+    base, clutter = (scene[: -len(CLUTTER_SUFFIX)], True) if scene.endswith(CLUTTER_SUFFIX) else (scene, False)
+    if base not in available():
+        raise UnknownSceneError(f"unknown scene '{scene}'; available scenes: {describe_available()}")
+    return base, clutter
+
+
+def _add_table(spec: mujoco.MjSpec, rng: np.random.Generator | None) -> None:
+    """Table top at z = 0 of the robot base frame; floor 0.75 m below. With ``rng`` the colours,
+    texture, background and lights are randomised."""
+    table_rgba = [0.62, 0.5, 0.38, 1]
+    floor_rgba = [0.3, 0.3, 0.32, 1]
+    lights = [([0.6, -0.4, 2.0], [-0.2, 0.2, -1.0], 0.7), ([-0.5, 0.6, 1.5], [0.4, -0.3, -1.0], 0.3)]
+    table_material = None
+    if rng is not None:
+        table_rgba = [*rng.uniform(0.25, 0.9, 3), 1.0]
+        floor_rgba = [*rng.uniform(0.1, 0.6, 3), 1.0]
+        tex = spec.add_texture(
+            name="table_tex", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=int(rng.integers(1, 3)),
+            rgb1=rng.uniform(0.3, 0.9, 3), rgb2=rng.uniform(0.2, 0.8, 3), width=256, height=256,
+        )
+        del tex
+        mat = spec.add_material(name="table_mat", texrepeat=[float(rng.uniform(2, 8))] * 2)
+        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "table_tex"
+        table_material = "table_mat"
+        lights = [
+            ([*rng.uniform(-0.5, 1.0, 2), float(rng.uniform(1.2, 2.5))], [*rng.uniform(-0.4, 0.4, 2), -1.0], float(rng.uniform(0.4, 0.9))),
+            ([*rng.uniform(-0.8, 0.8, 2), float(rng.uniform(1.0, 2.0))], [*rng.uniform(-0.5, 0.5, 2), -1.0], float(rng.uniform(0.1, 0.4))),
+        ]
+        spec.visual.headlight.ambient = [float(rng.uniform(0.05, 0.3))] * 3
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], pos=[0, 0, -0.75], rgba=floor_rgba)
+    table = spec.worldbody.add_geom(
+        name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.7, 0.8, 0.02], pos=[0.35, 0, -0.02],
+        rgba=table_rgba if table_material is None else [1, 1, 1, 1], friction=[0.8, 0.005, 0.0001],
+    )
+    if table_material:
+        table.material = table_material
+    for i, (pos, direction, intensity) in enumerate(lights):
+        spec.worldbody.add_light(name=f"light{i}", pos=pos, dir=direction, diffuse=[intensity] * 3)
+
+
+def _place(rng: np.random.Generator, region: dict) -> tuple[float, float, float]:
+    return tuple(float(rng.uniform(*region[k])) for k in ("x", "y", "yaw"))  # type: ignore[return-value]
+
+
+def _add_distractors(spec: mujoco.MjSpec, rng: np.random.Generator, keep_out: tuple[float, float, float] | None) -> list[str]:
+    """Free-standing boxes, cylinders and spheres on the table, away from the mechanism and the
+    robot base."""
+    names = []
+    count = int(rng.integers(N_DISTRACTORS[0], N_DISTRACTORS[1] + 1))
+    attempts = 0
+    while len(names) < count and attempts < 200:
+        attempts += 1
+        x, y = float(rng.uniform(0.25, 0.75)), float(rng.uniform(-0.4, 0.4))
+        if math.hypot(x, y) < 0.25:
+            continue
+        if keep_out is not None and math.hypot(x - keep_out[0], y - keep_out[1]) < 0.16:
+            continue
+        kind = int(rng.integers(0, 3))
+        size = rng.uniform(0.015, 0.035, 3)
+        name = f"distractor{len(names)}"
+        body = spec.worldbody.add_body(name=name, pos=[x, y, float(size[2]) + 0.001], quat=[math.cos(a := float(rng.uniform(0, math.pi))), 0, 0, math.sin(a)])
+        body.add_freejoint()
+        rgba = [*rng.uniform(0.05, 0.95, 3), 1.0]
+        geom_type = (mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_SPHERE)[kind]
+        geom_size = [size[0], size[1], size[2]] if kind == 0 else [size[0], size[2], 0] if kind == 1 else [size[2], 0, 0]
+        body.add_geom(name=f"{name}_geom", type=geom_type, size=geom_size, rgba=rgba, mass=0.1)
+        names.append(name)
+    return names
+
+
+def apply(spec: mujoco.MjSpec, scene: str, seed: int) -> SceneInfo:
+    """Adds table, lights, the scene's mechanism and clutter to ``spec`` (which holds the robot)."""
+    base, clutter = parse(scene)
+    rng = np.random.default_rng([seed, 0xEC])
+    appearance_rng = np.random.default_rng([seed, 0xEC, 1]) if clutter else None
+    _add_table(spec, appearance_rng)
+    built, placement = None, None
+    if base != "empty":
+        spec_path = mechanisms.available()[base]
+        mech = mechanisms.load_spec(spec_path)
+        region = LOCK_REGION if mech.kind == "lock" else DRAWER_REGION
+        placement = _place(rng, region)
+        x, y, yaw = placement
+        built = mechanisms.build(spec, mech, [x, y, 0.0], yaw)
+    distractors = _add_distractors(spec, np.random.default_rng([seed, 0xEC, 2]), placement) if clutter else []
+    return SceneInfo(name=scene, seed=seed, clutter=clutter, mechanism=built, placement=placement, distractors=distractors)
