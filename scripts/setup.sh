@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Idempotent set-up of everything the project needs on a Debian machine (run as root for apt):
-#   1. apt packages for offscreen rendering (EGL/Mesa, OSMesa) and Python's venv module
+#   1. apt packages for offscreen rendering (EGL/Mesa, OSMesa), the plot font, Python's venv module
 #   2. the venv at .venv with the pinned packages of requirements.txt
 #   3. the release build of the Rust workspace (the `ec` binary)
 #   4. the ec_runtime pyo3 module and the ec_perception package installed into the venv
@@ -15,7 +15,7 @@ fail() { printf '[setup] error: %s\n' "$*" >&2; exit 1; }
 stamp_ok() { [ -f "$STAMPS/$1" ] && [ "$(cat "$STAMPS/$1")" = "$2" ]; }
 
 # 1. System packages ------------------------------------------------------------------------------
-APT_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6)
+APT_PACKAGES=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libosmesa6 fonts-dejavu-core)
 command -v python3 >/dev/null 2>&1 || APT_PACKAGES+=(python3)
 python3 -c 'import ensurepip, venv' >/dev/null 2>&1 || APT_PACKAGES+=(python3-venv)
 missing=()

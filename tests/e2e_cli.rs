@@ -160,3 +160,35 @@ fn bench_loop_json_has_every_field() {
         assert!(v[field].as_f64().is_some_and(|x| x > 0.0), "{field} in {v}");
     }
 }
+
+#[test]
+fn demo_segments_rejects_truncated_corrupt_and_foreign_mcap_files() {
+    let dir = std::env::temp_dir().join(format!("ec-cli-mcap-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // A real recording that is not a demonstration: no markers channel.
+    let run = dir.join("run.mcap");
+    let out = ec(&["run", "--duration", "0.2", "--record", run.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_clear_error(&ec(&["demo", "segments", run.to_str().unwrap()]), &["run.mcap", "no '/demo/marker' channel"]);
+    // The same file cut in half, and with garbage in the middle.
+    let bytes = std::fs::read(&run).unwrap();
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    assert_clear_error(&ec(&["demo", "segments", cut.to_str().unwrap()]), &["cut.mcap", "not a complete MCAP file"]);
+    let mut garbled = bytes.clone();
+    let mid = garbled.len() / 2;
+    garbled[mid..mid + 64].fill(0xAB);
+    let bad = dir.join("garbled.mcap");
+    std::fs::write(&bad, &garbled).unwrap();
+    assert_clear_error(&ec(&["demo", "segments", bad.to_str().unwrap()]), &["garbled.mcap"]);
+    let text = dir.join("notes.mcap");
+    std::fs::write(&text, "not an mcap").unwrap();
+    assert_clear_error(&ec(&["demo", "plot", text.to_str().unwrap(), "--out", "/tmp/x.png"]), &["notes.mcap", "not a complete MCAP file"]);
+    assert_clear_error(&ec(&["demo", "segments", "/nonexistent/demo.mcap"]), &["/nonexistent/demo.mcap"]);
+}
+
+#[test]
+fn demo_record_without_a_mechanism_is_one_clear_line() {
+    let out = ec(&["demo", "record", "--scene", "empty", "--out", "/tmp/ec-empty-demo.mcap"]);
+    assert_clear_error(&out, &["no mechanism"]);
+}

@@ -1,8 +1,12 @@
 //! ec-augment: demonstrations and their augmentation. It drives a [`ec_control::Plant`] and never
 //! talks to processes directly.
 //!
-//! This crate is thin for now; the foundation only needs the demonstration path type that the
-//! recorder and the segmentation (next issue) share.
+//! Here now: the demonstration type and its segmentation. Next: force-direction augmentation
+//! (Algorithm 1), the vision funnel and the policy type.
+
+pub mod segment;
+
+pub use segment::{segment, Segment, SegmentError, SegmentationParams};
 
 use nalgebra::{Isometry3, Vector6};
 use serde::{Deserialize, Serialize};
@@ -12,7 +16,8 @@ use serde::{Deserialize, Serialize};
 pub struct DemoSample {
     pub time: f64,
     pub pose: Isometry3<f64>,
-    /// External wrench on the hand (force, torque), base frame.
+    /// Wrench the environment exerts on the hand (force, torque), base frame; the demonstrator
+    /// applied the opposite.
     pub wrench: Vector6<f64>,
     pub gripper_width: f64,
 }

@@ -36,11 +36,14 @@ pub struct DemoOptions {
     pub approach_distance: f64,
     /// Camera frames over the approach.
     pub approach_frames: u32,
+    /// Seed of the demonstrator's own randomness (speeds, wobble, force noise); the scene's seed
+    /// only places the mechanism. Two demonstrator seeds = two people demonstrating one lock.
+    pub demonstrator_seed: u64,
 }
 
 impl Default for DemoOptions {
     fn default() -> Self {
-        Self { session: SessionConfig::default(), out: PathBuf::from("demo.mcap"), approach_distance: 0.22, approach_frames: 50 }
+        Self { session: SessionConfig::default(), out: PathBuf::from("demo.mcap"), approach_distance: 0.22, approach_frames: 50, demonstrator_seed: 0 }
     }
 }
 
@@ -48,6 +51,7 @@ impl Default for DemoOptions {
 pub struct DemoSummary {
     pub scene: String,
     pub seed: u64,
+    pub demonstrator_seed: u64,
     pub out: PathBuf,
     pub opened: bool,
     pub grasped: bool,
@@ -99,7 +103,8 @@ struct Driver<'a> {
     sim: SimSession,
     impedance: CartesianImpedance,
     guard: TorqueGuard,
-    recorder: Recorder,
+    /// None for probes (physics tests), which record nothing.
+    recorder: Option<Recorder>,
     gripper_width: f64,
     gripper_force: f64,
     truth: PrivilegedState,
@@ -120,12 +125,13 @@ impl Driver<'_> {
         let out = self.impedance.compute(&self.robot.model, &state, setpoint, &Vector6::zeros(), &wrench);
         let (tau, safety) = self.guard.apply(&out.tau, &state.q, &state.dq);
         let command = ArmCommand { tau, gripper_width: self.gripper_width, gripper_force: self.gripper_force };
-        let (truth, frame) = self.sim.step_privileged(&command, render && self.recording)?;
+        let recording = self.recording && self.recorder.is_some();
+        let (truth, frame) = self.sim.step_privileged(&command, render && recording)?;
         self.truth = truth;
-        if self.recording {
-            self.recorder.tick(self.robot, state.time, &command, &safety, self.sim.raw_state(), frame.as_deref())?;
+        if let (true, Some(recorder)) = (recording, self.recorder.as_mut()) {
+            recorder.tick(self.robot, state.time, &command, &safety, self.sim.raw_state(), frame.as_deref())?;
             if self.sim.raw_state().step % 20 == 0 {
-                self.recorder.json(TOPIC_PRIVILEGED, truth.time, &serde_json::to_value(truth)?)?;
+                recorder.json(TOPIC_PRIVILEGED, truth.time, &serde_json::to_value(truth)?)?;
             }
             let applied = -self.robot.external_wrench(self.sim.state()).fixed_rows::<3>(0).into_owned();
             self.max_force = self.max_force.max(applied.norm());
@@ -136,7 +142,9 @@ impl Driver<'_> {
     fn marker(&mut self, name: &str) -> anyhow::Result<()> {
         let t = self.sim.state().time;
         let stamp = json!({"sec": (t.floor() as u64), "nsec": ((t.fract() * 1e9).round() as u64)});
-        self.recorder.json(TOPIC_MARKER, t, &json!({"timestamp": stamp, "name": name, "time": t}))?;
+        if let Some(recorder) = self.recorder.as_mut() {
+            recorder.json(TOPIC_MARKER, t, &json!({"timestamp": stamp, "name": name, "time": t}))?;
+        }
         Ok(())
     }
 
@@ -196,23 +204,21 @@ fn nearest_symmetric(grasp: &Isometry3<f64>, current: &Isometry3<f64>) -> Isomet
     }
 }
 
-/// Records one demonstration of the scene's mechanism.
-pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
-    let robot = RobotFrames::load(&options.session.urdf)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(options.session.seed ^ 0xDE30);
-    let sim = SimSession::start(&options.session)?;
-    let mut meta = BTreeMap::new();
-    meta.insert("scene".into(), options.session.scene.clone());
-    meta.insert("seed".into(), options.session.seed.to_string());
-    meta.insert("kind".into(), "demonstration".into());
-    let mut recorder = Recorder::create(&options.out, &meta)?;
-    recorder.add_topic(TOPIC_MARKER, "ec.Marker", SCHEMA_MARKER)?;
-    recorder.add_topic(TOPIC_PRIVILEGED, "ec.PrivilegedState", SCHEMA_PRIVILEGED)?;
+/// Starts a session, approaches and grasps the mechanism; `recorder` (if any) records from the
+/// approach on. Returns the driver holding the grasp and the grasp pose.
+fn grasp<'a>(
+    robot: &'a RobotFrames,
+    session: &SessionConfig,
+    recorder: Option<Recorder>,
+    rng: &mut ChaCha8Rng,
+    approach_distance: f64,
+    approach_frames: u32,
+) -> anyhow::Result<(Driver<'a>, Isometry3<f64>)> {
+    let sim = SimSession::start(session)?;
     let state0 = *sim.state();
-    let gains = ImpedanceGains::default();
     let mut driver = Driver {
-        robot: &robot,
-        impedance: CartesianImpedance::new(gains, robot.tcp, state0.q),
+        robot,
+        impedance: CartesianImpedance::new(ImpedanceGains::default(), robot.tcp, state0.q),
         guard: TorqueGuard::new(&robot.model, sim.dt()),
         sim,
         recorder,
@@ -229,11 +235,11 @@ pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
     driver.tick(&here, &Vector3::zeros(), false)?;
     let truth = driver.truth;
     if truth.kind == mechanism_kind::NONE {
-        return Err(DemoError::NoMechanism(options.session.scene.clone()).into());
+        return Err(DemoError::NoMechanism(session.scene.clone()).into());
     }
     let grasp = nearest_symmetric(&pose_from(&truth.grasp_pose), &driver.pose());
     let approach_axis = grasp.rotation * Vector3::z();
-    let start = Isometry3::from_parts(Translation3::from(grasp.translation.vector - approach_axis * options.approach_distance), grasp.rotation);
+    let start = Isometry3::from_parts(Translation3::from(grasp.translation.vector - approach_axis * approach_distance), grasp.rotation);
     let calm = InconsistentForce { amplitude: [0.0; 3], frequency: [1.0; 3], phase: [0.0; 3], bias: Vector3::zeros() };
 
     // Setting up (not part of the demonstration): to the start pose, gripper open.
@@ -245,34 +251,48 @@ pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
 
     // The demonstration: near-straight approach with the camera on, ~50 frames, no rotation.
     driver.recording = true;
-    let t_start = driver.sim.state().time;
     driver.marker(MARKER_APPROACH_START)?;
     let sideways = approach_axis.cross(&Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)));
     let wobble = if sideways.norm() > 1e-6 { sideways.normalize() * rng.random_range(0.002..0.006) } else { Vector3::zeros() };
-    driver.move_to(&grasp, rng.random_range(0.16..0.22), options.approach_frames, wobble, &calm)?;
+    driver.move_to(&grasp, rng.random_range(0.16..0.22), approach_frames, wobble, &calm)?;
     driver.hold(&grasp, 0.2)?;
     driver.close_gripper(&grasp)?;
     if !driver.truth.grasped() {
         anyhow::bail!(DemoError::Failed(format!("did not grasp the {} (finger contacts {:#b})", mechanism_name(truth.kind), driver.truth.finger_contacts)));
     }
     driver.marker(MARKER_GRASP_CLOSED)?;
-    driver.max_force = 0.0; // the summary reports the forces of the opening
+    Ok((driver, grasp))
+}
 
+/// Records one demonstration of the scene's mechanism.
+pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
+    let robot = RobotFrames::load(&options.session.urdf)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(options.demonstrator_seed ^ 0xDE30);
+    let mut meta = BTreeMap::new();
+    meta.insert("scene".into(), options.session.scene.clone());
+    meta.insert("seed".into(), options.session.seed.to_string());
+    meta.insert("kind".into(), "demonstration".into());
+    meta.insert("demonstrator_seed".into(), options.demonstrator_seed.to_string());
+    let mut recorder = Recorder::create(&options.out, &meta)?;
+    recorder.add_topic(TOPIC_MARKER, "ec.Marker", SCHEMA_MARKER)?;
+    recorder.add_topic(TOPIC_PRIVILEGED, "ec.PrivilegedState", SCHEMA_PRIVILEGED)?;
+    let (mut driver, grasp_pose) = grasp(&robot, &options.session, Some(recorder), &mut rng, options.approach_distance, options.approach_frames)?;
+    let t_start = driver.sim.state().time;
+    driver.max_force = 0.0; // the summary reports the forces of the opening
     let force = InconsistentForce::new(&mut rng);
-    let opened = match truth.kind {
-        mechanism_kind::LOCK => open_lock(&mut driver, &grasp, &mut rng, &force)?,
-        _ => open_drawer(&mut driver, &grasp, &mut rng, &force)?,
+    let opened = match driver.truth.kind {
+        mechanism_kind::LOCK => open_lock(&mut driver, &grasp_pose, &mut rng, &force)?,
+        _ => open_drawer(&mut driver, &grasp_pose, &mut rng, &force)?,
     };
     let truth = driver.truth;
     if opened {
         driver.marker(MARKER_OPENING_DONE)?;
     }
-    let frames = options.approach_frames;
     let duration = driver.sim.state().time - t_start;
     let max_force = driver.max_force;
     let Driver { sim, recorder, .. } = driver;
     sim.shutdown()?;
-    let out = recorder.finish().context("finishing the demonstration recording")?;
+    let out = recorder.expect("recording").finish().context("finishing the demonstration recording")?;
     if !opened {
         anyhow::bail!(DemoError::Failed(format!(
             "did not open the {}: progress {:.0} % (recording kept at {})",
@@ -284,14 +304,76 @@ pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
     Ok(DemoSummary {
         scene: options.session.scene.clone(),
         seed: options.session.seed,
+        demonstrator_seed: options.demonstrator_seed,
         out,
         opened,
         grasped: truth.grasped(),
         progress: truth.progress(),
-        camera_frames: frames,
+        camera_frames: options.approach_frames,
         duration_s: duration,
         max_applied_force_n: max_force,
     })
+}
+
+/// Physics probes through the real loop (the physics tests): grasp, then a wrong way to
+/// open. Each returns the mechanism's state afterwards.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Probe {
+    /// Lock: push the knob along the slide before lifting it.
+    SlideBeforeLift,
+    /// Lock: lift well past the junction without any sideways force, then try to slide.
+    LiftWithoutSideForce,
+    /// Drawer: pull without turning the handle.
+    PullBeforeTurn,
+}
+
+/// What a probe saw: the state after its first motion and at the end.
+#[derive(Debug, Clone, Copy)]
+pub struct ProbeResult {
+    pub after_first_motion: PrivilegedState,
+    pub end: PrivilegedState,
+}
+
+pub fn probe(session: &SessionConfig, probe: Probe) -> anyhow::Result<ProbeResult> {
+    let robot = RobotFrames::load(&session.urdf)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(0x9B0B);
+    let (mut driver, grasp_pose) = grasp(&robot, session, None, &mut rng, 0.15, 0)?;
+    let calm = InconsistentForce { amplitude: [0.0; 3], frequency: [1.0; 3], phase: [0.0; 3], bias: Vector3::zeros() };
+    let base = pose_from(&driver.truth.base_pose);
+    let [lift, travel] = driver.truth.travels;
+    let slide_axis = base.rotation * Vector3::x();
+    let shifted = |pose: &Isometry3<f64>, d: Vector3<f64>| Isometry3::from_parts(Translation3::from(pose.translation.vector + d), pose.rotation);
+    let result = match probe {
+        Probe::SlideBeforeLift => {
+            let target = shifted(&grasp_pose, slide_axis * travel);
+            driver.move_to(&target, 0.03, 0, Vector3::zeros(), &calm)?;
+            driver.hold(&target, 0.3)?;
+            let first = driver.truth;
+            ProbeResult { after_first_motion: first, end: first }
+        }
+        Probe::LiftWithoutSideForce => {
+            let up = shifted(&grasp_pose, Vector3::z() * (lift + 0.02));
+            driver.move_to(&up, 0.03, 0, Vector3::zeros(), &calm)?;
+            driver.hold(&up, 0.3)?;
+            let first = driver.truth;
+            let across = shifted(&up, slide_axis * travel);
+            driver.move_to(&across, 0.03, 0, Vector3::zeros(), &calm)?;
+            driver.hold(&across, 0.3)?;
+            ProbeResult { after_first_motion: first, end: driver.truth }
+        }
+        Probe::PullBeforeTurn => {
+            let approach = grasp_pose.rotation * Vector3::z();
+            // 3 cm against the stiff impedance is a ~45 N pull: hard, but within the grasp's friction.
+            let out = shifted(&grasp_pose, -approach * 0.03);
+            driver.move_to(&out, 0.04, 0, Vector3::zeros(), &calm)?;
+            driver.hold(&out, 0.3)?;
+            let first = driver.truth;
+            ProbeResult { after_first_motion: first, end: first }
+        }
+    };
+    let Driver { sim, .. } = driver;
+    sim.shutdown()?;
+    Ok(result)
 }
 
 fn mechanism_name(kind: u32) -> &'static str {
@@ -327,20 +409,25 @@ fn open_lock(driver: &mut Driver, grasp: &Isometry3<f64>, rng: &mut ChaCha8Rng, 
     }
     // Slide, keeping the pin on the channel axis with the same servo.
     let slide_speed = rng.random_range(0.02..0.04);
+    let mut at_end = 0;
     for _ in 0..(8.0 / dt) as u64 {
         let lift_error = lift_target - driver.truth.joint_positions[0];
         setpoint.translation.vector.z += (lift_error * 4.0).clamp(-0.01, 0.01) * dt;
         let remaining = travel - driver.truth.joint_positions[1];
         setpoint.translation.vector += slide_axis * (remaining * 3.0).clamp(-slide_speed, slide_speed) * dt;
         driver.tick(&setpoint, &force.at(driver.sim.state().time - t0), false)?;
-        if remaining < 0.0005 {
+        // At the end and settled there (the hand too), before letting the knob drop.
+        at_end = if remaining < 0.0005 { at_end + 1 } else { 0 };
+        if at_end > 250 {
             break;
         }
     }
-    // Let the knob drop into the notch (if any): lower until the knob stops following, i.e. the
-    // hand feels the notch floor (or the channel floor) push back.
+    // Let the knob drop into the notch (if any): keep the slide servo on the channel end and lower
+    // until the hand feels the notch floor (or the channel floor) push back.
     for _ in 0..(1.5 / dt) as u64 {
         setpoint.translation.vector.z -= 0.01 * dt;
+        let remaining = travel - driver.truth.joint_positions[1];
+        setpoint.translation.vector += slide_axis * (remaining * 3.0).clamp(-0.01, 0.01) * dt;
         driver.tick(&setpoint, &force.at(driver.sim.state().time - t0), false)?;
         let pushed_up = driver.robot.external_wrench(driver.sim.state())[2];
         if pushed_up > 1.5 {

@@ -4,9 +4,11 @@
 
 pub mod bench;
 pub mod demo;
+pub mod demo_file;
 pub mod env;
 pub mod ipc;
 pub mod messages;
+pub mod plot;
 pub mod recorder;
 pub mod session;
 pub mod sidecar;

@@ -299,7 +299,11 @@ def load_spec(path: Path) -> LockSpec | DrawerSpec:
 
 
 def spec_dir() -> Path:
-    return project_root() / "assets" / "mechanisms"
+    """``EC_MECHANISMS_DIR`` (your own mechanism specs), else ``assets/mechanisms``."""
+    import os
+
+    custom = os.environ.get("EC_MECHANISMS_DIR")
+    return Path(custom) if custom else project_root() / "assets" / "mechanisms"
 
 
 def available() -> dict[str, Path]:
@@ -360,7 +364,7 @@ def build_lock(spec: mujoco.MjSpec, s: LockSpec, pos, yaw: float) -> Built:
     wall("left_of_vertical", x0, -r - eps, z0 - r - eps, top)
     wall("above_vertical", -r - eps, cv + r, zj + sl.overshoot + r + eps, top)
     notch = sl.notch_depth > 0
-    lower_end = (sl.travel - cv - r) if notch else x1
+    lower_end = (sl.travel - c - r) if notch else x1  # the notch is as narrow as the channel
     wall("below_channel", cv + r, lower_end, z_base, zj - r - c / 2)  # blocks sliding before the junction
     if notch:
         wall("notch_floor", lower_end, x1, z_base, zj - sl.notch_depth - r - eps)

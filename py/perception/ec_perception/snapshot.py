@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         world = World.build(args.scene, args.seed)
-    except (UnknownSceneError, ValueError) as e:
+    except (UnknownSceneError, ValueError) as e:  # SpecError is a ValueError
         print(f"error: {e}", file=sys.stderr)
         return 2
     if args.camera == "wrist":

@@ -10,24 +10,48 @@ use ec_runtime::sidecar::SessionConfig;
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Record one demonstration by the scripted demonstrator (plays a human who knows the mechanism).
-    #[command(after_help = "Examples:\n  ec demo record --scene lock1 --seed 0 --out demo.mcap\n  ec demo record --scene drawer1 --seed 2 --out runs/drawer1-demo.mcap")]
+    #[command(after_help = "Examples:\n  ec demo record --scene lock1 --seed 0 --out demo.mcap\n  ec demo record --scene lock1 --seed 0 --demonstrator-seed 7 --out demo-b.mcap   # same lock, another \"person\"\n  ec demo record --scene drawer1 --seed 2 --out runs/drawer1-demo.mcap")]
     Record {
+        /// lock1 … lock3, drawer1, drawer2 (optionally with :clutter).
         #[arg(long)]
         scene: String,
+        /// Places the mechanism (and clutter).
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// The demonstrator's own randomness: speeds, path wobble, contact-force noise (default: --seed).
+        #[arg(long)]
+        demonstrator_seed: Option<u64>,
         #[arg(long, value_name = "FILE.mcap")]
         out: PathBuf,
         /// Print the summary as JSON.
         #[arg(long)]
         json: bool,
     },
+    /// Segments of a recorded demonstration's opening: start p_i, direction m̂_i, length, mean force direction.
+    #[command(after_help = "Examples:\n  ec demo segments demo.mcap\n  ec demo segments demo.mcap --json")]
+    Segments {
+        file: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Plot the demonstrated force profile with segment boundaries (PNG).
+    #[command(after_help = "Example:\n  ec demo plot demo.mcap --out force.png")]
+    Plot {
+        file: PathBuf,
+        #[arg(long, value_name = "FILE.png")]
+        out: PathBuf,
+    },
 }
 
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     match command {
-        Command::Record { scene, seed, out, json } => {
-            let options = DemoOptions { session: SessionConfig { scene, seed, ..SessionConfig::default() }, out, ..DemoOptions::default() };
+        Command::Record { scene, seed, demonstrator_seed, out, json } => {
+            let options = DemoOptions {
+                session: SessionConfig { scene, seed, ..SessionConfig::default() },
+                out,
+                demonstrator_seed: demonstrator_seed.unwrap_or(seed),
+                ..DemoOptions::default()
+            };
             let summary = demo::record(&options)?;
             if json {
                 println!("{}", serde_json::to_string(&summary)?);
@@ -38,6 +62,31 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
                     summary.max_applied_force_n, summary.out.display()
                 );
             }
+        }
+        Command::Segments { file, json } => {
+            let demo = ec_runtime::demo_file::read(&file)?;
+            let segments = ec_augment::segment(&demo.opening(), &ec_augment::SegmentationParams::default())
+                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            if json {
+                println!("{}", serde_json::json!({ "segments": segments }));
+            } else {
+                for (i, s) in segments.iter().enumerate() {
+                    let f = s.mean_force_direction;
+                    println!(
+                        "segment {}: start [{:.4}, {:.4}, {:.4}] m, direction [{:+.3}, {:+.3}, {:+.3}], length {:.4} m, mean force direction [{:+.2}, {:+.2}, {:+.2}] ({:.2} N)",
+                        i + 1, s.start[0], s.start[1], s.start[2], s.direction[0], s.direction[1], s.direction[2], s.length,
+                        f[0], f[1], f[2], nalgebra::Vector3::from(s.mean_force).norm()
+                    );
+                }
+            }
+        }
+        Command::Plot { file, out } => {
+            let demo = ec_runtime::demo_file::read(&file)?;
+            let segments = ec_augment::segment(&demo.opening(), &ec_augment::SegmentationParams::default())
+                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            let title = format!("demonstrated force, {}", file.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
+            ec_runtime::plot::force_profile(&demo, &segments, &out, &title)?;
+            println!("{}", out.display());
         }
     }
     Ok(ExitCode::SUCCESS)

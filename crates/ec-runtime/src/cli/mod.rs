@@ -6,6 +6,7 @@ mod doctor;
 mod kin;
 mod msg;
 mod run;
+mod scene;
 
 use std::process::ExitCode;
 
@@ -16,7 +17,7 @@ use clap::{Parser, Subcommand};
     name = "ec",
     version,
     about = "One-shot learning from demonstration with environmental constraints, in MuJoCo",
-    after_help = "Examples:\n  ec doctor\n  ec run --scene empty --target 0.45,0.1,0.35,0.3 --duration 2 --record runs/reach.mcap\n  ec kin fk --q 0,-0.785,0,-2.356,0,1.571,0.785\n  ec bench loop --json"
+    after_help = "Examples:\n  ec doctor\n  ec run --scene empty --target 0.45,0.1,0.35,0.3 --duration 2 --record runs/reach.mcap\n  ec kin fk --q 0,-0.785,0,-2.356,0,1.571,0.785\n  ec bench loop --json\n  ec scene render --scene lock2 --seed 3 --out lock2.png\n  ec demo record --scene lock1 --seed 0 --out demo.mcap\n  ec demo segments demo.mcap --json\n  ec demo plot demo.mcap --out force.png"
 )]
 pub struct Cli {
     /// Print debug logs (also: EC_LOG=debug).
@@ -38,6 +39,8 @@ pub enum Commands {
     Msg(msg::Command),
     #[command(subcommand)]
     Demo(demo::Command),
+    #[command(subcommand)]
+    Scene(scene::Command),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
@@ -48,6 +51,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Commands::Bench(cmd) => bench::run(cmd),
         Commands::Msg(cmd) => msg::run(cmd),
         Commands::Demo(cmd) => demo::run(cmd),
+        Commands::Scene(cmd) => scene::run(cmd),
     }
 }
 

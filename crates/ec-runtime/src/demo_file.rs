@@ -1,0 +1,120 @@
+//! Reading a demonstration back from its MCAP recording (`ec demo record`).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use ec_augment::{DemoSample, Demonstration};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector6};
+
+use crate::demo::{MARKER_GRASP_CLOSED, MARKER_OPENING_DONE, TOPIC_MARKER};
+use crate::recorder::{TOPIC_STATE, TOPIC_TF, TOPIC_WRENCH};
+use crate::session::TCP_FRAME;
+
+#[derive(Debug, thiserror::Error)]
+pub enum DemoFileError {
+    #[error("cannot read {path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: not a complete MCAP file ({message}); was the recording cut off?")]
+    Mcap { path: PathBuf, message: String },
+    #[error("{path}: no '{topic}' channel; expected a demonstration recorded by `ec demo record`")]
+    MissingChannel { path: PathBuf, topic: &'static str },
+    #[error("{path}: no '{marker}' marker on {TOPIC_MARKER}; the demonstration did not finish")]
+    MissingMarker { path: PathBuf, marker: &'static str },
+    #[error("{path}: message {index} on '{topic}' is not what `ec demo record` writes: {message}")]
+    BadMessage { path: PathBuf, topic: String, index: usize, message: String },
+}
+
+/// A demonstration with its markers (name → time, s).
+#[derive(Debug, Clone)]
+pub struct DemoFile {
+    pub path: PathBuf,
+    /// The whole recording.
+    pub all: Demonstration,
+    pub markers: BTreeMap<String, f64>,
+}
+
+impl DemoFile {
+    /// The opening: from the grasp closing to the end of the opening.
+    pub fn opening(&self) -> Demonstration {
+        let (a, b) = (self.markers[MARKER_GRASP_CLOSED], self.markers[MARKER_OPENING_DONE]);
+        Demonstration { samples: self.all.samples.iter().filter(|s| s.time >= a && s.time <= b).copied().collect() }
+    }
+}
+
+fn number(v: &serde_json::Value, key: &str) -> Result<f64, String> {
+    v.get(key).and_then(|x| x.as_f64()).ok_or_else(|| format!("missing number '{key}'"))
+}
+
+fn numbers<const N: usize>(v: &serde_json::Value, key: &str) -> Result<[f64; N], String> {
+    let arr = v.get(key).and_then(|x| x.as_array()).ok_or_else(|| format!("missing array '{key}'"))?;
+    if arr.len() < N {
+        return Err(format!("'{key}' has {} values, expected {N}", arr.len()));
+    }
+    let mut out = [0.0; N];
+    for (o, x) in out.iter_mut().zip(arr) {
+        *o = x.as_f64().ok_or_else(|| format!("'{key}' holds a non-number"))?;
+    }
+    Ok(out)
+}
+
+pub fn read(path: &Path) -> Result<DemoFile, DemoFileError> {
+    let bytes = std::fs::read(path).map_err(|source| DemoFileError::Io { path: path.into(), source })?;
+    let mcap_err = |e: mcap::McapError| DemoFileError::Mcap { path: path.into(), message: e.to_string() };
+    // The summary must be there: a file cut off while recording has none.
+    mcap::Summary::read(&bytes).map_err(mcap_err)?.ok_or_else(|| DemoFileError::Mcap { path: path.into(), message: "no summary section".into() })?;
+    let mut poses: BTreeMap<u64, Isometry3<f64>> = BTreeMap::new();
+    let mut wrenches: BTreeMap<u64, Vector6<f64>> = BTreeMap::new();
+    let mut widths: BTreeMap<u64, f64> = BTreeMap::new();
+    let mut markers = BTreeMap::new();
+    let mut seen = std::collections::BTreeSet::new();
+    for (index, message) in mcap::MessageStream::new(&bytes).map_err(mcap_err)?.enumerate() {
+        let message = message.map_err(mcap_err)?;
+        let topic = message.channel.topic.as_str();
+        if ![TOPIC_TF, TOPIC_WRENCH, TOPIC_STATE, TOPIC_MARKER].contains(&topic) {
+            continue;
+        }
+        seen.insert(topic.to_string());
+        let bad = |message: String| DemoFileError::BadMessage { path: path.into(), topic: topic.to_string(), index, message };
+        let v: serde_json::Value = serde_json::from_slice(&message.data).map_err(|e| bad(e.to_string()))?;
+        let t = message.log_time;
+        match topic {
+            TOPIC_TF => {
+                if v.get("child_frame_id").and_then(|c| c.as_str()) != Some(TCP_FRAME) {
+                    continue;
+                }
+                let tr = v.get("translation").ok_or_else(|| bad("missing 'translation'".into()))?;
+                let ro = v.get("rotation").ok_or_else(|| bad("missing 'rotation'".into()))?;
+                let p = Translation3::new(number(tr, "x").map_err(bad)?, number(tr, "y").map_err(bad)?, number(tr, "z").map_err(bad)?);
+                let q = Quaternion::new(number(ro, "w").map_err(bad)?, number(ro, "x").map_err(bad)?, number(ro, "y").map_err(bad)?, number(ro, "z").map_err(bad)?);
+                poses.insert(t, Isometry3::from_parts(p, UnitQuaternion::from_quaternion(q)));
+            }
+            TOPIC_WRENCH => {
+                wrenches.insert(t, Vector6::from(numbers::<6>(&v, "external").map_err(bad)?));
+            }
+            TOPIC_STATE => {
+                widths.insert(t, number(&v, "gripper_width").map_err(bad)?);
+            }
+            _ => {
+                let name = v.get("name").and_then(|n| n.as_str()).ok_or_else(|| bad("missing 'name'".into()))?;
+                markers.insert(name.to_string(), number(&v, "time").map_err(bad)?);
+            }
+        }
+    }
+    for topic in [TOPIC_TF, TOPIC_WRENCH, TOPIC_STATE, TOPIC_MARKER] {
+        if !seen.contains(topic) {
+            return Err(DemoFileError::MissingChannel { path: path.into(), topic });
+        }
+    }
+    for marker in [MARKER_GRASP_CLOSED, MARKER_OPENING_DONE] {
+        if !markers.contains_key(marker) {
+            return Err(DemoFileError::MissingMarker { path: path.into(), marker });
+        }
+    }
+    let samples = poses
+        .iter()
+        .filter_map(|(t, pose)| {
+            Some(DemoSample { time: *t as f64 * 1e-9, pose: *pose, wrench: *wrenches.get(t)?, gripper_width: *widths.get(t)? })
+        })
+        .collect();
+    Ok(DemoFile { path: path.into(), all: Demonstration { samples }, markers })
+}

@@ -1,0 +1,109 @@
+"""Mechanism specs, scenes and their bad input (Python side of the sidecar)."""
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import mujoco
+import pytest
+
+from ec_perception import mechanisms as M
+from ec_perception import scenes
+from ec_perception.world import World
+
+from conftest import EC
+
+SPECS = M.available()
+
+
+def test_every_shipped_spec_loads_and_builds():
+    assert set(SPECS) == {"lock1", "lock2", "lock3", "drawer1", "drawer2"}
+    for name, path in SPECS.items():
+        spec = M.load_spec(path)
+        assert spec.name == name
+        world = World.build(name, 0)
+        assert world.scene.mechanism is not None and world.scene.mechanism.kind == spec.kind
+
+
+def test_lock_variants_differ_as_documented():
+    locks = [M.load_spec(SPECS[n]) for n in ("lock1", "lock2", "lock3")]
+    lengths = [l.housing.length for l in locks]
+    assert max(lengths) / min(lengths) > 1.3  # sizes within ±30 % of lock 1, lock 2 and 3 at the ends
+    assert all(l.slot.clearance <= 0.0015 for l in locks)
+    assert len({l.knob.shape for l in locks}) == 3 and len({tuple(l.knob.color) for l in locks}) == 3
+    assert len({l.slot.lift for l in locks}) == 3 and len({l.slot.travel for l in locks}) == 3
+
+
+def test_scenes_are_seeded():
+    a, b, c = (World.build("lock2:clutter", s) for s in (4, 4, 5))
+    assert a.scene.placement == b.scene.placement and a.scene.placement != c.scene.placement
+    assert a.scene.distractors == b.scene.distractors and len(a.scene.distractors) >= 4
+    assert (a.model.geom_rgba == b.model.geom_rgba).all()
+    x, y, yaw = a.scene.placement
+    assert scenes.LOCK_REGION["x"][0] <= x <= scenes.LOCK_REGION["x"][1]
+    assert scenes.LOCK_REGION["y"][0] <= y <= scenes.LOCK_REGION["y"][1]
+
+
+def write_variant(tmp_path: Path, base: str, edit) -> Path:
+    text = SPECS[base].read_text()
+    path = tmp_path / f"{base}_bad.toml"
+    path.write_text(edit(text))
+    return path
+
+
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        (lambda t: t.replace("clearance = 0.0012", "clearance = 0.0"), "slot.clearance"),
+        (lambda t: t.replace("clearance = 0.0012", "clearance = 0.003"), "slot.clearance"),
+        (lambda t: t.replace("travel = 0.060", "travel = 0.30"), "slot.travel"),
+        (lambda t: t.replace("lift = 0.030", "lift = 0.2"), "slot.lift"),
+        (lambda t: t.replace("pin_radius = 0.004", "pin_radius = 0.004\ntravle = 0.05"), "slot.travle"),
+        (lambda t: t.replace('shape = "box"', 'shape = "star"'), "knob.shape"),
+        (lambda t: t.replace("lift = 0.030", 'lift = "high"'), "slot.lift"),
+    ],
+)
+def test_bad_lock_specs_name_the_file_and_field(tmp_path, edit, field):
+    path = write_variant(tmp_path, "lock1", edit)
+    with pytest.raises(M.SpecError) as err:
+        M.load_spec(path)
+    assert str(path) in str(err.value) and field in str(err.value)
+
+
+def test_bad_drawer_spec_names_the_file_and_field(tmp_path):
+    path = write_variant(tmp_path, "drawer1", lambda t: t.replace("release_angle = 0.87", "release_angle = 0.5"))
+    with pytest.raises(M.SpecError, match=r"handle.release_angle.*45 deg"):
+        M.load_spec(path)
+    path = write_variant(tmp_path, "drawer1", lambda t: t.replace("travel = 0.18", "travel = 0.10"))
+    with pytest.raises(M.SpecError, match=r"drawer.travel: must be >= 0.15"):
+        M.load_spec(path)
+
+
+def test_not_toml_is_a_clear_error(tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text("kind = lock [[[")
+    with pytest.raises(M.SpecError, match="broken.toml: not valid TOML"):
+        M.load_spec(path)
+
+
+def test_the_cli_reports_a_bad_spec_in_one_line(tmp_path, ec_binary):
+    shutil.copy(SPECS["lock1"], tmp_path / "lock1.toml")
+    (tmp_path / "mylock.toml").write_text(SPECS["lock1"].read_text().replace('name = "lock1"', 'name = "mylock"').replace("clearance = 0.0012", "clearance = -0.001"))
+    out = subprocess.run(
+        [str(EC), "scene", "render", "--scene", "mylock", "--out", str(tmp_path / "x.png")],
+        capture_output=True, text=True, env={**__import__("os").environ, "EC_MECHANISMS_DIR": str(tmp_path)},
+    )
+    assert out.returncode != 0
+    lines = [l for l in out.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1, out.stderr
+    assert "mylock.toml" in lines[0] and "slot.clearance" in lines[0] and "Traceback" not in out.stderr
+
+
+def test_scene_render_writes_a_png(tmp_path, ec_binary):
+    out = tmp_path / "lock3.png"
+    result = subprocess.run([str(EC), "scene", "render", "--scene", "lock3", "--seed", "2", "--out", str(out)], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    import cv2
+
+    img = cv2.imread(str(out))
+    assert img is not None and img.shape == (360, 480, 3) and img.std() > 5
