@@ -138,3 +138,66 @@ pub fn run_loop(steps: u64, scene: &str, mut progress: impl FnMut(&str)) -> anyh
         scene: scene.to_string(),
     })
 }
+
+/// `ec bench scene`: the loop with the gripper holding each mechanism, and the wrist camera with
+/// distractors, beside the empty scene's numbers from the same run.
+#[derive(Debug, Clone, Serialize)]
+pub struct SceneBench {
+    pub steps: u64,
+    pub empty_steps_per_s: f64,
+    pub empty_render_fps: f64,
+    pub scenes: Vec<SceneRow>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SceneRow {
+    pub scene: String,
+    /// Closed loop with the fingers closed on the knob or handle.
+    pub grasped_steps_per_s: f64,
+    /// Empty-scene rate divided by this one (target < 2).
+    pub slowdown: f64,
+    /// Wrist RGB-D frames per second in the cluttered variant of the scene.
+    pub clutter_render_fps: f64,
+    pub render_slowdown: f64,
+}
+
+fn hold_rate(config: &SessionConfig, steps: u64) -> anyhow::Result<(f64, f64)> {
+    let mut sim = SimSession::start(config)?;
+    let hold = ec_control::ArmCommand::default();
+    for _ in 0..200 {
+        sim.step(&hold)?;
+    }
+    let t = Instant::now();
+    for _ in 0..steps {
+        sim.step(&hold)?;
+    }
+    let rate = steps as f64 / t.elapsed().as_secs_f64();
+    sim.step_rendered(&hold)?;
+    let t = Instant::now();
+    for _ in 0..30 {
+        sim.step_rendered(&hold)?.context("the sidecar sent no camera frame")?;
+    }
+    let fps = 30.0 / t.elapsed().as_secs_f64();
+    sim.shutdown()?;
+    Ok((rate, fps))
+}
+
+pub fn run_scenes(steps: u64, mut progress: impl FnMut(&str)) -> anyhow::Result<SceneBench> {
+    progress("empty scene");
+    let (empty_rate, empty_fps) = hold_rate(&SessionConfig::default(), steps)?;
+    let mut scenes = Vec::new();
+    for name in ["lock1", "lock2", "lock3", "drawer1", "drawer2"] {
+        progress(name);
+        let config = SessionConfig { scene: name.into(), ..SessionConfig::default() };
+        let grasped = crate::demo::grasped_steps_per_s(&config, steps)?;
+        let (_, clutter_fps) = hold_rate(&SessionConfig { scene: format!("{name}:clutter"), ..SessionConfig::default() }, 1000)?;
+        scenes.push(SceneRow {
+            scene: name.into(),
+            grasped_steps_per_s: grasped,
+            slowdown: empty_rate / grasped,
+            clutter_render_fps: clutter_fps,
+            render_slowdown: empty_fps / clutter_fps,
+        });
+    }
+    Ok(SceneBench { steps, empty_steps_per_s: empty_rate, empty_render_fps: empty_fps, scenes })
+}

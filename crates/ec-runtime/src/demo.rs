@@ -315,6 +315,25 @@ pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
     })
 }
 
+/// Closed-loop steps per second while holding the scene's grasped knob or handle (fingers in
+/// contact), measured over `steps` ticks after the grasp. For `ec bench scene`.
+pub fn grasped_steps_per_s(session: &SessionConfig, steps: u64) -> anyhow::Result<f64> {
+    let robot = RobotFrames::load(&session.urdf)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(0xBE7C);
+    let (mut driver, grasp_pose) = grasp(&robot, session, None, &mut rng, 0.12, 0)?;
+    let t = std::time::Instant::now();
+    for _ in 0..steps {
+        let state = *driver.sim.state();
+        let out = driver.impedance.compute(&robot.model, &state, &grasp_pose, &Vector6::zeros(), &Vector6::zeros());
+        let (tau, _) = driver.guard.apply(&out.tau, &state.q, &state.dq);
+        driver.sim.step(&ArmCommand { tau, gripper_width: 0.0, gripper_force: 40.0 })?;
+    }
+    let rate = steps as f64 / t.elapsed().as_secs_f64();
+    let Driver { sim, .. } = driver;
+    sim.shutdown()?;
+    Ok(rate)
+}
+
 /// Physics probes through the real loop (the physics tests): grasp, then a wrong way to
 /// open. Each returns the mechanism's state afterwards.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

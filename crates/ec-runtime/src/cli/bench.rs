@@ -18,10 +18,37 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Each mechanism scene with the gripper in contact, and the wrist camera with distractors,
+    /// beside the empty scene measured in the same run.
+    #[command(after_help = "Examples:\n  ec bench scene\n  ec bench scene --steps 20000 --json")]
+    Scene {
+        #[arg(long, default_value_t = 10000)]
+        steps: u64,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
-    let Command::Loop { steps, scene, json } = command;
+    let (steps, scene, json) = match command {
+        Command::Loop { steps, scene, json } => (steps, scene, json),
+        Command::Scene { steps, json } => {
+            anyhow::ensure!(steps >= 100, "--steps: need at least 100, got {steps}");
+            let result = ec_runtime::bench::run_scenes(steps, |what| eprintln!("measuring {what} ..."))?;
+            if json {
+                println!("{}", serde_json::to_string(&result)?);
+            } else {
+                println!("empty             {:>9.0} steps/s   {:>6.1} fps", result.empty_steps_per_s, result.empty_render_fps);
+                for row in &result.scenes {
+                    println!(
+                        "{:<8} grasped  {:>9.0} steps/s ({:.2}x slower)   clutter {:>6.1} fps ({:.2}x slower)",
+                        row.scene, row.grasped_steps_per_s, row.slowdown, row.clutter_render_fps, row.render_slowdown
+                    );
+                }
+            }
+            return Ok(ExitCode::SUCCESS);
+        }
+    };
     anyhow::ensure!(steps >= 100, "--steps: need at least 100, got {steps}");
     let result = ec_runtime::bench::run_loop(steps, &scene, |what| eprintln!("measuring {what} ..."))?;
     if json {
