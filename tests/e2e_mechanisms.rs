@@ -106,3 +106,39 @@ fn two_demonstrators_give_the_same_segments_and_different_forces() {
     let rms = (pa.iter().zip(&pb).map(|(x, y)| (x - y).norm_squared()).sum::<f64>() / pa.len() as f64).sqrt();
     assert!(rms > 0.2, "force profiles differ by only {rms:.3} N rms");
 }
+
+#[test]
+fn the_runtime_can_move_a_mechanism_during_an_approach() {
+    use ec_control::{ArmCommand, Plant};
+    use ec_runtime::sidecar::{SimSession, Stepping};
+    let _guard = serial();
+    let mut finals = Vec::new();
+    for stepping in [Stepping::Native, Stepping::Python] {
+        let mut sim = SimSession::start(&SessionConfig { stepping, ..scene("lock2", 3) }).unwrap();
+        let hold = ArmCommand::default();
+        let (before, _) = sim.step_privileged(&hold, false).unwrap();
+        sim.move_base(0.04, -0.03, 0.5, 0.8).unwrap();
+        let mut mid = None;
+        for k in 0..1000 {
+            let (truth, _) = sim.step_privileged(&hold, false).unwrap();
+            if k == 399 {
+                mid = Some(truth);
+            }
+        }
+        let (after, _) = sim.step_privileged(&hold, false).unwrap();
+        assert!(sim.state().time > 1.0);
+        sim.shutdown().unwrap();
+        let yaw = |p: &[f64; 7]| 2.0 * p[6].atan2(p[3]);
+        assert!((after.base_pose[0] - before.base_pose[0] - 0.04).abs() < 1e-9, "{:?} → {:?}", before.base_pose, after.base_pose);
+        assert!((after.base_pose[1] - before.base_pose[1] + 0.03).abs() < 1e-9);
+        let turned = (yaw(&after.base_pose) - yaw(&before.base_pose) - 0.5 + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+        assert!(turned.abs() < 1e-9, "turned by {turned} too much");
+        // Half way through the motion the base is half way, and the knob rides along.
+        let mid = mid.unwrap();
+        assert!((mid.base_pose[0] - before.base_pose[0] - 0.02).abs() < 1e-3, "{:?}", mid.base_pose);
+        let knob_moved = ((after.grasp_pose[0] - before.grasp_pose[0]).powi(2) + (after.grasp_pose[1] - before.grasp_pose[1]).powi(2)).sqrt();
+        assert!(knob_moved > 0.03, "the knob moved only {knob_moved} m");
+        finals.push(after.grasp_pose);
+    }
+    assert_eq!(finals[0], finals[1], "native and Python stepping move the base identically");
+}

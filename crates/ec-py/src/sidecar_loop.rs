@@ -8,7 +8,7 @@ use std::ffi::{c_void, CString};
 use std::time::{Duration, Instant};
 
 use ::ec_runtime::ipc::service_name;
-use ::ec_runtime::messages::{command_flags, command_kind, state_status, CameraFrame, JointCommand, PrivilegedState, RobotState, ARM_DOF};
+use ::ec_runtime::messages::{command_flags, command_kind, scene_kind, state_status, CameraFrame, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -42,6 +42,18 @@ struct Pointers {
     sensordata: *const f64,
     bias: *const f64,
     gravcomp: *const f64,
+    /// The mechanism base's mocap pose (3 + 4 values), null when the scene has none.
+    mocap_pos: *mut f64,
+    mocap_quat: *mut f64,
+}
+
+/// A base motion in progress: start (x, y, z, yaw), displacement, steps total and done.
+#[derive(Clone, Copy)]
+struct BaseMotion {
+    start: [f64; 4],
+    delta: [f64; 3],
+    steps: u64,
+    done: u64,
 }
 
 #[pyclass(unsendable)]
@@ -50,6 +62,9 @@ pub struct SidecarLoop {
     states: Publisher<ipc::Service, RobotState, ()>,
     frames: Publisher<ipc::Service, CameraFrame, ()>,
     privileged: Publisher<ipc::Service, PrivilegedState, ()>,
+    scene: Subscriber<ipc::Service, SceneCommand, ()>,
+    motion: Option<BaseMotion>,
+    timestep: f64,
     _node: Node<ipc::Service>,
     step1: MjStep,
     step2: MjStep,
@@ -87,6 +102,8 @@ impl SidecarLoop {
             sensordata: get("sensordata")? as *const f64,
             bias: get("bias")? as *const f64,
             gravcomp: get("gravcomp")? as *const f64,
+            mocap_pos: addresses.get("mocap_pos").copied().unwrap_or(0) as *mut f64,
+            mocap_quat: addresses.get("mocap_quat").copied().unwrap_or(0) as *mut f64,
         };
         let path = CString::new(libmujoco).map_err(|e| PyValueError::new_err(e.to_string()))?;
         // SAFETY: plain dlopen/dlsym; the library is the one the mujoco bindings already loaded,
@@ -142,12 +159,23 @@ impl SidecarLoop {
             .publisher_builder()
             .create()
             .map_err(|e| iox("privileged publisher")(&e))?;
+        let scene = node
+            .service_builder(&name("scene")?)
+            .publish_subscribe::<SceneCommand>()
+            .open_or_create()
+            .map_err(|e| iox("scene service")(&e))?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| iox("scene subscriber")(&e))?;
         let zero = JointCommand { seq: 0, kind: 0, flags: 0, tau: [0.0; ARM_DOF], gripper_width: 0.0, gripper_force: 0.0 };
         Ok(Self {
             commands,
             states,
             frames,
             privileged,
+            scene,
+            motion: None,
+            timestep: addresses.get("timestep_us").map(|us| *us as f64 * 1e-6).unwrap_or(0.001),
             _node: node,
             step1,
             step2,
@@ -245,10 +273,11 @@ impl SidecarLoop {
         std::mem::size_of::<CameraFrame>()
     }
 
-    /// Clears the instability flag after Python reset the world.
+    /// Clears the instability flag and any base motion after Python reset the world.
     fn reset(&mut self) {
         self.unstable = false;
         self.step_count = 0;
+        self.motion = None;
     }
 }
 
@@ -300,7 +329,41 @@ impl SidecarLoop {
         }
     }
 
+    /// Starts a base motion when a scene command is waiting; advances one in progress.
+    fn scene_tick(&mut self) {
+        if self.p.mocap_pos.is_null() || self.p.mocap_quat.is_null() {
+            while let Ok(Some(_)) = self.scene.receive() {} // nothing to move
+            return;
+        }
+        while let Ok(Some(sample)) = self.scene.receive() {
+            if sample.kind == scene_kind::MOVE_BASE {
+                // SAFETY: mocap_pos/quat point at this mechanism's 3 + 4 values in the live MjData.
+                let (pos, quat) = unsafe { (std::slice::from_raw_parts(self.p.mocap_pos, 3), std::slice::from_raw_parts(self.p.mocap_quat, 4)) };
+                let yaw = 2.0 * quat[3].atan2(quat[0]);
+                let steps = ((sample.duration / self.timestep).round() as u64).max(1);
+                self.motion = Some(BaseMotion { start: [pos[0], pos[1], pos[2], yaw], delta: [sample.dx, sample.dy, sample.dyaw], steps, done: 0 });
+            }
+        }
+        if let Some(mut m) = self.motion {
+            m.done += 1;
+            let s = (m.done as f64 / m.steps as f64).min(1.0);
+            let yaw = m.start[3] + s * m.delta[2];
+            // SAFETY: as above.
+            unsafe {
+                *self.p.mocap_pos = m.start[0] + s * m.delta[0];
+                *self.p.mocap_pos.add(1) = m.start[1] + s * m.delta[1];
+                *self.p.mocap_pos.add(2) = m.start[2];
+                *self.p.mocap_quat = (yaw / 2.0).cos();
+                *self.p.mocap_quat.add(1) = 0.0;
+                *self.p.mocap_quat.add(2) = 0.0;
+                *self.p.mocap_quat.add(3) = (yaw / 2.0).sin();
+            }
+            self.motion = (m.done < m.steps).then_some(m);
+        }
+    }
+
     fn apply(&mut self, command: &JointCommand) -> u32 {
+        self.scene_tick();
         let finite = command.tau.iter().all(|t| t.is_finite());
         // SAFETY: see send_state; ctrl has at least 7 entries, forcerange 2.
         unsafe {

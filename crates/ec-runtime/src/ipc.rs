@@ -5,7 +5,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 
-use crate::messages::{CameraFrame, JointCommand, PrivilegedState, RobotState};
+use crate::messages::{CameraFrame, JointCommand, PrivilegedState, RobotState, SceneCommand};
 
 pub type CommandPublisher = Publisher<ipc::Service, JointCommand, ()>;
 pub type StateSubscriber = Subscriber<ipc::Service, RobotState, ()>;
@@ -43,6 +43,7 @@ pub struct Ports {
     pub commands: CommandPublisher,
     pub states: StateSubscriber,
     pub frames: FrameSubscriber,
+    pub scene: Publisher<ipc::Service, SceneCommand, ()>,
     /// Simulator truth, kept apart from the robot state (see `PrivilegedState`).
     pub privileged: PrivilegedSubscriber,
     // Declared last: ports must drop before their node.
@@ -94,7 +95,16 @@ impl Ports {
             .subscriber_builder()
             .create()
             .map_err(iox("privileged subscriber"))?;
-        Ok(Self { prefix: prefix.to_string(), commands, states, frames, privileged, _node: node })
+        let scene = node
+            .service_builder(&name("scene")?)
+            .publish_subscribe::<SceneCommand>()
+            .subscriber_max_buffer_size(8)
+            .open_or_create()
+            .map_err(iox("scene service"))?
+            .publisher_builder()
+            .create()
+            .map_err(iox("scene publisher"))?;
+        Ok(Self { prefix: prefix.to_string(), commands, states, frames, scene, privileged, _node: node })
     }
 
     pub fn send(&self, command: JointCommand) -> Result<(), IpcError> {

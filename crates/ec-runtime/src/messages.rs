@@ -29,6 +29,29 @@ pub mod command_flags {
     pub const PRIVILEGED: u32 = 2;
 }
 
+/// `SceneCommand::kind` values.
+pub mod scene_kind {
+    /// Move the mechanism's base by (dx, dy, dyaw) over `duration` seconds of simulated time,
+    /// linearly, starting with the next step (a person nudging the lock while the robot approaches).
+    pub const MOVE_BASE: u32 = 1;
+}
+
+/// Runtime → sidecar, any time: changes to the world that are not robot commands.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("ec::SceneCommand")]
+pub struct SceneCommand {
+    pub seq: u64,
+    pub kind: u32,
+    pub reserved: u32,
+    /// Base displacement in the robot base frame (m) and about the vertical (rad).
+    pub dx: f64,
+    pub dy: f64,
+    pub dyaw: f64,
+    /// Seconds of simulated time over which the motion happens.
+    pub duration: f64,
+}
+
 /// `PrivilegedState::kind` values.
 pub mod mechanism_kind {
     pub const NONE: u32 = 0;
@@ -207,6 +230,7 @@ pub fn layouts() -> Vec<MessageLayout> {
             frame_seq
         ),
         layout!(CameraFrame, frame_seq, step, time, fx, fy, cx, cy, width, height, rgb, depth),
+        layout!(SceneCommand, seq, kind, reserved, dx, dy, dyaw, duration),
         layout!(
             PrivilegedState, seq, step, time, joint_positions, travels, base_pose, grasp_pose, grasp_width, open_fraction,
             kind, finger_contacts

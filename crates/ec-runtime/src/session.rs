@@ -101,6 +101,19 @@ pub struct RunOptions {
     /// Render the wrist camera every this many ticks when recording (0 = never).
     pub render_every: u64,
     pub gains: ImpedanceGains,
+    /// Move the mechanism's base during the session (a person nudging it).
+    pub move_base: Option<BaseMove>,
+}
+
+/// `ec run --move-base DX,DY,DYAW,DURATION[,AT]`.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct BaseMove {
+    pub dx: f64,
+    pub dy: f64,
+    pub dyaw: f64,
+    pub duration: f64,
+    /// When the motion starts (s after the session start).
+    pub at: f64,
 }
 
 impl Default for RunOptions {
@@ -112,6 +125,7 @@ impl Default for RunOptions {
             record: None,
             render_every: 33,
             gains: ImpedanceGains::default(),
+            move_base: None,
         }
     }
 }
@@ -178,8 +192,13 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
     let mut max_force: f64 = 0.0;
     let mut clamped = 0;
     let mut frames = 0;
+    let mut pending_move = options.move_base;
     for tick in 0..ticks {
         let state = *sim.state();
+        if let Some(m) = pending_move.filter(|m| state.time - state0.time >= m.at) {
+            sim.move_base(m.dx, m.dy, m.dyaw, m.duration)?;
+            pending_move = None;
+        }
         let status = controller.tick(&robot.model, &state);
         if status.safety.torque_clamped {
             clamped += 1;

@@ -16,7 +16,7 @@ use nalgebra::Vector6;
 
 use crate::env;
 use crate::ipc::{FrameSample, IpcError, Ports};
-use crate::messages::{command_flags, command_kind, state_status, JointCommand, PrivilegedState, RobotState, ARM_DOF};
+use crate::messages::{command_flags, command_kind, scene_kind, state_status, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF};
 
 /// A sidecar that does not answer a command within this time is reported (issue: ≤ 1 s).
 pub const RESPONSE_TIMEOUT: Duration = Duration::from_millis(1000);
@@ -274,6 +274,15 @@ impl SimSession {
         })?;
         let frame = if render { self.ports.latest_frame()? } else { None };
         Ok((truth, frame))
+    }
+
+    /// Moves the mechanism's base by (dx, dy, dyaw) over `duration` s of simulated time, starting
+    /// with the next step. A scene without a mechanism ignores it.
+    pub fn move_base(&mut self, dx: f64, dy: f64, dyaw: f64, duration: f64) -> Result<(), SimError> {
+        self.seq += 1;
+        let command = SceneCommand { seq: self.seq, kind: scene_kind::MOVE_BASE, reserved: 0, dx, dy, dyaw, duration: duration.max(0.0) };
+        self.ports.scene.send_copy(command).map_err(|e| IpcError::Iceoryx { what: "send scene command", detail: format!("{e:?}") })?;
+        Ok(())
     }
 
     /// Round trip without stepping (benchmarks).

@@ -76,6 +76,25 @@ class CameraFrame(ctypes.Structure):
         return "ec::CameraFrame"
 
 
+SCENE_MOVE_BASE = 1
+
+
+class SceneCommand(ctypes.Structure):
+    _fields_ = [
+        ("seq", ctypes.c_uint64),
+        ("kind", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("dx", ctypes.c_double),
+        ("dy", ctypes.c_double),
+        ("dyaw", ctypes.c_double),
+        ("duration", ctypes.c_double),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "ec::SceneCommand"
+
+
 class PrivilegedState(ctypes.Structure):
     _fields_ = [
         ("seq", ctypes.c_uint64),
@@ -96,7 +115,7 @@ class PrivilegedState(ctypes.Structure):
         return "ec::PrivilegedState"
 
 
-MESSAGES = (JointCommand, RobotState, CameraFrame, PrivilegedState)
+MESSAGES = (JointCommand, RobotState, CameraFrame, SceneCommand, PrivilegedState)
 
 #: RobotState fields the sidecar fills from MuJoCo's sensordata in one copy, in sensor order.
 SENSOR_BLOCK = ("q", "dq", "tau_measured", "wrench_sensor", "gripper_width")
@@ -128,4 +147,5 @@ def service_names(prefix: str) -> dict[str, str]:
         "state": f"{prefix}/state",
         "camera": f"{prefix}/camera",
         "privileged": f"{prefix}/privileged",
+        "scene": f"{prefix}/scene",
     }

@@ -43,7 +43,7 @@ class Sidecar:
         import iceoryx2 as iox2
         import mujoco
 
-        from .messages import CameraFrame, JointCommand, PrivilegedState, RobotState, service_names
+        from .messages import CameraFrame, JointCommand, PrivilegedState, RobotState, SceneCommand, service_names
         from .world import CAMERA_NAME, CX, CY, FX, FY, IMAGE_HEIGHT, IMAGE_WIDTH, World
 
         self.mujoco = mujoco
@@ -57,7 +57,7 @@ class Sidecar:
         self.prefix = prefix
         self._iox2 = iox2
         self._service_names = service_names(prefix)
-        self.commands = self.states = self.frames = None
+        self.commands = self.states = self.frames = self.scene_commands = None
         self._publish_frame = None
 
         # Fixed buffers and views: the hot loop allocates nothing.
@@ -88,13 +88,14 @@ class Sidecar:
         self.frame_depth = np.frombuffer(self.frame.depth, dtype=np.float32).reshape(IMAGE_HEIGHT, IMAGE_WIDTH)
         self.frame_seq = 0
         self._init_privileged(m, PrivilegedState)
+        self._init_base_motion(m)
         self.renderer = None
         self.camera_name = CAMERA_NAME
         self.image_size = (IMAGE_HEIGHT, IMAGE_WIDTH)
         self.step_count = 0
         self.unstable = False
         self._step1, self._step2 = mujoco.mj_step1, mujoco.mj_step2
-        self._message_types = (JointCommand, RobotState, CameraFrame, PrivilegedState)
+        self._message_types = (JointCommand, RobotState, CameraFrame, PrivilegedState, SceneCommand)
         mujoco.mj_step1(m, d)
 
     # -- state -------------------------------------------------------------------------------------
@@ -131,6 +132,33 @@ class Sidecar:
             "grasp_geoms": {m.geom(g).id for g in mech.grasp_geoms},
             "finger_bodies": fingers,
         }
+
+    def _init_base_motion(self, m) -> None:
+        """The mechanism's base is a mocap body: scene commands move it (linear in x, y, yaw)."""
+        mech = self.world.scene.mechanism
+        self._mocap = int(m.body_mocapid[m.body(mech.base_body).id]) if mech is not None else -1
+        self._motion = None  # (start xyz, start yaw, dx, dy, dyaw, total steps, steps done)
+
+    def _start_base_motion(self, dx: float, dy: float, dyaw: float, duration: float) -> None:
+        if self._mocap < 0:
+            log.info("scene command ignored: the scene has no mechanism")
+            return
+        d = self.world.data
+        q = d.mocap_quat[self._mocap]
+        yaw = 2.0 * math.atan2(q[3], q[0])
+        steps = max(1, int(round(duration / self.world.model.opt.timestep)))
+        self._motion = (d.mocap_pos[self._mocap].copy(), yaw, dx, dy, dyaw, steps, 0)
+        log.info("moving the mechanism base by (%.3f m, %.3f m, %.3f rad) over %.3f s", dx, dy, dyaw, duration)
+
+    def _advance_base_motion(self) -> None:
+        start, yaw, dx, dy, dyaw, steps, done = self._motion
+        done += 1
+        s = min(done / steps, 1.0)
+        d = self.world.data
+        d.mocap_pos[self._mocap] = start + np.array([s * dx, s * dy, 0.0])
+        a = yaw + s * dyaw
+        d.mocap_quat[self._mocap] = [math.cos(a / 2), 0.0, 0.0, math.sin(a / 2)]
+        self._motion = None if done >= steps else (start, yaw, dx, dy, dyaw, steps, done)
 
     def _fill_privileged(self, seq: int, step: int) -> None:
         p, d, m = self.privileged, self.world.data, self.world.model
@@ -192,6 +220,15 @@ class Sidecar:
         """
         cmd = self.cmd
         status = 0
+        if self.scene_commands is not None:
+            scene = self.scene_commands.receive()
+            if scene is not None:
+                c = scene.payload().contents
+                if c.kind == 1:
+                    self._start_base_motion(c.dx, c.dy, c.dyaw, c.duration)
+                del scene
+        if self._motion is not None:
+            self._advance_base_motion()
         tau = self.cmd_tau
         if tau.dot(tau) < math.inf:  # False for NaN and infinities
             # The robot enforces its torque limits (motor ctrl range); copy as is.
@@ -248,6 +285,10 @@ class Sidecar:
             "sensordata": d.sensordata.ctypes.data,
             "bias": d.qfrc_bias.ctypes.data,
             "gravcomp": d.qfrc_gravcomp.ctypes.data,
+            # 0 = no mechanism to move
+            "timestep_us": int(round(m.opt.timestep * 1e6)),
+            "mocap_pos": d.mocap_pos.ctypes.data + 24 * self._mocap if self._mocap >= 0 else 0,
+            "mocap_quat": d.mocap_quat.ctypes.data + 32 * self._mocap if self._mocap >= 0 else 0,
         }
 
     def run_native(self, loop_class) -> int:
@@ -297,7 +338,7 @@ class Sidecar:
 
     def run_python(self) -> int:
         iox2 = self._iox2
-        JointCommand, RobotState, CameraFrame, PrivilegedState = self._message_types
+        JointCommand, RobotState, CameraFrame, PrivilegedState, SceneCommand = self._message_types
         iox2.set_log_level(iox2.LogLevel.Error)
         self.node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
 
@@ -309,6 +350,7 @@ class Sidecar:
         self.frames = service("camera", CameraFrame).publisher_builder().create()
         self._publish_frame = self.frames.send_copy
         self._publish_privileged = service("privileged", PrivilegedState).publisher_builder().create().send_copy
+        self.scene_commands = service("scene", SceneCommand).subscriber_builder().create()
         self._loan = getattr(self.states, "__loan_uninit")
         probe = self.states.loan_uninit()  # the wrapper's type checks, once
         del probe
@@ -345,6 +387,7 @@ class Sidecar:
                 status = 0
             elif kind == 2:  # RESET
                 self.world.reset()
+                self._motion = None
                 self.mujoco.mj_step1(self.world.model, self.world.data)
                 self.step_count = 0
                 self.unstable = False

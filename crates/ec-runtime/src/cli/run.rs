@@ -7,7 +7,7 @@ use ec_runtime::session::{self, RunOptions, Target};
 use ec_runtime::sidecar::SessionConfig;
 
 #[derive(Debug, clap::Args)]
-#[command(after_help = "Examples:\n  ec run --scene empty --target 0.45,0.1,0.35 --duration 2\n  ec run --target 0.4,-0.15,0.3,0.5 --duration 3 --record runs/reach.mcap --json\n  ec run --duration 5            # hold the start pose")]
+#[command(after_help = "Examples:\n  ec run --scene empty --target 0.45,0.1,0.35 --duration 2\n  ec run --target 0.4,-0.15,0.3,0.5 --duration 3 --record runs/reach.mcap --json\n  ec run --duration 5            # hold the start pose\n  ec run --scene lock1 --duration 3 --move-base 0.05,-0.02,0.4,1.0,0.5 --record runs/nudge.mcap")]
 pub struct Args {
     /// Scene name (`empty`; more come with the mechanisms).
     #[arg(long, default_value = "empty")]
@@ -30,6 +30,9 @@ pub struct Args {
     /// URDF (default: assets/robots/panda/panda.urdf).
     #[arg(long)]
     urdf: Option<PathBuf>,
+    /// Move the mechanism's base by DX, DY (m) and DYAW (rad) over DURATION s, starting AT s (default 0.5).
+    #[arg(long, value_name = "DX,DY,DYAW,DURATION[,AT]", allow_hyphen_values = true)]
+    move_base: Option<String>,
     /// Print the summary as one JSON object.
     #[arg(long)]
     json: bool,
@@ -41,8 +44,16 @@ pub fn parse_target(text: &str) -> anyhow::Result<Target> {
     Ok(Target { position: [v[0], v[1], v[2]], yaw: v.get(3).copied().unwrap_or(0.0) })
 }
 
+fn parse_move(text: &str) -> anyhow::Result<session::BaseMove> {
+    let v = super::parse_numbers("--move-base", text)?;
+    anyhow::ensure!(v.len() == 4 || v.len() == 5, "--move-base: expected DX,DY,DYAW,DURATION[,AT], got {} numbers", v.len());
+    anyhow::ensure!(v[3] >= 0.0 && v.get(4).copied().unwrap_or(0.5) >= 0.0, "--move-base: DURATION and AT must be >= 0");
+    Ok(session::BaseMove { dx: v[0], dy: v[1], dyaw: v[2], duration: v[3], at: v.get(4).copied().unwrap_or(0.5) })
+}
+
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let target = args.target.as_deref().map(parse_target).transpose()?;
+    let move_base = args.move_base.as_deref().map(parse_move).transpose()?;
     let mut session_config = SessionConfig { scene: args.scene, seed: args.seed, ..SessionConfig::default() };
     if let Some(urdf) = args.urdf {
         session_config.urdf = urdf;
@@ -53,6 +64,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         duration: args.duration,
         record: args.record,
         render_every: args.render_every,
+        move_base,
         ..RunOptions::default()
     };
     let options_target_given = options.target.is_some();
