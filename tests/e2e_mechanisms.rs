@@ -65,10 +65,12 @@ fn a_drawer_does_not_slide_before_its_handle_turns() {
 #[test]
 fn the_scripted_demonstrator_opens_every_lock_and_drawer() {
     let _guard = serial();
-    for (name, seed) in [("lock1", 0), ("lock2", 1), ("lock3", 2), ("drawer1", 0), ("drawer2", 0)] {
+    for (name, seed) in [("lock1", 0), ("lock1", 3), ("lock2", 1), ("lock3", 2), ("drawer1", 0), ("drawer1", 2), ("drawer2", 2)] {
         let options = DemoOptions { session: scene(name, seed), out: temp(&format!("{name}.mcap")), ..DemoOptions::default() };
         let summary = demo::record(&options).unwrap_or_else(|e| panic!("{name}: {e:#}"));
         assert!(summary.opened && summary.grasped, "{name}: {summary:?}");
+        // Low contact forces, as a person who knows the mechanism opens it.
+        assert!(summary.p95_applied_force_n < 5.0, "{name}: {summary:?}");
         assert_eq!(summary.camera_frames, 50);
         let file = ec_runtime::demo_file::read(&summary.out).unwrap();
         assert!(file.markers.contains_key("grasp_closed") && file.markers.contains_key("opening_done"));

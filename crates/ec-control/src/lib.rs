@@ -3,6 +3,7 @@
 //!
 //! No IO here: the runtime drives a [`Plant`] over IPC; tests drive pure-Rust test plants.
 
+pub mod ik;
 pub mod impedance;
 pub mod reach;
 pub mod robot;
@@ -10,6 +11,7 @@ pub mod safety;
 pub mod setpoint;
 pub mod wrench;
 
+pub use ik::IkSolution;
 pub use impedance::{CartesianImpedance, ImpedanceGains, ImpedanceOutput};
 pub use reach::{ReachController, ReachStatus};
 pub use robot::{FrameId, Jacobian, JointVector, ModelError, RobotModel, ARM_DOF};

@@ -58,8 +58,11 @@ pub struct DemoSummary {
     pub progress: f64,
     pub camera_frames: u32,
     pub duration_s: f64,
-    /// Largest force the robot applied to the mechanism while opening it (N).
+    /// Largest force the robot applied to the mechanism while opening it (N); short impacts
+    /// (the knob dropping into a notch) dominate it.
     pub max_applied_force_n: f64,
+    /// 95th percentile of the applied force while opening (N).
+    pub p95_applied_force_n: f64,
 }
 
 /// Why a demonstration could not be recorded.
@@ -109,7 +112,12 @@ struct Driver<'a> {
     gripper_force: f64,
     truth: PrivilegedState,
     max_force: f64,
+    /// |applied force| of every recorded tick of the opening (for the summary's percentile).
+    forces: Vec<f64>,
     recording: bool,
+    /// Once grasped, the posture follows the arm: the nullspace only damps (the mechanism, not a
+    /// remembered configuration, decides where the arm goes).
+    posture_follows: bool,
 }
 
 impl Driver<'_> {
@@ -120,6 +128,9 @@ impl Driver<'_> {
     /// One tick toward `setpoint` with feed-forward `force` (base frame, applied by the robot).
     fn tick(&mut self, setpoint: &Isometry3<f64>, force: &Vector3<f64>, render: bool) -> anyhow::Result<()> {
         let state = *self.sim.state();
+        if self.posture_follows {
+            self.impedance.posture = state.q;
+        }
         let mut wrench = Vector6::zeros();
         wrench.fixed_rows_mut::<3>(0).copy_from(force);
         let out = self.impedance.compute(&self.robot.model, &state, setpoint, &Vector6::zeros(), &wrench);
@@ -135,6 +146,7 @@ impl Driver<'_> {
             }
             let applied = -self.robot.external_wrench(self.sim.state()).fixed_rows::<3>(0).into_owned();
             self.max_force = self.max_force.max(applied.norm());
+            self.forces.push(applied.norm());
         }
         Ok(())
     }
@@ -167,6 +179,32 @@ impl Driver<'_> {
         Ok(())
     }
 
+    /// Joint-space minimum-jerk move to `target` (peak speed `speed` rad/s), joint impedance.
+    fn move_joints(&mut self, target: &ec_control::JointVector, speed: f64) -> anyhow::Result<()> {
+        const K: [f64; 7] = [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0];
+        const D: [f64; 7] = [50.0, 50.0, 50.0, 50.0, 20.0, 15.0, 5.0];
+        let start = self.sim.state().q;
+        let span = (target - start).amax();
+        let duration = (1.875 * span / speed).max(0.3);
+        let dt = self.sim.dt();
+        let t0 = self.sim.state().time;
+        for _ in 0..((duration + 0.5) / dt) as u64 {
+            let state = *self.sim.state();
+            let tau_n = ((state.time - t0) / duration).clamp(0.0, 1.0);
+            let s = tau_n.powi(3) * (10.0 - 15.0 * tau_n + 6.0 * tau_n * tau_n);
+            let ds = 30.0 * tau_n * tau_n * (1.0 - tau_n).powi(2) / duration;
+            let q_d = start + (target - start) * s;
+            let dq_d = (target - start) * ds;
+            let tau = ec_control::JointVector::from_fn(|i, _| K[i] * (q_d[i] - state.q[i]) + D[i] * (dq_d[i] - state.dq[i])) + state.coriolis;
+            let (tau, safety) = self.guard.apply(&tau, &state.q, &state.dq);
+            let command = ArmCommand { tau, gripper_width: self.gripper_width, gripper_force: self.gripper_force };
+            let (truth, _) = self.sim.step_privileged(&command, false)?;
+            self.truth = truth;
+            let _ = safety;
+        }
+        Ok(())
+    }
+
     /// Closes the fingers the way Franka's grasp() does: at a limited speed (5 cm/s), so the first
     /// finger to touch does not slam the part, then squeezes with the grasp force.
     fn close_gripper(&mut self, setpoint: &Isometry3<f64>) -> anyhow::Result<()> {
@@ -193,14 +231,42 @@ fn pose_from(array: &[f64; 7]) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::new(array[0], array[1], array[2]), q)
 }
 
-/// The grasp pose, or the same pose turned 180° about the approach (the gripper is symmetric),
-/// whichever is closer to `current`.
-fn nearest_symmetric(grasp: &Isometry3<f64>, current: &Isometry3<f64>) -> Isometry3<f64> {
+/// A way to grasp: the grasp pose (or the same pose turned 180° about the approach: the gripper
+/// is symmetric) with the joint configurations at the start of the approach and at the grasp.
+struct GraspPlan {
+    grasp: Isometry3<f64>,
+    q_start: ec_control::JointVector,
+    q_grasp: ec_control::JointVector,
+}
+
+/// Of the two symmetric grasps, the one whose start, grasp and (for drawers) turned-handle
+/// configurations stay farthest from the joint limits. `turn` (rad) is how far the opening turns
+/// the hand about the approach axis.
+fn plan_grasp(robot: &RobotFrames, q: &ec_control::JointVector, grasp: &Isometry3<f64>, approach_distance: f64, turn: f64) -> GraspPlan {
     let flipped = grasp * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
-    if flipped.rotation.angle_to(&current.rotation) < grasp.rotation.angle_to(&current.rotation) {
-        flipped
+    let score_of = |sol: &ec_control::IkSolution| {
+        let reach_penalty = if sol.converged() { 0.0 } else { 10.0 + sol.position_error * 100.0 + sol.orientation_error };
+        sol.limit_margin - reach_penalty
+    };
+    let evaluate = |pose: &Isometry3<f64>| {
+        let axis = pose.rotation * Vector3::z();
+        let start = Isometry3::from_parts(Translation3::from(pose.translation.vector - axis * approach_distance), pose.rotation);
+        let at_start = robot.model.inverse_kinematics_multistart(q, robot.tcp, &start, 0.0, 12, 0x1C);
+        let at_grasp = robot.model.inverse_kinematics(&at_start.q, robot.tcp, pose, 0.0);
+        let mut value = score_of(&at_start).min(score_of(&at_grasp));
+        if turn != 0.0 {
+            let handle_axis = Unit::new_normalize(-axis);
+            let turned = Isometry3::from_parts(pose.translation, UnitQuaternion::from_axis_angle(&handle_axis, turn) * pose.rotation);
+            value = value.min(score_of(&robot.model.inverse_kinematics(&at_grasp.q, robot.tcp, &turned, 0.0)));
+        }
+        (value, GraspPlan { grasp: *pose, q_start: at_start.q, q_grasp: at_grasp.q })
+    };
+    let (a, plan_a) = evaluate(grasp);
+    let (b, plan_b) = evaluate(&flipped);
+    if b > a {
+        plan_b
     } else {
-        *grasp
+        plan_a
     }
 }
 
@@ -229,7 +295,9 @@ fn grasp<'a>(
             grasp_width: 0.0, open_fraction: 1.0, kind: 0, finger_contacts: 0,
         },
         max_force: 0.0,
+        forces: Vec::new(),
         recording: false,
+        posture_follows: false,
     };
     let here = driver.pose();
     driver.tick(&here, &Vector3::zeros(), false)?;
@@ -237,16 +305,18 @@ fn grasp<'a>(
     if truth.kind == mechanism_kind::NONE {
         return Err(DemoError::NoMechanism(session.scene.clone()).into());
     }
-    let grasp = nearest_symmetric(&pose_from(&truth.grasp_pose), &driver.pose());
+    let turn = if truth.kind == mechanism_kind::DRAWER { truth.travels[0] + 0.2 } else { 0.0 };
+    let plan = plan_grasp(robot, &driver.sim.state().q, &pose_from(&truth.grasp_pose), approach_distance, turn);
+    let grasp = plan.grasp;
     let approach_axis = grasp.rotation * Vector3::z();
     let start = Isometry3::from_parts(Translation3::from(grasp.translation.vector - approach_axis * approach_distance), grasp.rotation);
     let calm = InconsistentForce { amplitude: [0.0; 3], frequency: [1.0; 3], phase: [0.0; 3], bias: Vector3::zeros() };
 
-    // Setting up (not part of the demonstration): to the start pose, gripper open.
+    // Setting up (not part of the demonstration): to the start configuration in joint space,
+    // gripper open; then hold the start pose with the grasp configuration as nullspace posture.
     driver.gripper_width = (truth.grasp_width + 0.04).min(0.08);
-    driver.move_to(&start, 0.3, 0, Vector3::zeros(), &calm)?;
-    // The nullspace posture follows to here, or it would pull the TCP off the approach line.
-    driver.impedance.posture = driver.sim.state().q;
+    driver.move_joints(&plan.q_start, 1.0)?;
+    driver.impedance.posture = plan.q_grasp;
     driver.hold(&start, 0.4)?;
 
     // The demonstration: near-straight approach with the camera on, ~50 frames, no rotation.
@@ -261,6 +331,7 @@ fn grasp<'a>(
         anyhow::bail!(DemoError::Failed(format!("did not grasp the {} (finger contacts {:#b})", mechanism_name(truth.kind), driver.truth.finger_contacts)));
     }
     driver.marker(MARKER_GRASP_CLOSED)?;
+    driver.posture_follows = true;
     Ok((driver, grasp))
 }
 
@@ -279,6 +350,7 @@ pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
     let (mut driver, grasp_pose) = grasp(&robot, &options.session, Some(recorder), &mut rng, options.approach_distance, options.approach_frames)?;
     let t_start = driver.sim.state().time;
     driver.max_force = 0.0; // the summary reports the forces of the opening
+    driver.forces.clear();
     let force = InconsistentForce::new(&mut rng);
     let opened = match driver.truth.kind {
         mechanism_kind::LOCK => open_lock(&mut driver, &grasp_pose, &mut rng, &force)?,
@@ -290,6 +362,9 @@ pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
     }
     let duration = driver.sim.state().time - t_start;
     let max_force = driver.max_force;
+    let mut forces = std::mem::take(&mut driver.forces);
+    forces.sort_by(|a, b| a.total_cmp(b));
+    let p95_force = forces.get(forces.len() * 95 / 100).copied().unwrap_or(0.0);
     let Driver { sim, recorder, .. } = driver;
     sim.shutdown()?;
     let out = recorder.expect("recording").finish().context("finishing the demonstration recording")?;
@@ -312,6 +387,7 @@ pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
         camera_frames: options.approach_frames,
         duration_s: duration,
         max_applied_force_n: max_force,
+        p95_applied_force_n: p95_force,
     })
 }
 

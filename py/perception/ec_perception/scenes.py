@@ -8,7 +8,7 @@ seed, so a (scene, seed) pair always builds the same world.
 Placement region (robot base frame, metres; the table top is z = 0):
 
 * locks: x ∈ [0.45, 0.60], y ∈ [−0.15, 0.15], any yaw;
-* drawers: the cabinet front at x ∈ [0.55, 0.62], y ∈ [−0.08, 0.08], facing the robot within ±0.25 rad.
+* drawers: the cabinet front at x ∈ [0.62, 0.70], y ∈ [−0.08, 0.08], facing the robot within ±0.25 rad.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 from . import mechanisms
 
 LOCK_REGION = {"x": (0.45, 0.60), "y": (-0.15, 0.15), "yaw": (-math.pi, math.pi)}
-DRAWER_REGION = {"x": (0.55, 0.62), "y": (-0.08, 0.08), "yaw": (-0.25, 0.25)}
+DRAWER_REGION = {"x": (0.62, 0.70), "y": (-0.08, 0.08), "yaw": (-0.25, 0.25)}
 CLUTTER_SUFFIX = ":clutter"
 N_DISTRACTORS = (4, 7)
 
@@ -82,7 +82,7 @@ def _add_table(spec: mujoco.MjSpec, rng: np.random.Generator | None) -> None:
         spec.visual.headlight.ambient = [float(rng.uniform(0.05, 0.3))] * 3
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], pos=[0, 0, -0.75], rgba=floor_rgba)
     table = spec.worldbody.add_geom(
-        name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.7, 0.8, 0.02], pos=[0.35, 0, -0.02],
+        name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.8, 0.8, 0.02], pos=[0.45, 0, -0.02],
         rgba=table_rgba if table_material is None else [1, 1, 1, 1], friction=[0.8, 0.005, 0.0001],
     )
     if table_material:

@@ -57,9 +57,9 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
                 println!("{}", serde_json::to_string(&summary)?);
             } else {
                 println!(
-                    "{} seed {}: opened ({:.0} %), {} camera frames, {:.1} s, largest applied force {:.1} N -> {}",
+                    "{} seed {}: opened ({:.0} %), {} camera frames, opening took {:.1} s with applied force p95 {:.1} N (peak {:.1} N) -> {}",
                     summary.scene, summary.seed, 100.0 * summary.progress, summary.camera_frames, summary.duration_s,
-                    summary.max_applied_force_n, summary.out.display()
+                    summary.p95_applied_force_n, summary.max_applied_force_n, summary.out.display()
                 );
             }
         }
