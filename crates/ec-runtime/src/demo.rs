@@ -551,7 +551,10 @@ fn open_drawer(driver: &mut Driver, grasp: &Isometry3<f64>, rng: &mut ChaCha8Rng
         }
         let step = UnitQuaternion::from_axis_angle(&handle_axis, turn_speed.min(remaining * 4.0 + 0.05) * dt);
         setpoint.rotation = step * setpoint.rotation;
-        driver.tick(&setpoint, &force.at(driver.sim.state().time - t0), false)?;
+        // Knowing the catch, the demonstrator does not pull while turning.
+        let noise = force.at(driver.sim.state().time - t0);
+        let noise = noise - approach * noise.dot(&approach).min(0.0);
+        driver.tick(&setpoint, &noise, false)?;
     }
     let pull_speed: f64 = rng.random_range(0.04..0.07);
     for _ in 0..(10.0 / dt) as u64 {

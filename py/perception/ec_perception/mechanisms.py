@@ -41,6 +41,7 @@ MAX_LOCK_CLEARANCE = 0.0015
 #: Slots, limits and catches are hard: MuJoCo's default soft constraints (20 ms time constant)
 #: let a 100 g part sink centimetres into a wall under a few newtons.
 STIFF_SOLREF = [0.002, 1.0]
+KNOB_SHAPES = ("box", "cylinder", "capsule", "sphere")
 STIFF_SOLIMP = [0.95, 0.99, 0.0005, 0.5, 2.0]
 
 
@@ -99,7 +100,7 @@ class LockSpring:
 
 @dataclass
 class LockKnob:
-    #: "box", "cylinder" or "capsule".
+    #: "box", "cylinder", "capsule" or "sphere" (diameter = width).
     shape: str
     #: Extent along the lock's x axis: the grasp width (m).
     width: float
@@ -257,7 +258,7 @@ def _validate_lock(path: Path, s: LockSpec) -> None:
     top = sl.rest_height + sl.lift + sl.overshoot + sl.pin_radius + 0.008
     _check(path, top <= h.height, "slot.lift", f"{sl.lift} m does not fit the housing: the slot top at {top:.4f} m is above housing.height = {h.height} m")
     _check(path, sl.overshoot > sl.clearance / 2 + 0.001, "slot.overshoot", f"must exceed clearance/2 + 1 mm so that a pure lift passes the channel, got {sl.overshoot}")
-    _check(path, k.shape in ("box", "cylinder", "capsule"), "knob.shape", f"expected 'box', 'cylinder' or 'capsule', got '{k.shape}'")
+    _check(path, k.shape in KNOB_SHAPES, "knob.shape", f"expected one of {', '.join(KNOB_SHAPES)}, got '{k.shape}'")
     _check(path, k.width <= 0.07, "knob.width", f"the gripper opens to 0.08 m; need <= 0.07, got {k.width}")
     for name, color in (("housing.color", h.color), ("housing.plate_color", h.plate_color), ("knob.color", k.color), ("knob.stem_color", k.stem_color)):
         _check_color(path, name, color)
@@ -416,6 +417,8 @@ def _knob_geom(body, name: str, k: LockKnob, pos):
     if k.shape == "cylinder":
         # Axis along y: the fingers close on the round side along x.
         return body.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[k.width / 2, k.depth / 2, 0], quat=_axis_quat("y"), **common)
+    if k.shape == "sphere":
+        return body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[k.width / 2, 0, 0], **common)
     return body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[k.width / 2, max(k.depth / 2 - k.width / 2, 0.001), 0], quat=_axis_quat("y"), **common)
 
 
@@ -475,9 +478,10 @@ def build_drawer(spec: mujoco.MjSpec, s: DrawerSpec, pos, yaw: float) -> Built:
     keeper_half = _keeper_half_width(hd.release_angle, k_lo, latch_w / 2)
     if math.hypot(keeper_half, k_lo) >= latch_lo + latch_len:
         raise SpecError(f"{s.name}: handle.release_angle: {hd.release_angle} rad needs a keeper wider than the latch reaches")
-    centre = np.array([0.0035, 0.0, zc]) + _rot_x_matrix(hd.rest_angle) @ np.array([0.0, 0.0, (k_lo + k_hi) / 2])
+    # Keeper x ∈ [0.001, 0.004]: 4 mm of play before the tongue (x ≥ 0.008) meets it.
+    centre = np.array([0.0025, 0.0, zc]) + _rot_x_matrix(hd.rest_angle) @ np.array([0.0, 0.0, (k_lo + k_hi) / 2])
     base.add_geom(name=f"{n}_keeper", type=mujoco.mjtGeom.mjGEOM_BOX, pos=centre, quat=_rot_x(hd.rest_angle),
-                  size=[0.0025, keeper_half, (k_hi - k_lo) / 2], rgba=[0.3, 0.3, 0.3, 1], solref=STIFF_SOLREF, solimp=STIFF_SOLIMP)
+                  size=[0.0015, keeper_half, (k_hi - k_lo) / 2], rgba=[0.3, 0.3, 0.3, 1], solref=STIFF_SOLREF, solimp=STIFF_SOLIMP)
     return Built(
         name=n, kind="drawer", base_body=f"{n}_base", joints=[f"{n}_handle", f"{n}_drawer"], travels=[hd.release_angle, d.travel],
         grasp_body=f"{n}_grasp", grasp_width=hd.thickness, grasp_geoms=[f"{n}_bar"], open_fraction=0.8,

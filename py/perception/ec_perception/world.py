@@ -67,8 +67,11 @@ def build_scene(scene: str = "empty", seed: int = 0, urdf: Path | None = None) -
         if body.name.startswith("panda_"):
             body.gravcomp = 1.0
     for geom in spec.geoms:
-        # Robot geoms collide with the world but not with each other (contype 1, conaffinity 0);
-        # the fingers also touch each other's pads via the world rule below.
+        # The URDF's <visual> elements import as group-1 geoms that collide with nothing; its
+        # <collision> elements collide with the world but not with each other (contype 1,
+        # conaffinity 0).
+        if geom.contype == 0 and geom.conaffinity == 0:
+            continue
         geom.contype, geom.conaffinity = 1, 0
         geom.friction = [1.0, 0.005, 0.0001]
     for name in ARM_JOINTS:
