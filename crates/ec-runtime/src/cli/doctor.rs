@@ -81,6 +81,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         _ => Check { name: "/dev/shm", ok: false, detail: "missing".into(), fix: Some("mount a tmpfs at /dev/shm".into()) },
     });
 
+    let font = std::env::var_os("EC_FONT").map(std::path::PathBuf::from).unwrap_or_else(|| "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf".into());
+    let font_ok = font.is_file();
+    checks.push(Check {
+        name: "plot font",
+        ok: font_ok,
+        detail: format!("{}{}", font.display(), if font_ok { "" } else { " missing (ec demo plot needs it)" }),
+        fix: (!font_ok).then(|| "apt-get install fonts-dejavu-core, or set EC_FONT to a .ttf file".into()),
+    });
+
     let python = env::python();
     let probe = if python.exists() {
         Command::new(&python)
