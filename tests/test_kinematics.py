@@ -27,6 +27,16 @@ def quat_angle(a, b):
     return 2.0 * np.arctan2(np.linalg.norm(rel[1:]), abs(rel[0]))
 
 
+def test_the_rotation_metric_sees_small_angles():
+    base = np.array([0.3, -0.5, 0.6, 0.5477225575051661])
+    base /= np.linalg.norm(base)
+    turn = np.array([np.cos(5e-10), np.sin(5e-10), 0.0, 0.0])  # 1e-9 rad about x
+    turned = np.empty(4)
+    mujoco.mju_mulQuat(turned, base, turn)
+    assert quat_angle(base, turned) == pytest.approx(1e-9, rel=1e-3)
+    assert quat_angle(base, -base) == 0.0  # q and −q are the same rotation
+
+
 def test_fk_and_jacobian_match_mujoco(setup):
     robot, world = setup
     m, d = world.model, world.data
@@ -57,6 +67,7 @@ def test_fk_and_jacobian_match_mujoco(setup):
             arm = [m.joint(n).dofadr[0] for n in ARM_JOINTS]
             mj = np.vstack([jacp[:, arm], jacr[:, arm]])
             worst["jac"] = max(worst["jac"], float(np.abs(jac - mj).max()))
+    print("worst FK/Jacobian differences vs MuJoCo:", worst)
     assert worst["pos"] < 1e-9, worst
     assert worst["rot"] < 1e-9, worst
     assert worst["jac"] < 1e-8, worst
