@@ -7,7 +7,7 @@
 use std::ffi::{c_void, CString};
 use std::time::{Duration, Instant};
 
-use ::ec_runtime::ipc::service_name;
+use ::ec_runtime::ipc::{publisher, subscriber};
 use ::ec_runtime::messages::{command_flags, command_kind, scene_kind, state_status, CameraFrame, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -124,50 +124,13 @@ impl SidecarLoop {
         set_log_level(LogLevel::Error);
         let iox = |what: &'static str| move |e: &dyn std::fmt::Debug| PyRuntimeError::new_err(format!("iceoryx2 {what}: {e:?}"));
         let node = NodeBuilder::new().create::<ipc::Service>().map_err(|e| iox("node")(&e))?;
-        let name = |channel: &str| -> PyResult<ServiceName> {
-            service_name(prefix, channel).as_str().try_into().map_err(|e| iox("service name")(&e))
-        };
-        let commands = node
-            .service_builder(&name("command")?)
-            .publish_subscribe::<JointCommand>()
-            .open_or_create()
-            .map_err(|e| iox("command service")(&e))?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| iox("command subscriber")(&e))?;
-        let states = node
-            .service_builder(&name("state")?)
-            .publish_subscribe::<RobotState>()
-            .open_or_create()
-            .map_err(|e| iox("state service")(&e))?
-            .publisher_builder()
-            .create()
-            .map_err(|e| iox("state publisher")(&e))?;
-        let frames = node
-            .service_builder(&name("camera")?)
-            .publish_subscribe::<CameraFrame>()
-            .open_or_create()
-            .map_err(|e| iox("camera service")(&e))?
-            .publisher_builder()
-            .create()
-            .map_err(|e| iox("camera publisher")(&e))?;
-        let privileged = node
-            .service_builder(&name("privileged")?)
-            .publish_subscribe::<PrivilegedState>()
-            .open_or_create()
-            .map_err(|e| iox("privileged service")(&e))?
-            .publisher_builder()
-            .create()
-            .map_err(|e| iox("privileged publisher")(&e))?;
-        let scene = node
-            .service_builder(&name("scene")?)
-            .publish_subscribe::<SceneCommand>()
-            .open_or_create()
-            .map_err(|e| iox("scene service")(&e))?
-            .subscriber_builder()
-            .create()
-            .map_err(|e| iox("scene subscriber")(&e))?;
-        let zero = JointCommand { seq: 0, kind: 0, flags: 0, tau: [0.0; ARM_DOF], gripper_width: 0.0, gripper_force: 0.0 };
+        let ipc_err = |e: ::ec_runtime::ipc::IpcError| PyRuntimeError::new_err(e.to_string());
+        let commands = subscriber::<JointCommand>(&node, prefix, "command", None).map_err(ipc_err)?;
+        let states = publisher::<RobotState>(&node, prefix, "state", None).map_err(ipc_err)?;
+        let frames = publisher::<CameraFrame>(&node, prefix, "camera", None).map_err(ipc_err)?;
+        let privileged = publisher::<PrivilegedState>(&node, prefix, "privileged", None).map_err(ipc_err)?;
+        let scene = subscriber::<SceneCommand>(&node, prefix, "scene", None).map_err(ipc_err)?;
+        let zero = JointCommand::default();
         Ok(Self {
             commands,
             states,
@@ -180,19 +143,7 @@ impl SidecarLoop {
             step1,
             step2,
             p,
-            state: RobotState {
-                seq: 0,
-                step: 0,
-                time: 0.0,
-                q: [0.0; ARM_DOF],
-                dq: [0.0; ARM_DOF],
-                tau_measured: [0.0; ARM_DOF],
-                wrench_sensor: [0.0; 6],
-                gripper_width: 0.0,
-                coriolis: [0.0; ARM_DOF],
-                status: 0,
-                frame_seq: 0,
-            },
+            state: RobotState::default(),
             gripper_force: f64::NAN,
             parent_pid,
             unstable: false,

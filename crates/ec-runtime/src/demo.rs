@@ -290,10 +290,7 @@ fn grasp<'a>(
         recorder,
         gripper_width: 0.08,
         gripper_force: 40.0,
-        truth: PrivilegedState {
-            seq: 0, step: 0, time: 0.0, joint_positions: [0.0; 2], travels: [0.0; 2], base_pose: [0.0; 7], grasp_pose: [0.0; 7],
-            grasp_width: 0.0, open_fraction: 1.0, kind: 0, finger_contacts: 0,
-        },
+        truth: PrivilegedState { open_fraction: 1.0, ..PrivilegedState::default() },
         max_force: 0.0,
         forces: Vec::new(),
         recording: false,

@@ -50,61 +50,58 @@ pub struct Ports {
     _node: Node<ipc::Service>,
 }
 
+/// The publish-subscribe service `<prefix>/<channel>` carrying `T`, opened or created; the
+/// creator's `buffer` sets how many samples each subscriber queues.
+fn service<T: core::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    prefix: &str,
+    channel: &str,
+    buffer: Option<usize>,
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, IpcError> {
+    let name: ServiceName = service_name(prefix, channel).as_str().try_into().map_err(iox("service name"))?;
+    let builder = node.service_builder(&name).publish_subscribe::<T>();
+    let builder = match buffer {
+        Some(n) => builder.subscriber_max_buffer_size(n),
+        None => builder,
+    };
+    builder.open_or_create().map_err(iox("open service"))
+}
+
+/// A publisher on `<prefix>/<channel>`.
+pub fn publisher<T: core::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    prefix: &str,
+    channel: &str,
+    buffer: Option<usize>,
+) -> Result<Publisher<ipc::Service, T, ()>, IpcError> {
+    service::<T>(node, prefix, channel, buffer)?.publisher_builder().create().map_err(iox("create publisher"))
+}
+
+/// A subscriber on `<prefix>/<channel>`.
+pub fn subscriber<T: core::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<ipc::Service>,
+    prefix: &str,
+    channel: &str,
+    buffer: Option<usize>,
+) -> Result<Subscriber<ipc::Service, T, ()>, IpcError> {
+    service::<T>(node, prefix, channel, buffer)?.subscriber_builder().create().map_err(iox("create subscriber"))
+}
+
 impl Ports {
     pub fn create(prefix: &str) -> Result<Self, IpcError> {
         set_log_level(LogLevel::Error);
         let node = NodeBuilder::new().create::<ipc::Service>().map_err(iox("create node"))?;
         // Stale shared memory of crashed runs (dead nodes) is removed before we add our own.
         let _ = node.try_cleanup_dead_nodes();
-        let name = |channel: &str| -> Result<ServiceName, IpcError> {
-            service_name(prefix, channel).as_str().try_into().map_err(iox("service name"))
-        };
-        let commands = node
-            .service_builder(&name("command")?)
-            .publish_subscribe::<JointCommand>()
-            .subscriber_max_buffer_size(4)
-            .open_or_create()
-            .map_err(iox("command service"))?
-            .publisher_builder()
-            .create()
-            .map_err(iox("command publisher"))?;
-        let states = node
-            .service_builder(&name("state")?)
-            .publish_subscribe::<RobotState>()
-            .subscriber_max_buffer_size(4)
-            .open_or_create()
-            .map_err(iox("state service"))?
-            .subscriber_builder()
-            .create()
-            .map_err(iox("state subscriber"))?;
-        let frames = node
-            .service_builder(&name("camera")?)
-            .publish_subscribe::<CameraFrame>()
-            .subscriber_max_buffer_size(2)
-            .open_or_create()
-            .map_err(iox("camera service"))?
-            .subscriber_builder()
-            .create()
-            .map_err(iox("camera subscriber"))?;
-        let privileged = node
-            .service_builder(&name("privileged")?)
-            .publish_subscribe::<PrivilegedState>()
-            .subscriber_max_buffer_size(2)
-            .open_or_create()
-            .map_err(iox("privileged service"))?
-            .subscriber_builder()
-            .create()
-            .map_err(iox("privileged subscriber"))?;
-        let scene = node
-            .service_builder(&name("scene")?)
-            .publish_subscribe::<SceneCommand>()
-            .subscriber_max_buffer_size(8)
-            .open_or_create()
-            .map_err(iox("scene service"))?
-            .publisher_builder()
-            .create()
-            .map_err(iox("scene publisher"))?;
-        Ok(Self { prefix: prefix.to_string(), commands, states, frames, scene, privileged, _node: node })
+        Ok(Self {
+            prefix: prefix.to_string(),
+            commands: publisher::<JointCommand>(&node, prefix, "command", Some(4))?,
+            states: subscriber::<RobotState>(&node, prefix, "state", Some(4))?,
+            frames: subscriber::<CameraFrame>(&node, prefix, "camera", Some(2))?,
+            scene: publisher::<SceneCommand>(&node, prefix, "scene", Some(8))?,
+            privileged: subscriber::<PrivilegedState>(&node, prefix, "privileged", Some(2))?,
+            _node: node,
+        })
     }
 
     pub fn send(&self, command: JointCommand) -> Result<(), IpcError> {

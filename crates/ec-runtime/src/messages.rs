@@ -69,7 +69,7 @@ pub mod state_status {
 }
 
 /// Runtime → sidecar, once per control tick.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
 #[repr(C)]
 #[type_name("ec::JointCommand")]
 pub struct JointCommand {
@@ -88,7 +88,7 @@ pub struct JointCommand {
 ///
 /// `q` through `gripper_width` are contiguous and in the order of the sidecar's MuJoCo sensors,
 /// so the sidecar fills them with one copy.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
 #[repr(C)]
 #[type_name("ec::RobotState")]
 pub struct RobotState {
@@ -138,7 +138,7 @@ pub struct CameraFrame {
 
 /// Sidecar → runtime, on request: simulator truth. Only the scripted demonstrator and success
 /// evaluation read it; policies never see it (it is not part of [`RobotState`]).
-#[derive(Debug, Clone, Copy, ZeroCopySend, Serialize)]
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend, Serialize)]
 #[repr(C)]
 #[type_name("ec::PrivilegedState")]
 pub struct PrivilegedState {

@@ -101,22 +101,6 @@ pub struct SimSession {
     pub last_status: u32,
 }
 
-fn zero_state() -> RobotState {
-    RobotState {
-        seq: 0,
-        step: 0,
-        time: 0.0,
-        q: [0.0; ARM_DOF],
-        dq: [0.0; ARM_DOF],
-        tau_measured: [0.0; ARM_DOF],
-        coriolis: [0.0; ARM_DOF],
-        wrench_sensor: [0.0; 6],
-        gripper_width: 0.0,
-        status: 0,
-        frame_seq: 0,
-    }
-}
-
 pub fn arm_state(raw: &RobotState) -> ArmState {
     ArmState {
         time: raw.time,
@@ -181,7 +165,7 @@ impl SimSession {
             child: Some(child),
             log,
             seq: 0,
-            raw: zero_state(),
+            raw: RobotState::default(),
             state: ArmState::default(),
             dt: 0.001,
             last_status: 0,
@@ -306,14 +290,7 @@ impl SimSession {
         let Some(mut child) = self.child.take() else { return Ok(()) };
         if matches!(child.try_wait(), Ok(None)) {
             self.seq += 1;
-            let _ = self.ports.send(JointCommand {
-                seq: self.seq,
-                kind: command_kind::SHUTDOWN,
-                flags: 0,
-                tau: [0.0; ARM_DOF],
-                gripper_width: 0.0,
-                gripper_force: 0.0,
-            });
+            let _ = self.ports.send(JointCommand { seq: self.seq, kind: command_kind::SHUTDOWN, ..JointCommand::default() });
             let deadline = Instant::now() + Duration::from_secs(2);
             while Instant::now() < deadline {
                 if let Ok(Some(_)) = child.try_wait() {
