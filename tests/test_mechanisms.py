@@ -4,7 +4,6 @@ import shutil
 import subprocess
 from pathlib import Path
 
-import mujoco
 import pytest
 
 from ec_perception import mechanisms as M

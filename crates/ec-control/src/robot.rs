@@ -168,7 +168,8 @@ impl RobotModel {
                 urdf_rs::JointType::Fixed => {}
                 urdf_rs::JointType::Revolute => {
                     let l = &joint.limit;
-                    if !(l.lower < l.upper) || !(l.velocity > 0.0) || !(l.effort > 0.0) {
+                    let valid = l.lower < l.upper && l.velocity > 0.0 && l.effort > 0.0; // false for NaN too
+                    if !valid {
                         return Err(structure(format!(
                             "<joint name=\"{name}\"> <limit>: need lower < upper and positive velocity and effort, got lower={} upper={} velocity={} effort={}",
                             l.lower, l.upper, l.velocity, l.effort
@@ -205,7 +206,7 @@ impl RobotModel {
                     let axis = Vector3::from(joint.axis.xyz.0);
                     let norm = axis.norm();
                     let movable = !matches!(joint.joint_type, urdf_rs::JointType::Fixed);
-                    if movable && !(norm > 1e-9) {
+                    if movable && norm.partial_cmp(&1e-9) != Some(std::cmp::Ordering::Greater) {
                         return Err(structure(format!("<joint name=\"{}\"> <axis xyz> is zero", joint.name)));
                     }
                     let axis = if movable { Unit::new_normalize(axis) } else { Vector3::z_axis() };

@@ -169,7 +169,7 @@ impl SidecarLoop {
                         return Ok((RETURN_COMMAND, command.kind, command.flags, command.seq, status));
                     }
                     self.send_state(command.seq, status)?;
-                    if self.step_count % 1000 == 0 {
+                    if self.step_count.is_multiple_of(1000) {
                         py.check_signals()?; // SIGTERM → SystemExit even while busy
                     }
                 }
@@ -267,7 +267,7 @@ impl SidecarLoop {
                 return Ok(Some(*sample));
             }
             polls = polls.wrapping_add(1);
-            if polls % 256 == 0 && start.elapsed() > SPIN {
+            if polls.is_multiple_of(256) && start.elapsed() > SPIN {
                 // SAFETY: getppid has no preconditions.
                 if unsafe { libc::getppid() } != self.parent_pid {
                     return Ok(None);

@@ -141,7 +141,7 @@ impl Driver<'_> {
         self.truth = truth;
         if let (true, Some(recorder)) = (recording, self.recorder.as_mut()) {
             recorder.tick(self.robot, state.time, &command, &safety, self.sim.raw_state(), frame.as_deref())?;
-            if self.sim.raw_state().step % 20 == 0 {
+            if self.sim.raw_state().step.is_multiple_of(20) {
                 recorder.json(TOPIC_PRIVILEGED, truth.time, &serde_json::to_value(truth)?)?;
             }
             let applied = -self.robot.external_wrench(self.sim.state()).fixed_rows::<3>(0).into_owned();

@@ -199,7 +199,7 @@ impl SimSession {
                 }
             }
             polls = polls.wrapping_add(1);
-            if polls % 256 == 0 {
+            if polls.is_multiple_of(256) {
                 let elapsed = start.elapsed();
                 if let Some(child) = self.child.as_mut() {
                     if let Ok(Some(status)) = child.try_wait() {

@@ -30,7 +30,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
-from typing import Any, get_args, get_origin, get_type_hints
+from typing import Any, get_origin, get_type_hints
 
 import mujoco
 import numpy as np
@@ -215,8 +215,6 @@ def _build(path: Path, where: str, cls, table: dict):
         name = f"{where}.{f.name}" if where else f.name
         if f.name in table:
             values[f.name] = _convert(path, name, hints[f.name], table[f.name])
-        elif f.default is f.default_factory is getattr(f, "default_factory", None):  # pragma: no cover
-            pass
     missing = [f.name for f in fields(cls) if f.name not in table and _required(f)]
     if missing:
         name = ", ".join(f"{where}.{m}" if where else m for m in missing)

@@ -67,11 +67,10 @@ def _add_table(spec: mujoco.MjSpec, rng: np.random.Generator | None) -> None:
     if rng is not None:
         table_rgba = [*rng.uniform(0.25, 0.9, 3), 1.0]
         floor_rgba = [*rng.uniform(0.1, 0.6, 3), 1.0]
-        tex = spec.add_texture(
+        spec.add_texture(
             name="table_tex", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=int(rng.integers(1, 3)),
             rgb1=rng.uniform(0.3, 0.9, 3), rgb2=rng.uniform(0.2, 0.8, 3), width=256, height=256,
         )
-        del tex
         mat = spec.add_material(name="table_mat", texrepeat=[float(rng.uniform(2, 8))] * 2)
         mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "table_tex"
         table_material = "table_mat"
