@@ -61,18 +61,17 @@ impl RobotModel {
             e.fixed_rows_mut::<3>(3).copy_from(&r);
             e
         };
+        // No early exit at convergence: the remaining iterations move the arm along the task's
+        // nullspace toward mid-range, away from the limits.
         for _ in 0..300 {
             let e = error_of(&q);
-            if e.fixed_rows::<3>(0).norm() < 1e-5 && e.fixed_rows::<3>(3).norm() < 1e-4 {
-                break;
-            }
             let j = self.kinematics(&q, frame, finger).jacobian;
             let jjt = j * j.transpose() + Matrix6::identity() * 1e-4;
             let Some(chol) = jjt.cholesky() else { break };
             let step = j.transpose() * chol.solve(&e);
             // Secondary objective in the task nullspace: stay near the middle of the joint ranges.
             let pinv_j = j.transpose() * chol.solve(&j);
-            let centre = (self.mid_range() - q) * 0.05;
+            let centre = (self.mid_range() - q) * 0.2;
             let step = step + (nalgebra::SMatrix::<f64, ARM_DOF, ARM_DOF>::identity() - pinv_j) * centre;
             let scale = (0.3 / step.amax().max(1e-12)).min(1.0); // at most 0.3 rad per iteration
             q = (q + step * scale).zip_zip_map(&lower, &upper, |v, lo, hi| v.clamp(lo, hi));

@@ -118,6 +118,8 @@ struct Driver<'a> {
     /// Once grasped, the posture follows the arm: the nullspace only damps (the mechanism, not a
     /// remembered configuration, decides where the arm goes).
     posture_follows: bool,
+    /// The planned configuration after a drawer handle's turn.
+    turned_posture: Option<ec_control::JointVector>,
 }
 
 impl Driver<'_> {
@@ -237,6 +239,8 @@ struct GraspPlan {
     grasp: Isometry3<f64>,
     q_start: ec_control::JointVector,
     q_grasp: ec_control::JointVector,
+    /// After turning the hand by `turn` (drawers): the posture to steer the turn toward.
+    q_turned: Option<ec_control::JointVector>,
 }
 
 /// Of the two symmetric grasps, the one whose start, grasp and (for drawers) turned-handle
@@ -254,12 +258,15 @@ fn plan_grasp(robot: &RobotFrames, q: &ec_control::JointVector, grasp: &Isometry
         let at_start = robot.model.inverse_kinematics_multistart(q, robot.tcp, &start, 0.0, 12, 0x1C);
         let at_grasp = robot.model.inverse_kinematics(&at_start.q, robot.tcp, pose, 0.0);
         let mut value = score_of(&at_start).min(score_of(&at_grasp));
+        let mut q_turned = None;
         if turn != 0.0 {
             let handle_axis = Unit::new_normalize(-axis);
             let turned = Isometry3::from_parts(pose.translation, UnitQuaternion::from_axis_angle(&handle_axis, turn) * pose.rotation);
-            value = value.min(score_of(&robot.model.inverse_kinematics(&at_grasp.q, robot.tcp, &turned, 0.0)));
+            let at_turned = robot.model.inverse_kinematics(&at_grasp.q, robot.tcp, &turned, 0.0);
+            value = value.min(score_of(&at_turned));
+            q_turned = Some(at_turned.q);
         }
-        (value, GraspPlan { grasp: *pose, q_start: at_start.q, q_grasp: at_grasp.q })
+        (value, GraspPlan { grasp: *pose, q_start: at_start.q, q_grasp: at_grasp.q, q_turned })
     };
     let (a, plan_a) = evaluate(grasp);
     let (b, plan_b) = evaluate(&flipped);
@@ -295,6 +302,7 @@ fn grasp<'a>(
         forces: Vec::new(),
         recording: false,
         posture_follows: false,
+        turned_posture: None,
     };
     let here = driver.pose();
     driver.tick(&here, &Vector3::zeros(), false)?;
@@ -305,6 +313,7 @@ fn grasp<'a>(
     let turn = if truth.kind == mechanism_kind::DRAWER { truth.travels[0] + 0.2 } else { 0.0 };
     let plan = plan_grasp(robot, &driver.sim.state().q, &pose_from(&truth.grasp_pose), approach_distance, turn);
     let grasp = plan.grasp;
+    driver.turned_posture = plan.q_turned;
     let approach_axis = grasp.rotation * Vector3::z();
     let start = Isometry3::from_parts(Translation3::from(grasp.translation.vector - approach_axis * approach_distance), grasp.rotation);
     let calm = InconsistentForce { amplitude: [0.0; 3], frequency: [1.0; 3], phase: [0.0; 3], bias: Vector3::zeros() };
@@ -541,6 +550,11 @@ fn open_drawer(driver: &mut Driver, grasp: &Isometry3<f64>, rng: &mut ChaCha8Rng
     let mut setpoint = *grasp;
     let t0 = driver.sim.state().time;
     let turn_speed: f64 = rng.random_range(0.4..0.7);
+    // Steer the arm's redundancy toward the planned turned configuration while turning.
+    if let Some(q) = driver.turned_posture {
+        driver.posture_follows = false;
+        driver.impedance.posture = q;
+    }
     for _ in 0..(6.0 / dt) as u64 {
         let remaining = release + 0.12 - driver.truth.joint_positions[0];
         if remaining < 0.0 {
@@ -553,6 +567,7 @@ fn open_drawer(driver: &mut Driver, grasp: &Isometry3<f64>, rng: &mut ChaCha8Rng
         let noise = noise - approach * noise.dot(&approach).min(0.0);
         driver.tick(&setpoint, &noise, false)?;
     }
+    driver.posture_follows = true;
     let pull_speed: f64 = rng.random_range(0.04..0.07);
     for _ in 0..(10.0 / dt) as u64 {
         let remaining = 0.95 * travel - driver.truth.joint_positions[1];
