@@ -518,7 +518,7 @@ fn open_lock(driver: &mut Driver, grasp: &Isometry3<f64>, rng: &mut ChaCha8Rng, 
         setpoint.translation.vector += slide_axis * (remaining * 3.0).clamp(-slide_speed, slide_speed) * dt;
         driver.tick(&setpoint, &force.at(driver.sim.state().time - t0), false)?;
         // At the end and settled there (the hand too), before letting the knob drop.
-        at_end = if remaining < 0.0005 { at_end + 1 } else { 0 };
+        at_end = if remaining < 0.0002 { at_end + 1 } else { 0 };
         if at_end > 250 {
             break;
         }
