@@ -32,7 +32,9 @@ const SCHEMA_PRIVILEGED: &str = r#"{"title":"ec.PrivilegedState","description":"
 pub struct DemoOptions {
     pub session: SessionConfig,
     pub out: PathBuf,
-    /// Distance of the start pose from the grasp pose along the approach (m).
+    /// Distance of the start pose from the grasp pose along the approach (m). A drawer's
+    /// horizontal approach uses at most 0.15 m: farther back, the wrist would have to sit next
+    /// to the robot's own base.
     pub approach_distance: f64,
     /// Camera frames over the approach.
     pub approach_frames: u32,
@@ -252,21 +254,41 @@ fn plan_grasp(robot: &RobotFrames, q: &ec_control::JointVector, grasp: &Isometry
         let reach_penalty = if sol.converged() { 0.0 } else { 10.0 + sol.position_error * 100.0 + sol.orientation_error };
         sol.limit_margin - reach_penalty
     };
+    // Seeds: the current arm, elbow-up postures facing the target (both wrist turns), then
+    // random restarts inside the multistart.
+    let facing = grasp.translation.y.atan2(grasp.translation.x);
+    let seeds = [
+        *q,
+        ec_control::JointVector::from([facing, 0.1, 0.0, -2.0, 0.0, 2.1, 0.785]),
+        ec_control::JointVector::from([facing, 0.1, 0.0, -2.0, 0.0, 2.1, -0.785]),
+        ec_control::JointVector::from([facing, -0.3, 0.0, -2.3, 0.0, 2.0, 2.0]),
+        ec_control::JointVector::from([facing, -0.3, 0.0, -2.3, 0.0, 2.0, -2.0]),
+    ];
     let evaluate = |pose: &Isometry3<f64>| {
         let axis = pose.rotation * Vector3::z();
         let start = Isometry3::from_parts(Translation3::from(pose.translation.vector - axis * approach_distance), pose.rotation);
-        let at_start = robot.model.inverse_kinematics_multistart(q, robot.tcp, &start, 0.0, 12, 0x1C);
-        let at_grasp = robot.model.inverse_kinematics(&at_start.q, robot.tcp, pose, 0.0);
-        let mut value = score_of(&at_start).min(score_of(&at_grasp));
-        let mut q_turned = None;
-        if turn != 0.0 {
-            let handle_axis = Unit::new_normalize(-axis);
-            let turned = Isometry3::from_parts(pose.translation, UnitQuaternion::from_axis_angle(&handle_axis, turn) * pose.rotation);
-            let at_turned = robot.model.inverse_kinematics(&at_grasp.q, robot.tcp, &turned, 0.0);
-            value = value.min(score_of(&at_turned));
-            q_turned = Some(at_turned.q);
+        let mut best: Option<(f64, GraspPlan)> = None;
+        for (k, seed) in seeds.iter().enumerate() {
+            let at_start = if k == 0 {
+                robot.model.inverse_kinematics_multistart(seed, robot.tcp, &start, 0.0, 12, 0x1C)
+            } else {
+                robot.model.inverse_kinematics(seed, robot.tcp, &start, 0.0)
+            };
+            let at_grasp = robot.model.inverse_kinematics(&at_start.q, robot.tcp, pose, 0.0);
+            let mut value = score_of(&at_start).min(score_of(&at_grasp));
+            let mut q_turned = None;
+            if turn != 0.0 {
+                let handle_axis = Unit::new_normalize(-axis);
+                let turned = Isometry3::from_parts(pose.translation, UnitQuaternion::from_axis_angle(&handle_axis, turn) * pose.rotation);
+                let at_turned = robot.model.inverse_kinematics(&at_grasp.q, robot.tcp, &turned, 0.0);
+                value = value.min(score_of(&at_turned));
+                q_turned = Some(at_turned.q);
+            }
+            if best.as_ref().is_none_or(|(v, _)| value > *v) {
+                best = Some((value, GraspPlan { grasp: *pose, q_start: at_start.q, q_grasp: at_grasp.q, q_turned }));
+            }
         }
-        (value, GraspPlan { grasp: *pose, q_start: at_start.q, q_grasp: at_grasp.q, q_turned })
+        best.expect("at least one seed")
     };
     let (a, plan_a) = evaluate(grasp);
     let (b, plan_b) = evaluate(&flipped);
@@ -311,6 +333,7 @@ fn grasp<'a>(
         return Err(DemoError::NoMechanism(session.scene.clone()).into());
     }
     let turn = if truth.kind == mechanism_kind::DRAWER { truth.travels[0] + 0.2 } else { 0.0 };
+    let approach_distance = if truth.kind == mechanism_kind::DRAWER { approach_distance.min(0.15) } else { approach_distance };
     let plan = plan_grasp(robot, &driver.sim.state().q, &pose_from(&truth.grasp_pose), approach_distance, turn);
     let grasp = plan.grasp;
     driver.turned_posture = plan.q_turned;
