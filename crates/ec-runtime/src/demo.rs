@@ -85,6 +85,11 @@ struct InconsistentForce {
 }
 
 impl InconsistentForce {
+    /// No force at all (setting up, probes).
+    fn none() -> Self {
+        Self { amplitude: [0.0; 3], frequency: [1.0; 3], phase: [0.0; 3], bias: Vector3::zeros() }
+    }
+
     fn new(rng: &mut ChaCha8Rng) -> Self {
         let mut f = |lo: f64, hi: f64| rng.random_range(lo..hi);
         let bias = Vector3::new(f(-0.6, 0.6), f(-0.6, 0.6), f(-0.4, 0.4));
@@ -200,11 +205,10 @@ impl Driver<'_> {
             let q_d = start + (target - start) * s;
             let dq_d = (target - start) * ds;
             let tau = ec_control::JointVector::from_fn(|i, _| K[i] * (q_d[i] - state.q[i]) + D[i] * (dq_d[i] - state.dq[i])) + state.coriolis;
-            let (tau, safety) = self.guard.apply(&tau, &state.q, &state.dq);
+            let (tau, _) = self.guard.apply(&tau, &state.q, &state.dq);
             let command = ArmCommand { tau, gripper_width: self.gripper_width, gripper_force: self.gripper_force };
             let (truth, _) = self.sim.step_privileged(&command, false)?;
             self.truth = truth;
-            let _ = safety;
         }
         Ok(())
     }
@@ -339,7 +343,7 @@ fn grasp<'a>(
     driver.turned_posture = plan.q_turned;
     let approach_axis = grasp.rotation * Vector3::z();
     let start = Isometry3::from_parts(Translation3::from(grasp.translation.vector - approach_axis * approach_distance), grasp.rotation);
-    let calm = InconsistentForce { amplitude: [0.0; 3], frequency: [1.0; 3], phase: [0.0; 3], bias: Vector3::zeros() };
+    let calm = InconsistentForce::none();
 
     // Setting up (not part of the demonstration): to the start configuration in joint space,
     // gripper open; then hold the start pose with the grasp configuration as nullspace posture.
@@ -462,7 +466,7 @@ pub fn probe(session: &SessionConfig, probe: Probe) -> anyhow::Result<ProbeResul
     let robot = RobotFrames::load(&session.urdf)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0x9B0B);
     let (mut driver, grasp_pose) = grasp(&robot, session, None, &mut rng, 0.15, 0)?;
-    let calm = InconsistentForce { amplitude: [0.0; 3], frequency: [1.0; 3], phase: [0.0; 3], bias: Vector3::zeros() };
+    let calm = InconsistentForce::none();
     let base = pose_from(&driver.truth.base_pose);
     let [lift, travel] = driver.truth.travels;
     let slide_axis = base.rotation * Vector3::x();

@@ -79,7 +79,6 @@ class Sidecar:
         self.d_ctrl = d.ctrl[:7]
         self.gripper_act = m.actuator("gripper").id
         self.gripper_force = None
-        self.effort = self.world.effort
 
         self.frame = CameraFrame()
         self.frame.width, self.frame.height = IMAGE_WIDTH, IMAGE_HEIGHT
