@@ -1,11 +1,16 @@
 //! ec-augment: demonstrations and their augmentation. It drives a [`ec_control::Plant`] and never
 //! talks to processes directly.
 //!
-//! Here now: the demonstration type and its segmentation. Next: force-direction augmentation
-//! (Algorithm 1), the vision funnel and the policy type.
+//! Here: the demonstration type and its segmentation over the whole pose, contact augmentation
+//! (Algorithm 1) and its baseline, the EC policy type and running a policy. Next: the vision
+//! funnel.
 
+pub mod contact;
+pub mod policy;
 pub mod segment;
 
+pub use contact::{augment_contact, baseline_policy, execute, ContactParams, DemoInfo, Execution, Phase};
+pub use policy::{canonical_grasp_frame, Policy, PolicyError, PolicyKind, PolicyStep, POLICY_VERSION};
 pub use segment::{segment, Segment, SegmentError, SegmentationParams};
 
 use nalgebra::{Isometry3, Vector6};

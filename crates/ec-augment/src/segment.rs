@@ -1,7 +1,12 @@
 //! Segmentation of a demonstrated end-effector path into straight pieces `(p_i, m̂_i)` with the
 //! mean demonstrated force direction of each (the input of Algorithm 1 and of its baseline).
+//!
+//! The path is the whole pose: a rotation counts as `rotation_scale` metres per radian, so a
+//! drawer handle's turn (almost no translation, ~1 rad) is a segment of its own, angular; the
+//! motion direction of a segment is then its rotation axis.
 
-use nalgebra::Vector3;
+use ec_control::Direction;
+use nalgebra::{Isometry3, Vector3, Vector6};
 use serde::Serialize;
 
 use crate::Demonstration;
@@ -14,26 +19,38 @@ pub struct SegmentationParams {
     pub min_length: f64,
     /// Samples closer than this in time are thinned out before splitting (s).
     pub sample_period: f64,
+    /// Metres of path per radian of rotation (m/rad).
+    pub rotation_scale: f64,
 }
 
 impl Default for SegmentationParams {
     fn default() -> Self {
-        Self { tolerance: 0.0025, min_length: 0.004, sample_period: 0.01 }
+        Self { tolerance: 0.0025, min_length: 0.004, sample_period: 0.01, rotation_scale: 0.05 }
     }
 }
 
 /// One straight piece of the path, base frame.
 #[derive(Debug, Clone, Serialize)]
 pub struct Segment {
+    /// The motion m̂: linear (unit translation direction) or angular (unit rotation axis).
+    pub motion: Direction,
+    /// How far it moves along m̂ (m, or rad for an angular segment).
+    pub extent: f64,
     pub start: [f64; 3],
     pub end: [f64; 3],
-    /// Unit motion direction m̂.
+    /// Unit direction of the translation chord (zero if there is none).
     pub direction: [f64; 3],
+    /// Length of the translation chord (m).
     pub length: f64,
+    /// Rotation over the segment (rotation vector, rad).
+    pub rotation: [f64; 3],
     /// Unit direction of the mean force the demonstrator applied (zero if it applied none).
     pub mean_force_direction: [f64; 3],
     /// Mean applied force (N).
     pub mean_force: [f64; 3],
+    /// Pose at the start of the segment.
+    #[serde(skip)]
+    pub start_pose: Isometry3<f64>,
     pub start_time: f64,
     pub end_time: f64,
 }
@@ -62,7 +79,18 @@ pub fn segment(demo: &Demonstration, params: &SegmentationParams) -> Result<Vec<
     if *keep.last().unwrap() != samples.len() - 1 {
         keep.push(samples.len() - 1);
     }
-    let points: Vec<Vector3<f64>> = keep.iter().map(|&i| samples[i].pose.translation.vector).collect();
+    let first = samples[0].pose.rotation;
+    let points: Vec<Vector6<f64>> = keep
+        .iter()
+        .map(|&i| {
+            let pose = &samples[i].pose;
+            let turned = (pose.rotation * first.inverse()).scaled_axis() * params.rotation_scale;
+            let mut p = Vector6::zeros();
+            p.fixed_rows_mut::<3>(0).copy_from(&pose.translation.vector);
+            p.fixed_rows_mut::<3>(3).copy_from(&turned);
+            p
+        })
+        .collect();
     let mut breaks = vec![0, points.len() - 1];
     split(&points, 0, points.len() - 1, params.tolerance, &mut breaks);
     breaks.sort_unstable();
@@ -97,13 +125,24 @@ pub fn segment(demo: &Demonstration, params: &SegmentationParams) -> Result<Vec<
             let (pa, pb) = (samples[a].pose.translation.vector, samples[b].pose.translation.vector);
             let chord = pb - pa;
             let length = chord.norm();
+            let rotation = (samples[b].pose.rotation * samples[a].pose.rotation.inverse()).scaled_axis();
+            let angle = rotation.norm();
+            let (motion, extent) = if angle * params.rotation_scale > length {
+                (Direction::angular(rotation), angle)
+            } else {
+                (Direction::linear(chord), length)
+            };
             let force: Vector3<f64> = samples[a..=b].iter().map(|s| -s.wrench.fixed_rows::<3>(0)).sum::<Vector3<f64>>() / (b - a + 1) as f64;
             let force_direction = if force.norm() > 1e-9 { force.normalize() } else { Vector3::zeros() };
             Segment {
+                motion,
+                extent,
                 start: pa.into(),
                 end: pb.into(),
                 direction: (chord / length.max(1e-12)).into(),
                 length,
+                rotation: rotation.into(),
+                start_pose: samples[a].pose,
                 mean_force_direction: force_direction.into(),
                 mean_force: force.into(),
                 start_time: samples[a].time,
@@ -113,7 +152,7 @@ pub fn segment(demo: &Demonstration, params: &SegmentationParams) -> Result<Vec<
         .collect())
 }
 
-fn split(points: &[Vector3<f64>], first: usize, last: usize, tolerance: f64, breaks: &mut Vec<usize>) {
+fn split(points: &[Vector6<f64>], first: usize, last: usize, tolerance: f64, breaks: &mut Vec<usize>) {
     if last <= first + 1 {
         return;
     }
@@ -122,7 +161,8 @@ fn split(points: &[Vector3<f64>], first: usize, last: usize, tolerance: f64, bre
     let len = chord.norm();
     let (mut worst, mut worst_i) = (0.0, first);
     for (i, p) in points.iter().enumerate().take(last).skip(first + 1) {
-        let d = if len < 1e-12 { (p - a).norm() } else { (p - a).cross(&chord).norm() / len };
+        // Distance from the chord in 6-D: the component of p − a orthogonal to it.
+        let d = if len < 1e-12 { (p - a).norm() } else { ((p - a) - chord * ((p - a).dot(&chord) / (len * len))).norm() };
         if d > worst {
             worst = d;
             worst_i = i;
@@ -177,6 +217,32 @@ mod tests {
         assert!(angle_between(&segments[2].direction, &[0.0, 0.0, -1.0]) < 0.2);
         assert!((segments[1].length - 0.06).abs() < 0.004);
         assert!(angle_between(&segments[0].mean_force_direction, &[1.0, 0.0, 0.0]) < 1e-9);
+    }
+
+    #[test]
+    fn a_turn_then_a_pull_gives_an_angular_then_a_linear_segment() {
+        // A drawer: turn 1 rad about the pull axis (−x) in place, then pull 0.15 m along −x.
+        let mut samples = Vec::new();
+        let start = Isometry3::from_parts(Translation3::new(0.6, 0.0, 0.25), UnitQuaternion::from_euler_angles(0.0, std::f64::consts::FRAC_PI_2, 0.0));
+        let axis = nalgebra::Unit::new_normalize(Vector3::new(-1.0, 0.0, 0.0));
+        for i in 0..2000 {
+            let turn = UnitQuaternion::from_axis_angle(&axis, 1.0 * i as f64 / 2000.0);
+            let wobble = Vector3::new(0.0, 0.0005 * (i as f64 * 0.01).sin(), 0.0);
+            samples.push(DemoSample { time: i as f64 * 0.001, pose: Isometry3::from_parts(Translation3::from(start.translation.vector + wobble), turn * start.rotation), wrench: Vector6::zeros(), gripper_width: 0.02 });
+        }
+        let turned = UnitQuaternion::from_axis_angle(&axis, 1.0) * start.rotation;
+        for i in 0..3000 {
+            let p = start.translation.vector + Vector3::new(-0.15 * i as f64 / 3000.0, 0.0, 0.0);
+            samples.push(DemoSample { time: 2.0 + i as f64 * 0.001, pose: Isometry3::from_parts(Translation3::from(p), turned), wrench: Vector6::zeros(), gripper_width: 0.02 });
+        }
+        let segments = segment(&Demonstration { samples }, &SegmentationParams::default()).unwrap();
+        assert_eq!(segments.len(), 2, "{segments:#?}");
+        assert!(!segments[0].motion.is_linear());
+        assert!(segments[0].motion.vector().angle(&axis) < 0.05);
+        assert!((segments[0].extent - 1.0).abs() < 0.02);
+        assert!(segments[1].motion.is_linear());
+        assert!(segments[1].motion.vector().angle(&Vector3::new(-1.0, 0.0, 0.0)) < 0.02);
+        assert!((segments[1].extent - 0.15).abs() < 0.005);
     }
 
     #[test]

@@ -1,17 +1,30 @@
 //! ec-control: robot model from URDF (forward kinematics, Jacobians), Cartesian impedance control,
-//! set-point generation, safety limits and the [`Plant`] trait that steps a robot.
+//! the adaptive compliant controller, contact events, set-point generation, safety limits, the
+//! [`Plant`] trait and the one control loop [`run`].
 //!
-//! No IO here: the runtime drives a [`Plant`] over IPC; tests drive pure-Rust test plants.
+//! No IO here: the runtime drives a [`Plant`] over IPC; tests drive the pure-Rust plants of
+//! [`testing`].
 
+pub mod adaptive;
+pub mod cartesian;
+pub mod control_loop;
+pub mod events;
 pub mod ik;
 pub mod impedance;
+pub mod motion;
 pub mod reach;
 pub mod robot;
 pub mod safety;
 pub mod setpoint;
+pub mod testing;
 pub mod wrench;
 
+pub use adaptive::{AdaptiveCompliant, AdaptiveGains, AdaptiveTask, Direction};
+pub use cartesian::{ArmEndEffector, EeCommand, EeState, EndEffectorFrames};
+pub use control_loop::{run, run_quiet, CheckedCommand, Control, Controller, Interrupt, Plant, RunError, RunLimits, RunOutcome};
+pub use events::{Event, EventMonitor, EventThresholds};
 pub use ik::IkSolution;
+pub use motion::{CloseGripper, Hold, JointMove, PoseMove};
 pub use impedance::{CartesianImpedance, ImpedanceGains, ImpedanceOutput};
 pub use reach::{ReachController, ReachStatus};
 pub use robot::{FrameId, Jacobian, JointVector, ModelError, RobotModel, ARM_DOF};
@@ -66,15 +79,4 @@ impl Default for ArmCommand {
     fn default() -> Self {
         Self { tau: JointVector::zeros(), gripper_width: 0.08, gripper_force: 40.0 }
     }
-}
-
-/// Something that steps a robot one control period: the MuJoCo sidecar over IPC, or a test plant.
-pub trait Plant {
-    type Error: std::error::Error + Send + Sync + 'static;
-    /// Latest state (after the last step, or the initial state).
-    fn state(&self) -> &ArmState;
-    /// Applies `command` for one control period and returns the new state.
-    fn step(&mut self, command: &ArmCommand) -> Result<&ArmState, Self::Error>;
-    /// Control period, s.
-    fn dt(&self) -> f64;
 }

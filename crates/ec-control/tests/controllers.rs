@@ -13,6 +13,8 @@ struct UnitInertiaArm {
 }
 
 impl Plant for UnitInertiaArm {
+    type State = ArmState;
+    type Command = ArmCommand;
     type Error = Infallible;
     fn state(&self) -> &ArmState {
         &self.state

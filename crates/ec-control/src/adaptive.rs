@@ -1,0 +1,352 @@
+//! The adaptive compliant controller (DESIGN §4; after Karayiannidis et al., T-RO 2016, and the
+//! paper's reference [li23ral]).
+//!
+//! Given a motion direction m̂ (linear or angular) at a set speed and a force direction f̂ with a
+//! magnitude, each period it
+//! - measures the force error `e = f_applied − f_d·f̂` in the compliant subspace `P` (across the
+//!   motion; all of a block that has no motion but a regulated force);
+//! - computes the compliant correction `v_f = α e + β ∫ e dt`;
+//! - moves the impedance set point by `v_ref = v_d t̂ − v_f` (the set point may lead the hand by
+//!   at most `max_lead` along the motion: a bound on the pushing force at the end of travel);
+//! - turns the estimate `t̂ ← normalize(t̂ − γ v_d P v_f dt)` toward the direction the mechanism
+//!   admits (arcs of revolute joints are followed);
+//! - feeds `f_d·f̂` forward, so the force is there from the first period.
+//!
+//! The same law acts on rotations (a drawer handle turns about the pull axis). A block with
+//! neither motion nor force is held stiffly by the impedance. Events ([`crate::events`]) end it.
+
+use nalgebra::{Isometry3, Matrix3, Unit, UnitQuaternion, Vector3, Vector6};
+use serde::{Deserialize, Serialize};
+
+use crate::cartesian::{EeCommand, EeState};
+use crate::control_loop::{Control, Controller};
+use crate::events::{displacement_along, Event, EventMonitor, EventThresholds, MonitorInput};
+
+/// A direction of motion or force: linear (translation / force) or angular (rotation / torque
+/// about an axis), as a unit vector.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", content = "axis", rename_all = "snake_case")]
+pub enum Direction {
+    Linear([f64; 3]),
+    Angular([f64; 3]),
+}
+
+impl Direction {
+    pub fn linear(v: Vector3<f64>) -> Self {
+        Direction::Linear(v.normalize().into())
+    }
+
+    pub fn angular(v: Vector3<f64>) -> Self {
+        Direction::Angular(v.normalize().into())
+    }
+
+    pub fn is_linear(&self) -> bool {
+        matches!(self, Direction::Linear(_))
+    }
+
+    pub fn vector(&self) -> Vector3<f64> {
+        match self {
+            Direction::Linear(v) | Direction::Angular(v) => Vector3::from(*v),
+        }
+    }
+
+    /// The same direction seen in another frame: `rotation` maps this frame's coordinates into it.
+    pub fn rotated(&self, rotation: &UnitQuaternion<f64>) -> Self {
+        let v: [f64; 3] = (rotation * self.vector()).into();
+        match self {
+            Direction::Linear(_) => Direction::Linear(v),
+            Direction::Angular(_) => Direction::Angular(v),
+        }
+    }
+
+    pub fn negated(&self) -> Self {
+        let v: [f64; 3] = (-self.vector()).into();
+        match self {
+            Direction::Linear(_) => Direction::Linear(v),
+            Direction::Angular(_) => Direction::Angular(v),
+        }
+    }
+
+    /// Angle to another direction of the same kind (rad); π for different kinds.
+    pub fn angle_to(&self, other: &Direction) -> f64 {
+        if self.is_linear() != other.is_linear() {
+            return std::f64::consts::PI;
+        }
+        self.vector().angle(&other.vector())
+    }
+
+    /// As a 6-vector (linear part first) scaled by `magnitude`.
+    pub fn wrench(&self, magnitude: f64) -> Vector6<f64> {
+        let mut w = Vector6::zeros();
+        let v = self.vector() * magnitude;
+        match self {
+            Direction::Linear(_) => w.fixed_rows_mut::<3>(0).copy_from(&v),
+            Direction::Angular(_) => w.fixed_rows_mut::<3>(3).copy_from(&v),
+        }
+        w
+    }
+}
+
+/// Gains of the adaptive compliant controller.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AdaptiveGains {
+    /// Force error → set-point velocity, m/(s·N).
+    pub alpha: f64,
+    /// Integral of the force error → set-point velocity, m/(s²·N).
+    pub beta: f64,
+    /// Direction adaptation rate, 1/m (per metre of commanded motion, per m/s of correction).
+    pub gamma: f64,
+    /// Torque error → set-point angular velocity, rad/(s·N·m).
+    pub alpha_rot: f64,
+    pub beta_rot: f64,
+    pub gamma_rot: f64,
+    /// How far the set point may lead the hand along the motion (m, rad): with the impedance's
+    /// stiffness this bounds the push at the end of travel (1500 N/m × 6 mm = 9 N; 80 N·m/rad ×
+    /// 0.035 rad = 2.8 N·m).
+    pub max_lead_m: f64,
+    pub max_lead_rad: f64,
+    /// Largest set-point offset across the motion (m, rad).
+    pub max_offset_m: f64,
+    pub max_offset_rad: f64,
+    /// During a linear motion the orientation is compliant (torques regulated to zero), so a
+    /// door's arc can turn the hand; otherwise it is held.
+    pub rotation_follows: bool,
+}
+
+impl Default for AdaptiveGains {
+    /// Tuned on the test plants and the simulated locks and drawers (see ARCHITECTURE.md,
+    /// "Tuning"): α = 4 mm/s per N lets a free direction run at 2 cm/s under 5 N (clear motion
+    /// within the 1 s of a hypothesis test) while a blocked one settles in ~0.15 s; β removes the
+    /// steady error of friction; γ = 40 turns a 30° wrong estimate within 2–3 cm of motion.
+    fn default() -> Self {
+        Self {
+            alpha: 0.004,
+            beta: 0.004,
+            gamma: 2000.0,
+            alpha_rot: 0.3,
+            beta_rot: 0.2,
+            gamma_rot: 20.0,
+            max_lead_m: 0.006,
+            max_lead_rad: 0.035,
+            max_offset_m: 0.012,
+            max_offset_rad: 0.25,
+            rotation_follows: true,
+        }
+    }
+}
+
+/// One exploitation of a contact constraint: move along `motion` while applying `force`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AdaptiveTask {
+    /// None: hold still (a hypothesis test).
+    pub motion: Option<Direction>,
+    /// m/s for a linear motion, rad/s for an angular one.
+    pub speed: f64,
+    /// None: compliant without a regulated force.
+    pub force: Option<Direction>,
+    /// N for a linear force, N·m for an angular one.
+    pub force_magnitude: f64,
+    /// Stop with [`Event::LengthLimit`] after this much progress along the motion (m or rad).
+    pub max_length: f64,
+    /// Stop with [`Event::Timeout`] after this long (s).
+    pub max_duration: f64,
+    pub thresholds: EventThresholds,
+    pub gripper_width: f64,
+    pub gripper_force: f64,
+}
+
+/// The controller; see the module docs.
+#[derive(Debug, Clone)]
+pub struct AdaptiveCompliant {
+    task: AdaptiveTask,
+    gains: AdaptiveGains,
+    setpoint: Option<Isometry3<f64>>,
+    start: Option<(f64, Isometry3<f64>)>,
+    estimate: Vector3<f64>,
+    integral: Vector6<f64>,
+    last_time: Option<f64>,
+    monitor: EventMonitor,
+}
+
+impl AdaptiveCompliant {
+    pub fn new(task: AdaptiveTask, gains: AdaptiveGains) -> Self {
+        let estimate = task.motion.map_or_else(Vector3::zeros, |m| m.vector());
+        let monitor = EventMonitor::new(task.thresholds);
+        Self { task, gains, setpoint: None, start: None, estimate, integral: Vector6::zeros(), last_time: None, monitor }
+    }
+
+    pub fn task(&self) -> &AdaptiveTask {
+        &self.task
+    }
+
+    /// Current estimate of the admitted motion direction (base frame).
+    pub fn direction_estimate(&self) -> Option<Direction> {
+        self.task.motion.map(|m| if m.is_linear() { Direction::linear(self.estimate) } else { Direction::angular(self.estimate) })
+    }
+
+    pub fn monitor(&self) -> &EventMonitor {
+        &self.monitor
+    }
+
+    /// Pose at the start and how far the hand has moved along the motion since (m or rad).
+    pub fn progress(&self, pose: &Isometry3<f64>) -> f64 {
+        match (self.start, self.task.motion) {
+            (Some((_, start)), Some(m)) => displacement_along(&start, pose, m.is_linear(), &self.estimate),
+            _ => 0.0,
+        }
+    }
+
+    pub fn setpoint(&self) -> Option<&Isometry3<f64>> {
+        self.setpoint.as_ref()
+    }
+}
+
+/// The force direction whose giving way is a constraint change: across the motion when both are
+/// of one kind (motion along the force is just the motion), none when hardly any is left.
+fn watched_force(task: &AdaptiveTask) -> Option<(bool, Vector3<f64>)> {
+    let f = task.force?;
+    let v = match task.motion {
+        Some(m) if m.is_linear() == f.is_linear() => f.vector() - m.vector() * f.vector().dot(&m.vector()),
+        _ => f.vector(),
+    };
+    (v.norm() > 0.2).then(|| (f.is_linear(), v.normalize()))
+}
+
+fn projector(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::identity() - v * v.transpose()
+}
+
+impl Controller<EeState, EeCommand> for AdaptiveCompliant {
+    fn tick(&mut self, state: &EeState) -> Control<EeCommand> {
+        let (t0, start_pose) = *self.start.get_or_insert((state.time, state.pose));
+        let dt = self.last_time.map_or(0.0, |t| (state.time - t).max(0.0));
+        self.last_time = Some(state.time);
+        let task = self.task.clone();
+        let g = self.gains;
+
+        // Events first: a controller that stops sends nothing more.
+        let motion = task.motion.map(|m| (m.is_linear(), if m.is_linear() { self.estimate } else { self.estimate }, task.speed));
+        let input = MonitorInput {
+            time: state.time,
+            pose: &state.pose,
+            applied: &state.applied,
+            motion,
+            initial_motion: task.motion.map(|m| m.vector()),
+            force: watched_force(&task),
+        };
+        if let Some(event) = self.monitor.update(&input) {
+            return Control::Stop(event);
+        }
+        if state.time - t0 >= task.max_duration {
+            return Control::Stop(Event::Timeout);
+        }
+        if let Some(m) = task.motion {
+            if displacement_along(&start_pose, &state.pose, m.is_linear(), &self.estimate) >= task.max_length {
+                return Control::Stop(Event::LengthLimit);
+            }
+        }
+
+        // The regulated force lives across the motion: a component along it would only push the
+        // motion on.
+        let mut desired = task.force.map_or_else(Vector6::zeros, |f| f.wrench(task.force_magnitude));
+        if let Some(m) = task.motion {
+            let block = if m.is_linear() { 0 } else { 3 };
+            let along = m.vector() * desired.fixed_rows::<3>(block).dot(&m.vector());
+            let across = desired.fixed_rows::<3>(block) - along;
+            desired.fixed_rows_mut::<3>(block).copy_from(&across);
+        }
+        let error = state.applied - desired;
+        let linear_motion = task.motion.filter(|m| m.is_linear());
+        let angular_motion = task.motion.filter(|m| !m.is_linear());
+        let linear_force = task.force.is_some_and(|f| f.is_linear());
+        let angular_force = task.force.filter(|f| !f.is_linear());
+
+        let mut setpoint = *self.setpoint.get_or_insert(state.pose);
+        let mut twist = Vector6::zeros();
+
+        // Translation.
+        let p_lin = match (linear_motion, linear_force) {
+            (Some(_), _) => projector(&self.estimate),
+            (None, true) => Matrix3::identity(),
+            (None, false) => Matrix3::zeros(),
+        };
+        let e_lin = p_lin * error.fixed_rows::<3>(0);
+        let mut integral_lin = self.integral.fixed_rows::<3>(0).into_owned() + e_lin * dt;
+        integral_lin = p_lin * integral_lin;
+        let v_f = p_lin * (e_lin * g.alpha + integral_lin * g.beta);
+        let mut v_ref = -v_f;
+        if linear_motion.is_some() {
+            v_ref += self.estimate * task.speed;
+            twist.fixed_rows_mut::<3>(0).copy_from(&(self.estimate * task.speed));
+            let turned = self.estimate - p_lin * v_f * (g.gamma * task.speed * dt);
+            if turned.norm() > 1e-9 {
+                self.estimate = turned.normalize();
+            }
+        }
+        setpoint.translation.vector += v_ref * dt;
+        // Bound the set point's lead along the motion and its offset across it.
+        let offset = setpoint.translation.vector - state.pose.translation.vector;
+        let (along, across) = match linear_motion {
+            Some(_) => (self.estimate * offset.dot(&self.estimate), offset - self.estimate * offset.dot(&self.estimate)),
+            None => (Vector3::zeros(), offset),
+        };
+        let lead = along.dot(&self.estimate);
+        let along = if lead > g.max_lead_m {
+            // Blocked: no feed-forward velocity either, or damping would push on.
+            twist.fixed_rows_mut::<3>(0).fill(0.0);
+            self.estimate * g.max_lead_m
+        } else {
+            along
+        };
+        let across = if across.norm() > g.max_offset_m { across * (g.max_offset_m / across.norm()) } else { across };
+        if linear_motion.is_some() || linear_force {
+            setpoint.translation.vector = state.pose.translation.vector + along + across;
+        }
+
+        // Rotation.
+        // A linear motion lets the hand's orientation follow the mechanism (an arc turns it);
+        // holding still keeps it.
+        let p_ang = match (angular_motion, angular_force) {
+            (Some(_), _) => projector(&self.estimate),
+            (None, Some(f)) => f.vector() * f.vector().transpose(),
+            (None, None) if linear_motion.is_some() && g.rotation_follows => Matrix3::identity(),
+            (None, None) => Matrix3::zeros(),
+        };
+        let e_ang = p_ang * error.fixed_rows::<3>(3);
+        let integral_ang = p_ang * (self.integral.fixed_rows::<3>(3).into_owned() + e_ang * dt);
+        let w_f = p_ang * (e_ang * g.alpha_rot + integral_ang * g.beta_rot);
+        let mut w_ref = -w_f;
+        if angular_motion.is_some() {
+            w_ref += self.estimate * task.speed;
+            twist.fixed_rows_mut::<3>(3).copy_from(&(self.estimate * task.speed));
+            let turned = self.estimate - p_ang * w_f * (g.gamma_rot * task.speed * dt);
+            if turned.norm() > 1e-9 {
+                self.estimate = turned.normalize();
+            }
+        }
+        if p_ang != Matrix3::zeros() {
+            setpoint.rotation = UnitQuaternion::from_scaled_axis(w_ref * dt) * setpoint.rotation;
+            let offset = (setpoint.rotation * state.pose.rotation.inverse()).scaled_axis();
+            let axis = angular_motion.map(|_| self.estimate);
+            let along = axis.map_or(0.0, |a| offset.dot(&a));
+            let across = axis.map_or(offset, |a| offset - a * along);
+            if along > g.max_lead_rad {
+                twist.fixed_rows_mut::<3>(3).fill(0.0);
+            }
+            let along = along.min(g.max_lead_rad);
+            let across = if across.norm() > g.max_offset_rad { across * (g.max_offset_rad / across.norm()) } else { across };
+            let bounded = axis.map_or(Vector3::zeros(), |a| a * along) + across;
+            setpoint.rotation = UnitQuaternion::from_scaled_axis(bounded) * state.pose.rotation;
+        }
+        self.integral.fixed_rows_mut::<3>(0).copy_from(&integral_lin);
+        self.integral.fixed_rows_mut::<3>(3).copy_from(&integral_ang);
+        self.setpoint = Some(setpoint);
+        Control::Command(EeCommand { setpoint, twist, wrench: desired, gripper_width: task.gripper_width, gripper_force: task.gripper_force })
+    }
+}
+
+/// A unit vector helper for callers building tasks.
+pub fn unit(v: Vector3<f64>) -> Unit<Vector3<f64>> {
+    Unit::new_normalize(v)
+}

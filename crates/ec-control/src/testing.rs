@@ -1,0 +1,334 @@
+//! Pure-Rust test plants: an end effector under impedance control inside a constraint, so
+//! controllers, events and augmentation are unit-tested in milliseconds (the MuJoCo tests are the
+//! integration layer).
+//!
+//! Each plant applies the commanded impedance (`K(x_d ⊖ x) + D(ẋ_d − ẋ) + f_ff`, the same gains as
+//! [`ImpedanceGains::default`]) to a point mass that the constraint lets move along its free
+//! coordinates, and reports the wrench the hand applies to the environment.
+//! - [`PrismaticPlant`]: a slide along a direction the controller does not know, with friction
+//!   and end stops;
+//! - [`RevolutePlant`]: an arc about an axis (a door, radius > 0) or a pure turn (a handle,
+//!   radius 0), with a return spring;
+//! - [`PassagePlant`]: the L-shaped narrow passage of a lock: a vertical slot with play that
+//!   continues past the junction (overshoot) and a narrow channel branching off at the junction.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3, Vector6};
+
+use crate::cartesian::{EeCommand, EeState};
+use crate::control_loop::Plant;
+use crate::impedance::ImpedanceGains;
+
+/// A test plant never fails.
+#[derive(Debug, thiserror::Error)]
+#[error("test plant error")]
+pub struct Never;
+
+#[derive(Debug, Clone, Copy)]
+struct Impedance {
+    k: Vector6<f64>,
+    d: Vector6<f64>,
+}
+
+impl Impedance {
+    fn new(gains: &ImpedanceGains) -> Self {
+        let kt = gains.translational_stiffness;
+        let kr = gains.rotational_stiffness;
+        let dt = 2.0 * gains.damping_ratio * (kt * gains.nominal_mass).sqrt();
+        let dr = 2.0 * gains.damping_ratio * (kr * gains.nominal_inertia).sqrt();
+        Self { k: Vector6::new(kt, kt, kt, kr, kr, kr), d: Vector6::new(dt, dt, dt, dr, dr, dr) }
+    }
+
+    /// Wrench the robot's impedance applies at the hand (base frame).
+    fn wrench(&self, pose: &Isometry3<f64>, twist: &Vector6<f64>, command: &EeCommand) -> Vector6<f64> {
+        let mut error = Vector6::zeros();
+        error.fixed_rows_mut::<3>(0).copy_from(&(command.setpoint.translation.vector - pose.translation.vector));
+        error.fixed_rows_mut::<3>(3).copy_from(&(command.setpoint.rotation * pose.rotation.inverse()).scaled_axis());
+        self.k.component_mul(&error) + self.d.component_mul(&(command.twist - twist)) + command.wrench
+    }
+}
+
+fn lin(w: &Vector6<f64>) -> Vector3<f64> {
+    w.fixed_rows::<3>(0).into_owned()
+}
+
+fn ang(w: &Vector6<f64>) -> Vector3<f64> {
+    w.fixed_rows::<3>(3).into_owned()
+}
+
+fn six(a: Vector3<f64>, b: Vector3<f64>) -> Vector6<f64> {
+    let mut w = Vector6::zeros();
+    w.fixed_rows_mut::<3>(0).copy_from(&a);
+    w.fixed_rows_mut::<3>(3).copy_from(&b);
+    w
+}
+
+/// Coulomb friction of magnitude `limit` opposing `velocity`, smoothed below 1 mm/s.
+fn friction(velocity: f64, limit: f64) -> f64 {
+    -limit * (velocity / 1e-3).tanh()
+}
+
+/// A slide along `axis` (unknown to the controller) through the hand's start position.
+#[derive(Debug, Clone)]
+pub struct PrismaticPlant {
+    pub axis: Vector3<f64>,
+    pub origin: Isometry3<f64>,
+    /// Travel limits along the axis (m).
+    pub range: (f64, f64),
+    /// Coulomb friction (N) and mass (kg) of the moving part with the hand.
+    pub friction_n: f64,
+    pub mass: f64,
+    pub s: f64,
+    pub ds: f64,
+    impedance: Impedance,
+    state: EeState,
+    dt: f64,
+}
+
+impl PrismaticPlant {
+    pub fn new(origin: Isometry3<f64>, axis: Vector3<f64>, range: (f64, f64)) -> Self {
+        let state = EeState { time: 0.0, pose: origin, twist: Vector6::zeros(), applied: Vector6::zeros(), gripper_width: 0.03 };
+        Self { axis: axis.normalize(), origin, range, friction_n: 1.0, mass: 1.0, s: 0.0, ds: 0.0, impedance: Impedance::new(&ImpedanceGains::default()), state, dt: 0.001 }
+    }
+}
+
+impl Plant for PrismaticPlant {
+    type State = EeState;
+    type Command = EeCommand;
+    type Error = Never;
+
+    fn state(&self) -> &EeState {
+        &self.state
+    }
+
+    fn step(&mut self, command: &EeCommand) -> Result<&EeState, Never> {
+        let w = self.impedance.wrench(&self.state.pose, &self.state.twist, command);
+        let along = lin(&w).dot(&self.axis);
+        let before = self.ds;
+        let mut acc = (along + friction(self.ds, self.friction_n)) / self.mass;
+        self.ds += acc * self.dt;
+        self.s += self.ds * self.dt;
+        if self.s <= self.range.0 || self.s >= self.range.1 {
+            self.s = self.s.clamp(self.range.0, self.range.1);
+            self.ds = 0.0;
+            acc = (self.ds - before) / self.dt;
+        }
+        let pose = Isometry3::from_parts(Translation3::from(self.origin.translation.vector + self.axis * self.s), self.origin.rotation);
+        // What the hand pushes into the environment: everything but the part's own inertia.
+        let applied = six(lin(&w) - self.axis * (self.mass * acc), ang(&w));
+        self.state = EeState { time: self.state.time + self.dt, pose, twist: six(self.axis * self.ds, Vector3::zeros()), applied, gripper_width: command.gripper_width.max(0.03) };
+        Ok(&self.state)
+    }
+
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+}
+
+/// The hand on an arc of `radius` about `axis` through `center` (radius 0: the hand turns about
+/// an axis through itself, as on a drawer handle).
+#[derive(Debug, Clone)]
+pub struct RevolutePlant {
+    pub center: Vector3<f64>,
+    pub axis: Vector3<f64>,
+    /// Hand pose at angle 0.
+    pub start: Isometry3<f64>,
+    pub range: (f64, f64),
+    /// Return spring (N·m/rad), Coulomb friction (N·m), inertia about the axis (kg·m²).
+    pub spring: f64,
+    pub friction_nm: f64,
+    pub inertia: f64,
+    pub angle: f64,
+    pub rate: f64,
+    impedance: Impedance,
+    state: EeState,
+    dt: f64,
+}
+
+impl RevolutePlant {
+    pub fn new(start: Isometry3<f64>, center: Vector3<f64>, axis: Vector3<f64>, range: (f64, f64)) -> Self {
+        let state = EeState { time: 0.0, pose: start, twist: Vector6::zeros(), applied: Vector6::zeros(), gripper_width: 0.03 };
+        Self {
+            center,
+            axis: axis.normalize(),
+            start,
+            range,
+            spring: 0.1,
+            friction_nm: 0.05,
+            inertia: 0.02,
+            angle: 0.0,
+            rate: 0.0,
+            impedance: Impedance::new(&ImpedanceGains::default()),
+            state,
+            dt: 0.001,
+        }
+    }
+
+    fn pose_at(&self, angle: f64) -> Isometry3<f64> {
+        let turn = UnitQuaternion::from_scaled_axis(self.axis * angle);
+        let p = self.center + turn * (self.start.translation.vector - self.center);
+        Isometry3::from_parts(Translation3::from(p), turn * self.start.rotation)
+    }
+
+    /// Twist of the hand per unit joint rate.
+    fn jacobian(&self, pose: &Isometry3<f64>) -> Vector6<f64> {
+        six(self.axis.cross(&(pose.translation.vector - self.center)), self.axis)
+    }
+}
+
+impl Plant for RevolutePlant {
+    type State = EeState;
+    type Command = EeCommand;
+    type Error = Never;
+
+    fn state(&self) -> &EeState {
+        &self.state
+    }
+
+    fn step(&mut self, command: &EeCommand) -> Result<&EeState, Never> {
+        let w = self.impedance.wrench(&self.state.pose, &self.state.twist, command);
+        let j = self.jacobian(&self.state.pose);
+        let effective = self.inertia + (lin(&j).norm_squared()) * 1.0;
+        let torque = w.dot(&j) - self.spring * self.angle + friction(self.rate, self.friction_nm);
+        let before = self.rate;
+        self.rate += torque / effective * self.dt;
+        self.angle += self.rate * self.dt;
+        if self.angle <= self.range.0 || self.angle >= self.range.1 {
+            self.angle = self.angle.clamp(self.range.0, self.range.1);
+            self.rate = 0.0;
+        }
+        let acc = (self.rate - before) / self.dt;
+        let pose = self.pose_at(self.angle);
+        let j = self.jacobian(&pose);
+        let applied = w - j * (effective * acc) / j.norm_squared().max(1e-9);
+        self.state = EeState { time: self.state.time + self.dt, pose, twist: j * self.rate, applied, gripper_width: command.gripper_width.max(0.03) };
+        Ok(&self.state)
+    }
+
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+}
+
+/// Geometry of [`PassagePlant`], in its frame: x along the channel, z up (pin centre, m).
+#[derive(Debug, Clone, Copy)]
+pub struct PassageGeometry {
+    /// Play of the vertical slot along x: the pin moves in x ∈ [0, play] there.
+    pub play: f64,
+    /// Junction height (channel axis) above the rest position.
+    pub lift: f64,
+    /// The vertical slot continues this far above the junction.
+    pub overshoot: f64,
+    /// Channel clearance: the pin moves in z ∈ [lift − c/2, lift + c/2] inside it.
+    pub clearance: f64,
+    /// Channel length along x.
+    pub travel: f64,
+}
+
+impl Default for PassageGeometry {
+    /// Lock 1's numbers.
+    fn default() -> Self {
+        Self { play: 0.002, lift: 0.030, overshoot: 0.008, clearance: 0.0012, travel: 0.060 }
+    }
+}
+
+/// The L-shaped narrow passage with overshoot (see the module docs), placed at `frame`.
+#[derive(Debug, Clone)]
+pub struct PassagePlant {
+    pub geometry: PassageGeometry,
+    pub frame: Isometry3<f64>,
+    /// Friction coefficient on the walls, mass (kg), return springs toward the rest (N/m).
+    pub mu: f64,
+    pub mass: f64,
+    pub spring: f64,
+    /// Pin position (x, z) in the passage frame and its velocity.
+    pub pin: (f64, f64),
+    velocity: (f64, f64),
+    impedance: Impedance,
+    state: EeState,
+    dt: f64,
+}
+
+impl PassagePlant {
+    pub fn new(frame: Isometry3<f64>, geometry: PassageGeometry) -> Self {
+        let state = EeState { time: 0.0, pose: frame, twist: Vector6::zeros(), applied: Vector6::zeros(), gripper_width: 0.03 };
+        Self { geometry, frame, mu: 0.3, mass: 1.0, spring: 30.0, pin: (0.0, 0.0), velocity: (0.0, 0.0), impedance: Impedance::new(&ImpedanceGains::default()), state, dt: 0.001 }
+    }
+
+    /// Nearest feasible pin position to (x, z): the union of the slot and the channel.
+    fn project(&self, x: f64, z: f64) -> (f64, f64) {
+        let g = &self.geometry;
+        let slot = (x.clamp(0.0, g.play), z.clamp(0.0, g.lift + g.overshoot));
+        let channel = (x.clamp(0.0, g.travel), z.clamp(g.lift - g.clearance / 2.0, g.lift + g.clearance / 2.0));
+        let d = |p: (f64, f64)| (p.0 - x).hypot(p.1 - z);
+        if d(slot) <= d(channel) {
+            slot
+        } else {
+            channel
+        }
+    }
+
+    /// Puts the pin (and the hand holding it) at (x, z) of the passage frame, at rest.
+    pub fn set_pin(&mut self, x: f64, z: f64) {
+        self.pin = self.project(x, z);
+        self.velocity = (0.0, 0.0);
+        let p = self.frame.translation.vector + self.frame.rotation * Vector3::new(self.pin.0, 0.0, self.pin.1);
+        self.state.pose = Isometry3::from_parts(Translation3::from(p), self.frame.rotation);
+    }
+
+    /// The pin has entered the channel beyond the vertical slot.
+    pub fn in_channel(&self) -> bool {
+        self.pin.0 > self.geometry.play + 1e-4
+    }
+
+    /// The pin is above the channel in the slot's overshoot.
+    pub fn overshot(&self) -> bool {
+        self.pin.1 > self.geometry.lift + self.geometry.clearance / 2.0 + 1e-4
+    }
+}
+
+impl Plant for PassagePlant {
+    type State = EeState;
+    type Command = EeCommand;
+    type Error = Never;
+
+    fn state(&self) -> &EeState {
+        &self.state
+    }
+
+    fn step(&mut self, command: &EeCommand) -> Result<&EeState, Never> {
+        let w = self.impedance.wrench(&self.state.pose, &self.state.twist, command);
+        let rot = self.frame.rotation;
+        let local = rot.inverse() * lin(&w);
+        let (fx, fz) = (local.x - self.spring * self.pin.0, local.z - self.spring * self.pin.1);
+        let (vx, vz) = self.velocity;
+        // Free motion, then projection on the feasible set; a blocked axis feels wall friction
+        // against the motion along the other.
+        let (mut nx, mut nz) = (vx + fx / self.mass * self.dt, vz + fz / self.mass * self.dt);
+        let target = (self.pin.0 + nx * self.dt, self.pin.1 + nz * self.dt);
+        let projected = self.project(target.0, target.1);
+        let blocked_x = (projected.0 - target.0).abs() > 1e-12;
+        let blocked_z = (projected.1 - target.1).abs() > 1e-12;
+        if blocked_x {
+            nx = 0.0;
+            nz += friction(nz, self.mu * fx.abs()) / self.mass * self.dt;
+        }
+        if blocked_z {
+            nz = 0.0;
+            nx += friction(nx, self.mu * fz.abs()) / self.mass * self.dt;
+        }
+        let next = self.project(self.pin.0 + nx * self.dt, self.pin.1 + nz * self.dt);
+        let (ax, az) = ((nx - vx) / self.dt, (nz - vz) / self.dt);
+        self.pin = next;
+        self.velocity = (nx, nz);
+        let pose = Isometry3::from_parts(Translation3::from(self.frame.translation.vector + rot * Vector3::new(next.0, 0.0, next.1)), self.frame.rotation);
+        let inertial = rot * Vector3::new(self.mass * ax, 0.0, self.mass * az);
+        let applied = six(lin(&w) - inertial, ang(&w));
+        let twist = six(rot * Vector3::new(nx, 0.0, nz), Vector3::zeros());
+        self.state = EeState { time: self.state.time + self.dt, pose, twist, applied, gripper_width: command.gripper_width.max(0.03) };
+        Ok(&self.state)
+    }
+
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+}

@@ -1,0 +1,260 @@
+//! Contact augmentation through the real loop (`ec augment contact`): read a demonstration,
+//! reset its scene, take the demonstrated grasp, run Algorithm 1 (ec-augment) on the sidecar's
+//! plant, write the policy and (optionally) an MCAP with every hypothesis test.
+//!
+//! Nothing here reads simulator truth: the session is driven through [`ec_control::Plant`] only.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use ec_augment::{ContactParams, DemoInfo, Phase, Policy, Segment, SegmentationParams};
+use ec_control::{run, AdaptiveGains, ArmEndEffector, CloseGripper, EeCommand, EndEffectorFrames, ImpedanceGains, Interrupt, JointMove, JointVector, Plant, PoseMove, RunLimits};
+use nalgebra::Isometry3;
+use serde::Serialize;
+use serde_json::json;
+
+use crate::demo::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED};
+use crate::demo_file::{self, DemoFile};
+use crate::recorder::{RecordOptions, Recorder, TOPIC_STATE};
+use crate::session::RobotFrames;
+use crate::sidecar::{SessionConfig, SimSession};
+
+pub const TOPIC_PHASE: &str = "/augment/phase";
+pub const TOPIC_HYPOTHESIS: &str = "/augment/hypothesis";
+const SCHEMA_PHASE: &str = r#"{"title":"ec.AugmentPhase","description":"What the augmentation does from this time on: test (a force hypothesis), return (to where the test started), step (the adaptive controller of a segment), hold.","type":"object","properties":{"timestamp":{"type":"object"},"phase":{"type":"string"},"segment":{"type":"integer"},"hypothesis":{"type":"string"},"direction":{"type":"object"}}}"#;
+const SCHEMA_HYPOTHESIS: &str = r#"{"title":"ec.HypothesisTest","description":"One force-direction hypothesis of Algorithm 1: the force applied with no commanded motion, the displacement while the play settled and after it (m or rad), the verdict.","type":"object"}"#;
+
+/// Why a demonstration cannot be augmented.
+#[derive(Debug, thiserror::Error)]
+pub enum ContactDemoError {
+    #[error("{path}: no scene name in the metadata 'ec.session'; expected a file recorded by `ec demo record`")]
+    NoScene { path: PathBuf },
+    #[error("{path}: metadata 'ec.session' seed '{value}' is not a number")]
+    BadSeed { path: PathBuf, value: String },
+    #[error("{path}: no '{marker}' marker: the demonstration has no grasp")]
+    NoGrasp { path: PathBuf, marker: &'static str },
+    #[error("{path}: the demonstrated opening has no segments ({reason})")]
+    NoSegments { path: PathBuf, reason: String },
+    #[error("{path}: no joint state on {TOPIC_STATE} at the approach start")]
+    NoJointState { path: PathBuf },
+}
+
+/// What contact augmentation needs from a demonstration file (what a real robot recorded).
+#[derive(Debug, Clone)]
+pub struct ContactDemo {
+    pub path: PathBuf,
+    pub scene: String,
+    pub seed: u64,
+    /// Joint configuration at the approach start (kinesthetic teaching records it).
+    pub approach_q: JointVector,
+    /// Gripper opening during the approach (m).
+    pub open_width: f64,
+    /// TCP pose when the gripper closed, and the width it closed to.
+    pub grasp_pose: Isometry3<f64>,
+    pub grasp_width: f64,
+    pub segments: Vec<Segment>,
+    pub file: DemoFile,
+}
+
+impl ContactDemo {
+    pub fn info(&self) -> DemoInfo {
+        DemoInfo { path: self.path.display().to_string(), scene: self.scene.clone(), seed: self.seed, grasp_pose: self.grasp_pose }
+    }
+}
+
+/// Reads a demonstration for contact augmentation.
+pub fn load_demo(path: &Path) -> anyhow::Result<ContactDemo> {
+    let file = demo_file::read(path)?;
+    if let Some(line) = &file.recovered {
+        tracing::warn!("{}: {line}", path.display());
+    }
+    let session = file.metadata.get("ec.session");
+    let scene = session.and_then(|m| m.get("scene")).cloned().ok_or_else(|| ContactDemoError::NoScene { path: path.into() })?;
+    let seed_text = session.and_then(|m| m.get("seed")).cloned().unwrap_or_else(|| "0".into());
+    let seed = seed_text.parse().map_err(|_| ContactDemoError::BadSeed { path: path.into(), value: seed_text.clone() })?;
+    let grasp_time = *file.markers.get(MARKER_GRASP_CLOSED).ok_or(ContactDemoError::NoGrasp { path: path.into(), marker: MARKER_GRASP_CLOSED })?;
+    let approach_time = *file.markers.get(MARKER_APPROACH_START).ok_or(ContactDemoError::NoGrasp { path: path.into(), marker: MARKER_APPROACH_START })?;
+    let at = |t: f64| file.all.samples.iter().find(|s| s.time >= t - 1e-9).or(file.all.samples.last());
+    let grasp = at(grasp_time).ok_or_else(|| ContactDemoError::NoGrasp { path: path.into(), marker: MARKER_GRASP_CLOSED })?;
+    let approach = at(approach_time).ok_or_else(|| ContactDemoError::NoGrasp { path: path.into(), marker: MARKER_APPROACH_START })?;
+    let segments = ec_augment::segment(&file.opening(), &SegmentationParams::default())
+        .map_err(|e| ContactDemoError::NoSegments { path: path.into(), reason: e.to_string() })?;
+    let approach_q = joint_state_at(path, approach_time)?;
+    Ok(ContactDemo {
+        path: path.into(),
+        scene,
+        seed,
+        approach_q,
+        open_width: approach.gripper_width,
+        grasp_pose: grasp.pose,
+        grasp_width: grasp.gripper_width,
+        segments,
+        file,
+    })
+}
+
+fn joint_state_at(path: &Path, time: f64) -> anyhow::Result<JointVector> {
+    let reader = crate::recording::Reader::open(path)?;
+    for message in reader {
+        let message = message?;
+        if message.topic() != TOPIC_STATE || message.time_s() < time - 1e-9 {
+            continue;
+        }
+        let v = message.json().with_context(|| format!("{}: a {TOPIC_STATE} message is not JSON", path.display()))?;
+        let q: Vec<f64> = v.get("q").and_then(|q| q.as_array()).map(|a| a.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default();
+        if q.len() == 7 {
+            return Ok(JointVector::from_column_slice(&q));
+        }
+    }
+    Err(ContactDemoError::NoJointState { path: path.into() }.into())
+}
+
+pub fn end_effector_frames(robot: &RobotFrames) -> EndEffectorFrames {
+    EndEffectorFrames { tcp: robot.tcp, sensor: robot.sensor, load: robot.load }
+}
+
+type Observe<'a, 'm> = dyn FnMut(&ArmEndEffector<'m, SimSession>, &EeCommand, &Phase) -> Result<(), Interrupt> + 'a;
+
+/// Takes the demonstrated grasp without privileged data: joint-space move to the demonstration's
+/// approach start, the Cartesian approach to the demonstrated grasp pose, close the gripper.
+pub fn take_demonstrated_grasp<'m>(mut sim: SimSession, robot: &'m RobotFrames, demo: &ContactDemo, observe: &mut Observe<'_, 'm>) -> anyhow::Result<ArmEndEffector<'m, SimSession>> {
+    let mut to_start = JointMove::new(demo.approach_q, 1.0, demo.open_width);
+    run(&mut sim, &mut to_start, RunLimits::seconds(20.0, 0.001), |_, _| Ok(())).context("moving to the demonstration's approach start")?;
+    let mut hand = ArmEndEffector::new(sim, &robot.model, end_effector_frames(robot), ImpedanceGains::default());
+    hand.set_posture(demo.approach_q);
+    let mut approach = PoseMove::new(demo.grasp_pose, 0.1, demo.open_width);
+    run(&mut hand, &mut approach, RunLimits::seconds(20.0, 0.001), |p, c| observe(p, c, &Phase::Hold)).context("approaching the demonstrated grasp pose")?;
+    let mut close = CloseGripper::new(demo.grasp_pose, demo.open_width);
+    run(&mut hand, &mut close, RunLimits::seconds(10.0, 0.001), |p, c| observe(p, c, &Phase::Hold)).context("closing the gripper")?;
+    hand.posture_follows = true;
+    Ok(hand)
+}
+
+/// `ec augment contact` options.
+#[derive(Debug, Clone)]
+pub struct AugmentOptions {
+    pub demo: PathBuf,
+    pub out: PathBuf,
+    pub record: Option<PathBuf>,
+    pub overwrite: bool,
+    pub params: ContactParams,
+    pub urdf: PathBuf,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct AugmentSummary {
+    pub policy: PathBuf,
+    pub kind: String,
+    pub scene: String,
+    pub seed: u64,
+    pub segments: usize,
+    pub steps: usize,
+    pub tests: usize,
+    pub fallback_steps: usize,
+    pub record: Option<PathBuf>,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    pub summary: Vec<String>,
+}
+
+fn summary_of(policy: &Policy, out: &Path, record: Option<PathBuf>, sim_time_s: f64, wall: std::time::Instant) -> AugmentSummary {
+    AugmentSummary {
+        policy: out.into(),
+        kind: policy.kind.name().into(),
+        scene: policy.provenance.scene.clone(),
+        seed: policy.provenance.seed,
+        segments: policy.provenance.segments,
+        steps: policy.steps.len(),
+        tests: policy.provenance.tests.len(),
+        fallback_steps: policy.steps.iter().filter(|s| s.fallback).count(),
+        record,
+        sim_time_s,
+        wall_time_s: wall.elapsed().as_secs_f64(),
+        summary: policy.provenance.summary.clone(),
+    }
+}
+
+/// The baseline policy from the demonstration alone (no simulation).
+pub fn demonstration_policy(options: &AugmentOptions) -> anyhow::Result<AugmentSummary> {
+    let wall = std::time::Instant::now();
+    let demo = load_demo(&options.demo)?;
+    let policy = ec_augment::baseline_policy(&demo.segments, &demo.info(), &options.params, &AdaptiveGains::default());
+    policy.save(&options.out)?;
+    Ok(summary_of(&policy, &options.out, None, 0.0, wall))
+}
+
+/// Algorithm 1 through the real loop.
+pub fn augment(options: &AugmentOptions) -> anyhow::Result<AugmentSummary> {
+    let wall = std::time::Instant::now();
+    let demo = load_demo(&options.demo)?;
+    let robot = RobotFrames::load(&options.urdf)?;
+    let session = SessionConfig { scene: demo.scene.clone(), seed: demo.seed, urdf: options.urdf.clone(), ..SessionConfig::default() };
+    let mut recorder = match &options.record {
+        Some(path) => {
+            let mut meta = BTreeMap::new();
+            meta.insert("scene".into(), demo.scene.clone());
+            meta.insert("seed".into(), demo.seed.to_string());
+            meta.insert("kind".into(), "contact_augmentation".into());
+            meta.insert("demonstration".into(), options.demo.display().to_string());
+            let mut r = Recorder::create_with(path, &meta, RecordOptions { overwrite: options.overwrite })?;
+            r.add_topic(TOPIC_PHASE, "ec.AugmentPhase", SCHEMA_PHASE)?;
+            r.add_topic(TOPIC_HYPOTHESIS, "ec.HypothesisTest", SCHEMA_HYPOTHESIS)?;
+            Some(r)
+        }
+        None => None,
+    };
+    let sim = SimSession::start(&session)?;
+    let t0 = sim.state().time;
+    let mut last_phase: Option<Phase> = None;
+    let mut failure: Option<String> = None;
+    let mut observe = |p: &ArmEndEffector<SimSession>, _c: &EeCommand, phase: &Phase| -> Result<(), Interrupt> {
+        if crate::interrupt::requested() {
+            return Err(Interrupt("interrupted".into()));
+        }
+        let Some(rec) = recorder.as_mut() else { return Ok(()) };
+        let raw = p.inner().raw_state();
+        let result = (|| -> Result<(), crate::recorder::RecordError> {
+            if last_phase.as_ref() != Some(phase) {
+                rec.json(TOPIC_PHASE, raw.time, &phase_json(phase, raw.time))?;
+                last_phase = Some(phase.clone());
+            }
+            rec.tick(&robot, raw.time - 0.001, &p.last_command, &p.last_safety, raw, None)
+        })();
+        result.map_err(|e| {
+            failure = Some(e.to_string());
+            Interrupt(format!("recording failed: {e}"))
+        })
+    };
+    let mut hand = take_demonstrated_grasp(sim, &robot, &demo, &mut observe)?;
+    let policy = ec_augment::augment_contact(&mut hand, &demo.segments, &demo.info(), &options.params, &AdaptiveGains::default(), &mut observe);
+    drop(observe);
+    let sim_time = hand.state().time - t0;
+    hand.into_inner().shutdown()?;
+    let mut policy = policy.context("contact augmentation")?;
+    let record = match recorder {
+        Some(mut rec) => {
+            for test in &policy.provenance.tests {
+                rec.json(TOPIC_HYPOTHESIS, sim_time, &serde_json::to_value(test)?)?;
+            }
+            Some(rec.finish().context("finishing the augmentation recording")?)
+        }
+        None => None,
+    };
+    if let Some(f) = failure {
+        anyhow::bail!("recording failed: {f}");
+    }
+    policy.provenance.augmentation_record = record.as_ref().map(|p| p.display().to_string());
+    policy.save(&options.out)?;
+    Ok(summary_of(&policy, &options.out, record, sim_time, wall))
+}
+
+fn phase_json(phase: &Phase, time: f64) -> serde_json::Value {
+    let stamp = json!({"sec": time.floor() as u64, "nsec": (time.fract() * 1e9).round() as u64});
+    match phase {
+        Phase::Test { segment, hypothesis, direction } => json!({"timestamp": stamp, "phase": "test", "segment": segment, "hypothesis": hypothesis, "direction": direction}),
+        Phase::Return { segment } => json!({"timestamp": stamp, "phase": "return", "segment": segment}),
+        Phase::Step { index } => json!({"timestamp": stamp, "phase": "step", "segment": index}),
+        Phase::Hold => json!({"timestamp": stamp, "phase": "hold"}),
+    }
+}
