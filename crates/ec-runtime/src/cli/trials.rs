@@ -1,0 +1,73 @@
+//! `ec trials`: the experiments of Table I, run in simulation.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args as ClapArgs, Subcommand};
+use ec_runtime::trials::{self, Experiment, TrialsOptions};
+
+#[derive(Debug, ClapArgs)]
+pub struct Common {
+    /// A policy file (`ec augment contact`); repeat for several methods.
+    #[arg(long = "policy", value_name = "FILE.json", required = true)]
+    policies: Vec<PathBuf>,
+    /// Comma-separated scenes (mechanism names; `:clutter` appends distractors).
+    #[arg(long, value_delimiter = ',', required = true)]
+    scene: Vec<String>,
+    /// Trials per cell (policy × scene).
+    #[arg(long, default_value_t = 50, allow_negative_numbers = true, value_parser = super::count)]
+    n: u64,
+    /// Seeds every trial's scene (the same scenes for every policy).
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = super::seed)]
+    seed: u64,
+    /// Parallel sidecars.
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true, value_parser = super::count)]
+    workers: u64,
+    /// Results, recordings and tables; rerunning with the same directory resumes.
+    #[arg(long, default_value = "runs/trials")]
+    out: PathBuf,
+    /// Record every this many control ticks into each trial's MCAP (0: no recordings).
+    #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = super::count)]
+    record_every: u64,
+    /// Print the result as one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Opening (Table I "Open"): the privileged planner grasps (the same for every method), the
+    /// policy opens. Success: lock slid ≥ 90 % (drawer ≥ 80 %) of its travel, grasp kept, no
+    /// force above the safety limit, within the time limit.
+    #[command(after_help = "Examples:\n  ec trials open --policy aug.json --policy baseline.json --scene lock1,lock2,lock3 --n 50 --seed 0 --workers 2\n  ec trials open --policy drawer-aug.json --scene drawer1,drawer2 --n 10 --out runs/drawers --json\n\nOutput in --out: table.md (like the paper's Table I), table.csv, summary.json,\nresults/<policy>/<scene>/trial-NNN.json and recordings/<policy>/<scene>/trial-NNN.mcap.\nCtrl-C keeps every finished trial; rerun the same command to resume.")]
+    Open(Common),
+}
+
+pub fn run(command: Command) -> anyhow::Result<ExitCode> {
+    let Command::Open(c) = command;
+    let options = TrialsOptions {
+        experiment: Experiment::Open,
+        policies: c.policies,
+        scenes: c.scene,
+        n: u32::try_from(c.n).map_err(|_| anyhow::anyhow!("--n: {} is too large", c.n))?,
+        seed: c.seed,
+        workers: usize::try_from(c.workers).unwrap_or(usize::MAX),
+        out: c.out,
+        record_every: c.record_every,
+        time_limit_s: 60.0,
+        urdf: ec_runtime::env::default_urdf(),
+        progress: !c.json && std::io::IsTerminal::is_terminal(&std::io::stderr()),
+    };
+    let report = trials::run_trials(&options)?;
+    if c.json {
+        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"cells": report.cells, "wall_s": report.wall_s, "ran": report.ran, "skipped": report.skipped, "interrupted": report.interrupted, "out": report.out}))?);
+    } else {
+        print!("{}", trials::markdown(&report.cells, options.n));
+        println!("\n{} trials run, {} already done, {:.1} s; tables in {}", report.ran, report.skipped, report.wall_s, report.out.display());
+    }
+    if report.interrupted {
+        eprintln!("interrupted: the finished trials and the table are in {}; rerun to resume", report.out.display());
+        return Ok(ExitCode::from(ec_runtime::interrupt::exit_code().unwrap_or(130)));
+    }
+    Ok(ExitCode::SUCCESS)
+}
