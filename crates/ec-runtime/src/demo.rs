@@ -2,9 +2,14 @@
 //! the simulator's privileged truth), so it approaches in a near-straight line, grasps, and opens
 //! along the mechanism's path with low, inconsistent contact forces — a successful demonstration
 //! that carries little force information. Everything is seeded.
+//!
+//! A demonstration file holds only what a real robot records (joint states, commands, wrench,
+//! gripper, camera, markers, the scene's name and seed). The simulator's truth seen while
+//! demonstrating (`/privileged/mechanism`) goes to a separate file beside it, [`truth_path`]:
+//! `demo.mcap` → `demo.truth.mcap`, for the trial judge and for checking the demonstrator.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use ec_control::{ArmCommand, CartesianImpedance, ImpedanceGains, Plant, TorqueGuard};
@@ -49,16 +54,32 @@ impl Default for DemoOptions {
     }
 }
 
+/// Where `ec demo record --out DIR/NAME.mcap` writes the simulator's truth: `DIR/NAME.truth.mcap`.
+pub fn truth_path(out: &Path) -> PathBuf {
+    let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "demo".into());
+    out.with_file_name(format!("{stem}.truth.mcap"))
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct DemoSummary {
     pub scene: String,
     pub seed: u64,
     pub demonstrator_seed: u64,
+    /// The demonstration: only what a real robot records.
     pub out: PathBuf,
+    /// The simulator's truth while demonstrating (`/privileged/mechanism` and the markers).
+    pub truth: PathBuf,
     pub opened: bool,
     pub grasped: bool,
     pub progress: f64,
+    /// Camera frames actually recorded (RGB + depth pairs).
     pub camera_frames: u32,
+    /// The gripper-width reading once the grasp closed (m); the part's width is `part_width_m`.
+    pub gripper_width_m: f64,
+    pub part_width_m: f64,
+    /// Largest displacement of the grasped part relative to the fingers during the opening (m):
+    /// the true grasp frame in the TCP frame, against its value when the grasp closed.
+    pub max_grasp_slip_m: f64,
     pub duration_s: f64,
     /// Largest force the robot applied to the mechanism while opening it (N); short impacts
     /// (the knob dropping into a notch) dominate it.
@@ -115,6 +136,15 @@ struct Driver<'a> {
     guard: TorqueGuard,
     /// None for probes (physics tests), which record nothing.
     recorder: Option<Recorder>,
+    /// The simulator's truth, in its own file (never in the demonstration).
+    truth_recorder: Option<Recorder>,
+    /// Camera frames written to the recording.
+    camera_frames: u32,
+    /// The true grasp frame in the TCP frame when the grasp closed; from then on every tick
+    /// measures how far the part moved relative to the fingers.
+    grasp_in_hand: Option<Isometry3<f64>>,
+    max_slip: f64,
+    max_slip_angle: f64,
     gripper_width: f64,
     gripper_force: f64,
     truth: PrivilegedState,
@@ -148,10 +178,18 @@ impl Driver<'_> {
         let recording = self.recording && self.recorder.is_some();
         let (truth, frame) = self.sim.step_privileged(&command, render && recording)?;
         self.truth = truth;
+        if let Some(reference) = self.grasp_in_hand {
+            let in_hand = self.pose().inverse() * pose_from(&truth.grasp_pose);
+            self.max_slip = self.max_slip.max((in_hand.translation.vector - reference.translation.vector).norm());
+            self.max_slip_angle = self.max_slip_angle.max(in_hand.rotation.angle_to(&reference.rotation));
+        }
         if let (true, Some(recorder)) = (recording, self.recorder.as_mut()) {
             recorder.tick(self.robot, state.time, &command, &safety, self.sim.raw_state(), frame.as_deref())?;
-            if self.sim.raw_state().step.is_multiple_of(20) {
-                recorder.json(TOPIC_PRIVILEGED, truth.time, &serde_json::to_value(truth)?)?;
+            if frame.is_some() {
+                self.camera_frames += 1;
+            }
+            if let Some(truth_recorder) = self.truth_recorder.as_mut().filter(|_| self.sim.raw_state().step.is_multiple_of(20)) {
+                truth_recorder.json(TOPIC_PRIVILEGED, truth.time, &serde_json::to_value(truth)?)?;
             }
             let applied = -self.robot.external_wrench(self.sim.state()).fixed_rows::<3>(0).into_owned();
             self.max_force = self.max_force.max(applied.norm());
@@ -163,10 +201,18 @@ impl Driver<'_> {
     fn marker(&mut self, name: &str) -> anyhow::Result<()> {
         let t = self.sim.state().time;
         let stamp = json!({"sec": (t.floor() as u64), "nsec": ((t.fract() * 1e9).round() as u64)});
-        if let Some(recorder) = self.recorder.as_mut() {
-            recorder.json(TOPIC_MARKER, t, &json!({"timestamp": stamp, "name": name, "time": t}))?;
+        let value = json!({"timestamp": stamp, "name": name, "time": t});
+        for recorder in [self.recorder.as_mut(), self.truth_recorder.as_mut()].into_iter().flatten() {
+            recorder.json(TOPIC_MARKER, t, &value)?;
         }
         Ok(())
+    }
+
+    /// From now on, measure the grasped part's motion relative to the fingers.
+    fn track_slip(&mut self) {
+        self.grasp_in_hand = Some(self.pose().inverse() * pose_from(&self.truth.grasp_pose));
+        self.max_slip = 0.0;
+        self.max_slip_angle = 0.0;
     }
 
     /// Moves the set point from the current pose to `goal` along a minimum-jerk path, rendering
@@ -308,19 +354,25 @@ fn plan_grasp(robot: &RobotFrames, q: &ec_control::JointVector, grasp: &Isometry
 fn grasp<'a>(
     robot: &'a RobotFrames,
     session: &SessionConfig,
-    recorder: Option<Recorder>,
+    recorders: Option<(Recorder, Recorder)>,
     rng: &mut ChaCha8Rng,
     approach_distance: f64,
     approach_frames: u32,
 ) -> anyhow::Result<(Driver<'a>, Isometry3<f64>)> {
     let sim = SimSession::start(session)?;
     let state0 = *sim.state();
+    let (recorder, truth_recorder) = recorders.map_or((None, None), |(r, t)| (Some(r), Some(t)));
     let mut driver = Driver {
         robot,
         impedance: CartesianImpedance::new(ImpedanceGains::default(), robot.tcp, state0.q),
         guard: TorqueGuard::new(&robot.model, sim.dt()),
         sim,
         recorder,
+        truth_recorder,
+        camera_frames: 0,
+        grasp_in_hand: None,
+        max_slip: 0.0,
+        max_slip_angle: 0.0,
         gripper_width: 0.08,
         gripper_force: 40.0,
         truth: PrivilegedState { open_fraction: 1.0, ..PrivilegedState::default() },
@@ -364,6 +416,7 @@ fn grasp<'a>(
         anyhow::bail!(DemoError::Failed(format!("did not grasp the {} (finger contacts {:#b})", mechanism_name(truth.kind), driver.truth.finger_contacts)));
     }
     driver.marker(MARKER_GRASP_CLOSED)?;
+    driver.track_slip();
     driver.posture_follows = true;
     Ok((driver, grasp))
 }
@@ -379,8 +432,15 @@ pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
     meta.insert("demonstrator_seed".into(), options.demonstrator_seed.to_string());
     let mut recorder = Recorder::create(&options.out, &meta)?;
     recorder.add_topic(TOPIC_MARKER, "ec.Marker", SCHEMA_MARKER)?;
-    recorder.add_topic(TOPIC_PRIVILEGED, "ec.PrivilegedState", SCHEMA_PRIVILEGED)?;
-    let (mut driver, grasp_pose) = grasp(&robot, &options.session, Some(recorder), &mut rng, options.approach_distance, options.approach_frames)?;
+    let truth_out = truth_path(&options.out);
+    meta.insert("kind".into(), "truth".into());
+    meta.insert("demonstration".into(), options.out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
+    let mut truth_recorder = Recorder::create(&truth_out, &meta)?;
+    truth_recorder.add_topic(TOPIC_MARKER, "ec.Marker", SCHEMA_MARKER)?;
+    truth_recorder.add_topic(TOPIC_PRIVILEGED, "ec.PrivilegedState", SCHEMA_PRIVILEGED)?;
+    let (mut driver, grasp_pose) =
+        grasp(&robot, &options.session, Some((recorder, truth_recorder)), &mut rng, options.approach_distance, options.approach_frames)?;
+    let gripper_width = driver.sim.raw_state().gripper_width;
     let t_start = driver.sim.state().time;
     driver.max_force = 0.0; // the summary reports the forces of the opening
     driver.forces.clear();
@@ -398,9 +458,11 @@ pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
     let mut forces = std::mem::take(&mut driver.forces);
     forces.sort_by(|a, b| a.total_cmp(b));
     let p95_force = forces.get(forces.len() * 95 / 100).copied().unwrap_or(0.0);
-    let Driver { sim, recorder, .. } = driver;
+    let (camera_frames, max_slip) = (driver.camera_frames, driver.max_slip);
+    let Driver { sim, recorder, truth_recorder, .. } = driver;
     sim.shutdown()?;
     let out = recorder.expect("recording").finish().context("finishing the demonstration recording")?;
+    let truth_out = truth_recorder.expect("recording").finish().context("finishing the truth recording")?;
     if !opened {
         anyhow::bail!(DemoError::Failed(format!(
             "did not open the {}: progress {:.0} % (recording kept at {})",
@@ -414,10 +476,14 @@ pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
         seed: options.session.seed,
         demonstrator_seed: options.demonstrator_seed,
         out,
+        truth: truth_out,
         opened,
         grasped: truth.grasped(),
         progress: truth.progress(),
-        camera_frames: options.approach_frames,
+        camera_frames,
+        gripper_width_m: gripper_width,
+        part_width_m: truth.grasp_width,
+        max_grasp_slip_m: max_slip,
         duration_s: duration,
         max_applied_force_n: max_force,
         p95_applied_force_n: p95_force,
@@ -447,47 +513,66 @@ pub fn grasped_steps_per_s(session: &SessionConfig, steps: u64) -> anyhow::Resul
 /// open. Each returns the mechanism's state afterwards.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Probe {
-    /// Lock: push the knob along the slide before lifting it.
+    /// Lock: push the knob along the slide with [`PROBE_SLIDE_FORCE`] before lifting it.
     SlideBeforeLift,
-    /// Lock: lift well past the junction without any sideways force, then try to slide.
+    /// Lock: lift well past the junction without any sideways force, then push along the slide
+    /// with [`PROBE_SLIDE_FORCE`].
     LiftWithoutSideForce,
     /// Drawer: pull without turning the handle.
     PullBeforeTurn,
+    /// Any mechanism: from the grasp, push sideways with [`SIDE_PUSH_FORCE`] — along the grasp
+    /// frame's ±x (across the fingers' faces, the direction a grasp slips in) and ±y (the closing
+    /// direction) in turn, 0.6 s each, ramped in 0.2 s.
+    SidePush,
 }
 
-/// What a probe saw: the state after its first motion and at the end.
+/// The sideways push of [`Probe::SidePush`] (N).
+pub const SIDE_PUSH_FORCE: f64 = 5.0;
+/// How hard the lock probes push the knob along the slide (N): 20× what carries a free knob along
+/// the channel (return spring ≤ 0.8 N over the travel, 0.2 N friction), and well inside what the
+/// 40 N grasp holds along its closing direction (up to 80 N before the leading finger lets go).
+pub const PROBE_SLIDE_FORCE: f64 = 20.0;
+
+/// What a probe saw: the state after its first motion and at the end, and how the grasp held.
 #[derive(Debug, Clone, Copy)]
 pub struct ProbeResult {
     pub after_first_motion: PrivilegedState,
     pub end: PrivilegedState,
+    /// The gripper-width reading once the grasp closed (m); compare with `end.grasp_width`.
+    pub gripper_width: f64,
+    /// Largest displacement (m) and turn (rad) of the grasped part relative to the fingers
+    /// after the grasp closed: the true grasp frame in the TCP frame, against its first value.
+    pub max_slip: f64,
+    pub max_slip_angle: f64,
+    /// [`Probe::SidePush`]: the smallest, over the push directions, of the mean rise of the force
+    /// the hand applied along the push while at full strength (N); zero for the other probes.
+    pub push_force: f64,
 }
 
 pub fn probe(session: &SessionConfig, probe: Probe) -> anyhow::Result<ProbeResult> {
     let robot = RobotFrames::load(&session.urdf)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0x9B0B);
     let (mut driver, grasp_pose) = grasp(&robot, session, None, &mut rng, 0.15, 0)?;
+    let gripper_width = driver.sim.raw_state().gripper_width;
     let calm = InconsistentForce::none();
     let base = pose_from(&driver.truth.base_pose);
-    let [lift, travel] = driver.truth.travels;
+    let lift = driver.truth.travels[0];
     let slide_axis = base.rotation * Vector3::x();
     let shifted = |pose: &Isometry3<f64>, d: Vector3<f64>| Isometry3::from_parts(Translation3::from(pose.translation.vector + d), pose.rotation);
     let result = match probe {
         Probe::SlideBeforeLift => {
-            let target = shifted(&grasp_pose, slide_axis * travel);
-            driver.move_to(&target, 0.03, 0, Vector3::zeros(), &calm)?;
-            driver.hold(&target, 0.3)?;
-            let first = driver.truth;
-            ProbeResult { after_first_motion: first, end: first }
+            let (_, pushed) = push(&mut driver, &grasp_pose, &slide_axis, PROBE_SLIDE_FORCE)?;
+            (pushed, pushed, 0.0)
         }
         Probe::LiftWithoutSideForce => {
             let up = shifted(&grasp_pose, Vector3::z() * (lift + 0.02));
             driver.move_to(&up, 0.03, 0, Vector3::zeros(), &calm)?;
             driver.hold(&up, 0.3)?;
             let first = driver.truth;
-            let across = shifted(&up, slide_axis * travel);
-            driver.move_to(&across, 0.03, 0, Vector3::zeros(), &calm)?;
-            driver.hold(&across, 0.3)?;
-            ProbeResult { after_first_motion: first, end: driver.truth }
+            eprintln!("DEBUG after lift slip {:.2} mm {:?}", driver.max_slip * 1e3, first.joint_positions);
+            let (_, pushed) = push(&mut driver, &up, &slide_axis, PROBE_SLIDE_FORCE)?;
+            eprintln!("DEBUG after push slip {:.2} mm {:?}", driver.max_slip * 1e3, pushed.joint_positions);
+            (first, pushed, 0.0)
         }
         Probe::PullBeforeTurn => {
             let approach = grasp_pose.rotation * Vector3::z();
@@ -496,12 +581,64 @@ pub fn probe(session: &SessionConfig, probe: Probe) -> anyhow::Result<ProbeResul
             driver.move_to(&out, 0.04, 0, Vector3::zeros(), &calm)?;
             driver.hold(&out, 0.3)?;
             let first = driver.truth;
-            ProbeResult { after_first_motion: first, end: first }
+            (first, first, 0.0)
+        }
+        Probe::SidePush => {
+            let mut weakest = f64::INFINITY;
+            let mut first = None;
+            for axis in [Vector3::x(), -Vector3::x(), Vector3::y(), -Vector3::y()] {
+                let direction = grasp_pose.rotation * axis;
+                weakest = weakest.min(push(&mut driver, &grasp_pose, &direction, SIDE_PUSH_FORCE)?.0);
+                first.get_or_insert(driver.truth);
+            }
+            (first.expect("four pushes"), driver.truth, weakest)
         }
     };
+    let (after_first_motion, end, push_force) = result;
+    let (max_slip, max_slip_angle) = (driver.max_slip, driver.max_slip_angle);
     let Driver { sim, .. } = driver;
     sim.shutdown()?;
-    Ok(result)
+    Ok(ProbeResult { after_first_motion, end, gripper_width, max_slip, max_slip_angle, push_force })
+}
+
+/// Pushes along `direction` with `force` (N, feed-forward, ramped up and down in 0.2 s, 0.6 s at
+/// full strength), holding the set point `at` across it. Returns how much the force the hand
+/// applies along `direction` (from the wrist sensor) rose at full strength over what it was just
+/// before (holding a grasp may already load the part a little: the set point is not exactly where
+/// the mechanism holds the part), and the truth at the end of full strength.
+fn push(driver: &mut Driver, at: &Isometry3<f64>, direction: &Vector3<f64>, force: f64) -> anyhow::Result<(f64, PrivilegedState)> {
+    let dt = driver.sim.dt();
+    let (ramp, full) = ((0.2 / dt).round() as u64, (0.6 / dt).round() as u64);
+    let applied = |driver: &Driver| -driver.robot.external_wrench(driver.sim.state()).fixed_rows::<3>(0).dot(direction);
+    // Compliant along the push (the set point follows the hand along it), stiff across it: the
+    // part gets the whole push wherever the mechanism's play lets it go. First without pushing,
+    // so that the set point's preload along the push is gone from the reference.
+    let follow = |driver: &Driver| {
+        let mut setpoint = *at;
+        setpoint.translation.vector += direction * (driver.pose().translation.vector - at.translation.vector).dot(direction);
+        setpoint
+    };
+    let (mut before, mut n_before) = (0.0, 0u64);
+    for k in 0..(2 * ramp) {
+        driver.tick(&follow(driver), &Vector3::zeros(), false)?;
+        if k >= ramp {
+            before += applied(driver);
+            n_before += 1;
+        }
+    }
+    let (mut sum, mut n, mut pushed) = (0.0, 0u64, driver.truth);
+    for k in 0..(2 * ramp + full) {
+        let level = if k < ramp { k as f64 / ramp as f64 } else if k < ramp + full { 1.0 } else { (2 * ramp + full - k) as f64 / ramp as f64 };
+        driver.tick(&follow(driver), &(direction * force * level), false)?;
+        if k >= ramp + full / 3 && k < ramp + full {
+            // Past the transient.
+            sum += applied(driver);
+            n += 1;
+            pushed = driver.truth;
+        }
+    }
+    driver.hold(at, 0.3)?;
+    Ok((sum / n as f64 - before / n_before as f64, pushed))
 }
 
 fn mechanism_name(kind: u32) -> &'static str {
@@ -606,4 +743,21 @@ fn open_drawer(driver: &mut Driver, grasp: &Isometry3<f64>, rng: &mut ChaCha8Rng
     }
     driver.hold(&setpoint, 0.3)?;
     Ok(driver.truth.opened())
+}
+
+/// A grasp established by the privileged planner for a trial (the same for every method: only
+/// the policy's opening is evaluated).
+pub struct PlannedGrasp {
+    pub sim: SimSession,
+    /// Truth when the grasp closed.
+    pub truth: PrivilegedState,
+    pub grasp_pose: Isometry3<f64>,
+}
+
+/// Starts `session` and grasps its mechanism with the privileged planner (no recording).
+pub fn establish_grasp(session: &SessionConfig, robot: &RobotFrames, seed: u64) -> anyhow::Result<PlannedGrasp> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7A1A);
+    let (driver, grasp_pose) = grasp(robot, session, None, &mut rng, 0.15, 0)?;
+    let Driver { sim, truth, .. } = driver;
+    Ok(PlannedGrasp { sim, truth, grasp_pose })
 }

@@ -3,12 +3,16 @@
 //! Algorithms live in ec-control and ec-augment; this crate wires them to processes and files.
 
 pub mod bench;
+pub mod contact;
 pub mod demo;
 pub mod demo_file;
 pub mod env;
+pub mod interrupt;
 pub mod ipc;
 pub mod messages;
 pub mod plot;
 pub mod recorder;
+pub mod recording;
 pub mod session;
 pub mod sidecar;
+pub mod trials;

@@ -1,8 +1,17 @@
 //! Lifecycle of the Python sidecar and the [`Plant`] that steps the robot through it.
 //!
-//! Supervision: the sidecar is started with a session-unique prefix; each wait for an answer
-//! checks that the child is alive and gives up after [`RESPONSE_TIMEOUT`], reporting the sidecar's
-//! last log lines. Dropping a [`SimSession`] asks the sidecar to leave and kills it if it does not.
+//! Waiting: each wait for an answer spins briefly, then sleeps on the session's doorbell (the
+//! sidecar rings it after publishing a state), so on a loaded machine neither side holds a core it
+//! does not use (DESIGN §9).
+//!
+//! Supervision: the sidecar is started with a session-unique prefix. A command it has not
+//! answered after [`RESPONSE_TIMEOUT`] is reported when the sidecar is stopped (SIGSTOP) or idle
+//! (sleeping without using CPU); while it is alive and working (runnable or using CPU, as on a
+//! loaded machine) the wait goes on up to the command's limit: [`BUSY_STEP_TIMEOUT`] for plain
+//! commands, [`RENDER_TIMEOUT`] for steps that render, [`FIRST_RENDER_TIMEOUT`] for the first
+//! render (it creates the GL context and compiles the scene's GL state). A dead sidecar is
+//! reported within a few milliseconds. Errors carry the sidecar's last log lines. Dropping a
+//! [`SimSession`] asks the sidecar to leave and kills it if it does not.
 
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader};
@@ -18,12 +27,26 @@ use crate::env;
 use crate::ipc::{FrameSample, IpcError, Ports};
 use crate::messages::{command_flags, command_kind, scene_kind, state_status, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF};
 
-/// A sidecar that does not answer a command within this time is reported (issue: ≤ 1 s).
+/// A stopped or idle sidecar that has not answered a command within this time is reported.
 pub const RESPONSE_TIMEOUT: Duration = Duration::from_millis(1000);
+/// The longest a plain command (step, ping, reset) may take while the sidecar is alive and busy.
+pub const BUSY_STEP_TIMEOUT: Duration = Duration::from_secs(10);
+/// The longest a step that renders the wrist camera may take.
+pub const RENDER_TIMEOUT: Duration = Duration::from_secs(30);
+/// The longest the session's first render may take (GL context, shaders, textures).
+pub const FIRST_RENDER_TIMEOUT: Duration = Duration::from_secs(60);
 /// Start-up (importing MuJoCo, compiling the scene) may take this long.
 pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
-/// Busy-poll this long for an answer before sleeping between polls (2 cores: spin briefly).
-const SPIN: Duration = Duration::from_micros(2000);
+/// Poll this long for an answer before sleeping on the doorbell. An idle machine answers a
+/// plain step in 5–30 µs, so the loop at full speed never sleeps; a loaded one hands the core over.
+const SPIN: Duration = Duration::from_micros(200);
+// EXPERIMENT (remove): EC_SPIN_US overrides SPIN.
+fn spin() -> Duration {
+    static S: std::sync::OnceLock<Duration> = std::sync::OnceLock::new();
+    *S.get_or_init(|| std::env::var("EC_SPIN_US").ok().and_then(|v| v.parse().ok()).map(Duration::from_micros).unwrap_or(SPIN))
+}
+/// Longest single sleep: death and liveness are checked between sleeps.
+const SLICE: Duration = Duration::from_millis(10);
 const LOG_LINES: usize = 40;
 
 #[derive(Debug, thiserror::Error)]
@@ -34,8 +57,8 @@ pub enum SimError {
     Spawn { python: PathBuf, source: std::io::Error },
     #[error("the sidecar exited ({status}) {when}{}", format_log(.log))]
     Died { status: String, when: &'static str, log: Vec<String> },
-    #[error("the sidecar did not answer within {timeout:?} {when}{}", format_log(.log))]
-    Unresponsive { timeout: Duration, when: &'static str, log: Vec<String> },
+    #[error("the sidecar did not answer within {timeout:?} {when} ({why}){}", format_log(.log))]
+    Unresponsive { timeout: Duration, when: &'static str, why: &'static str, log: Vec<String> },
     #[error("the simulation became unstable at t = {time:.3} s (MuJoCo reset its state)")]
     Unstable { time: f64 },
     #[error(transparent)]
@@ -99,6 +122,33 @@ pub struct SimSession {
     dt: f64,
     /// Round-trip and sidecar-status bookkeeping for benchmarks and tests.
     pub last_status: u32,
+    /// Whether the sidecar has rendered once (the first render gets [`FIRST_RENDER_TIMEOUT`]).
+    rendered: bool,
+    /// For the trial judge: fetch the truth with every n-th plain step (0: never).
+    truth_every: u64,
+    truth: Option<PrivilegedState>,
+}
+
+/// How long one wait for an answer may last (see the module documentation).
+#[derive(Debug, Clone, Copy)]
+struct Patience {
+    /// After this, a stopped or idle sidecar is reported.
+    liveness: Duration,
+    /// After this, any sidecar is reported.
+    limit: Duration,
+}
+
+/// What /proc says about the sidecar process: its state letter and CPU time in clock ticks
+/// (all threads: the renderer's worker threads count).
+fn proc_sample(pid: u32) -> Option<(char, u64)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command name may hold spaces and parentheses: fields start after the last ')'.
+    let mut fields = stat.get(stat.rfind(')')? + 1..)?.split_whitespace();
+    let state = fields.next()?.chars().next()?;
+    let mut rest = fields.skip(10); // ppid .. cmajflt; then utime, stime
+    let utime: u64 = rest.next()?.parse().ok()?;
+    let stime: u64 = rest.next()?.parse().ok()?;
+    Some((state, utime + stime))
 }
 
 pub fn arm_state(raw: &RobotState) -> ArmState {
@@ -127,9 +177,12 @@ impl SimSession {
             pythonpath.push(":");
             pythonpath.push(existing);
         }
-        let mut child = Command::new(&python)
+        let mut command = Command::new(&python);
+        ports.bell.inherit(&mut command);
+        let mut child = command
             .args(["-m", "ec_perception.sidecar", "--prefix", &prefix, "--scene", &config.scene])
             .args(["--seed", &config.seed.to_string()])
+            .args(["--doorbell-fd", &ports.bell.raw_fd().to_string()])
             .arg("--urdf")
             .arg(&config.urdf)
             .args(["--parent-pid", &std::process::id().to_string()])
@@ -169,8 +222,12 @@ impl SimSession {
             state: ArmState::default(),
             dt: 0.001,
             last_status: 0,
+            rendered: false,
+            truth_every: 0,
+            truth: None,
         };
-        session.raw = session.wait_for(0, STARTUP_TIMEOUT, "while starting")?;
+        let startup = Patience { liveness: STARTUP_TIMEOUT, limit: STARTUP_TIMEOUT };
+        session.raw = session.wait_for(0, startup, "while starting")?;
         session.state = arm_state(&session.raw);
         Ok(session)
     }
@@ -189,34 +246,73 @@ impl SimSession {
         self.log.lock().unwrap_or_else(|p| p.into_inner()).iter().cloned().collect()
     }
 
-    fn wait_for(&mut self, seq: u64, timeout: Duration, when: &'static str) -> Result<RobotState, SimError> {
+    fn wait_for(&mut self, seq: u64, patience: Patience, when: &'static str) -> Result<RobotState, SimError> {
         let start = Instant::now();
-        let mut polls: u32 = 0;
+        // Last sign of life: when and how much CPU the sidecar had used (taken from half-way).
+        let mut progress: Option<(Instant, u64)> = None;
         loop {
-            while let Some(state) = self.ports.try_state()? {
-                if state.seq == seq {
-                    return Ok(state);
-                }
+            if let Some(state) = self.ports.wait_state(seq, spin(), SLICE)? {
+                return Ok(state);
             }
-            polls = polls.wrapping_add(1);
-            if polls.is_multiple_of(256) {
-                let elapsed = start.elapsed();
-                if let Some(child) = self.child.as_mut() {
-                    if let Ok(Some(status)) = child.try_wait() {
-                        let log = self.log_tail();
-                        return Err(SimError::Died { status: status.to_string(), when, log });
+            let Some(child) = self.child.as_mut() else {
+                return Err(SimError::Died { status: "(already shut down)".into(), when, log: Vec::new() });
+            };
+            if let Ok(Some(status)) = child.try_wait() {
+                let log = self.log_tail();
+                return Err(SimError::Died { status: status.to_string(), when, log });
+            }
+            let pid = child.id();
+            let elapsed = start.elapsed();
+            let unresponsive = |timeout, why| SimError::Unresponsive { timeout, when, why, log: Vec::new() };
+            let verdict = if elapsed > patience.limit {
+                Some(unresponsive(patience.limit, "still working on it"))
+            } else if elapsed > patience.liveness / 2 {
+                let now = Instant::now();
+                match proc_sample(pid) {
+                    Some(('T' | 't', _)) if elapsed > patience.liveness => Some(unresponsive(patience.liveness, "it is stopped")),
+                    // Runnable, running or in uninterruptible IO: alive and busy.
+                    Some(('R' | 'D', cpu)) => {
+                        progress = Some((now, cpu));
+                        None
                     }
+                    Some((_, cpu)) => match progress {
+                        Some((_, before)) if cpu > before => {
+                            progress = Some((now, cpu));
+                            None
+                        }
+                        Some((since, _)) if now - since >= patience.liveness / 2 && elapsed > patience.liveness => {
+                            Some(unresponsive(patience.liveness, "it is idle: sleeping without using CPU"))
+                        }
+                        Some(_) => None,
+                        None => {
+                            progress = Some((now, cpu));
+                            None
+                        }
+                    },
+                    None => None, // gone: try_wait reports it next time round
                 }
-                if elapsed > timeout {
-                    let log = self.log_tail();
-                    return Err(SimError::Unresponsive { timeout, when, log });
+            } else {
+                None
+            };
+            if let Some(mut err) = verdict {
+                if let SimError::Unresponsive { log, .. } = &mut err {
+                    *log = self.log_tail();
                 }
-                if elapsed > SPIN {
-                    std::thread::sleep(Duration::from_micros(50));
-                }
+                return Err(err);
             }
-            std::hint::spin_loop();
         }
+    }
+
+    /// How long the answer to a command with `flags` may take.
+    fn patience(&self, flags: u32) -> Patience {
+        let limit = if flags & command_flags::RENDER == 0 {
+            BUSY_STEP_TIMEOUT
+        } else if self.rendered {
+            RENDER_TIMEOUT
+        } else {
+            FIRST_RENDER_TIMEOUT
+        };
+        Patience { liveness: RESPONSE_TIMEOUT, limit }
     }
 
     /// Sends one command and waits for its answer.
@@ -231,7 +327,9 @@ impl SimSession {
             gripper_width: command.gripper_width,
             gripper_force: command.gripper_force,
         })?;
-        self.raw = self.wait_for(self.seq, RESPONSE_TIMEOUT, "during the session")?;
+        let patience = self.patience(flags);
+        self.raw = self.wait_for(self.seq, patience, "during the session")?;
+        self.rendered |= flags & command_flags::RENDER != 0;
         self.last_status = self.raw.status;
         if self.raw.status == state_status::SIM_UNSTABLE {
             return Err(SimError::Unstable { time: self.raw.time });
@@ -253,7 +351,8 @@ impl SimSession {
         self.exchange(command_kind::STEP, flags, command)?;
         let truth = self.ports.latest_privileged()?.ok_or_else(|| SimError::Unresponsive {
             timeout: Duration::ZERO,
-            when: "(no privileged state arrived with the step)",
+            when: "with a privileged step",
+            why: "no privileged state arrived with the step",
             log: Vec::new(),
         })?;
         let frame = if render { self.ports.latest_frame()? } else { None };
@@ -305,6 +404,17 @@ impl SimSession {
         Ok(())
     }
 
+    /// For the trial judge only (policies step through [`Plant`], which never returns it): let
+    /// every `every`-th plain step also fetch the simulator's truth, readable with [`Self::truth`].
+    pub fn watch_truth(&mut self, every: u64) {
+        self.truth_every = every;
+    }
+
+    /// The truth fetched by the latest watched step (see [`Self::watch_truth`]).
+    pub fn truth(&self) -> Option<&PrivilegedState> {
+        self.truth.as_ref()
+    }
+
     /// Process id of the sidecar (tests check that it is gone after the session).
     pub fn sidecar_pid(&self) -> Option<u32> {
         self.child.as_ref().map(|c| c.id())
@@ -318,6 +428,8 @@ impl Drop for SimSession {
 }
 
 impl Plant for SimSession {
+    type State = ArmState;
+    type Command = ArmCommand;
     type Error = SimError;
 
     fn state(&self) -> &ArmState {
@@ -325,7 +437,12 @@ impl Plant for SimSession {
     }
 
     fn step(&mut self, command: &ArmCommand) -> Result<&ArmState, SimError> {
-        self.exchange(command_kind::STEP, 0, command)?;
+        if self.truth_every > 0 && (self.raw.step + 1).is_multiple_of(self.truth_every) {
+            let (truth, _) = self.step_privileged(command, false)?;
+            self.truth = Some(truth);
+        } else {
+            self.exchange(command_kind::STEP, 0, command)?;
+        }
         Ok(&self.state)
     }
 

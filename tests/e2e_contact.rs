@@ -1,0 +1,270 @@
+//! Contact augmentation and the opening trials through the real loop (Rust runtime + Python
+//! MuJoCo sidecar), as a user runs them with `ec`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+fn ec(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ec")).args(args).output().expect("ec runs")
+}
+
+fn ok(out: Output) -> Output {
+    assert!(out.status.success(), "ec failed: {}\n{}", String::from_utf8_lossy(&out.stderr), String::from_utf8_lossy(&out.stdout));
+    out
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("not JSON ({e}): {}", String::from_utf8_lossy(&out.stdout)))
+}
+
+/// One line on stderr, non-zero exit, every needle in it.
+fn assert_clear_error(out: &Output, needles: &[&str]) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "expected failure; stderr: {stderr}");
+    assert!(!stderr.contains("panicked"), "panic: {stderr}");
+    let last = stderr.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+    assert!(last.starts_with("error: "), "{stderr}");
+    for needle in needles {
+        assert!(last.contains(needle), "'{needle}' missing from: {stderr}");
+    }
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ec-contact-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Demonstrations and policies shared by the tests (recorded once per test binary).
+struct Fixture {
+    lock_demo: PathBuf,
+    lock_policy: PathBuf,
+    lock_baseline: PathBuf,
+    aug_record: PathBuf,
+}
+
+fn fixture() -> &'static Fixture {
+    static F: OnceLock<Fixture> = OnceLock::new();
+    F.get_or_init(|| {
+        let d = dir("fixture");
+        let lock_demo = d.join("lock1.mcap");
+        ok(ec(&["demo", "record", "--scene", "lock1", "--seed", "0", "--out", s(&lock_demo)]));
+        let lock_policy = d.join("lock1-aug.json");
+        let aug_record = d.join("lock1-aug.mcap");
+        ok(ec(&["augment", "contact", "--demo", s(&lock_demo), "--out", s(&lock_policy), "--record", s(&aug_record)]));
+        let lock_baseline = d.join("lock1-baseline.json");
+        ok(ec(&["augment", "contact", "--demo", s(&lock_demo), "--method", "demonstration", "--out", s(&lock_baseline)]));
+        Fixture { lock_demo, lock_policy, lock_baseline, aug_record }
+    })
+}
+
+fn policy(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn axis(step: &serde_json::Value, key: &str) -> [f64; 3] {
+    serde_json::from_value(step[key]["axis"].clone()).unwrap()
+}
+
+fn angle_deg(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let dot: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+    dot.clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+#[test]
+fn augmentation_finds_the_channel_and_records_every_hypothesis_test() {
+    let f = fixture();
+    let p = policy(&f.lock_policy);
+    assert_eq!(p["version"], 1);
+    assert_eq!(p["kind"], "augmented");
+    let steps = p["steps"].as_array().unwrap();
+    assert_eq!(steps.len(), 3, "lift, slide, drop");
+    // Lift: the force pushes along the next motion (the slide), perpendicular to the lift.
+    let (lift, slide) = (axis(&steps[0], "motion"), axis(&steps[1], "motion"));
+    assert!((angle_deg(axis(&steps[0], "force"), slide)) < 10.0, "lift force {:?} vs slide {slide:?}", axis(&steps[0], "force"));
+    assert!((angle_deg(lift, slide) - 90.0).abs() < 5.0);
+    for step in steps {
+        assert_eq!(step["fallback"], false, "{step}");
+    }
+    // Every test is in the provenance and the recording; the first shows the play taken up.
+    let tests = p["provenance"]["tests"].as_array().unwrap();
+    assert!(tests.len() >= 3);
+    let first = &tests[0];
+    assert_eq!(first["valid"], true);
+    let settling = first["displacement_settling"].as_f64().unwrap();
+    let after = first["displacement_after_settling"].as_f64().unwrap();
+    assert!(settling > 0.0005, "the vertical slot's play shows while settling: {first}");
+    assert!(after.abs() < 0.0015, "{first}");
+    // The lift step ended because the pin entered the channel.
+    assert_eq!(p["provenance"]["steps"][0]["ended_by"], "constraint_change");
+    let reader = Command::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../.venv/bin/python"))
+        .args(["-c", "import sys\nfrom mcap.reader import make_reader\nr = make_reader(open(sys.argv[1], 'rb'))\nprint(sum(1 for _ in r.iter_messages(topics=['/augment/hypothesis'])))", s(&f.aug_record)])
+        .output()
+        .unwrap();
+    assert!(reader.status.success(), "{}", String::from_utf8_lossy(&reader.stderr));
+    assert_eq!(String::from_utf8_lossy(&reader.stdout).trim(), tests.len().to_string());
+    // The summary is readable.
+    let show = ok(ec(&["policy", "show", s(&f.lock_policy)]));
+    let text = String::from_utf8_lossy(&show.stdout);
+    assert!(text.contains("augmented policy") && text.contains("constraint_change"), "{text}");
+}
+
+#[test]
+fn the_augmented_policy_opens_locks_it_never_saw_and_runs_resume() {
+    let f = fixture();
+    let out = dir("trials");
+    let run = |n: &str| ok(ec(&["trials", "open", "--policy", s(&f.lock_policy), "--policy", s(&f.lock_baseline), "--scene", "lock2,lock3", "--n", n, "--seed", "5", "--workers", "2", "--out", s(&out), "--json"]));
+    let first = json(&run("2"));
+    assert_eq!(first["ran"], 8);
+    let cells = first["cells"].as_array().unwrap();
+    for c in cells.iter().filter(|c| c["method"] == "augmented") {
+        assert_eq!(c["successes"], 2, "{c}");
+    }
+    for c in cells.iter().filter(|c| c["method"] == "demonstration") {
+        // Whatever the baseline does, its failures are classified at the mechanism.
+        for reason in c["failures"].as_object().unwrap().keys() {
+            assert!(["overshoot_above_channel", "stalled_in_channel", "not_lifted_to_channel"].contains(&reason.as_str()), "{c}");
+        }
+    }
+    assert!(out.join("table.md").is_file() && out.join("table.csv").is_file() && out.join("summary.json").is_file());
+    let table = std::fs::read_to_string(out.join("table.md")).unwrap();
+    assert!(table.contains("| Method | lock2 | lock3 | Avg. |"), "{table}");
+    // Resume: one more trial per cell runs, the finished ones are kept.
+    let second = json(&run("3"));
+    assert_eq!(second["ran"], 4);
+    assert_eq!(second["skipped"], 8);
+    let recordings = walk(&out.join("recordings"));
+    assert_eq!(recordings.iter().filter(|p| p.extension().is_some_and(|e| e == "mcap")).count(), 12);
+}
+
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let p = entry.path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}
+
+#[test]
+fn the_same_seed_gives_the_same_trial_and_recording() {
+    let f = fixture();
+    let (a, b) = (dir("det-a"), dir("det-b"));
+    for d in [&a, &b] {
+        ok(ec(&["trials", "open", "--policy", s(&f.lock_policy), "--scene", "lock1", "--n", "1", "--seed", "9", "--out", s(d), "--json"]));
+    }
+    let result = |d: &Path| -> serde_json::Value {
+        let files = walk(&d.join("results"));
+        serde_json::from_str(&std::fs::read_to_string(&files[0]).unwrap()).unwrap()
+    };
+    let (ra, rb) = (result(&a), result(&b));
+    assert_eq!(ra["outcome"], rb["outcome"]);
+    assert_eq!(ra["state_digest"], rb["state_digest"]);
+    assert!(!ra["state_digest"].as_str().unwrap().is_empty());
+    let mcap = |d: &Path| std::fs::read(walk(&d.join("recordings")).into_iter().find(|p| p.extension().is_some_and(|e| e == "mcap")).unwrap()).unwrap();
+    assert!(mcap(&a) == mcap(&b), "recordings differ");
+}
+
+#[test]
+fn policies_from_three_demonstrators_agree_and_their_baselines_do_not() {
+    let f = fixture();
+    let d = dir("invariance");
+    let mut policies = vec![policy(&f.lock_policy)];
+    let mut baselines = vec![policy(&f.lock_baseline)];
+    for seed in ["3", "11"] {
+        let demo = d.join(format!("demo{seed}.mcap"));
+        ok(ec(&["demo", "record", "--scene", "lock1", "--seed", "0", "--demonstrator-seed", seed, "--out", s(&demo)]));
+        let p = d.join(format!("aug{seed}.json"));
+        ok(ec(&["augment", "contact", "--demo", s(&demo), "--out", s(&p)]));
+        policies.push(policy(&p));
+        let b = d.join(format!("base{seed}.json"));
+        ok(ec(&["augment", "contact", "--demo", s(&demo), "--method", "demonstration", "--out", s(&b)]));
+        baselines.push(policy(&b));
+    }
+    let reference = policies[0]["steps"].as_array().unwrap();
+    let mut worst_baseline: f64 = 0.0;
+    for (p, b) in policies.iter().zip(&baselines).skip(1) {
+        let steps = p["steps"].as_array().unwrap();
+        assert_eq!(steps.len(), reference.len());
+        for (s1, s2) in reference.iter().zip(steps) {
+            assert_eq!(s1["motion"]["kind"], s2["motion"]["kind"]);
+            let angle = angle_deg(axis(s1, "force"), axis(s2, "force"));
+            assert!(angle < 10.0, "augmented force directions differ by {angle:.1}°");
+        }
+        for (s1, s2) in baselines[0]["steps"].as_array().unwrap().iter().zip(b["steps"].as_array().unwrap()) {
+            worst_baseline = worst_baseline.max(angle_deg(axis(s1, "force"), axis(s2, "force")));
+        }
+    }
+    println!("baseline force directions differ by up to {worst_baseline:.1}°");
+    assert!(worst_baseline > 5.0, "the demonstrations' force directions are expected to disagree");
+}
+
+#[test]
+fn a_drawer_policy_turns_then_pulls_and_transfers_to_the_other_drawer() {
+    let d = dir("drawer");
+    let demo = d.join("drawer1.mcap");
+    ok(ec(&["demo", "record", "--scene", "drawer1", "--seed", "0", "--out", s(&demo)]));
+    let p = d.join("drawer1-aug.json");
+    ok(ec(&["augment", "contact", "--demo", s(&demo), "--out", s(&p)]));
+    let v = policy(&p);
+    let steps = v["steps"].as_array().unwrap();
+    assert_eq!(steps.len(), 2, "turn, pull");
+    assert_eq!(steps[0]["motion"]["kind"], "angular");
+    assert_eq!(steps[0]["force"]["kind"], "linear", "the pull is maintained while turning");
+    assert!(angle_deg(axis(&steps[0], "motion"), axis(&steps[1], "motion")) < 10.0, "turn about the pull axis");
+    assert!(angle_deg(axis(&steps[0], "force"), axis(&steps[1], "motion")) < 10.0);
+    assert_eq!(v["provenance"]["steps"][0]["ended_by"], "constraint_change", "the catch's release is a contact-changing event");
+    let out = dir("drawer-trials");
+    let r = json(&ok(ec(&["trials", "open", "--policy", s(&p), "--scene", "drawer1,drawer2", "--n", "1", "--seed", "2", "--out", s(&out), "--record-every", "0", "--json"])));
+    for c in r["cells"].as_array().unwrap() {
+        assert_eq!(c["successes"], 1, "{c}");
+    }
+}
+
+#[test]
+fn bad_input_is_one_clear_line() {
+    let f = fixture();
+    let d = dir("bad");
+    let write = |name: &str, text: &str| {
+        let p = d.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let trials = |policy: &Path, extra: &[&str]| {
+        let out = d.join("out");
+        let mut args = vec!["trials", "open", "--policy", s(policy), "--scene", "lock1", "--out", s(&out)];
+        args.extend_from_slice(if extra.is_empty() { &["--n", "1"] } else { extra });
+        ec(&args)
+    };
+    let malformed = write("malformed.json", "{\"version\": 1, \"kind\": ");
+    assert_clear_error(&trials(&malformed, &[]), &["malformed.json", "not a policy file"]);
+    let text = std::fs::read_to_string(&f.lock_policy).unwrap();
+    let future = write("future.json", &text.replacen("\"version\": 1", "\"version\": 7", 1));
+    assert_clear_error(&trials(&future, &[]), &["future.json", "version 7"]);
+    let kind = write("kind.json", &text.replacen("\"kind\": \"augmented\"", "\"kind\": \"magic\"", 1));
+    assert_clear_error(&trials(&kind, &[]), &["kind.json", "kind", "magic"]);
+    assert_clear_error(&ec(&["policy", "show", s(&kind)]), &["kind.json", "magic"]);
+    assert_clear_error(&trials(&f.lock_policy, &["--n", "0"]), &["--n", "0"]);
+    let out = ec(&["trials", "open", "--policy", s(&f.lock_policy), "--scene", "lock9", "--n", "1", "--out", s(&d.join("o2"))]);
+    assert_clear_error(&out, &["lock9", "lock1"]);
+    let out = ec(&["trials", "open", "--policy", s(&f.lock_policy), "--scene", "lock1", "--n", "1", "--out", "/proc/ec-cannot-write"]);
+    assert_clear_error(&out, &["--out", "/proc/ec-cannot-write"]);
+    // A recording that is not a demonstration: no grasp marker.
+    let reach = d.join("reach.mcap");
+    ok(ec(&["run", "--duration", "0.2", "--record", s(&reach)]));
+    let out = ec(&["augment", "contact", "--demo", s(&reach), "--out", s(&d.join("p.json"))]);
+    assert_clear_error(&out, &["reach.mcap"]);
+    // Nothing already there is lost: the policy exists, --out refuses to overwrite it.
+    let out = ec(&["augment", "contact", "--demo", s(&f.lock_demo), "--method", "demonstration", "--out", s(&f.lock_baseline)]);
+    assert_clear_error(&out, &["exists", "--force"]);
+}
