@@ -268,3 +268,54 @@ fn bad_input_is_one_clear_line() {
     let out = ec(&["augment", "contact", "--demo", s(&f.lock_demo), "--method", "demonstration", "--out", s(&f.lock_baseline)]);
     assert_clear_error(&out, &["exists", "--force"]);
 }
+
+fn children(pid: u32) -> Vec<u32> {
+    let out = Command::new("pgrep").args(["-P", &pid.to_string()]).output().unwrap();
+    String::from_utf8_lossy(&out.stdout).lines().filter_map(|l| l.trim().parse().ok()).collect()
+}
+
+fn results_in(out: &Path) -> usize {
+    walk(&out.join("results")).iter().filter(|p| p.extension().is_some_and(|e| e == "json")).count()
+}
+
+#[test]
+fn ctrl_c_keeps_finished_trials_and_a_killed_sidecar_is_errored_not_failed() {
+    let f = fixture();
+    let out = dir("interrupt");
+    let args = ["trials", "open", "--policy", s(&f.lock_policy), "--scene", "lock1", "--n", "6", "--seed", "3", "--out", s(&out), "--json"];
+    // Ctrl-C once two trials are done.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ec")).args(args).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let start = std::time::Instant::now();
+    while results_in(&out) < 2 && start.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let done = child.wait_with_output().unwrap();
+    assert_eq!(done.status.code(), Some(130), "{}", String::from_utf8_lossy(&done.stderr));
+    let finished = results_in(&out);
+    assert!((2..6).contains(&finished), "{finished} trials finished");
+    let table = std::fs::read_to_string(out.join("table.md")).unwrap();
+    assert!(table.contains(&format!("({finished}/{finished})")) || table.contains(&format!("/{finished})")), "{table}");
+
+    // Resume, and kill the sidecar of the first trial that starts: that trial is errored, the
+    // runner starts a new sidecar for the next one.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ec")).args(args).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let start = std::time::Instant::now();
+    let mut killed = false;
+    while !killed && start.elapsed().as_secs() < 60 {
+        if let Some(sidecar) = children(child.id()).first() {
+            std::thread::sleep(std::time::Duration::from_millis(1500));
+            unsafe { libc::kill(*sidecar as i32, libc::SIGKILL) };
+            killed = true;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert!(killed);
+    let done = child.wait_with_output().unwrap();
+    assert!(done.status.success(), "{}", String::from_utf8_lossy(&done.stderr));
+    let report = json(&done);
+    assert_eq!(report["skipped"].as_u64().unwrap() as usize, finished);
+    let cell = &report["cells"][0];
+    assert_eq!(cell["errored"], 1, "{cell}");
+    assert_eq!(cell["n"].as_u64().unwrap() + 1, 6, "{cell}");
+}

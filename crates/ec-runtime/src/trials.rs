@@ -285,7 +285,8 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
         let entry = &policies[job.policy];
         let result = match result {
             Ok(r) => r,
-            Err(e) if e.downcast_ref::<crate::interrupt::Interrupted>().is_some() => {
+            // A trial cut short by Ctrl-C is not done (it reruns on resume), whatever it failed with.
+            Err(e) if e.downcast_ref::<crate::interrupt::Interrupted>().is_some() || crate::interrupt::requested() => {
                 interrupted = true;
                 continue;
             }
