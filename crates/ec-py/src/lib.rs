@@ -14,7 +14,7 @@ use std::path::PathBuf;
 use ec_control::{JointVector, RobotModel as Model};
 use ::ec_runtime::session::{self, RunOptions, Target};
 use ::ec_runtime::sidecar::SessionConfig;
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyFileExistsError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 fn value_error(e: impl std::fmt::Display) -> PyErr {
@@ -80,11 +80,44 @@ impl RobotModel {
     }
 }
 
+/// Runs `work` on its own thread while this one waits without the GIL and lets Python's signal
+/// handlers run every 50 ms. On KeyboardInterrupt (or any exception a handler raises) it sets
+/// `ec_runtime::interrupt`'s flag, waits for `work` to notice and return (a recording is finished
+/// at its next write), clears the flag and raises the exception. For every long call.
+fn interruptible<T: Send>(py: Python<'_>, work: impl FnOnce() -> T + Send) -> PyResult<T> {
+    let (done_tx, done_rx) = std::sync::mpsc::channel();
+    let done_rx = std::sync::Mutex::new(done_rx);
+    std::thread::scope(|scope| {
+        scope.spawn(move || {
+            let _ = done_tx.send(work());
+        });
+        loop {
+            let waited = py.detach(|| done_rx.lock().expect("one waiter").recv_timeout(std::time::Duration::from_millis(50)));
+            match waited {
+                Ok(result) => return Ok(result),
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {}
+                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+                    return Err(PyRuntimeError::new_err("the worker thread ended without a result"));
+                }
+            }
+            if let Err(signal_error) = py.check_signals() {
+                ::ec_runtime::interrupt::request(::ec_runtime::interrupt::SIGINT);
+                let _ = py.detach(|| done_rx.lock().expect("one waiter").recv());
+                ::ec_runtime::interrupt::clear();
+                return Err(signal_error);
+            }
+        }
+    })
+}
+
 /// Runs one closed-loop session (the sidecar is started and stopped) and returns its summary.
 ///
 /// `target` is (x, y, z) or (x, y, z, yaw) for the TCP, gripper pointing down; None holds still.
+/// `record` must not exist unless `overwrite=True`. Ctrl-C (KeyboardInterrupt) ends a recording
+/// session at its next tick with the recording finished, then raises KeyboardInterrupt.
 #[pyfunction]
-#[pyo3(signature = (scene="empty", target=None, duration=2.0, record=None, seed=0, render_every=33))]
+#[pyo3(signature = (scene="empty", target=None, duration=2.0, record=None, seed=0, render_every=33, overwrite=false))]
+#[allow(clippy::too_many_arguments)]
 fn run_session(
     py: Python<'_>,
     scene: &str,
@@ -93,6 +126,7 @@ fn run_session(
     record: Option<PathBuf>,
     seed: u64,
     render_every: u64,
+    overwrite: bool,
 ) -> PyResult<Py<PyAny>> {
     let target = match target {
         None => None,
@@ -101,6 +135,14 @@ fn run_session(
         }
         Some(v) => return Err(PyValueError::new_err(format!("target: expected (x, y, z) or (x, y, z, yaw), got {} values", v.len()))),
     };
+    if let Some(path) = &record {
+        if path.exists() {
+            if !overwrite {
+                return Err(PyFileExistsError::new_err(format!("record: {} exists; pass overwrite=True to replace it", path.display())));
+            }
+            std::fs::remove_file(path).map_err(|e| PyRuntimeError::new_err(format!("record: cannot replace {}: {e}", path.display())))?;
+        }
+    }
     let options = RunOptions {
         session: SessionConfig { scene: scene.to_string(), seed, ..SessionConfig::default() },
         target,
@@ -109,8 +151,85 @@ fn run_session(
         render_every,
         ..RunOptions::default()
     };
-    let summary = py.detach(|| session::run(&options)).map_err(|e| PyRuntimeError::new_err(format!("{e:#}")))?;
+    let outcome = interruptible(py, || session::run(&options))?;
+    let summary = outcome.map_err(|e| PyRuntimeError::new_err(format!("{e:#}")))?;
     to_python_json(py, &summary)
+}
+
+pyo3::create_exception!(ec_runtime, EcError, PyRuntimeError, "An ec_runtime operation failed; the message names the file, field or value.");
+pyo3::create_exception!(ec_runtime, PolicyError, EcError, "A policy file cannot be read or is not a valid EC policy.");
+pyo3::create_exception!(ec_runtime, DemonstrationError, EcError, "A demonstration file cannot be augmented.");
+pyo3::create_exception!(ec_runtime, SidecarError, EcError, "The MuJoCo sidecar died, hung or failed.");
+
+/// The most specific exception class for an error of the runtime.
+fn runtime_error(e: &anyhow::Error) -> PyErr {
+    let message = format!("{e:#}");
+    if e.chain().any(|c| c.is::<ec_augment::PolicyError>()) {
+        PolicyError::new_err(message)
+    } else if e.chain().any(|c| c.is::<::ec_runtime::contact::ContactDemoError>() || c.is::<::ec_runtime::demo_file::DemoFileError>()) {
+        DemonstrationError::new_err(message)
+    } else if e.chain().any(|c| c.is::<::ec_runtime::sidecar::SimError>()) {
+        SidecarError::new_err(message)
+    } else if e.chain().any(|c| c.is::<::ec_runtime::trials::TrialsError>()) {
+        PyValueError::new_err(message)
+    } else {
+        EcError::new_err(message)
+    }
+}
+
+/// Contact augmentation of a demonstration (`ec augment contact`); returns the same summary as
+/// `--json`. `method` is "augmented" (Algorithm 1, through the simulation) or "demonstration"
+/// (the baseline, from the file alone).
+#[pyfunction]
+#[pyo3(signature = (demo, out, method="augmented", record=None, overwrite=false))]
+fn augment_contact(py: Python<'_>, demo: PathBuf, out: PathBuf, method: &str, record: Option<PathBuf>, overwrite: bool) -> PyResult<Py<PyAny>> {
+    for (name, path) in [("out", Some(&out)), ("record", record.as_ref())] {
+        if let Some(path) = path.filter(|p| p.exists()) {
+            if !overwrite {
+                return Err(PyFileExistsError::new_err(format!("{name}: {} exists; pass overwrite=True to replace it", path.display())));
+            }
+        }
+    }
+    let options = ::ec_runtime::contact::AugmentOptions {
+        demo,
+        out,
+        record,
+        overwrite,
+        params: Default::default(),
+        urdf: ::ec_runtime::env::default_urdf(),
+    };
+    let outcome = match method {
+        "augmented" => interruptible(py, || ::ec_runtime::contact::augment(&options))?,
+        "demonstration" => ::ec_runtime::contact::demonstration_policy(&options),
+        other => return Err(PyValueError::new_err(format!("method: expected 'augmented' or 'demonstration', got '{other}'"))),
+    };
+    let summary = outcome.map_err(|e| runtime_error(&e))?;
+    to_python_json(py, &summary)
+}
+
+/// Opening trials (`ec trials open`); returns the same object as `--json`:
+/// `{"cells": [{"experiment", "method", "policy", "scene", "n", "successes", "rate", "ci95",
+/// "failures", "errored"}], "wall_s", "ran", "skipped", "interrupted", "out"}`.
+#[pyfunction]
+#[pyo3(signature = (policies, scenes, n=50, seed=0, workers=1, out=PathBuf::from("runs/trials"), record_every=10))]
+#[allow(clippy::too_many_arguments)]
+fn run_trials(py: Python<'_>, policies: Vec<PathBuf>, scenes: Vec<String>, n: u32, seed: u64, workers: usize, out: PathBuf, record_every: u64) -> PyResult<Py<PyAny>> {
+    let options = ::ec_runtime::trials::TrialsOptions {
+        experiment: ::ec_runtime::trials::Experiment::Open,
+        policies,
+        scenes,
+        n,
+        seed,
+        workers,
+        out,
+        record_every,
+        time_limit_s: 60.0,
+        urdf: ::ec_runtime::env::default_urdf(),
+        progress: false,
+    };
+    let outcome = interruptible(py, || ::ec_runtime::trials::run_trials(&options))?;
+    let report = outcome.map_err(|e| runtime_error(&e))?;
+    to_python_json(py, &report)
 }
 
 /// Names, sizes and field offsets of the IPC messages (the Rust definitions).
@@ -125,6 +244,12 @@ fn ec_runtime_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<sidecar_loop::SidecarLoop>()?;
     m.add_function(wrap_pyfunction!(run_session, m)?)?;
     m.add_function(wrap_pyfunction!(message_layouts, m)?)?;
+    m.add_function(wrap_pyfunction!(augment_contact, m)?)?;
+    m.add_function(wrap_pyfunction!(run_trials, m)?)?;
+    m.add("EcError", m.py().get_type::<EcError>())?;
+    m.add("PolicyError", m.py().get_type::<PolicyError>())?;
+    m.add("DemonstrationError", m.py().get_type::<DemonstrationError>())?;
+    m.add("SidecarError", m.py().get_type::<SidecarError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("ICEORYX2_VERSION", ::ec_runtime::env::ICEORYX2_VERSION)?;
     Ok(())

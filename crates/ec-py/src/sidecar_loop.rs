@@ -7,7 +7,7 @@
 use std::ffi::{c_void, CString};
 use std::time::{Duration, Instant};
 
-use ::ec_runtime::ipc::{publisher, subscriber};
+use ::ec_runtime::ipc::{publisher, subscriber, Doorbell, Side};
 use ::ec_runtime::messages::{command_flags, command_kind, scene_kind, state_status, CameraFrame, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -21,8 +21,15 @@ type MjStep = unsafe extern "C" fn(*const c_void, *mut c_void);
 pub const RETURN_COMMAND: u32 = 0;
 pub const RETURN_PARENT_GONE: u32 = 1;
 
-const SPIN: Duration = Duration::from_micros(2000);
+/// Poll this long for the next command before sleeping on the doorbell (DESIGN §9: spin briefly,
+/// then block). The runtime's controller answers a state in a few µs, so at full speed the loop
+/// never sleeps; on a loaded machine the core is handed over.
+const SPIN: Duration = Duration::from_micros(100);
+/// Longest single sleep: the parent and Python's signals are checked between sleeps.
+const SLICE: Duration = Duration::from_millis(20);
+/// Without a doorbell (a sidecar started by hand): sleep between polls.
 const IDLE_SLEEP: Duration = Duration::from_micros(200);
+
 /// The sensor block (q, dq, tau_measured, wrench_sensor, gripper_width) in f64s.
 const SENSOR_BLOCK: usize = 3 * ARM_DOF + 6 + 1;
 
@@ -63,6 +70,8 @@ pub struct SidecarLoop {
     frames: Publisher<ipc::Service, CameraFrame, ()>,
     privileged: Publisher<ipc::Service, PrivilegedState, ()>,
     scene: Subscriber<ipc::Service, SceneCommand, ()>,
+    /// Wake-ups shared with the runtime (None: poll and sleep).
+    bell: Option<Doorbell>,
     motion: Option<BaseMotion>,
     timestep: f64,
     _node: Node<ipc::Service>,
@@ -86,9 +95,11 @@ pub struct SidecarLoop {
 #[pymethods]
 impl SidecarLoop {
     /// `addresses`: model, data, time, ctrl, gripper_ctrl, gripper_forcerange, sensordata, bias,
-    /// gravcomp (integers); `libmujoco`: path of the libmujoco the Python bindings loaded.
+    /// gravcomp (integers); `libmujoco`: path of the libmujoco the Python bindings loaded;
+    /// `doorbell_fd`: the runtime's wake-up page (`--doorbell-fd`), or -1 to poll and sleep.
     #[new]
-    fn new(prefix: &str, libmujoco: &str, addresses: std::collections::HashMap<String, usize>, parent_pid: i32) -> PyResult<Self> {
+    #[pyo3(signature = (prefix, libmujoco, addresses, parent_pid, doorbell_fd = -1))]
+    fn new(prefix: &str, libmujoco: &str, addresses: std::collections::HashMap<String, usize>, parent_pid: i32, doorbell_fd: i32) -> PyResult<Self> {
         let get = |key: &str| {
             addresses.get(key).copied().filter(|a| *a != 0).ok_or_else(|| PyValueError::new_err(format!("missing address '{key}'")))
         };
@@ -130,8 +141,14 @@ impl SidecarLoop {
         let frames = publisher::<CameraFrame>(&node, prefix, "camera", None).map_err(ipc_err)?;
         let privileged = publisher::<PrivilegedState>(&node, prefix, "privileged", None).map_err(ipc_err)?;
         let scene = subscriber::<SceneCommand>(&node, prefix, "scene", None).map_err(ipc_err)?;
+        let bell = if doorbell_fd >= 0 {
+            Some(Doorbell::from_fd(doorbell_fd).map_err(|e| PyOSError::new_err(format!("doorbell: {e}")))?)
+        } else {
+            None
+        };
         let zero = JointCommand::default();
         Ok(Self {
+            bell,
             commands,
             states,
             frames,
@@ -204,6 +221,9 @@ impl SidecarLoop {
             }
         }
         self.states.send_copy(*s).map_err(|e| PyRuntimeError::new_err(format!("iceoryx2 send state: {e:?}")))?;
+        if let Some(bell) = &self.bell {
+            bell.ring(Side::Runtime);
+        }
         Ok(())
     }
 
@@ -254,29 +274,37 @@ fn send_from_address<T: std::fmt::Debug + ZeroCopySend>(
 
 impl SidecarLoop {
     fn next_command(&self, py: Python<'_>) -> PyResult<Option<JointCommand>> {
-        let receive = || {
-            self.commands.receive().map_err(|e| PyRuntimeError::new_err(format!("iceoryx2 receive: {e:?}")))
+        let receive = || -> PyResult<Option<JointCommand>> {
+            let sample = self.commands.receive().map_err(|e| PyRuntimeError::new_err(format!("iceoryx2 receive: {e:?}")))?;
+            Ok(sample.map(|s| *s))
         };
-        if let Some(sample) = receive()? {
-            return Ok(Some(*sample));
+        if let Some(command) = receive()? {
+            return Ok(Some(command));
         }
         let start = Instant::now();
         let mut polls: u32 = 0;
         loop {
-            if let Some(sample) = receive()? {
-                return Ok(Some(*sample));
-            }
-            polls = polls.wrapping_add(1);
-            if polls.is_multiple_of(256) && start.elapsed() > SPIN {
-                // SAFETY: getppid has no preconditions.
-                if unsafe { libc::getppid() } != self.parent_pid {
-                    return Ok(None);
+            if let Some(bell) = &self.bell {
+                if let Some(command) = bell.wait(Side::Sidecar, SPIN, SLICE, receive)? {
+                    return Ok(Some(command));
                 }
-                // Let Python's signal handlers run (SIGTERM → SystemExit) while idle.
-                py.check_signals()?;
+            } else {
+                if let Some(command) = receive()? {
+                    return Ok(Some(command));
+                }
+                polls = polls.wrapping_add(1);
+                if !(polls.is_multiple_of(256) && start.elapsed() > SPIN) {
+                    std::hint::spin_loop();
+                    continue;
+                }
                 std::thread::sleep(IDLE_SLEEP);
             }
-            std::hint::spin_loop();
+            // SAFETY: getppid has no preconditions.
+            if unsafe { libc::getppid() } != self.parent_pid {
+                return Ok(None);
+            }
+            // Let Python's signal handlers run (SIGTERM → SystemExit) while idle.
+            py.check_signals()?;
         }
     }
 

@@ -60,7 +60,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     };
     let report = trials::run_trials(&options)?;
     if c.json {
-        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"cells": report.cells, "wall_s": report.wall_s, "ran": report.ran, "skipped": report.skipped, "interrupted": report.interrupted, "out": report.out}))?);
+        println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print!("{}", trials::markdown(&report.cells, options.n));
         println!("\n{} trials run, {} already done, {:.1} s; tables in {}", report.ran, report.skipped, report.wall_s, report.out.display());

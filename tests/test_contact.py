@@ -1,0 +1,64 @@
+"""The Python API of contact augmentation and the opening trials: the same JSON as the CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+import ec_runtime
+
+from conftest import EC
+
+
+@pytest.fixture(scope="module")
+def lock_demo(tmp_path_factory):
+    path = tmp_path_factory.mktemp("demo") / "lock1.mcap"
+    subprocess.run([str(EC), "demo", "record", "--scene", "lock1", "--seed", "1", "--out", str(path)], check=True, capture_output=True)
+    return path
+
+
+def test_augment_contact_and_run_trials_return_what_the_cli_prints(lock_demo, tmp_path):
+    policy = tmp_path / "aug.json"
+    summary = ec_runtime.augment_contact(str(lock_demo), str(policy))
+    assert summary["kind"] == "augmented"
+    assert summary["steps"] == 3 and summary["fallback_steps"] == 0
+    data = json.loads(policy.read_text())
+    assert data["version"] == 1 and len(data["provenance"]["tests"]) == summary["tests"]
+
+    baseline = tmp_path / "baseline.json"
+    b = ec_runtime.augment_contact(str(lock_demo), str(baseline), method="demonstration")
+    assert b["kind"] == "demonstration" and b["sim_time_s"] == 0.0
+
+    report = ec_runtime.run_trials([str(policy)], ["lock3"], n=1, seed=4, out=str(tmp_path / "trials"), record_every=0)
+    cli = subprocess.run(
+        [str(EC), "trials", "open", "--policy", str(policy), "--scene", "lock3", "--n", "1", "--seed", "4", "--out", str(tmp_path / "trials"), "--record-every", "0", "--json"],
+        check=True, capture_output=True, text=True,
+    )
+    resumed = json.loads(cli.stdout)
+    assert set(resumed) == set(report)
+    assert resumed["cells"] == report["cells"], "the CLI resumed the same cell"
+    assert resumed["skipped"] == 1 and report["ran"] == 1
+    cell = report["cells"][0]
+    assert cell["experiment"] == "open" and cell["method"] == "augmented" and cell["n"] == 1
+    assert cell["successes"] == 1, cell
+    assert 0.0 <= cell["ci95"][0] <= cell["rate"] <= cell["ci95"][1] <= 1.0
+
+
+def test_bad_input_raises_specific_exceptions(lock_demo, tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"version": 3}')
+    with pytest.raises(ec_runtime.PolicyError, match="version 3"):
+        ec_runtime.run_trials([str(bad)], ["lock1"], n=1, out=str(tmp_path / "t"))
+    with pytest.raises(ValueError, match="unknown scene 'nope'"):
+        ec_runtime.run_trials([str(bad)], ["nope"], n=1, out=str(tmp_path / "t"))
+    with pytest.raises(ValueError, match="method"):
+        ec_runtime.augment_contact(str(lock_demo), str(tmp_path / "p.json"), method="magic")
+    existing = tmp_path / "exists.json"
+    existing.write_text("{}")
+    with pytest.raises(FileExistsError):
+        ec_runtime.augment_contact(str(lock_demo), str(existing), method="demonstration")
+    with pytest.raises(ec_runtime.DemonstrationError):
+        ec_runtime.augment_contact(str(tmp_path / "missing.mcap"), str(tmp_path / "p.json"), method="demonstration")
+    assert issubclass(ec_runtime.PolicyError, ec_runtime.EcError)
