@@ -29,6 +29,18 @@ fn assert_clear_error(out: &Output, needles: &[&str]) {
     }
 }
 
+/// Asserts a failure whose last stderr line is the error (warnings may come before it).
+fn assert_error_last_line(out: &Output, needles: &[&str]) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "expected failure, got success; stderr: {stderr}");
+    assert!(!stderr.contains("panicked"), "panic: {stderr}");
+    let last = stderr.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+    assert!(last.starts_with("error: "), "{stderr}");
+    for needle in needles {
+        assert!(last.contains(needle), "'{needle}' missing from: {stderr}");
+    }
+}
+
 fn temp_file(name: &str, contents: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("ec-cli-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -170,20 +182,24 @@ fn demo_segments_rejects_truncated_corrupt_and_foreign_mcap_files() {
     let out = ec(&["run", "--duration", "0.2", "--record", run.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert_clear_error(&ec(&["demo", "segments", run.to_str().unwrap()]), &["run.mcap", "no '/demo/marker' channel"]);
-    // The same file cut in half, and with garbage in the middle.
+    // The same file cut in half: what it holds is recovered (a warning says how much), and it
+    // is still not a demonstration.
     let bytes = std::fs::read(&run).unwrap();
     let cut = dir.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-    assert_clear_error(&ec(&["demo", "segments", cut.to_str().unwrap()]), &["cut.mcap", "not a complete MCAP file"]);
+    let out = ec(&["demo", "segments", cut.to_str().unwrap()]);
+    assert_error_last_line(&out, &["cut.mcap", "no '/demo/marker' channel", "the file was cut off after t = "]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cut.mcap: recovered "), "{}", String::from_utf8_lossy(&out.stderr));
+    // Garbage in the middle of a complete file is corruption, not a cut.
     let mut garbled = bytes.clone();
     let mid = garbled.len() / 2;
     garbled[mid..mid + 64].fill(0xAB);
     let bad = dir.join("garbled.mcap");
     std::fs::write(&bad, &garbled).unwrap();
-    assert_clear_error(&ec(&["demo", "segments", bad.to_str().unwrap()]), &["garbled.mcap"]);
+    assert_clear_error(&ec(&["demo", "segments", bad.to_str().unwrap()]), &["garbled.mcap", "corrupt recording"]);
     let text = dir.join("notes.mcap");
     std::fs::write(&text, "not an mcap").unwrap();
-    assert_clear_error(&ec(&["demo", "plot", text.to_str().unwrap(), "--out", "/tmp/x.png"]), &["notes.mcap", "not a complete MCAP file"]);
+    assert_clear_error(&ec(&["demo", "plot", text.to_str().unwrap(), "--out", "/tmp/x.png"]), &["notes.mcap", "not an MCAP file"]);
     assert_clear_error(&ec(&["demo", "segments", "/nonexistent/demo.mcap"]), &["/nonexistent/demo.mcap"]);
 }
 
@@ -191,4 +207,178 @@ fn demo_segments_rejects_truncated_corrupt_and_foreign_mcap_files() {
 fn demo_record_without_a_mechanism_is_one_clear_line() {
     let out = ec(&["demo", "record", "--scene", "empty", "--out", "/tmp/ec-empty-demo.mcap"]);
     assert_clear_error(&out, &["no mechanism"]);
+}
+
+// ---- Reliability: interrupted, killed and corrupted recordings; overwrites; pipes; bad numbers.
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("ec-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The `<name>.<pid>-<n>.partial` files in `dir`.
+fn partials(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "partial")).collect()
+}
+
+/// Starts a long recording `ec run` and waits until its partial file holds `bytes`.
+fn start_recording(out: &std::path::Path, bytes: u64) -> std::process::Child {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ec"))
+        .args(["run", "--duration", "300", "--render-every", "0", "--record", out.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    loop {
+        let size = partials(out.parent().unwrap()).first().and_then(|p| std::fs::metadata(p).ok()).map_or(0, |m| m.len());
+        if size >= bytes {
+            return child;
+        }
+        assert!(child.try_wait().unwrap().is_none(), "ec ended before recording {bytes} bytes");
+        assert!(std::time::Instant::now() < deadline, "no recording after 60 s");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
+fn wait_with_timeout(mut child: std::process::Child, seconds: u64) -> Output {
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(seconds);
+    while child.try_wait().unwrap().is_none() {
+        if std::time::Instant::now() > deadline {
+            child.kill().unwrap();
+            panic!("ec did not exit within {seconds} s of the signal");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn sigint_and_sigterm_finish_the_recording_then_exit_130_and_143() {
+    let dir = temp_dir("sigint");
+    for (signal, code, name) in [(libc::SIGINT, 130, "SIGINT"), (libc::SIGTERM, 143, "SIGTERM")] {
+        let out = dir.join(format!("{name}.mcap"));
+        let child = start_recording(&out, 300_000);
+        unsafe { libc::kill(child.id() as i32, signal) };
+        let result = wait_with_timeout(child, 15);
+        let stderr = String::from_utf8_lossy(&result.stderr);
+        assert_eq!(result.status.code(), Some(code), "{stderr}");
+        assert!(stderr.contains(&format!("interrupted by {name}")) && stderr.contains("was finished"), "{stderr}");
+        // In place, complete, with a summary the mcap crate reads, and marked as interrupted.
+        assert!(partials(&dir).is_empty(), "{:?}", partials(&dir));
+        let bytes = std::fs::read(&out).unwrap();
+        assert!(mcap::Summary::read(&bytes).unwrap().is_some());
+        let rec = ec_runtime::recording::read(&out).unwrap();
+        assert!(rec.report.complete && rec.messages.len() > 500, "{:?}", rec.report);
+        assert_eq!(rec.metadata["ec.recording"]["ended"], format!("interrupted by {name}"));
+    }
+    // Without a recording, a signal ends `ec run` at once.
+    let child = Command::new(env!("CARGO_BIN_EXE_ec")).args(["run", "--duration", "300"]).stderr(std::process::Stdio::null()).spawn().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    assert_eq!(wait_with_timeout(child, 5).status.code(), Some(130));
+}
+
+#[test]
+fn kill_9_leaves_a_partial_file_that_the_readers_recover() {
+    let dir = temp_dir("kill9");
+    let out = dir.join("killed.mcap");
+    let mut child = start_recording(&out, 600_000);
+    let pid = child.id();
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!out.exists(), "a killed recording must not appear under its final name");
+    let partial = partials(&dir);
+    assert_eq!(partial.len(), 1);
+    assert!(partial[0].file_name().unwrap().to_string_lossy().starts_with(&format!("killed.mcap.{pid}-")), "{partial:?}");
+    let rec = ec_runtime::recording::read(&partial[0]).unwrap();
+    assert!(!rec.report.complete && rec.report.cut_off.is_some());
+    let states: Vec<_> = rec.messages.iter().filter(|m| m.topic() == "/robot/state").collect();
+    assert!(states.len() > 200, "{:?}", rec.report);
+    // The ticks are all there up to the cut.
+    assert!(states.windows(2).all(|w| w[1].log_time - w[0].log_time == 1_000_000));
+    assert!(rec.report.recovery_line().unwrap().starts_with(&format!("recovered {} messages up to t = ", rec.messages.len())));
+    let segments = ec(&["demo", "segments", partial[0].to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&segments.stderr);
+    assert!(stderr.contains("recovered") && stderr.contains("the file was cut off"), "{stderr}");
+}
+
+#[test]
+fn a_flipped_byte_inside_a_chunk_is_a_clear_error() {
+    let dir = temp_dir("flip");
+    let good = dir.join("good.mcap");
+    let out = ec(&["run", "--duration", "0.5", "--render-every", "0", "--record", good.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bytes = std::fs::read(&good).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    assert!(summary.chunk_indexes.len() >= 3, "small chunks: {}", summary.chunk_indexes.len());
+    let chunk = &summary.chunk_indexes[1];
+    for (name, at) in [("flipped.mcap", chunk.chunk_start_offset + chunk.chunk_length / 2), ("flipped-end.mcap", chunk.chunk_start_offset + chunk.chunk_length - 20)] {
+        let mut bad = bytes.clone();
+        bad[at as usize] ^= 0x01;
+        let path = dir.join(name);
+        std::fs::write(&path, &bad).unwrap();
+        assert_clear_error(&ec(&["demo", "segments", path.to_str().unwrap()]), &[name, "corrupt recording", "chunk at byte"]);
+    }
+}
+
+#[test]
+fn recording_onto_an_existing_file_needs_force() {
+    let dir = temp_dir("force");
+    let path = dir.join("reach.mcap");
+    let p = path.to_str().unwrap();
+    let first = ec(&["run", "--duration", "0.1", "--record", p]);
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    let before = std::fs::read(&path).unwrap();
+    assert_clear_error(&ec(&["run", "--duration", "0.1", "--record", p]), &["--record", "reach.mcap exists", "--force"]);
+    assert_eq!(std::fs::read(&path).unwrap(), before, "refused, and untouched");
+    assert_clear_error(&ec(&["demo", "record", "--scene", "lock1", "--out", p]), &["--out", "reach.mcap exists", "--force"]);
+    let forced = ec(&["run", "--duration", "0.2", "--record", p, "--force"]);
+    assert!(forced.status.success(), "{}", String::from_utf8_lossy(&forced.stderr));
+    let rec = ec_runtime::recording::read(&path).unwrap();
+    assert_eq!(rec.messages.iter().filter(|m| m.topic() == "/robot/state").count(), 200);
+    assert!(partials(&dir).is_empty());
+}
+
+#[test]
+fn a_closed_stdout_ends_quietly() {
+    for args in [&["kin", "frames"][..], &["msg", "layout"], &["kin", "fk", "--q", READY]] {
+        let (reader, writer) = std::io::pipe().unwrap();
+        drop(reader); // every write to stdout fails with EPIPE
+        let out = Command::new(env!("CARGO_BIN_EXE_ec")).args(args).stdout(writer).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.is_empty(), "{args:?}: {stderr}");
+        assert!(matches!(out.status.code(), Some(0) | Some(141)), "{args:?}: {:?}", out.status);
+    }
+}
+
+#[test]
+fn negative_numbers_name_the_option_and_value() {
+    assert_clear_error(&ec(&["run", "--seed", "-1"]), &["--seed", "'-1'", "whole number >= 0"]);
+    assert_clear_error(&ec(&["run", "--duration", "-1"]), &["--duration", "'-1'", "positive number of seconds"]);
+    assert_clear_error(&ec(&["run", "--duration", "nan"]), &["--duration", "'nan'"]);
+    assert_clear_error(&ec(&["run", "--render-every", "-5"]), &["--render-every", "'-5'"]);
+    assert_clear_error(&ec(&["demo", "record", "--scene", "lock1", "--seed", "-3", "--out", "/tmp/x.mcap"]), &["--seed", "'-3'"]);
+    assert_clear_error(&ec(&["demo", "record", "--scene", "lock1", "--demonstrator-seed", "-3", "--out", "/tmp/x.mcap"]), &["--demonstrator-seed", "'-3'"]);
+    assert_clear_error(&ec(&["run", "--no-such-option"]), &["--no-such-option"]);
+}
+
+#[test]
+fn non_finite_finger_is_rejected() {
+    for bad in ["nan", "inf", "-inf"] {
+        assert_clear_error(&ec(&["kin", "fk", "--q", READY, "--finger", bad]), &["--finger", &format!("'{bad}'"), "finite"]);
+    }
+    assert!(ec(&["kin", "fk", "--q", READY, "--finger", "0.02"]).status.success());
+}
+
+#[test]
+fn a_reach_that_does_not_settle_exits_non_zero() {
+    let out = ec(&["run", "--target", "0.4,0.1,0.4", "--duration", "0.3", "--json"]);
+    assert_error_last_line(&out, &["did not settle", "0.3 s"]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["settle_time_s"].is_null());
+    // Holding still has nothing to settle.
+    assert!(ec(&["run", "--duration", "0.1"]).status.success());
 }

@@ -1,10 +1,10 @@
 """Sessions through the ec_runtime module and the ec binary: recordings, clean exits."""
 
 import base64
-import json
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -12,23 +12,19 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
+from ec_perception.recording import read_recording
+
 import ec_runtime
 
 from conftest import EC
 
 
 def read_mcap(path: Path):
-    topics, schemas, messages = {}, {}, {}
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        summary = reader.get_summary()
-        for channel in summary.channels.values():
-            topics[channel.topic] = channel.message_encoding
-            schemas[channel.topic] = summary.schemas[channel.schema_id].name
-        for _, channel, message in reader.iter_messages():
-            messages.setdefault(channel.topic, []).append((message.log_time, json.loads(message.data)))
-        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-    return topics, schemas, messages, metadata
+    """Through the project's reader (recovers cut-off files, checks CRCs); same data as make_reader."""
+    rec = read_recording(path)
+    assert rec.complete
+    messages = {topic: [(m.log_time, m.json()) for m in ms] for topic, ms in rec.by_topic.items()}
+    return rec.encodings, rec.schemas, messages, rec.metadata
 
 
 def test_a_recorded_session_reads_back_with_python_mcap(tmp_path):
@@ -69,6 +65,14 @@ def test_a_recorded_session_reads_back_with_python_mcap(tmp_path):
     assert dep["encoding"] == "32FC1" and np.isfinite(depth).all() and 0.05 < np.median(depth) < 3.0
     calib = messages["/camera/wrist/calibration"][0][1]
     assert calib["K"] == [308.0, 0.0, 160.0, 0.0, 308.0, 120.0, 0.0, 0.0, 1.0]
+    # The plain mcap package opens it too (it has its summary).
+    with open(path, "rb") as f:
+        assert make_reader(f).get_summary().statistics.message_count == sum(len(v) for v in messages.values())
+    # Recording onto it again is refused unless asked for.
+    with pytest.raises(FileExistsError, match="overwrite=True"):
+        ec_runtime.run_session(duration=0.1, record=str(path))
+    again = ec_runtime.run_session(duration=0.1, record=str(path), overwrite=True, render_every=0)
+    assert len(read_recording(path).by_topic["/robot/state"]) == again["steps"] == 100
 
 
 def test_run_session_rejects_bad_input():
@@ -112,3 +116,34 @@ def test_the_sidecar_leaves_when_the_runtime_is_killed():
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def test_ctrl_c_in_run_session_finishes_the_recording_then_raises(tmp_path):
+    path = tmp_path / "interrupted.mcap"
+    script = (
+        "import ec_runtime\n"
+        "try:\n"
+        f"    ec_runtime.run_session(duration=300, record={str(path)!r}, render_every=0)\n"
+        "    print('finished')\n"
+        "except KeyboardInterrupt:\n"
+        "    print('KeyboardInterrupt')\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 60
+        while not any(p.stat().st_size > 300_000 for p in tmp_path.glob("interrupted.mcap.*.partial")):
+            assert proc.poll() is None, proc.communicate()
+            assert time.time() < deadline, "no recording after 60 s"
+            time.sleep(0.05)
+        started = time.time()
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+        assert time.time() - started < 5, "Ctrl-C took effect late"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert out.strip() == "KeyboardInterrupt", (out, err)
+    rec = read_recording(path)
+    assert rec.complete and len(rec.by_topic["/robot/state"]) > 200
+    assert rec.metadata["ec.recording"]["ended"] == "interrupted by SIGINT"
+    assert not list(tmp_path.glob("*.partial"))

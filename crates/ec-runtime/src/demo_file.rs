@@ -1,4 +1,6 @@
-//! Reading a demonstration back from its MCAP recording (`ec demo record`).
+//! Reading a demonstration back from its MCAP recording (`ec demo record`), through
+//! [`crate::recording`]: a cut-off file yields what it holds (with a warning), a corrupt one is
+//! an error naming the file.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -8,20 +10,33 @@ use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector6};
 
 use crate::demo::{MARKER_GRASP_CLOSED, MARKER_OPENING_DONE, TOPIC_MARKER};
 use crate::recorder::{TOPIC_STATE, TOPIC_TF, TOPIC_WRENCH};
+use crate::recording::{self, ReadError};
 use crate::session::TCP_FRAME;
 
 #[derive(Debug, thiserror::Error)]
 pub enum DemoFileError {
-    #[error("cannot read {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: not a complete MCAP file ({message}); was the recording cut off?")]
-    Mcap { path: PathBuf, message: String },
-    #[error("{path}: no '{topic}' channel; expected a demonstration recorded by `ec demo record`")]
-    MissingChannel { path: PathBuf, topic: &'static str },
-    #[error("{path}: no '{marker}' marker on {TOPIC_MARKER}; the demonstration did not finish")]
-    MissingMarker { path: PathBuf, marker: &'static str },
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    #[error("{path}: no '{topic}' channel; expected a demonstration recorded by `ec demo record`{cut}")]
+    MissingChannel { path: PathBuf, topic: &'static str, cut: CutNote },
+    #[error("{path}: no '{marker}' marker on {TOPIC_MARKER}; the demonstration did not finish{cut}")]
+    MissingMarker { path: PathBuf, marker: &'static str, cut: CutNote },
     #[error("{path}: message {index} on '{topic}' is not what `ec demo record` writes: {message}")]
     BadMessage { path: PathBuf, topic: String, index: usize, message: String },
+}
+
+/// "" for a complete file, else " (the file was cut off after t = … s)" (the reader has
+/// logged the details).
+#[derive(Debug, Clone, Default)]
+pub struct CutNote(pub Option<f64>);
+
+impl std::fmt::Display for CutNote {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.0 {
+            Some(t) => write!(f, " (the file was cut off after t = {t:.3} s)"),
+            None => Ok(()),
+        }
+    }
 }
 
 /// A demonstration with its markers (name → time, s).
@@ -31,6 +46,10 @@ pub struct DemoFile {
     /// The whole recording.
     pub all: Demonstration,
     pub markers: BTreeMap<String, f64>,
+    /// Metadata records by name (`ec.session`: scene, seed, …).
+    pub metadata: BTreeMap<String, BTreeMap<String, String>>,
+    /// Set when the file was cut off: "recovered N messages up to t = … s; …".
+    pub recovered: Option<String>,
 }
 
 impl DemoFile {
@@ -58,17 +77,14 @@ fn numbers<const N: usize>(v: &serde_json::Value, key: &str) -> Result<[f64; N],
 }
 
 pub fn read(path: &Path) -> Result<DemoFile, DemoFileError> {
-    let bytes = std::fs::read(path).map_err(|source| DemoFileError::Io { path: path.into(), source })?;
-    let mcap_err = |e: mcap::McapError| DemoFileError::Mcap { path: path.into(), message: e.to_string() };
-    // The summary must be there: a file cut off while recording has none.
-    mcap::Summary::read(&bytes).map_err(mcap_err)?.ok_or_else(|| DemoFileError::Mcap { path: path.into(), message: "no summary section".into() })?;
+    let mut reader = recording::Reader::open(path)?;
     let mut poses: BTreeMap<u64, Isometry3<f64>> = BTreeMap::new();
     let mut wrenches: BTreeMap<u64, Vector6<f64>> = BTreeMap::new();
     let mut widths: BTreeMap<u64, f64> = BTreeMap::new();
     let mut markers = BTreeMap::new();
     let mut seen = std::collections::BTreeSet::new();
-    for (index, message) in mcap::MessageStream::new(&bytes).map_err(mcap_err)?.enumerate() {
-        let message = message.map_err(mcap_err)?;
+    for (index, message) in reader.by_ref().enumerate() {
+        let message = message?;
         let topic = message.channel.topic.as_str();
         if ![TOPIC_TF, TOPIC_WRENCH, TOPIC_STATE, TOPIC_MARKER].contains(&topic) {
             continue;
@@ -100,14 +116,16 @@ pub fn read(path: &Path) -> Result<DemoFile, DemoFileError> {
             }
         }
     }
+    let recovered = reader.report().recovery_line();
+    let cut = CutNote(recovered.as_ref().map(|_| reader.report().last_time_s.unwrap_or(0.0)));
     for topic in [TOPIC_TF, TOPIC_WRENCH, TOPIC_STATE, TOPIC_MARKER] {
         if !seen.contains(topic) {
-            return Err(DemoFileError::MissingChannel { path: path.into(), topic });
+            return Err(DemoFileError::MissingChannel { path: path.into(), topic, cut });
         }
     }
     for marker in [MARKER_GRASP_CLOSED, MARKER_OPENING_DONE] {
         if !markers.contains_key(marker) {
-            return Err(DemoFileError::MissingMarker { path: path.into(), marker });
+            return Err(DemoFileError::MissingMarker { path: path.into(), marker, cut });
         }
     }
     let samples = poses
@@ -116,5 +134,6 @@ pub fn read(path: &Path) -> Result<DemoFile, DemoFileError> {
             Some(DemoSample { time: *t as f64 * 1e-9, pose: *pose, wrench: *wrenches.get(t)?, gripper_width: *widths.get(t)? })
         })
         .collect();
-    Ok(DemoFile { path: path.into(), all: Demonstration { samples }, markers })
+    let metadata = reader.metadata().clone();
+    Ok(DemoFile { path: path.into(), all: Demonstration { samples }, markers, metadata, recovered })
 }

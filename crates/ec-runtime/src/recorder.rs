@@ -2,17 +2,37 @@
 //! one exists (`foxglove.FrameTransform`, `foxglove.RawImage`, `foxglove.CameraCalibration`), and
 //! documented project schemas (`ec.RobotState`, `ec.JointCommand`, `ec.Wrench`) otherwise.
 //! Log times are simulated time, so a recording is identical for identical inputs.
+//!
+//! A recording is written to a temporary file next to its path, `<name>.<pid>-<n>.partial`
+//! (e.g. `reach.mcap.4711-0.partial`), and renamed onto the path when finished, so a reader never
+//! sees half a file under the real name and two writers never write into one file. An existing
+//! path is not overwritten unless [`RecordOptions::overwrite`] (`--force`) says so; without it a
+//! file that appeared meanwhile (another writer finished first) is left alone and this recording
+//! stays at its temporary name ([`RecordError::Collision`]).
+//!
+//! Chunks are small ([`CHUNK_SIZE`]), so a file cut off by `kill -9` or a full disk loses at most
+//! the last ~0.1 s; [`crate::recording`] recovers the rest (the `.partial` file of a killed
+//! process is such a file). On SIGINT/SIGTERM ([`crate::interrupt`]) the next write finishes the
+//! file, renames it into place and returns [`RecordError::Interrupted`], which ends the loop that
+//! records. A recorder dropped without [`Recorder::finish`] (an error ended the session) is
+//! finished and renamed too, with a warning — or removed if it holds no message yet. The metadata record `ec.recording` says how it ended
+//! (`ended`: `finished`, `interrupted by SIGINT`, or `dropped before finish()`).
 
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use base64::Engine;
 use nalgebra::{Isometry3, Vector6};
 use serde_json::json;
 
+use crate::interrupt;
 use crate::messages::{CameraFrame, RobotState};
+
+/// Target uncompressed chunk size: about 90 control ticks, or one camera frame.
+pub const CHUNK_SIZE: u64 = 128 * 1024;
 
 pub const TOPIC_STATE: &str = "/robot/state";
 pub const TOPIC_COMMAND: &str = "/robot/command";
@@ -26,8 +46,31 @@ pub const TOPIC_CALIBRATION: &str = "/camera/wrist/calibration";
 pub enum RecordError {
     #[error("cannot create recording {path}: {source}")]
     Create { path: PathBuf, source: std::io::Error },
+    #[error("recording {path} exists; refusing to overwrite it (--force or overwrite=True replaces it)")]
+    Exists { path: PathBuf },
+    #[error("recording {path} appeared while recording (another writer finished first); this recording is kept at {temp}")]
+    Collision { path: PathBuf, temp: PathBuf },
     #[error("writing recording {path}: {message}")]
     Write { path: PathBuf, message: String },
+    #[error("finishing recording {path}: {message}; what was written is in {temp} (readers recover it)")]
+    Finish { path: PathBuf, temp: PathBuf, message: String },
+    #[error("interrupted by {}; the recording {path} was finished with what it holds ({messages} messages up to t = {time_s:.3} s)", interrupt::signal_name(*.signal))]
+    Interrupted { path: PathBuf, signal: i32, messages: u64, time_s: f64 },
+}
+
+/// How [`Recorder::create_with`] treats an existing file.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RecordOptions {
+    /// Replace a file at the path (default: refuse with [`RecordError::Exists`]).
+    pub overwrite: bool,
+}
+
+/// The temporary file a recording of `path` is written to first: `<name>.<pid>-<n>.partial`.
+fn temp_path_for(path: &Path) -> PathBuf {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "recording".into());
+    path.with_file_name(format!("{name}.{}-{n}.partial", std::process::id()))
 }
 
 const TIME_SCHEMA: &str = r#"{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0}}}"#;
@@ -59,12 +102,21 @@ struct Channel {
     sequence: u32,
 }
 
-/// An open MCAP recording. Call [`Recorder::finish`]; dropping without it loses the index.
+/// An open MCAP recording. Call [`Recorder::finish`]; see the module docs for what happens
+/// otherwise.
 pub struct Recorder {
-    writer: mcap::Writer<BufWriter<File>>,
+    /// `None` once finished.
+    writer: Option<mcap::Writer<BufWriter<File>>>,
     path: PathBuf,
+    temp: PathBuf,
+    overwrite: bool,
     channels: BTreeMap<&'static str, Channel>,
     calibration_written: bool,
+    messages: u64,
+    last_time: f64,
+    /// Where the interruption comes from (the process-wide flag; tests substitute their own).
+    interrupted: fn() -> Option<i32>,
+    _defer: interrupt::DeferGuard,
 }
 
 fn stamp(time: f64) -> serde_json::Value {
@@ -77,14 +129,56 @@ fn time_ns(time: f64) -> u64 {
 }
 
 impl Recorder {
+    /// Starts a recording at `path`, refusing to overwrite an existing file.
     pub fn create(path: &Path, metadata: &BTreeMap<String, String>) -> Result<Self, RecordError> {
+        Self::create_with(path, metadata, RecordOptions::default())
+    }
+
+    pub fn create_with(path: &Path, metadata: &BTreeMap<String, String>, options: RecordOptions) -> Result<Self, RecordError> {
+        let create_err = |source| RecordError::Create { path: path.into(), source };
         if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(|source| RecordError::Create { path: path.into(), source })?;
+            std::fs::create_dir_all(parent).map_err(create_err)?;
         }
-        let file = File::create(path).map_err(|source| RecordError::Create { path: path.into(), source })?;
+        if !options.overwrite && std::fs::symlink_metadata(path).is_ok() {
+            return Err(RecordError::Exists { path: path.into() });
+        }
+        if path.is_dir() {
+            return Err(create_err(std::io::Error::new(std::io::ErrorKind::IsADirectory, "it is a directory")));
+        }
+        let temp = temp_path_for(path);
+        let file = File::options().write(true).create_new(true).open(&temp).map_err(create_err)?;
+        let (writer, channels) = match Self::start(path, file, metadata) {
+            Ok(started) => started,
+            Err(e) => {
+                let _ = std::fs::remove_file(&temp);
+                return Err(e);
+            }
+        };
+        Ok(Self {
+            writer: Some(writer),
+            path: path.into(),
+            temp,
+            overwrite: options.overwrite,
+            channels,
+            calibration_written: false,
+            messages: 0,
+            last_time: 0.0,
+            interrupted: interrupt::signal,
+            _defer: interrupt::defer(),
+        })
+    }
+
+    /// The header, the standard schemas and channels, and the session metadata.
+    #[allow(clippy::type_complexity)]
+    fn start(
+        path: &Path,
+        file: File,
+        metadata: &BTreeMap<String, String>,
+    ) -> Result<(mcap::Writer<BufWriter<File>>, BTreeMap<&'static str, Channel>), RecordError> {
         let werr = |e: mcap::McapError| RecordError::Write { path: path.into(), message: e.to_string() };
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(Some(CHUNK_SIZE))
             .profile("")
             .create(BufWriter::new(file))
             .map_err(werr)?;
@@ -114,14 +208,60 @@ impl Recorder {
         writer
             .write_metadata(&mcap::records::Metadata { name: "ec.session".into(), metadata: metadata.clone() })
             .map_err(werr)?;
-        Ok(Self { writer, path: path.into(), channels, calibration_written: false })
+        Ok((writer, channels))
     }
 
+    /// Where the file goes when finished.
     pub fn path(&self) -> &Path {
         &self.path
     }
 
+    /// Where it is written until then (`<name>.<pid>-<n>.partial`).
+    pub fn temp_path(&self) -> &Path {
+        &self.temp
+    }
+
+    fn writer(&mut self) -> Result<&mut mcap::Writer<BufWriter<File>>, RecordError> {
+        if let Some(signal) = (self.interrupted)() {
+            if self.writer.is_some() {
+                self.finish_in_place(&format!("interrupted by {}", interrupt::signal_name(signal)))?;
+            }
+            return Err(RecordError::Interrupted { path: self.path.clone(), signal, messages: self.messages, time_s: self.last_time });
+        }
+        match self.writer.as_mut() {
+            Some(w) => Ok(w),
+            None => Err(RecordError::Write { path: self.path.clone(), message: "the recording is already finished".into() }),
+        }
+    }
+
+    /// Writes the `ec.recording` metadata and the summary, then renames the file into place.
+    fn finish_in_place(&mut self, ended: &str) -> Result<(), RecordError> {
+        let Some(mut writer) = self.writer.take() else { return Ok(()) };
+        let ferr = |message: String| RecordError::Finish { path: self.path.clone(), temp: self.temp.clone(), message };
+        let meta = BTreeMap::from([("ended".to_string(), ended.to_string())]);
+        writer
+            .write_metadata(&mcap::records::Metadata { name: "ec.recording".into(), metadata: meta })
+            .and_then(|_| writer.finish())
+            .map_err(|e| ferr(e.to_string()))?;
+        writer.into_inner().into_inner().map_err(|e| ferr(e.error().to_string()))?;
+        if self.overwrite {
+            return std::fs::rename(&self.temp, &self.path).map_err(|e| ferr(format!("renaming {} onto it: {e}", self.temp.display())));
+        }
+        // No-replace rename: a hard link fails if the path exists, atomically.
+        match std::fs::hard_link(&self.temp, &self.path) {
+            Ok(()) => {
+                let _ = std::fs::remove_file(&self.temp);
+                Ok(())
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Err(RecordError::Collision { path: self.path.clone(), temp: self.temp.clone() }),
+            // A file system without hard links: check, then rename.
+            Err(_) if std::fs::symlink_metadata(&self.path).is_ok() => Err(RecordError::Collision { path: self.path.clone(), temp: self.temp.clone() }),
+            Err(_) => std::fs::rename(&self.temp, &self.path).map_err(|e| ferr(format!("renaming {} onto it: {e}", self.temp.display()))),
+        }
+    }
+
     fn write(&mut self, topic: &'static str, time: f64, value: &serde_json::Value) -> Result<(), RecordError> {
+        self.writer()?;
         let channel = self.channels.get_mut(topic).expect("topic registered in create()");
         channel.sequence += 1;
         let header = mcap::records::MessageHeader {
@@ -131,9 +271,12 @@ impl Recorder {
             publish_time: time_ns(time),
         };
         let data = serde_json::to_vec(value).expect("JSON values serialize");
-        self.writer
-            .write_to_known_channel(&header, &data)
-            .map_err(|e| RecordError::Write { path: self.path.clone(), message: e.to_string() })
+        let path = &self.path;
+        let writer = self.writer.as_mut().expect("checked by writer()");
+        writer.write_to_known_channel(&header, &data).map_err(|e| RecordError::Write { path: path.clone(), message: e.to_string() })?;
+        self.messages += 1;
+        self.last_time = self.last_time.max(time);
+        Ok(())
     }
 
     pub fn robot_state(&mut self, raw: &RobotState) -> Result<(), RecordError> {
@@ -229,18 +372,144 @@ impl Recorder {
 
     /// Registers a further JSON topic with its schema.
     pub fn add_topic(&mut self, topic: &'static str, schema_name: &str, schema: &str) -> Result<(), RecordError> {
-        let werr = |e: mcap::McapError| RecordError::Write { path: self.path.clone(), message: e.to_string() };
-        let schema_id = self.writer.add_schema(schema_name, "jsonschema", schema.as_bytes()).map_err(werr)?;
-        let id = self.writer.add_channel(schema_id, topic, "json", &BTreeMap::new()).map_err(werr)?;
+        let path = self.path.clone();
+        let werr = |e: mcap::McapError| RecordError::Write { path, message: e.to_string() };
+        let writer = self.writer()?;
+        let schema_id = writer.add_schema(schema_name, "jsonschema", schema.as_bytes()).map_err(werr.clone())?;
+        let id = writer.add_channel(schema_id, topic, "json", &BTreeMap::new()).map_err(werr)?;
         self.channels.insert(topic, Channel { id, sequence: 0 });
         Ok(())
     }
 
-    /// Writes the summary and index; the file is complete only after this.
+    /// Writes the summary and index and renames the file into place; the file is complete only
+    /// after this. Returns the path.
     pub fn finish(mut self) -> Result<PathBuf, RecordError> {
-        self.writer
-            .finish()
-            .map_err(|e| RecordError::Write { path: self.path.clone(), message: e.to_string() })?;
-        Ok(self.path)
+        self.finish_in_place("finished")?;
+        Ok(std::mem::take(&mut self.path))
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        if self.writer.is_none() {
+            return;
+        }
+        if self.messages == 0 {
+            // Nothing recorded (the session failed before its first tick): leave nothing behind.
+            self.writer = None;
+            let _ = std::fs::remove_file(&self.temp);
+            return;
+        }
+        let ended = match (self.interrupted)() {
+            Some(signal) => format!("interrupted by {}", interrupt::signal_name(signal)),
+            None => "dropped before finish()".to_string(),
+        };
+        match self.finish_in_place(&ended) {
+            Ok(()) => tracing::warn!(
+                "recording {} ended early ({ended}); finished it with {} messages up to t = {:.3} s",
+                self.path.display(), self.messages, self.last_time
+            ),
+            Err(e) => tracing::warn!("{e}"),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn temp_dir(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("ec-recorder-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    fn record(path: &Path, options: RecordOptions, n: u64) -> Result<Recorder, RecordError> {
+        let mut rec = Recorder::create_with(path, &BTreeMap::new(), options)?;
+        rec.add_topic("/test/value", "ec.Test", r#"{"type":"object"}"#)?;
+        for i in 0..n {
+            rec.json("/test/value", i as f64 * 1e-3, &json!({"i": i}))?;
+        }
+        Ok(rec)
+    }
+
+    fn partials(dir: &Path) -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).filter(|n| n.ends_with(".partial")).collect();
+        names.sort();
+        names
+    }
+
+    #[test]
+    fn writes_to_a_partial_file_and_renames_it_when_finished() {
+        let dir = temp_dir("rename");
+        let path = dir.join("a.mcap");
+        let rec = record(&path, RecordOptions::default(), 10).unwrap();
+        let temp = rec.temp_path().to_path_buf();
+        let name = temp.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(name.starts_with(&format!("a.mcap.{}-", std::process::id())) && name.ends_with(".partial"), "{name}");
+        assert!(temp.exists() && !path.exists());
+        assert_eq!(rec.finish().unwrap(), path);
+        assert!(path.exists() && !temp.exists());
+        assert_eq!(crate::recording::read(&path).unwrap().messages.len(), 10);
+    }
+
+    #[test]
+    fn refuses_to_overwrite_unless_asked() {
+        let dir = temp_dir("overwrite");
+        let path = dir.join("a.mcap");
+        record(&path, RecordOptions::default(), 5).unwrap().finish().unwrap();
+        let err = record(&path, RecordOptions::default(), 5).err().unwrap();
+        assert!(matches!(err, RecordError::Exists { .. }) && err.to_string().contains("--force"), "{err}");
+        assert!(partials(&dir).is_empty(), "{:?}", partials(&dir));
+        record(&path, RecordOptions { overwrite: true }, 7).unwrap().finish().unwrap();
+        assert_eq!(crate::recording::read(&path).unwrap().messages.len(), 7);
+    }
+
+    #[test]
+    fn concurrent_writers_do_not_share_a_file() {
+        let dir = temp_dir("concurrent");
+        let path = dir.join("a.mcap");
+        let first = record(&path, RecordOptions::default(), 20).unwrap();
+        let second = record(&path, RecordOptions::default(), 30).unwrap();
+        assert_ne!(first.temp_path(), second.temp_path());
+        second.finish().unwrap();
+        let err = first.finish().unwrap_err();
+        let RecordError::Collision { temp, .. } = &err else { panic!("{err}") };
+        // The first finished file is untouched; the loser is complete at its temporary name.
+        assert_eq!(crate::recording::read(&path).unwrap().messages.len(), 30);
+        let kept = crate::recording::read(temp).unwrap();
+        assert!(kept.report.complete && kept.messages.len() == 20);
+    }
+
+    #[test]
+    fn a_dropped_recorder_still_finishes_its_file() {
+        let dir = temp_dir("drop");
+        let path = dir.join("a.mcap");
+        drop(record(&path, RecordOptions::default(), 12).unwrap());
+        let rec = crate::recording::read(&path).unwrap();
+        assert!(rec.report.complete && rec.messages.len() == 12);
+        assert_eq!(rec.metadata["ec.recording"]["ended"], "dropped before finish()");
+        // One that recorded nothing leaves nothing.
+        drop(record(&dir.join("empty.mcap"), RecordOptions::default(), 0).unwrap());
+        assert!(!dir.join("empty.mcap").exists() && partials(&dir).is_empty());
+    }
+
+    #[test]
+    fn an_interrupt_finishes_the_file_and_stops_writes() {
+        let dir = temp_dir("interrupt");
+        let path = dir.join("a.mcap");
+        let mut rec = record(&path, RecordOptions::default(), 15).unwrap();
+        rec.interrupted = || Some(interrupt::SIGINT);
+        let err = rec.json("/test/value", 1.0, &json!({"i": 99})).unwrap_err();
+        assert!(matches!(err, RecordError::Interrupted { messages: 15, .. }), "{err}");
+        assert!(err.to_string().starts_with("interrupted by SIGINT"), "{err}");
+        // Already in place and complete, before the recorder is even dropped.
+        let read = crate::recording::read(&path).unwrap();
+        assert!(read.report.complete && read.messages.len() == 15);
+        assert_eq!(read.metadata["ec.recording"]["ended"], "interrupted by SIGINT");
+        assert!(rec.json("/test/value", 1.1, &json!({})).is_err());
+        drop(rec);
+        assert!(partials(&dir).is_empty());
     }
 }

@@ -10,19 +10,28 @@ use ec_runtime::sidecar::SessionConfig;
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Record one demonstration by the scripted demonstrator (plays a human who knows the mechanism).
+    ///
+    /// The demonstration file holds only what a real robot records: joint states, commands, wrist
+    /// wrench, gripper, wrist camera, markers, and the scene's name and seed. The simulator's truth
+    /// (mechanism joints, base and true grasp poses, finger contacts: /privileged/mechanism, with
+    /// the markers) goes to a separate file beside it, <out stem>.truth.mcap.
     #[command(after_help = "Examples:\n  ec demo record --scene lock1 --seed 0 --out demo.mcap\n  ec demo record --scene lock1 --seed 0 --demonstrator-seed 7 --out demo-b.mcap   # same lock, another \"person\"\n  ec demo record --scene drawer1 --seed 2 --out runs/drawer1-demo.mcap")]
     Record {
         /// lock1 … lock3, drawer1, drawer2 (optionally with :clutter).
         #[arg(long)]
         scene: String,
         /// Places the mechanism (and clutter).
-        #[arg(long, default_value_t = 0)]
+        #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = super::seed)]
         seed: u64,
         /// The demonstrator's own randomness: speeds, path wobble, contact-force noise (default: --seed).
-        #[arg(long)]
+        #[arg(long, allow_negative_numbers = true, value_parser = super::seed)]
         demonstrator_seed: Option<u64>,
+        /// The demonstration; the truth goes to FILE.truth.mcap beside it.
         #[arg(long, value_name = "FILE.mcap")]
         out: PathBuf,
+        /// Replace --out (and its truth file) if they exist.
+        #[arg(long)]
+        force: bool,
         /// Print the summary as JSON.
         #[arg(long)]
         json: bool,
@@ -45,7 +54,9 @@ pub enum Command {
 
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     match command {
-        Command::Record { scene, seed, demonstrator_seed, out, json } => {
+        Command::Record { scene, seed, demonstrator_seed, out, force, json } => {
+            super::prepare_output("--out", &out, force)?;
+            super::prepare_output("--out (its truth file)", &demo::truth_path(&out), force)?;
             let options = DemoOptions {
                 session: SessionConfig { scene, seed, ..SessionConfig::default() },
                 out,
@@ -57,9 +68,9 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
                 println!("{}", serde_json::to_string(&summary)?);
             } else {
                 println!(
-                    "{} seed {}: opened ({:.0} %), {} camera frames, opening took {:.1} s with applied force p95 {:.1} N (peak {:.1} N) -> {}",
+                    "{} seed {}: opened ({:.0} %), {} camera frames, opening took {:.1} s with applied force p95 {:.1} N (peak {:.1} N) -> {} (truth: {})",
                     summary.scene, summary.seed, 100.0 * summary.progress, summary.camera_frames, summary.duration_s,
-                    summary.p95_applied_force_n, summary.max_applied_force_n, summary.out.display()
+                    summary.p95_applied_force_n, summary.max_applied_force_n, summary.out.display(), summary.truth.display()
                 );
             }
         }

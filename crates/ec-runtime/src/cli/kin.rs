@@ -32,7 +32,7 @@ pub struct KinArgs {
     #[arg(long, default_value = "panda_hand_tcp")]
     frame: String,
     /// Finger joint position (m, half the gripper width); matters only for finger frames.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = super::finite)]
     finger: f64,
     /// URDF file (default: assets/robots/panda/panda.urdf).
     #[arg(long)]

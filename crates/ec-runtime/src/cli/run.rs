@@ -7,7 +7,7 @@ use ec_runtime::session::{self, RunOptions, Target};
 use ec_runtime::sidecar::SessionConfig;
 
 #[derive(Debug, clap::Args)]
-#[command(after_help = "Examples:\n  ec run --scene empty --target 0.45,0.1,0.35 --duration 2\n  ec run --target 0.4,-0.15,0.3,0.5 --duration 3 --record runs/reach.mcap --json\n  ec run --duration 5            # hold the start pose\n  ec run --scene lock1 --duration 3 --move-base 0.05,-0.02,0.4,1.0,0.5 --record runs/nudge.mcap")]
+#[command(after_help = "Exit status: 0 done (with --target: the reach settled); 1 error or the reach did not settle; 130/143 interrupted (the recording is finished first).\n\nExamples:\n  ec run --scene empty --target 0.45,0.1,0.35 --duration 2\n  ec run --target 0.4,-0.15,0.3,0.5 --duration 3 --record runs/reach.mcap --json\n  ec run --duration 5            # hold the start pose\n  ec run --scene lock1 --duration 3 --move-base 0.05,-0.02,0.4,1.0,0.5 --record runs/nudge.mcap")]
 pub struct Args {
     /// Scene name (`empty`; more come with the mechanisms).
     #[arg(long, default_value = "empty")]
@@ -16,16 +16,19 @@ pub struct Args {
     #[arg(long, value_name = "X,Y,Z[,YAW]", allow_hyphen_values = true)]
     target: Option<String>,
     /// Simulated duration (s).
-    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 2.0, allow_hyphen_values = true, value_parser = super::positive_seconds)]
     duration: f64,
-    /// Record the session to this MCAP file.
+    /// Record the session to this MCAP file (written as FILE.<pid>-<n>.partial, renamed when finished).
     #[arg(long, value_name = "FILE.mcap")]
     record: Option<PathBuf>,
+    /// Replace the --record file if it exists.
+    #[arg(long)]
+    force: bool,
     /// Render the wrist camera every N ticks while recording (0 = no images).
-    #[arg(long, default_value_t = 33)]
+    #[arg(long, default_value_t = 33, allow_negative_numbers = true, value_parser = super::count)]
     render_every: u64,
     /// Seed of the scene's random choices.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = super::seed)]
     seed: u64,
     /// URDF (default: assets/robots/panda/panda.urdf).
     #[arg(long)]
@@ -54,6 +57,9 @@ fn parse_move(text: &str) -> anyhow::Result<session::BaseMove> {
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let target = args.target.as_deref().map(parse_target).transpose()?;
     let move_base = args.move_base.as_deref().map(parse_move).transpose()?;
+    if let Some(path) = &args.record {
+        super::prepare_output("--record", path, args.force)?;
+    }
     let mut session_config = SessionConfig { scene: args.scene, seed: args.seed, ..SessionConfig::default() };
     if let Some(urdf) = args.urdf {
         session_config.urdf = urdf;
@@ -83,6 +89,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         if let Some(path) = &summary.recording {
             println!("recorded {} ({} camera frames)", path.display(), summary.camera_frames);
         }
+    }
+    if options_target_given && summary.settle_time_s.is_none() {
+        anyhow::bail!(
+            "the reach did not settle within 2 mm / 0.02 rad in {} s (final error {:.2} mm / {:.4} rad); try a longer --duration",
+            args.duration, summary.final_position_error_m * 1e3, summary.final_orientation_error_rad
+        );
     }
     Ok(ExitCode::SUCCESS)
 }
