@@ -83,9 +83,11 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
             } else {
                 for (i, s) in segments.iter().enumerate() {
                     let f = s.mean_force_direction;
+                    let m = s.motion.vector();
+                    let (kind, unit) = if s.motion.is_linear() { ("linear", "m") } else { ("angular", "rad") };
                     println!(
-                        "segment {}: start [{:.4}, {:.4}, {:.4}] m, direction [{:+.3}, {:+.3}, {:+.3}], length {:.4} m, mean force direction [{:+.2}, {:+.2}, {:+.2}] ({:.2} N)",
-                        i + 1, s.start[0], s.start[1], s.start[2], s.direction[0], s.direction[1], s.direction[2], s.length,
+                        "segment {}: {kind} [{:+.3}, {:+.3}, {:+.3}], {:.4} {unit}, start [{:.4}, {:.4}, {:.4}] m, mean force direction [{:+.2}, {:+.2}, {:+.2}] ({:.2} N)",
+                        i + 1, m.x, m.y, m.z, s.extent, s.start[0], s.start[1], s.start[2],
                         f[0], f[1], f[2], nalgebra::Vector3::from(s.mean_force).norm()
                     );
                 }
