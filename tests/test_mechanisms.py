@@ -1,9 +1,11 @@
 """Mechanism specs, scenes and their bad input (Python side of the sidecar)."""
 
+import math
 import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ec_perception import mechanisms as M
@@ -41,6 +43,52 @@ def test_scenes_are_seeded():
     x, y, yaw = a.scene.placement
     assert scenes.LOCK_REGION["x"][0] <= x <= scenes.LOCK_REGION["x"][1]
     assert scenes.LOCK_REGION["y"][0] <= y <= scenes.LOCK_REGION["y"][1]
+
+
+LOCK_NAMES = [n for n, p in SPECS.items() if M.load_spec(p).kind == "lock"]
+DRAWER_NAMES = [n for n, p in SPECS.items() if M.load_spec(p).kind == "drawer"]
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+@pytest.mark.parametrize("name", LOCK_NAMES)
+def test_locks_face_the_robot(name):
+    """The lock frame's y axis (knob side → slot plate) points away from the robot within ±60°, so
+    the canonical grasp frame (x axis away from the robot) is the true one: a grasp yaw known only
+    modulo π fixes the lock's orientation."""
+    offsets = []
+    for seed in range(40):
+        world = World.build(name, seed)
+        m, d = world.model, world.data
+        x, y, yaw = world.scene.placement
+        offset = _wrap(yaw - (math.atan2(y, x) - math.pi / 2))
+        assert abs(offset) <= math.pi / 3 + 1e-9, (seed, offset)
+        offsets.append(offset)
+        radial = np.array([x, y, 0.0]) / math.hypot(x, y)
+        base = m.body(world.scene.mechanism.base_body).id
+        lock_y = d.xmat[base].reshape(3, 3)[:, 1]
+        assert lock_y @ radial >= math.cos(math.pi / 3) - 1e-9, seed
+        # The knob sits on the robot's side of the slot plate.
+        knob = d.geom_xpos[m.geom(world.scene.mechanism.grasp_geoms[0]).id]
+        assert (knob - d.xpos[base]) @ lock_y < 0, seed
+        # Of the two symmetric grasps, the one whose x axis points away from the robot is the true one.
+        grasp = d.xmat[m.body(world.scene.mechanism.grasp_body).id].reshape(3, 3)
+        assert grasp[:, 0] @ radial > 0.45, seed
+    # The whole ±60° range is used, not one side of it.
+    assert min(offsets) < -0.7 and max(offsets) > 0.7
+
+
+@pytest.mark.parametrize("name", DRAWER_NAMES)
+def test_drawers_face_the_robot(name):
+    for seed in range(20):
+        world = World.build(name, seed)
+        x, y, yaw = world.scene.placement
+        assert abs(yaw) <= 0.25 and 0.62 <= x <= 0.70, (seed, world.scene.placement)
+        base = world.model.body(world.scene.mechanism.base_body).id
+        pull = -world.data.xmat[base].reshape(3, 3)[:, 0]  # the drawer slides along the base's −x
+        assert pull @ np.array([-1.0, 0.0, 0.0]) > math.cos(0.25) - 1e-9, seed
 
 
 def write_variant(tmp_path: Path, base: str, edit) -> Path:

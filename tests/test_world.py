@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import ec_runtime
+from ec_perception import mechanisms as M
 from ec_perception import world as W
 
 
@@ -95,3 +96,21 @@ def test_vertical_field_of_view_matches_fy():
     m = W.World.build("empty").model
     fovy = m.cam_fovy[m.camera(W.CAMERA_NAME).id]
     assert W.IMAGE_HEIGHT / 2 / math.tan(math.radians(fovy) / 2) == pytest.approx(W.FY, rel=1e-9)
+
+
+@pytest.mark.parametrize("scene", sorted(M.available()))
+def test_grasp_contacts_are_stiff(scene):
+    """Finger pads and the parts they grasp (knobs, handle bars) carry the slot walls' stiff contact
+    parameters: with MuJoCo's defaults a 40 N grasp sank the fingers 6–12 mm into the part. (The
+    width reading while grasping is checked through the real loop in tests/e2e_mechanisms.rs.)"""
+    world = W.World.build(scene, 0)
+    m = world.model
+    pads = [g for g in range(m.ngeom) if m.body(m.geom_bodyid[g]).name in W.FINGER_BODIES and m.geom_contype[g]]
+    assert len(pads) == 2
+    parts = [m.geom(name).id for name in world.scene.mechanism.grasp_geoms]
+    for g in pads + parts:
+        name = m.geom(g).name or m.body(m.geom_bodyid[g]).name
+        assert list(m.geom_solref[g]) == M.GRASP_SOLREF, name
+        assert list(m.geom_solimp[g]) == M.GRASP_SOLIMP, name
+    # As stiff as MuJoCo allows at this time step (time constant ≥ 2 steps), impedance ≥ 0.95.
+    assert M.GRASP_SOLREF[0] <= 2 * W.CONTROL_DT and M.GRASP_SOLIMP[0] >= 0.95

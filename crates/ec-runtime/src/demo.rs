@@ -569,9 +569,7 @@ pub fn probe(session: &SessionConfig, probe: Probe) -> anyhow::Result<ProbeResul
             driver.move_to(&up, 0.03, 0, Vector3::zeros(), &calm)?;
             driver.hold(&up, 0.3)?;
             let first = driver.truth;
-            eprintln!("DEBUG after lift slip {:.2} mm {:?}", driver.max_slip * 1e3, first.joint_positions);
             let (_, pushed) = push(&mut driver, &up, &slide_axis, PROBE_SLIDE_FORCE)?;
-            eprintln!("DEBUG after push slip {:.2} mm {:?}", driver.max_slip * 1e3, pushed.joint_positions);
             (first, pushed, 0.0)
         }
         Probe::PullBeforeTurn => {

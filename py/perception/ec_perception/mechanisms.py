@@ -41,8 +41,14 @@ MAX_LOCK_CLEARANCE = 0.0015
 #: Slots, limits and catches are hard: MuJoCo's default soft constraints (20 ms time constant)
 #: let a 100 g part sink centimetres into a wall under a few newtons.
 STIFF_SOLREF = [0.002, 1.0]
-KNOB_SHAPES = ("box", "cylinder", "capsule", "sphere")
 STIFF_SOLIMP = [0.95, 0.99, 0.0005, 0.5, 2.0]
+#: Grasp contacts (knobs, handle bars and, in ``world.py``, the finger pads) are as stiff: with
+#: MuJoCo's defaults the 40 N grasp pressed the light fingers 6–12 mm into the part (the
+#: gripper-width reading 18.4 mm on lock 1's 30 mm knob), so a grasp held by interlocking
+#: geometry instead of friction. Both sides of a contact carry the same values (MuJoCo mixes them).
+GRASP_SOLREF = STIFF_SOLREF
+GRASP_SOLIMP = STIFF_SOLIMP
+KNOB_SHAPES = ("box", "cylinder", "capsule", "sphere")
 
 
 class SpecError(ValueError):
@@ -409,7 +415,7 @@ def build_lock(spec: mujoco.MjSpec, s: LockSpec, pos, yaw: float) -> Built:
 
 
 def _knob_geom(body, name: str, k: LockKnob, pos):
-    common = dict(name=name, rgba=k.color, friction=[k.friction, 0.02, 0.001], condim=4, pos=pos)
+    common = dict(name=name, rgba=k.color, friction=[k.friction, 0.02, 0.001], condim=4, pos=pos, solref=GRASP_SOLREF, solimp=GRASP_SOLIMP)
     if k.shape == "box":
         return body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[k.width / 2, k.depth / 2, k.height / 2], **common)
     if k.shape == "cylinder":
@@ -459,7 +465,7 @@ def build_drawer(spec: mujoco.MjSpec, s: DrawerSpec, pos, yaw: float) -> Built:
     handle.add_geom(name=f"{n}_hub", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.012, (hd.standoff + t + 0.02) / 2, 0],
                     pos=[(hd.standoff + t + 0.02) / 2 - 0.005, 0, 0], quat=_axis_quat("x"), mass=0.05, contype=0, conaffinity=0, **hc)
     handle.add_geom(name=f"{n}_bar", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hd.thickness / 2, hd.length / 2, hd.thickness / 2],
-                    friction=[hd.friction, 0.02, 0.001], condim=4, mass=0.05, **hc)
+                    friction=[hd.friction, 0.02, 0.001], condim=4, mass=0.05, solref=GRASP_SOLREF, solimp=GRASP_SOLIMP, **hc)
     # Grasp frame = the TCP's frame when grasping: z (approach) into the cabinet, y (finger
     # closing direction) across the bar.
     handle.add_body(name=f"{n}_grasp", pos=[0, 0, 0], quat=_quat_from_columns([0, 1, 0], [0, 0, 1], [1, 0, 0]))

@@ -7,8 +7,16 @@ seed, so a (scene, seed) pair always builds the same world.
 
 Placement region (robot base frame, metres; the table top is z = 0):
 
-* locks: x ∈ [0.45, 0.60], y ∈ [−0.15, 0.15], any yaw;
+* locks: x ∈ [0.45, 0.60], y ∈ [−0.15, 0.15], facing the robot: yaw = atan2(y, x) − π/2 + U(−π/3, π/3),
+  so the lock frame's y axis (from the knob side across the slot plate) points away from the robot
+  within ±60° and the knob side is toward it;
 * drawers: the cabinet front at x ∈ [0.62, 0.70], y ∈ [−0.08, 0.08], facing the robot within ±0.25 rad.
+
+Why locks face the robot (as the paper's did): a parallel gripper's two grasps are symmetric, so the
+grasp yaw that a robot sees (from its own pose or a detector) is known only modulo π. With the lock
+facing within ±60° (inside ±90°), the canonical grasp frame — of the two, the one whose x axis
+(the lock's y axis) points away from the robot, x·(x, y) > 0 — is always the true one, so the
+slide's +x is told from −x without privileged data.
 """
 
 from __future__ import annotations
@@ -21,7 +29,9 @@ import numpy as np
 
 from . import mechanisms
 
-LOCK_REGION = {"x": (0.45, 0.60), "y": (-0.15, 0.15), "yaw": (-math.pi, math.pi)}
+#: Locks: "yaw" is the offset from facing the robot (atan2(y, x) − π/2), see the module docstring.
+LOCK_REGION = {"x": (0.45, 0.60), "y": (-0.15, 0.15), "yaw": (-math.pi / 3, math.pi / 3)}
+#: Drawers: "yaw" is absolute (the cabinet's −x, the pull direction, points at the robot near 0).
 DRAWER_REGION = {"x": (0.62, 0.70), "y": (-0.08, 0.08), "yaw": (-0.25, 0.25)}
 CLUTTER_SUFFIX = ":clutter"
 N_DISTRACTORS = (4, 7)
@@ -94,6 +104,16 @@ def _place(rng: np.random.Generator, region: dict) -> tuple[float, float, float]
     return tuple(float(rng.uniform(*region[k])) for k in ("x", "y", "yaw"))  # type: ignore[return-value]
 
 
+def facing_yaw(x: float, y: float) -> float:
+    """Yaw of a lock at (x, y) whose frame's y axis points straight away from the robot base."""
+    return math.atan2(y, x) - math.pi / 2
+
+
+def _place_lock(rng: np.random.Generator) -> tuple[float, float, float]:
+    x, y, offset = _place(rng, LOCK_REGION)
+    return x, y, facing_yaw(x, y) + offset
+
+
 def _add_distractors(spec: mujoco.MjSpec, rng: np.random.Generator, keep_out: tuple[float, float, float] | None) -> list[str]:
     """Free-standing boxes, cylinders and spheres on the table, away from the mechanism and the
     robot base."""
@@ -130,8 +150,7 @@ def apply(spec: mujoco.MjSpec, scene: str, seed: int) -> SceneInfo:
     if base != "empty":
         spec_path = mechanisms.available()[base]
         mech = mechanisms.load_spec(spec_path)
-        region = LOCK_REGION if mech.kind == "lock" else DRAWER_REGION
-        placement = _place(rng, region)
+        placement = _place_lock(rng) if mech.kind == "lock" else _place(rng, DRAWER_REGION)
         x, y, yaw = placement
         built = mechanisms.build(spec, mech, [x, y, 0.0], yaw)
     distractors = _add_distractors(spec, np.random.default_rng([seed, 0xEC, 2]), placement) if clutter else []

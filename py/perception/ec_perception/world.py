@@ -15,10 +15,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from . import project_root, scenes
+from . import mechanisms, project_root, scenes
 
 ARM_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
 FINGER_JOINTS = ["panda_finger_joint1", "panda_finger_joint2"]
+FINGER_BODIES = ["panda_leftfinger", "panda_rightfinger"]
 #: Franka's "ready" pose: TCP ~0.31 m in front of the base, 0.49 m above the table, pointing down.
 READY_Q = np.array([0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4])
 CONTROL_DT = 0.001
@@ -56,9 +57,11 @@ def build_scene(scene: str = "empty", seed: int = 0, urdf: Path | None = None) -
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     # Grasps hold: elliptic friction cones with a high impedance ratio make friction stiff, so a
     # grasped knob does not creep out of the fingers under a steady load (MuJoCo's soft contacts
-    # otherwise let it slide slowly).
+    # otherwise let it slide slowly). Measured through the loop with the stiff grasp contacts:
+    # impratio 10 let lock 3's ball creep 2.9 mm under a 20 N pull plus a 20 N push and lock 2's
+    # knob 1.2 mm through an opening; 100 keeps both under 0.35 mm, at no measurable step cost.
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.option.impratio = 10.0
+    spec.option.impratio = 100.0
     spec.visual.global_.offwidth = max(IMAGE_WIDTH, 640)
     spec.visual.global_.offheight = max(IMAGE_HEIGHT, 480)
     spec.visual.quality.shadowsize = 0
@@ -74,11 +77,24 @@ def build_scene(scene: str = "empty", seed: int = 0, urdf: Path | None = None) -
             continue
         geom.contype, geom.conaffinity = 1, 0
         geom.friction = [1.0, 0.005, 0.0001]
+    for name in FINGER_BODIES:
+        # Finger pads as stiff as the knobs and handles they grasp (mechanisms.GRASP_SOLREF).
+        for geom in spec.body(name).geoms:
+            if geom.contype or geom.conaffinity:
+                geom.solref = mechanisms.GRASP_SOLREF
+                geom.solimp = mechanisms.GRASP_SOLIMP
     for name in ARM_JOINTS:
         joint = spec.joint(name)
         joint.actgravcomp = True  # gravity compensation arrives as joint torque, like Franka's
         joint.armature = ARMATURE
     # The URDF's mimic joint already couples the fingers (MuJoCo imports it as a joint equality).
+    # Franka's fingers share one drive: the coupling is rigid. With MuJoCo's default (soft)
+    # equality, a grasped handle pushed along the closing direction shifted both fingers 10 mm
+    # off centre, so the coupling is as stiff as the grasp contacts.
+    for eq in spec.equalities:
+        if eq.type == mujoco.mjtEq.mjEQ_JOINT and {eq.name1, eq.name2} == set(FINGER_JOINTS):
+            eq.solref = mechanisms.GRASP_SOLREF
+            eq.solimp = mechanisms.GRASP_SOLIMP
     width = spec.add_tendon(name="gripper_width")
     for name in FINGER_JOINTS:
         width.wrap_joint(name, 1.0)
