@@ -319,3 +319,55 @@ fn ctrl_c_keeps_finished_trials_and_a_killed_sidecar_is_errored_not_failed() {
     assert_eq!(cell["errored"], 1, "{cell}");
     assert_eq!(cell["n"].as_u64().unwrap() + 1, 6, "{cell}");
 }
+
+#[test]
+fn stiff_sideways_impedance_does_not_carry_the_pin_into_the_channel_force_regulation_does() {
+    // The same augmented policy at 4 N, once with its force regulation (admittance) and once with
+    // it switched off (α = β = 0: the 1500 N/m impedance holds the hand sideways and only the 4 N
+    // feed-forward pushes).
+    let f = fixture();
+    let d = dir("stiff");
+    let mut p = policy(&f.lock_policy);
+    for step in p["steps"].as_array_mut().unwrap() {
+        step["force_magnitude"] = serde_json::json!(4.0);
+    }
+    let regulated = d.join("regulated.json");
+    std::fs::write(&regulated, serde_json::to_string_pretty(&p).unwrap()).unwrap();
+    p["gains"]["alpha"] = serde_json::json!(0.0);
+    p["gains"]["beta"] = serde_json::json!(0.0);
+    let stiff = d.join("stiff.json");
+    std::fs::write(&stiff, serde_json::to_string_pretty(&p).unwrap()).unwrap();
+    let out = d.join("trials");
+    let r = json(&ok(ec(&["trials", "open", "--policy", s(&regulated), "--policy", s(&stiff), "--scene", "lock1", "--n", "1", "--seed", "1", "--out", s(&out), "--record-every", "0", "--json"])));
+    let cells = r["cells"].as_array().unwrap();
+    let cell = |name: &str| cells.iter().find(|c| c["policy"].as_str().unwrap().ends_with(name)).unwrap().clone();
+    assert_eq!(cell("regulated.json")["successes"], 1, "{}", cell("regulated.json"));
+    let stiff_cell = cell("stiff.json");
+    assert_eq!(stiff_cell["successes"], 0, "{stiff_cell}");
+    assert!(stiff_cell["failures"].get("overshoot_above_channel").is_some(), "{stiff_cell}");
+}
+
+#[test]
+fn notch_impacts_in_a_recorded_demonstration_do_not_fire_the_force_limit() {
+    use ec_control::events::{EventMonitor, MonitorInput};
+    use ec_control::{Event, EventThresholds};
+    let f = fixture();
+    let demo = ec_runtime::demo_file::read(&f.lock_demo).unwrap();
+    let opening = demo.opening();
+    let mut monitor = EventMonitor::new(EventThresholds::default());
+    let mut raw_peak: f64 = 0.0;
+    for sample in &opening.samples {
+        let applied = -sample.wrench;
+        raw_peak = raw_peak.max(applied.fixed_rows::<3>(0).norm());
+        let event = monitor.update(&MonitorInput { time: sample.time, pose: &sample.pose, applied: &applied, motion: None, initial_motion: None, force: None });
+        assert_ne!(event, Some(Event::ForceLimit), "at t = {:.3} s (raw peak so far {raw_peak:.1} N)", sample.time);
+    }
+    println!("raw peak {raw_peak:.1} N, filtered peak {:.1} N", monitor.peak_force);
+    assert!(raw_peak > 15.0, "the demonstration has impact spikes: {raw_peak:.1} N");
+    assert!(monitor.peak_force < raw_peak);
+    // A sustained push of the same size does fire.
+    let pose = opening.samples[0].pose;
+    let push = nalgebra::Vector6::new(0.0, 0.0, raw_peak.max(35.0), 0.0, 0.0, 0.0);
+    let fired = (0..200).any(|k| monitor.update(&MonitorInput { time: 100.0 + k as f64 * 0.001, pose: &pose, applied: &push, motion: None, initial_motion: None, force: None }) == Some(Event::ForceLimit));
+    assert!(fired);
+}

@@ -226,7 +226,7 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
         let g = self.gains;
 
         // Events first: a controller that stops sends nothing more.
-        let motion = task.motion.map(|m| (m.is_linear(), if m.is_linear() { self.estimate } else { self.estimate }, task.speed));
+        let motion = task.motion.map(|m| (m.is_linear(), self.estimate, task.speed));
         let input = MonitorInput {
             time: state.time,
             pose: &state.pose,

@@ -474,8 +474,10 @@ fn judge(truth: &PrivilegedState, max_first: f64, peak_force: f64, execution: Op
         return (false, Some("timeout".into()));
     }
     let progress = truth.progress();
+    // A lock whose pin went past the junction (by more than any channel's half clearance) failed
+    // at the narrow passage, even if a later step brought it partly into the channel.
     let reason = match truth.kind {
-        mechanism_kind::LOCK if progress < 0.1 && max_first > truth.travels[0] + 0.002 => "overshoot_above_channel",
+        mechanism_kind::LOCK if max_first > truth.travels[0] + 0.002 => "overshoot_above_channel",
         mechanism_kind::LOCK if progress < 0.1 => "not_lifted_to_channel",
         mechanism_kind::LOCK => "stalled_in_channel",
         mechanism_kind::DRAWER if progress < 0.05 && max_first < truth.travels[0] => "handle_not_released",
