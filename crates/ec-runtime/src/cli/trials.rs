@@ -20,9 +20,9 @@ pub struct Common {
     /// Seeds every trial's scene (the same scenes for every policy).
     #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = super::seed)]
     seed: u64,
-    /// Parallel sidecars.
-    #[arg(long, default_value_t = 1, allow_negative_numbers = true, value_parser = super::count)]
-    workers: u64,
+    /// Parallel sidecars (default: the number of CPU cores, at most 4).
+    #[arg(long, allow_negative_numbers = true, value_parser = super::count)]
+    workers: Option<u64>,
     /// Results, recordings and tables; rerunning with the same directory resumes.
     #[arg(long, default_value = "runs/trials")]
     out: PathBuf,
@@ -75,7 +75,10 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
         scenes: c.scene,
         n: u32::try_from(c.n).map_err(|_| anyhow::anyhow!("--n: {} is too large", c.n))?,
         seed: c.seed,
-        workers: usize::try_from(c.workers).unwrap_or(usize::MAX),
+        workers: match c.workers {
+            Some(w) => usize::try_from(w).unwrap_or(usize::MAX),
+            None => std::thread::available_parallelism().map_or(1, |n| n.get().min(4)),
+        },
         out: c.out,
         record_every: c.record_every,
         time_limit_s: 60.0,
