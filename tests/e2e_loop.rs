@@ -8,7 +8,7 @@ use ec_control::{ArmCommand, Plant};
 use ec_runtime::session::{self, RunOptions, Target};
 use ec_runtime::sidecar::{SessionConfig, SimError, SimSession, Stepping};
 
-/// Sessions busy-poll; on 2 cores they run one at a time.
+/// Several tests measure time (detection within 1 s, a contended machine): they run one at a time.
 static SERIAL: Mutex<()> = Mutex::new(());
 
 fn serial() -> std::sync::MutexGuard<'static, ()> {
@@ -24,7 +24,7 @@ fn offset(d: [f64; 3], yaw: f64) -> Target {
 fn alive(pid: u32) -> bool {
     // A zombie is gone for our purposes; /proc/<pid>/stat field 3 is the state.
     match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(stat) => !stat.split_whitespace().nth(2).is_some_and(|s| s == "Z"),
+        Ok(stat) => stat.split_whitespace().nth(2).is_none_or(|s| s != "Z"),
         Err(_) => false,
     }
 }
@@ -245,4 +245,43 @@ fn stale_shared_memory_of_a_killed_run_is_cleaned_at_start() {
     sim.shutdown().unwrap();
     let after = count();
     assert!(after <= before, "stale iceoryx2 files remain: {before} before, {stale} after the kill, {after} after a clean run");
+}
+
+#[test]
+fn two_sessions_with_the_camera_beside_a_cpu_bound_process_finish_without_timeouts() {
+    // The trial runner's situation on 2 cores: 2 workers, each a session rendering the wrist camera
+    // of a cluttered scene (the first render compiles the GL state), plus one more CPU-bound
+    // process. No step may fail through timing.
+    let _guard = serial();
+    let _competitor = ec_runtime::bench::CompetingProcess::start().unwrap();
+    let t = Instant::now();
+    let workers: Vec<_> = (0..2u64)
+        .map(|seed| {
+            std::thread::spawn(move || -> Result<(u64, u32, Duration), SimError> {
+                let config = SessionConfig { scene: "lock1:clutter".into(), seed, ..SessionConfig::default() };
+                let mut sim = SimSession::start(&config)?;
+                let hold = ArmCommand::default();
+                let (mut frames, mut slowest) = (0, Duration::ZERO);
+                for step in 0..4000 {
+                    let t = Instant::now();
+                    if step % 100 == 0 {
+                        frames += u32::from(sim.step_rendered(&hold)?.is_some());
+                    } else {
+                        sim.step(&hold)?;
+                    }
+                    slowest = slowest.max(t.elapsed());
+                }
+                sim.reset()?;
+                let steps = sim.raw_state().step;
+                sim.shutdown()?;
+                Ok((steps, frames, slowest))
+            })
+        })
+        .collect();
+    for (i, worker) in workers.into_iter().enumerate() {
+        let (steps, frames, slowest) = worker.join().unwrap().unwrap_or_else(|e| panic!("session {i}: {e}"));
+        eprintln!("session {i}: 4000 steps, {frames} frames, slowest step {slowest:?}");
+        assert_eq!((steps, frames), (0, 40), "session {i}");
+    }
+    assert!(t.elapsed() < Duration::from_secs(30), "took {:?}", t.elapsed());
 }

@@ -1,7 +1,8 @@
-//! `ec bench loop`: the closed loop against in-process Python baselines, all in one run.
+//! `ec bench loop`: the closed loop against in-process Python baselines, idle and beside one
+//! competing CPU-bound process, all in one run.
 
-use std::process::Command;
-use std::time::Instant;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use ec_control::{ImpedanceGains, Plant, ReachController, RobotModel};
@@ -26,7 +27,41 @@ pub struct LoopBench {
     pub control_us_p50: f64,
     pub control_us_p99: f64,
     pub render_fps_320x240: f64,
+    /// The session's first render (creates the GL context and compiles the scene's GL state).
+    pub first_render_ms: f64,
+    /// The same closed loop beside one competing CPU-bound process the bench starts itself.
+    pub contended_steps_per_s: f64,
+    /// `contended_steps_per_s / closed_loop_steps_per_s` (target >= 0.4).
+    pub contended_over_idle: f64,
+    pub contended_rtt_us_p50: f64,
+    pub contended_rtt_us_p99: f64,
+    pub contended_render_fps_320x240: f64,
     pub scene: String,
+}
+
+/// A CPU-bound busy loop in a child process, killed when dropped: the "one other process" of a
+/// contended measurement.
+pub struct CompetingProcess(Child);
+
+impl CompetingProcess {
+    pub fn start() -> anyhow::Result<Self> {
+        let child = Command::new("sh")
+            .args(["-c", "while :; do :; done"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .context("starting a competing busy loop (sh)")?;
+        std::thread::sleep(Duration::from_millis(100)); // let it get going
+        Ok(Self(child))
+    }
+}
+
+impl Drop for CompetingProcess {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -87,23 +122,39 @@ pub fn run_loop(steps: u64, scene: &str, mut progress: impl FnMut(&str)) -> anyh
 
     progress("round trip (ping, no stepping)");
     let pings = steps.clamp(1000, 20000);
-    let mut rtt_us = Vec::with_capacity(pings as usize);
-    for _ in 0..pings {
-        let t = Instant::now();
-        sim.ping()?;
-        rtt_us.push(t.elapsed().as_secs_f64() * 1e6);
-    }
+    let round_trips = |sim: &mut SimSession| -> anyhow::Result<Vec<f64>> {
+        let mut rtt_us = Vec::with_capacity(pings as usize);
+        for _ in 0..pings {
+            let t = Instant::now();
+            sim.ping()?;
+            rtt_us.push(t.elapsed().as_secs_f64() * 1e6);
+        }
+        Ok(sorted(rtt_us))
+    };
+    let rtt = round_trips(&mut sim)?;
 
     progress("wrist camera RGB + depth through the loop");
-    let frames = 60;
     let hold = ec_control::ArmCommand::default();
-    sim.step_rendered(&hold)?; // first frame creates the renderer
     let t = Instant::now();
-    for _ in 0..frames {
-        let frame = sim.step_rendered(&hold)?.context("the sidecar sent no camera frame")?;
-        std::hint::black_box(frame.rgb[0]);
-    }
-    let render_fps = frames as f64 / t.elapsed().as_secs_f64();
+    sim.step_rendered(&hold)?; // the first frame creates the renderer
+    let first_render_ms = t.elapsed().as_secs_f64() * 1e3;
+    let frames_per_s = |sim: &mut SimSession| -> anyhow::Result<f64> {
+        let frames = 60;
+        let t = Instant::now();
+        for _ in 0..frames {
+            let frame = sim.step_rendered(&hold)?.context("the sidecar sent no camera frame")?;
+            std::hint::black_box(frame.rgb[0]);
+        }
+        Ok(frames as f64 / t.elapsed().as_secs_f64())
+    };
+    let render_fps = frames_per_s(&mut sim)?;
+
+    progress("the same beside one competing CPU-bound process");
+    let competitor = CompetingProcess::start()?;
+    let (contended, _) = closed_loop(&mut sim)?;
+    let contended_rtt = round_trips(&mut sim)?;
+    let contended_fps = frames_per_s(&mut sim)?;
+    drop(competitor);
     sim.shutdown()?;
 
     progress("in-process Python baselines (raw MuJoCo, numpy impedance)");
@@ -121,7 +172,6 @@ pub fn run_loop(steps: u64, scene: &str, mut progress: impl FnMut(&str)) -> anyh
     let baselines: PythonBaselines = serde_json::from_slice(&output.stdout).context("parsing the Python baselines' JSON")?;
 
     let control = sorted(control_us);
-    let rtt = sorted(rtt_us);
     Ok(LoopBench {
         steps,
         closed_loop_steps_per_s: closed,
@@ -135,6 +185,12 @@ pub fn run_loop(steps: u64, scene: &str, mut progress: impl FnMut(&str)) -> anyh
         control_us_p50: percentile(&control, 50.0),
         control_us_p99: percentile(&control, 99.0),
         render_fps_320x240: render_fps,
+        first_render_ms,
+        contended_steps_per_s: contended,
+        contended_over_idle: contended / closed,
+        contended_rtt_us_p50: percentile(&contended_rtt, 50.0),
+        contended_rtt_us_p99: percentile(&contended_rtt, 99.0),
+        contended_render_fps_320x240: contended_fps,
         scene: scene.to_string(),
     })
 }

@@ -40,11 +40,6 @@ pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
 /// Poll this long for an answer before sleeping on the doorbell. An idle machine answers a
 /// plain step in 5–30 µs, so the loop at full speed never sleeps; a loaded one hands the core over.
 const SPIN: Duration = Duration::from_micros(200);
-// EXPERIMENT (remove): EC_SPIN_US overrides SPIN.
-fn spin() -> Duration {
-    static S: std::sync::OnceLock<Duration> = std::sync::OnceLock::new();
-    *S.get_or_init(|| std::env::var("EC_SPIN_US").ok().and_then(|v| v.parse().ok()).map(Duration::from_micros).unwrap_or(SPIN))
-}
 /// Longest single sleep: death and liveness are checked between sleeps.
 const SLICE: Duration = Duration::from_millis(10);
 const LOG_LINES: usize = 40;
@@ -136,6 +131,64 @@ struct Patience {
     liveness: Duration,
     /// After this, any sidecar is reported.
     limit: Duration,
+}
+
+/// How long the answer to a command with `flags` may take (`rendered`: the sidecar has rendered).
+fn patience_for(flags: u32, rendered: bool) -> Patience {
+    let limit = if flags & command_flags::RENDER == 0 {
+        BUSY_STEP_TIMEOUT
+    } else if rendered {
+        RENDER_TIMEOUT
+    } else {
+        FIRST_RENDER_TIMEOUT
+    };
+    Patience { liveness: RESPONSE_TIMEOUT, limit }
+}
+
+/// Decides when an unanswered command is reported, from samples of the sidecar's /proc state.
+#[derive(Debug)]
+struct Watch {
+    patience: Patience,
+    /// Last sign of life: when (time into the wait) and the CPU ticks used by then.
+    progress: Option<(Duration, u64)>,
+}
+
+impl Watch {
+    fn new(patience: Patience) -> Self {
+        Self { patience, progress: None }
+    }
+
+    /// `elapsed` into the wait, with `sample` giving the sidecar's state letter and CPU ticks
+    /// (read only from half the liveness time on): `Some((timeout, why))` to report it now.
+    fn judge(&mut self, elapsed: Duration, sample: impl FnOnce() -> Option<(char, u64)>) -> Option<(Duration, &'static str)> {
+        let Patience { liveness, limit } = self.patience;
+        if elapsed > limit {
+            return Some((limit, "alive but still working on it"));
+        }
+        if elapsed <= liveness / 2 {
+            return None;
+        }
+        match sample()? {
+            ('T' | 't', _) => (elapsed > liveness).then_some((liveness, "it is stopped")),
+            // Runnable, running, or in uninterruptible IO (a loaded machine): alive and busy.
+            ('R' | 'D', cpu) => {
+                self.progress = Some((elapsed, cpu));
+                None
+            }
+            (_, cpu) => match self.progress {
+                Some((_, before)) if cpu > before => {
+                    self.progress = Some((elapsed, cpu));
+                    None
+                }
+                Some((since, _)) => (elapsed > liveness && elapsed - since >= liveness / 2)
+                    .then_some((liveness, "it is idle: sleeping without using CPU")),
+                None => {
+                    self.progress = Some((elapsed, cpu));
+                    None
+                }
+            },
+        }
+    }
 }
 
 /// What /proc says about the sidecar process: its state letter and CPU time in clock ticks
@@ -248,10 +301,9 @@ impl SimSession {
 
     fn wait_for(&mut self, seq: u64, patience: Patience, when: &'static str) -> Result<RobotState, SimError> {
         let start = Instant::now();
-        // Last sign of life: when and how much CPU the sidecar had used (taken from half-way).
-        let mut progress: Option<(Instant, u64)> = None;
+        let mut watch = Watch::new(patience);
         loop {
-            if let Some(state) = self.ports.wait_state(seq, spin(), SLICE)? {
+            if let Some(state) = self.ports.wait_state(seq, SPIN, SLICE)? {
                 return Ok(state);
             }
             let Some(child) = self.child.as_mut() else {
@@ -262,57 +314,10 @@ impl SimSession {
                 return Err(SimError::Died { status: status.to_string(), when, log });
             }
             let pid = child.id();
-            let elapsed = start.elapsed();
-            let unresponsive = |timeout, why| SimError::Unresponsive { timeout, when, why, log: Vec::new() };
-            let verdict = if elapsed > patience.limit {
-                Some(unresponsive(patience.limit, "still working on it"))
-            } else if elapsed > patience.liveness / 2 {
-                let now = Instant::now();
-                match proc_sample(pid) {
-                    Some(('T' | 't', _)) if elapsed > patience.liveness => Some(unresponsive(patience.liveness, "it is stopped")),
-                    // Runnable, running or in uninterruptible IO: alive and busy.
-                    Some(('R' | 'D', cpu)) => {
-                        progress = Some((now, cpu));
-                        None
-                    }
-                    Some((_, cpu)) => match progress {
-                        Some((_, before)) if cpu > before => {
-                            progress = Some((now, cpu));
-                            None
-                        }
-                        Some((since, _)) if now - since >= patience.liveness / 2 && elapsed > patience.liveness => {
-                            Some(unresponsive(patience.liveness, "it is idle: sleeping without using CPU"))
-                        }
-                        Some(_) => None,
-                        None => {
-                            progress = Some((now, cpu));
-                            None
-                        }
-                    },
-                    None => None, // gone: try_wait reports it next time round
-                }
-            } else {
-                None
-            };
-            if let Some(mut err) = verdict {
-                if let SimError::Unresponsive { log, .. } = &mut err {
-                    *log = self.log_tail();
-                }
-                return Err(err);
+            if let Some((timeout, why)) = watch.judge(start.elapsed(), || proc_sample(pid)) {
+                return Err(SimError::Unresponsive { timeout, when, why, log: self.log_tail() });
             }
         }
-    }
-
-    /// How long the answer to a command with `flags` may take.
-    fn patience(&self, flags: u32) -> Patience {
-        let limit = if flags & command_flags::RENDER == 0 {
-            BUSY_STEP_TIMEOUT
-        } else if self.rendered {
-            RENDER_TIMEOUT
-        } else {
-            FIRST_RENDER_TIMEOUT
-        };
-        Patience { liveness: RESPONSE_TIMEOUT, limit }
     }
 
     /// Sends one command and waits for its answer.
@@ -327,7 +332,7 @@ impl SimSession {
             gripper_width: command.gripper_width,
             gripper_force: command.gripper_force,
         })?;
-        let patience = self.patience(flags);
+        let patience = patience_for(flags, self.rendered);
         self.raw = self.wait_for(self.seq, patience, "during the session")?;
         self.rendered |= flags & command_flags::RENDER != 0;
         self.last_status = self.raw.status;
@@ -448,5 +453,72 @@ impl Plant for SimSession {
 
     fn dt(&self) -> f64 {
         self.dt
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const PLAIN: Patience = Patience { liveness: Duration::from_millis(1000), limit: Duration::from_secs(10) };
+
+    fn ms(n: u64) -> Duration {
+        Duration::from_millis(n)
+    }
+
+    #[test]
+    fn a_stopped_sidecar_is_reported_after_the_liveness_time() {
+        let mut watch = Watch::new(PLAIN);
+        assert_eq!(watch.judge(ms(400), || panic!("no /proc read before half-way")), None);
+        assert_eq!(watch.judge(ms(900), || Some(('T', 5))), None);
+        assert_eq!(watch.judge(ms(1010), || Some(('T', 5))), Some((ms(1000), "it is stopped")));
+    }
+
+    #[test]
+    fn an_idle_sidecar_is_reported_after_the_liveness_time() {
+        let mut watch = Watch::new(PLAIN);
+        assert_eq!(watch.judge(ms(510), || Some(('S', 7))), None);
+        assert_eq!(watch.judge(ms(1005), || Some(('S', 7))), None); // idle for under half the window
+        assert_eq!(watch.judge(ms(1015), || Some(('S', 7))).map(|v| v.0), Some(ms(1000)));
+    }
+
+    #[test]
+    fn a_busy_sidecar_gets_the_commands_limit() {
+        // Runnable, or sleeping between bursts of CPU (a renderer's worker threads): not reported.
+        let mut watch = Watch::new(PLAIN);
+        let mut cpu = 0;
+        for t in (510..10_000).step_by(10) {
+            let state = if t % 100 < 50 { 'R' } else { 'S' };
+            cpu += u64::from(t % 200 == 0);
+            assert_eq!(watch.judge(ms(t), || Some((state, cpu))), None, "at {t} ms");
+        }
+        assert_eq!(watch.judge(ms(10_010), || Some(('R', cpu))), Some((ms(10_000), "alive but still working on it")));
+    }
+
+    #[test]
+    fn a_sidecar_whose_threads_use_cpu_while_its_main_thread_sleeps_is_busy() {
+        let mut watch = Watch::new(PLAIN);
+        for (i, t) in (510..5000).step_by(10).enumerate() {
+            assert_eq!(watch.judge(ms(t), || Some(('S', i as u64 / 10))), None, "at {t} ms");
+        }
+    }
+
+    #[test]
+    fn renders_get_longer_limits_than_plain_steps_and_the_first_render_the_longest() {
+        let plain = patience_for(0, true);
+        let first = patience_for(command_flags::RENDER, false);
+        let later = patience_for(command_flags::RENDER | command_flags::PRIVILEGED, true);
+        assert_eq!((plain.limit, first.limit, later.limit), (BUSY_STEP_TIMEOUT, FIRST_RENDER_TIMEOUT, RENDER_TIMEOUT));
+        assert_eq!(patience_for(command_flags::PRIVILEGED, false).limit, BUSY_STEP_TIMEOUT);
+        assert!(first.limit > later.limit && later.limit > plain.limit);
+        // A stopped or idle sidecar is reported after 1 s whatever the command.
+        assert!([plain, first, later].iter().all(|p| p.liveness == Duration::from_secs(1)));
+    }
+
+    #[test]
+    fn proc_sample_reads_this_process() {
+        let (state, _) = proc_sample(std::process::id()).unwrap();
+        assert!("RSD".contains(state), "{state}"); // the main thread waits for the test threads
+        assert!(proc_sample(u32::MAX).is_none());
     }
 }

@@ -23,10 +23,85 @@ import numpy as np
 
 log = logging.getLogger("ec_perception.sidecar")
 
-#: Busy-poll this long for the next command before sleeping between polls: the round trip stays in
-#: the microseconds while the runtime is stepping, and the core is released when it is idle.
-SPIN_SECONDS = 0.002
+#: Poll this long for the next command before sleeping on the doorbell (DESIGN §9: spin briefly,
+#: then block): the round trip stays in the microseconds while the runtime is stepping, and on a
+#: loaded machine the core is handed over.
+SPIN_SECONDS = 0.0001
+#: Longest single sleep on the doorbell (the parent is checked between sleeps).
+SLICE_SECONDS = 0.02
+#: Without a doorbell (a sidecar started by hand): sleep between polls.
 IDLE_SLEEP = 0.0002
+
+#: Byte offsets in the doorbell page of the runtime's and the sidecar's futex words
+#: (``ipc::DOORBELL_OFFSETS``) and CPU hints (``ipc::DOORBELL_CPU_OFFSETS``).
+DOORBELL_RUNTIME, DOORBELL_SIDECAR = 0, 64
+DOORBELL_RUNTIME_CPU, DOORBELL_SIDECAR_CPU = 128, 192
+_SYS_FUTEX = {"x86_64": 202, "aarch64": 98}
+_FUTEX_WAIT, _FUTEX_WAKE = 0, 1
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+class Doorbell:
+    """The runtime's wake-up page (``ec_runtime::ipc::Doorbell``), for the Python loop.
+
+    A waiter sets its word to 1, polls once more and sleeps in ``futex_wait``; the other side clears
+    a set word after publishing and wakes it. Python has no fences, so a wake-up can be missed in
+    a narrow window: every sleep is bounded (the Rust side sleeps at most 10 ms at a time).
+    """
+
+    def __init__(self, fd: int):
+        import mmap
+        import platform
+
+        number = _SYS_FUTEX.get(platform.machine())
+        if number is None:
+            raise OSError(f"futex syscall number unknown on {platform.machine()}")
+        self._sys_futex = ctypes.c_long(number)
+        self._map = mmap.mmap(fd, 4096)
+        os.close(fd)
+        self._libc = ctypes.CDLL(None, use_errno=True)
+        self._syscall = self._libc.syscall
+        self._syscall.restype = ctypes.c_long
+        self._runtime = ctypes.c_uint32.from_buffer(self._map, DOORBELL_RUNTIME)
+        self._sidecar = ctypes.c_uint32.from_buffer(self._map, DOORBELL_SIDECAR)
+        self._runtime_cpu = ctypes.c_uint32.from_buffer(self._map, DOORBELL_RUNTIME_CPU)
+        self._sidecar_cpu = ctypes.c_uint32.from_buffer(self._map, DOORBELL_SIDECAR_CPU)
+        self._getcpu = self._libc.sched_getcpu
+        self._runtime_addr = ctypes.addressof(self._runtime)
+        self._sidecar_addr = ctypes.addressof(self._sidecar)
+        self._timeout = _Timespec(0, int(SLICE_SECONDS * 1e9))
+
+    def ring_runtime(self) -> None:
+        """Wakes the runtime if it sleeps (after a state is published)."""
+        if self._runtime.value:
+            self._runtime.value = 0
+            self._syscall(self._sys_futex, ctypes.c_void_p(self._runtime_addr), _FUTEX_WAKE, 1, None, None, 0)
+
+    def worth_spinning(self) -> bool:
+        """Notes our CPU; False when the runtime last waited on it (it needs this core to answer)."""
+        cpu = self._getcpu() + 1
+        self._sidecar_cpu.value = cpu
+        return cpu != self._runtime_cpu.value
+
+    def announce(self) -> None:
+        """The sidecar is about to sleep: the runtime rings after its next command."""
+        self._sidecar.value = 1
+
+    def cancel(self) -> None:
+        """Something arrived after ``announce``: no need to be rung."""
+        self._sidecar.value = 0
+
+    def sleep(self) -> None:
+        """Sleeps until rung or for one slice (call after ``announce`` and one more poll)."""
+        self._syscall(self._sys_futex, ctypes.c_void_p(self._sidecar_addr), _FUTEX_WAIT, 1, ctypes.byref(self._timeout), None, 0)
+        self._sidecar.value = 0
+
+    def close(self) -> None:
+        del self._runtime, self._sidecar, self._runtime_cpu, self._sidecar_cpu
+        self._map.close()
 
 
 def _die_with_parent() -> None:
@@ -39,7 +114,7 @@ def _die_with_parent() -> None:
 
 
 class Sidecar:
-    def __init__(self, prefix: str, scene: str, seed: int, urdf: str | None, parent_pid: int):
+    def __init__(self, prefix: str, scene: str, seed: int, urdf: str | None, parent_pid: int, doorbell_fd: int = -1):
         import iceoryx2 as iox2
         import mujoco
 
@@ -48,6 +123,8 @@ class Sidecar:
 
         self.mujoco = mujoco
         self.parent_pid = parent_pid
+        # The native loop maps the doorbell itself; the Python loop opens it when it runs.
+        self.doorbell_fd = doorbell_fd
         self.world = World.build(scene, seed, urdf)
         m, d = self.world.model, self.world.data
         assert list(self.world.arm_qpos) == list(range(7)) and list(self.world.arm_dof) == list(range(7))
@@ -300,7 +377,7 @@ class Sidecar:
         if not libs:
             log.info("libmujoco not found next to the bindings: stepping in Python")
             return self.run_python()
-        loop = loop_class(self.prefix, libs[-1], self._native_addresses(), self.parent_pid)
+        loop = loop_class(self.prefix, libs[-1], self._native_addresses(), self.parent_pid, self.doorbell_fd)
         assert loop.frame_size == ctypes.sizeof(self.frame)
         self._publish_frame = lambda frame: loop.send_frame(ctypes.addressof(frame))
         self._publish_privileged = lambda p: loop.send_privileged(ctypes.addressof(p))
@@ -358,20 +435,37 @@ class Sidecar:
         send_state, fill_state, apply = self._send_state, self._fill_state, self._apply
         memmove = ctypes.memmove
         clock = time.perf_counter
-        self.publish_initial()
+        bell = Doorbell(self.doorbell_fd) if self.doorbell_fd >= 0 else None
+        if bell is not None:
+            publish, ring = self._send_state, bell.ring_runtime
+
+            def send_state() -> None:
+                publish()
+                ring()
+
+        fill_state(0, 0)
+        send_state()
         while True:
             sample = commands.receive()
             if sample is None:
-                # Spin briefly, then sleep between polls and watch the parent.
-                deadline = clock() + SPIN_SECONDS
+                # Spin briefly, then sleep on the doorbell (or between polls) and watch the parent.
+                deadline = clock() + (SPIN_SECONDS if bell is None or bell.worth_spinning() else 0.0)
                 while sample is None and clock() < deadline:
                     sample = commands.receive()
                 while sample is None:
-                    if os.getppid() != self.parent_pid:
+                    if bell is not None:
+                        bell.announce()
+                        sample = commands.receive()
+                        if sample is not None:
+                            bell.cancel()
+                            break
+                        bell.sleep()
+                    else:
+                        time.sleep(IDLE_SLEEP)
+                    sample = commands.receive()
+                    if sample is None and os.getppid() != self.parent_pid:
                         log.info("runtime went away; leaving")
                         return 0
-                    time.sleep(IDLE_SLEEP)
-                    sample = commands.receive()
             memmove(cmd_addr, sample.payload_ptr, cmd_size)
             del sample
             kind = cmd.kind
@@ -436,6 +530,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--urdf", default=None)
     parser.add_argument("--parent-pid", type=int, default=os.getppid())
+    parser.add_argument(
+        "--doorbell-fd", type=int, default=-1,
+        help="inherited fd of the runtime's wake-up page (without it: poll and sleep)",
+    )
     parser.add_argument("--expect-iceoryx2", default=None, help="iceoryx2 version the runtime was built with")
     parser.add_argument(
         "--stepping", choices=["native", "python"], default="native",
@@ -465,7 +563,7 @@ def main(argv: list[str] | None = None) -> int:
     from .world import UnknownSceneError
 
     try:
-        sidecar = Sidecar(args.prefix, args.scene, args.seed, args.urdf, args.parent_pid)
+        sidecar = Sidecar(args.prefix, args.scene, args.seed, args.urdf, args.parent_pid, args.doorbell_fd)
     except (UnknownSceneError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
