@@ -1,14 +1,19 @@
-"""The ctypes mirror of the IPC messages matches the Rust definitions exactly."""
+"""The Python mirror of the message contract matches the Rust definitions exactly: the ctypes
+layouts, the constants, the iceoryx2 service names and the sensor-block order."""
 
+import ast
 import ctypes
 import json
+from pathlib import Path
 
 import pytest
 
 import ec_runtime
 from ec_perception import messages
 
-from conftest import run_ec
+from conftest import ROOT, run_ec
+
+PARTS = ("messages", "constants", "services", "sensor_block")
 
 
 def layout_differences(python: list[dict], rust: list[dict]) -> list[str]:
@@ -35,12 +40,71 @@ def layout_differences(python: list[dict], rust: list[dict]) -> list[str]:
     return out
 
 
-def test_python_mirror_matches_rust_names_sizes_and_offsets(ec_binary):
+def constant_differences(python: dict, rust: dict) -> list[str]:
+    """Every difference in the constants, one line each naming ``group.NAME``."""
+    out = []
+    for group in sorted(python.keys() | rust.keys()):
+        if group not in python or group not in rust:
+            out.append(f"{group}: only in the {'Rust definitions' if group in rust else 'Python mirror'}")
+            continue
+        p, r = python[group], rust[group]
+        for key in ("field", "bits"):
+            if p[key] != r[key]:
+                out.append(f"{group}.{key}: Rust {r[key]!r}, Python {p[key]!r}")
+        for name in sorted(p["values"].keys() | r["values"].keys()):
+            pv, rv = p["values"].get(name), r["values"].get(name)
+            if pv != rv:
+                out.append(f"{group}.{name}: Rust {rv}, Python {pv}")
+    return out
+
+
+def contract_differences(python: dict, rust: dict) -> list[str]:
+    """The whole check: layouts, constants, services (by channel) and the sensor block."""
+    out = []
+    if sorted(python) != sorted(rust):
+        out.append(f"parts: Rust {sorted(rust)}, Python {sorted(python)}")
+    out += layout_differences(python.get("messages", []), rust.get("messages", []))
+    out += constant_differences(python.get("constants", {}), rust.get("constants", {}))
+    p_srv, r_srv = python.get("services", {}), rust.get("services", {})
+    if p_srv.get("prefix") != r_srv.get("prefix"):
+        out.append(f"services.prefix: Rust {r_srv.get('prefix')!r}, Python {p_srv.get('prefix')!r}")
+    p_ch, r_ch = ([c["channel"] for c in s.get("channels", [])] for s in (p_srv, r_srv))
+    if p_ch != r_ch:
+        out.append(f"services.channels: Rust {r_ch}, Python {p_ch}")
+    for p, r in zip(p_srv.get("channels", []), r_srv.get("channels", [])):
+        if p != r:
+            out.append(f"services.{r['channel']}: Rust {r}, Python {p}")
+    p_blk, r_blk = python.get("sensor_block", []), rust.get("sensor_block", [])
+    if [f["name"] for f in p_blk] != [f["name"] for f in r_blk]:
+        out.append(f"sensor_block order: Rust {[f['name'] for f in r_blk]}, Python {[f['name'] for f in p_blk]}")
+    for p, r in zip(p_blk, r_blk):
+        if p != r:
+            out.append(f"sensor_block.{r['name']}: Rust {r}, Python {p}")
+    return out
+
+
+def test_python_mirror_matches_the_rust_contract(ec_binary):
     rust_cli = json.loads(run_ec("msg", "layout", "--json").stdout)
     rust_module = ec_runtime.message_layouts()
     assert rust_cli == rust_module
-    assert layout_differences(messages.layouts(), rust_module) == []
-    assert messages.layouts() == rust_module
+    assert sorted(rust_module) == sorted(PARTS)
+    assert contract_differences(messages.contract(), rust_module) == []
+    assert messages.contract() == rust_module
+    # Every constant group Rust has, with values; services under a real session prefix.
+    assert set(rust_module["constants"]) >= {"command_kind", "command_flags", "scene_kind", "mechanism_kind", "state_status"}
+    prefix = "ec/1234-abcdef"
+    rust_prefixed = json.loads(run_ec("msg", "layout", "--json", "--prefix", prefix).stdout)
+    assert rust_prefixed == ec_runtime.message_layouts(prefix)
+    assert contract_differences(messages.contract(prefix), rust_prefixed) == []
+    assert {c["channel"]: c["service"] for c in rust_prefixed["services"]["channels"]} == messages.service_names(prefix)
+
+
+def test_text_output_names_every_part(ec_binary):
+    text = run_ec("msg", "layout").stdout
+    for heading in ("messages", "constants", "services (prefix {prefix})", "sensor block"):
+        assert heading in text, heading
+    for word in ("ec::RobotState", "SHUTDOWN", "PRIVILEGED", "MOVE_BASE", "DRAWER", "BAD_COMMAND", "{prefix}/scene", "wrench_sensor"):
+        assert word in text, word
 
 
 def _mirror_of(cls, fields):
@@ -63,7 +127,7 @@ def _mirror_of(cls, fields):
 def test_drift_would_be_caught(monkeypatch, corrupt, field):
     """The real check, on the real Rust layouts, rejects a corrupted copy of the real RobotState
     mirror (and accepts a faithful copy, so it is not failing for another reason)."""
-    rust = ec_runtime.message_layouts()
+    rust = ec_runtime.message_layouts()["messages"]
     real, originals = messages.RobotState, messages.MESSAGES
     for fields, drifted in ((list(real._fields_), False), (corrupt(list(real._fields_)), True)):
         mirror = _mirror_of(real, fields)
@@ -78,9 +142,99 @@ def test_drift_would_be_caught(monkeypatch, corrupt, field):
         assert messages.layouts() != rust
 
 
+@pytest.mark.parametrize(
+    "corrupt, expected",
+    [
+        # A value changed in the mirror (the sidecar would render when asked for truth).
+        (lambda m: setattr(m, "FLAG_RENDER", 2), "command_flags.RENDER"),
+        # Two command kinds swapped.
+        (lambda m: (setattr(m, "RESET", 3), setattr(m, "SHUTDOWN", 2)), "command_kind.RESET"),
+        # A status the mirror does not know.
+        (
+            lambda m: m.CONSTANT_GROUPS.__setitem__(
+                "state_status", (*m.CONSTANT_GROUPS["state_status"][:2], {"OK": "STATUS_OK", "SIM_UNSTABLE": "STATUS_SIM_UNSTABLE"})
+            ),
+            "state_status.BAD_COMMAND",
+        ),
+        # A group that Rust does not have.
+        (lambda m: m.CONSTANT_GROUPS.__setitem__("gripper_mode", ("ec::JointCommand.flags", False, {"OPEN": "STEP"})), "gripper_mode"),
+    ],
+    ids=["value", "swapped", "missing", "extra-group"],
+)
+def test_constant_drift_would_be_caught(monkeypatch, corrupt, expected):
+    """The real check, on the real Rust constants, rejects a mirror with one constant corrupted."""
+    rust = ec_runtime.message_layouts()
+    assert contract_differences(messages.contract(), rust) == []
+    monkeypatch.setattr(messages, "CONSTANT_GROUPS", dict(messages.CONSTANT_GROUPS))
+    for name in ("FLAG_RENDER", "RESET", "SHUTDOWN"):
+        monkeypatch.setattr(messages, name, getattr(messages, name))
+    corrupt(messages)
+    found = contract_differences(messages.contract(), rust)
+    assert found, f"corrupting {expected} went unnoticed"
+    assert any(line.startswith(expected) for line in found), found
+    assert messages.contract() != rust
+
+
+def test_service_and_sensor_block_drift_would_be_caught(monkeypatch):
+    rust = ec_runtime.message_layouts()
+    channels = dict(messages.CHANNELS)
+    monkeypatch.setattr(messages, "CHANNELS", {("cam" if k == "camera" else k): v for k, v in channels.items()})
+    assert any(line.startswith("services.channels") for line in contract_differences(messages.contract(), rust))
+    monkeypatch.setattr(messages, "CHANNELS", channels)
+    block = messages.SENSOR_BLOCK
+    monkeypatch.setattr(messages, "SENSOR_BLOCK", (block[1], block[0], *block[2:]))
+    assert any(line.startswith("sensor_block order") for line in contract_differences(messages.contract(), rust))
+
+
 def test_sensor_block_is_contiguous_in_robot_state():
     fields = {name: getattr(messages.RobotState, name) for name, _ in messages.RobotState._fields_}
     offset = fields[messages.SENSOR_BLOCK[0]].offset
     for name in messages.SENSOR_BLOCK:
         assert fields[name].offset == offset, name
         offset += fields[name].size
+    assert messages.SENSOR_BLOCK_LEN * 8 == offset - fields[messages.SENSOR_BLOCK[0]].offset
+
+
+def test_world_sensors_are_in_sensor_block_order():
+    """The MuJoCo sensors the sidecar copies from lie in sensordata where the contract says."""
+    from ec_perception.world import World
+
+    model = World.build().model
+    assert World.SENSOR_BLOCK_SIZE == messages.SENSOR_BLOCK_LEN <= model.nsensordata
+    by_index = {}
+    for i in range(model.nsensor):
+        for k in range(model.sensor_dim[i]):
+            by_index[model.sensor_adr[i] + k] = model.sensor(i).name
+    sensor_prefix = {"q": "q_", "dq": "dq_", "tau_measured": "tau_", "wrench_sensor": "ft_", "gripper_width": "gripper_width"}
+    for f in ec_runtime.message_layouts()["sensor_block"]:
+        names = [by_index[i] for i in range(f["sensor_index"], f["sensor_index"] + f["len"])]
+        assert all(n.startswith(sensor_prefix[f["name"]]) for n in names), (f, names)
+
+
+def test_sidecar_uses_the_mirrored_names_not_literals():
+    """No ``kind == 0``, ``flags & 1``, ``status = 2`` or ``send_state(seq, 0)`` in the sidecar."""
+    tree = ast.parse(Path(ROOT / "py/perception/ec_perception/sidecar.py").read_text())
+    watched = {"kind", "flags", "status", "reason", "finger_contacts", "contacts"}
+
+    def name(node) -> str | None:
+        return node.id if isinstance(node, ast.Name) else node.attr if isinstance(node, ast.Attribute) else None
+
+    def literal(node, zero_ok: bool = False) -> bool:
+        return isinstance(node, ast.Constant) and type(node.value) is int and not (zero_ok and node.value == 0)
+
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Compare) and name(node.left) in watched and any(map(literal, node.comparators)):
+            found.append(node)
+        elif isinstance(node, ast.BinOp) and isinstance(node.op, ast.BitAnd) and name(node.left) in watched and literal(node.right):
+            found.append(node)
+        elif isinstance(node, (ast.Assign, ast.AugAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            # A bit mask may start empty (0); anything else must be named.
+            zero_ok = any(name(t) == "contacts" for t in targets)
+            if any(name(t) in watched for t in targets) and any(literal(n, zero_ok) for n in ast.walk(node.value)):
+                found.append(node)
+        elif isinstance(node, ast.Call) and name(node.func) in {"send_state", "fill_state", "_fill_state"}:
+            if len(node.args) >= 2 and literal(node.args[1]):
+                found.append(node)
+    assert not found, [f"line {n.lineno}: {ast.unparse(n)}" for n in found]

@@ -83,7 +83,7 @@ def test_a_cut_off_file_yields_what_it_holds_and_warns(sample, tmp_path):
     assert previous > N * 0.9
     # make_reader cannot open such a file at all.
     cut.write_bytes(data[: len(data) // 2])
-    with open(cut, "rb") as f, pytest.raises(Exception):
+    with open(cut, "rb") as f, pytest.raises(Exception):  # noqa: B017 (whatever make_reader raises)
         list(make_reader(f).iter_messages())
 
 

@@ -147,3 +147,36 @@ def test_ctrl_c_in_run_session_finishes_the_recording_then_raises(tmp_path):
     assert rec.complete and len(rec.by_topic["/robot/state"]) > 200
     assert rec.metadata["ec.recording"]["ended"] == "interrupted by SIGINT"
     assert not list(tmp_path.glob("*.partial"))
+
+
+def test_ctrl_c_in_a_terminal_reaches_the_sidecar_too_and_the_recording_is_finished(tmp_path):
+    """A terminal's Ctrl-C signals the whole process group: the sidecar ignores SIGINT, so the
+    runtime finishes its recording with the sidecar still answering, then ends it."""
+    path = tmp_path / "group.mcap"
+    proc = subprocess.Popen(
+        [str(EC), "run", "--duration", "300", "--render-every", "0", "--record", str(path)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )
+    try:
+        deadline = time.time() + 60
+        while not any(p.stat().st_size > 300_000 for p in tmp_path.glob("group.mcap.*.partial")):
+            assert proc.poll() is None, proc.communicate()
+            assert time.time() < deadline, "no recording after 60 s"
+            time.sleep(0.05)
+        (sidecar,) = children(proc.pid)
+        ignored = int(next(l for l in Path(f"/proc/{sidecar}/status").read_text().splitlines() if l.startswith("SigIgn:")).split()[1], 16)
+        assert ignored & (1 << (signal.SIGINT - 1)), "the sidecar does not ignore SIGINT"
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert "interrupted by SIGINT" in err and "was finished" in err and "KeyboardInterrupt" not in err, err
+    rec = read_recording(path)
+    assert rec.complete and len(rec.by_topic["/robot/state"]) > 200
+    assert rec.metadata["ec.recording"]["ended"] == "interrupted by SIGINT"
+    deadline = time.time() + 2.0
+    while not gone(sidecar) and time.time() < deadline:
+        time.sleep(0.02)
+    assert gone(sidecar), f"sidecar {sidecar} still running 2 s after its runtime ended"

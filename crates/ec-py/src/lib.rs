@@ -232,10 +232,13 @@ fn run_trials(py: Python<'_>, policies: Vec<PathBuf>, scenes: Vec<String>, n: u3
     to_python_json(py, &report)
 }
 
-/// Names, sizes and field offsets of the IPC messages (the Rust definitions).
+/// The message contract (the Rust definitions), the same object as `ec msg layout --json`:
+/// `{"messages", "constants", "services", "sensor_block"}`, services named under `prefix`
+/// (default `"{prefix}"`).
 #[pyfunction]
-fn message_layouts(py: Python<'_>) -> PyResult<Py<PyAny>> {
-    to_python_json(py, &::ec_runtime::messages::layouts())
+#[pyo3(signature = (prefix=None))]
+fn message_layouts(py: Python<'_>, prefix: Option<&str>) -> PyResult<Py<PyAny>> {
+    to_python_json(py, &::ec_runtime::messages::contract(prefix))
 }
 
 #[pymodule(name = "ec_runtime")]

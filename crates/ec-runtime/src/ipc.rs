@@ -5,7 +5,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 
-use crate::messages::{CameraFrame, JointCommand, PrivilegedState, RobotState, SceneCommand};
+pub use crate::messages::service_name;
+use crate::messages::{channel, CameraFrame, JointCommand, PrivilegedState, RobotState, SceneCommand};
 
 pub type CommandPublisher = Publisher<ipc::Service, JointCommand, ()>;
 pub type StateSubscriber = Subscriber<ipc::Service, RobotState, ()>;
@@ -23,11 +24,6 @@ pub enum IpcError {
 
 fn iox<E: core::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> IpcError {
     move |e| IpcError::Iceoryx { what, detail: format!("{e:?}") }
-}
-
-/// Service names of one session (must match `service_names()` in `messages.py`).
-pub fn service_name(prefix: &str, channel: &str) -> String {
-    format!("{prefix}/{channel}")
 }
 
 /// A prefix no other run on this machine uses: `ec/<pid>-<nanoseconds>`.
@@ -99,11 +95,11 @@ impl Ports {
         let _ = node.try_cleanup_dead_nodes();
         Ok(Self {
             prefix: prefix.to_string(),
-            commands: publisher::<JointCommand>(&node, prefix, "command", Some(4))?,
-            states: subscriber::<RobotState>(&node, prefix, "state", Some(4))?,
-            frames: subscriber::<CameraFrame>(&node, prefix, "camera", Some(2))?,
-            scene: publisher::<SceneCommand>(&node, prefix, "scene", Some(8))?,
-            privileged: subscriber::<PrivilegedState>(&node, prefix, "privileged", Some(2))?,
+            commands: publisher::<JointCommand>(&node, prefix, channel::COMMAND, Some(4))?,
+            states: subscriber::<RobotState>(&node, prefix, channel::STATE, Some(4))?,
+            frames: subscriber::<CameraFrame>(&node, prefix, channel::CAMERA, Some(2))?,
+            scene: publisher::<SceneCommand>(&node, prefix, channel::SCENE, Some(8))?,
+            privileged: subscriber::<PrivilegedState>(&node, prefix, channel::PRIVILEGED, Some(2))?,
             bell: Doorbell::create()?,
             _node: node,
         })

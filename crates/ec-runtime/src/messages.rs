@@ -1,9 +1,11 @@
 //! Messages between the runtime and the sidecar, defined once here (`#[repr(C)]`, explicit
 //! iceoryx2 type names) and mirrored by `ctypes.Structure`s in `py/perception/ec_perception/messages.py`.
-//! `ec msg layout` prints the layout below; a test compares it with the Python mirror.
+//! `ec msg layout` prints the whole contract ([`contract`]: layouts, constants, service names and
+//! the sensor-block order); a test compares every part of it with the Python mirror.
 
 use iceoryx2::prelude::ZeroCopySend;
 use serde::Serialize;
+use std::collections::BTreeMap;
 
 pub const ARM_DOF: usize = 7;
 pub const IMAGE_WIDTH: usize = 320;
@@ -36,6 +38,27 @@ pub mod scene_kind {
     pub const MOVE_BASE: u32 = 1;
 }
 
+/// Channels of one session; the iceoryx2 service of a channel is `<prefix>/<channel>`
+/// ([`service_name`]).
+pub mod channel {
+    /// `JointCommand`, runtime → sidecar.
+    pub const COMMAND: &str = "command";
+    /// `RobotState`, sidecar → runtime.
+    pub const STATE: &str = "state";
+    /// `CameraFrame`, sidecar → runtime.
+    pub const CAMERA: &str = "camera";
+    /// `PrivilegedState`, sidecar → runtime.
+    pub const PRIVILEGED: &str = "privileged";
+    /// `SceneCommand`, runtime → sidecar.
+    pub const SCENE: &str = "scene";
+}
+
+/// The iceoryx2 service name of `channel` in the session named `prefix` (mirrored by
+/// `service_names()` in `messages.py`).
+pub fn service_name(prefix: &str, channel: &str) -> String {
+    format!("{prefix}/{channel}")
+}
+
 /// Runtime → sidecar, any time: changes to the world that are not robot commands.
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
@@ -57,6 +80,14 @@ pub mod mechanism_kind {
     pub const NONE: u32 = 0;
     pub const LOCK: u32 = 1;
     pub const DRAWER: u32 = 2;
+}
+
+/// `PrivilegedState::finger_contacts` bits.
+pub mod finger_contact {
+    /// The left finger touches the grasped part.
+    pub const LEFT: u32 = 1;
+    /// The right finger touches the grasped part.
+    pub const RIGHT: u32 = 2;
 }
 
 /// `RobotState::status` values.
@@ -84,10 +115,16 @@ pub struct JointCommand {
     pub gripper_force: f64,
 }
 
+/// `RobotState` fields the sidecar fills from MuJoCo's `sensordata` with one copy: contiguous, in
+/// the order of the sidecar's sensors (`world.py`), all `f64`.
+pub const SENSOR_BLOCK: [&str; 5] = ["q", "dq", "tau_measured", "wrench_sensor", "gripper_width"];
+/// Number of `f64`s in [`SENSOR_BLOCK`].
+pub const SENSOR_BLOCK_LEN: usize = 3 * ARM_DOF + 6 + 1;
+
 /// Sidecar → runtime, once per command.
 ///
-/// `q` through `gripper_width` are contiguous and in the order of the sidecar's MuJoCo sensors,
-/// so the sidecar fills them with one copy.
+/// The fields of [`SENSOR_BLOCK`] (`q` through `gripper_width`) are contiguous and in the order of
+/// the sidecar's MuJoCo sensors, so the sidecar fills them with one copy.
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
 #[repr(C)]
 #[type_name("ec::RobotState")]
@@ -159,14 +196,15 @@ pub struct PrivilegedState {
     /// Fraction of the last joint's travel that counts as open (lock 0.9, drawer 0.8).
     pub open_fraction: f64,
     pub kind: u32,
-    /// Bit 0: the left finger touches the grasped part; bit 1: the right finger does.
+    /// [`finger_contact`] bits: which fingers touch the grasped part.
     pub finger_contacts: u32,
 }
 
 impl PrivilegedState {
     /// Both fingers touch the knob or handle.
     pub fn grasped(&self) -> bool {
-        self.finger_contacts & 3 == 3
+        const BOTH: u32 = finger_contact::LEFT | finger_contact::RIGHT;
+        self.finger_contacts & BOTH == BOTH
     }
 
     /// The last joint has moved at least `open_fraction` of its travel.
@@ -238,6 +276,157 @@ pub fn layouts() -> Vec<MessageLayout> {
     ]
 }
 
+/// One group of named values carried in one message field.
+#[derive(Debug, Serialize)]
+pub struct ConstantGroup {
+    /// `<type name>.<field>` the values go in.
+    pub field: &'static str,
+    /// `true`: bits that combine; `false`: one value at a time.
+    pub bits: bool,
+    pub values: BTreeMap<&'static str, u32>,
+}
+
+/// One channel of a session.
+#[derive(Debug, Serialize)]
+pub struct ServiceLayout {
+    pub channel: &'static str,
+    /// The iceoryx2 service name under the contract's prefix.
+    pub service: String,
+    pub type_name: &'static str,
+    /// `runtime->sidecar` or `sidecar->runtime`.
+    pub direction: &'static str,
+}
+
+/// The iceoryx2 services of the session named `prefix`.
+#[derive(Debug, Serialize)]
+pub struct Services {
+    pub prefix: String,
+    pub channels: Vec<ServiceLayout>,
+}
+
+/// A [`SENSOR_BLOCK`] field: where it lies in `RobotState` and where in `sensordata`.
+#[derive(Debug, Serialize)]
+pub struct SensorField {
+    pub name: &'static str,
+    /// Byte offset in `RobotState`.
+    pub offset: usize,
+    /// Index of the field's first value in MuJoCo's `sensordata`.
+    pub sensor_index: usize,
+    /// Number of `f64`s.
+    pub len: usize,
+}
+
+/// The whole message contract between runtime and sidecar, printed by `ec msg layout --json` and
+/// returned by Python's `ec_runtime.message_layouts()`.
+#[derive(Debug, Serialize)]
+pub struct Contract {
+    pub messages: Vec<MessageLayout>,
+    /// By group: `command_kind`, `command_flags`, `scene_kind`, `mechanism_kind`, `finger_contact`,
+    /// `state_status`.
+    pub constants: BTreeMap<&'static str, ConstantGroup>,
+    pub services: Services,
+    pub sensor_block: Vec<SensorField>,
+}
+
+/// The prefix [`contract`] names services under when none is given.
+pub const PREFIX_PLACEHOLDER: &str = "{prefix}";
+
+fn group(field: &'static str, bits: bool, values: &[(&'static str, u32)]) -> ConstantGroup {
+    ConstantGroup { field, bits, values: values.iter().copied().collect() }
+}
+
+/// Every constant carried in a message field, by group.
+pub fn constants() -> BTreeMap<&'static str, ConstantGroup> {
+    use command_flags as f;
+    use command_kind as k;
+    use mechanism_kind as m;
+    use state_status as s;
+    BTreeMap::from([
+        (
+            "command_kind",
+            group(
+                "ec::JointCommand.kind",
+                false,
+                &[("STEP", k::STEP), ("PING", k::PING), ("RESET", k::RESET), ("SHUTDOWN", k::SHUTDOWN)],
+            ),
+        ),
+        ("command_flags", group("ec::JointCommand.flags", true, &[("RENDER", f::RENDER), ("PRIVILEGED", f::PRIVILEGED)])),
+        ("scene_kind", group("ec::SceneCommand.kind", false, &[("MOVE_BASE", scene_kind::MOVE_BASE)])),
+        (
+            "mechanism_kind",
+            group("ec::PrivilegedState.kind", false, &[("NONE", m::NONE), ("LOCK", m::LOCK), ("DRAWER", m::DRAWER)]),
+        ),
+        (
+            "finger_contact",
+            group(
+                "ec::PrivilegedState.finger_contacts",
+                true,
+                &[("LEFT", finger_contact::LEFT), ("RIGHT", finger_contact::RIGHT)],
+            ),
+        ),
+        (
+            "state_status",
+            group(
+                "ec::RobotState.status",
+                false,
+                &[("OK", s::OK), ("SIM_UNSTABLE", s::SIM_UNSTABLE), ("BAD_COMMAND", s::BAD_COMMAND)],
+            ),
+        ),
+    ])
+}
+
+/// The channels of the session named `prefix`.
+pub fn services(prefix: &str) -> Services {
+    const RUNTIME_TO_SIDECAR: &str = "runtime->sidecar";
+    const SIDECAR_TO_RUNTIME: &str = "sidecar->runtime";
+    // SAFETY (all): type_name only returns a static string.
+    let channels = [
+        (channel::COMMAND, unsafe { <JointCommand as ZeroCopySend>::type_name() }, RUNTIME_TO_SIDECAR),
+        (channel::STATE, unsafe { <RobotState as ZeroCopySend>::type_name() }, SIDECAR_TO_RUNTIME),
+        (channel::CAMERA, unsafe { <CameraFrame as ZeroCopySend>::type_name() }, SIDECAR_TO_RUNTIME),
+        (channel::PRIVILEGED, unsafe { <PrivilegedState as ZeroCopySend>::type_name() }, SIDECAR_TO_RUNTIME),
+        (channel::SCENE, unsafe { <SceneCommand as ZeroCopySend>::type_name() }, RUNTIME_TO_SIDECAR),
+    ];
+    Services {
+        prefix: prefix.to_string(),
+        channels: channels
+            .into_iter()
+            .map(|(channel, type_name, direction)| ServiceLayout {
+                channel,
+                service: service_name(prefix, channel),
+                type_name,
+                direction,
+            })
+            .collect(),
+    }
+}
+
+/// The [`SENSOR_BLOCK`] fields with their place in `RobotState` and in `sensordata`.
+pub fn sensor_block() -> Vec<SensorField> {
+    let robot_state = layouts().into_iter().find(|l| l.type_name == "ec::RobotState").expect("RobotState layout");
+    let mut sensor_index = 0;
+    SENSOR_BLOCK
+        .iter()
+        .map(|&name| {
+            let field = robot_state.fields.iter().find(|f| f.name == name).expect("sensor-block field in RobotState");
+            let len = field.size / core::mem::size_of::<f64>();
+            let out = SensorField { name, offset: field.offset, sensor_index, len };
+            sensor_index += len;
+            out
+        })
+        .collect()
+}
+
+/// The whole contract, services named under `prefix` (default [`PREFIX_PLACEHOLDER`]).
+pub fn contract(prefix: Option<&str>) -> Contract {
+    Contract {
+        messages: layouts(),
+        constants: constants(),
+        services: services(prefix.unwrap_or(PREFIX_PLACEHOLDER)),
+        sensor_block: sensor_block(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -253,5 +442,50 @@ mod tests {
                 end += f.size;
             }
         }
+    }
+
+    #[test]
+    fn sensor_block_is_contiguous_f64s_in_robot_state() {
+        let block = sensor_block();
+        let robot_state = layouts().into_iter().find(|l| l.type_name == "ec::RobotState").unwrap();
+        let first = robot_state.fields.iter().position(|f| f.name == SENSOR_BLOCK[0]).unwrap();
+        let names: Vec<_> = robot_state.fields[first..first + SENSOR_BLOCK.len()].iter().map(|f| f.name).collect();
+        assert_eq!(names, SENSOR_BLOCK, "the sensor block must be consecutive RobotState fields");
+        let mut end = block[0].offset;
+        for f in &block {
+            assert_eq!(f.offset, end, "{}", f.name);
+            end += f.len * 8;
+        }
+        assert_eq!(block.iter().map(|f| f.len).sum::<usize>(), SENSOR_BLOCK_LEN);
+        assert_eq!(core::mem::offset_of!(RobotState, q), block[0].offset);
+    }
+
+    #[test]
+    fn constants_are_distinct_within_a_group_and_flags_are_single_bits() {
+        for (name, group) in constants() {
+            let mut values: Vec<u32> = group.values.values().copied().collect();
+            values.sort_unstable();
+            values.dedup();
+            assert_eq!(values.len(), group.values.len(), "{name} has two names for one value");
+            if group.bits {
+                assert!(values.iter().all(|v| v.count_ones() == 1), "{name}: {values:?}");
+            }
+            let (ty, field) = group.field.split_once('.').unwrap();
+            let layout = layouts().into_iter().find(|l| l.type_name == ty).unwrap_or_else(|| panic!("{name}: {ty}"));
+            let f = layout.fields.iter().find(|f| f.name == field).unwrap_or_else(|| panic!("{name}: {field}"));
+            assert_eq!(f.size, 4, "{}", group.field);
+        }
+    }
+
+    #[test]
+    fn services_are_named_under_the_prefix() {
+        let services = services("ec/1-2");
+        let names: Vec<_> = services.channels.iter().map(|c| c.service.as_str()).collect();
+        assert_eq!(names, ["ec/1-2/command", "ec/1-2/state", "ec/1-2/camera", "ec/1-2/privileged", "ec/1-2/scene"]);
+        for c in &services.channels {
+            let _: iceoryx2::prelude::ServiceName = c.service.as_str().try_into().expect("a valid iceoryx2 service name");
+        }
+        let json = serde_json::to_value(contract(None)).unwrap();
+        assert_eq!(json["services"]["channels"][0]["service"], "{prefix}/command");
     }
 }

@@ -1,7 +1,8 @@
 """ctypes mirror of ``crates/ec-runtime/src/messages.rs``.
 
-The Rust definitions are the source of truth; ``tests/test_messages.py`` compares names, sizes and
-field offsets with ``ec msg layout --json`` so drift fails CI.
+The Rust definitions are the source of truth; ``tests/test_messages.py`` compares the whole
+contract (:func:`contract`: names, sizes and field offsets, the constants, the service names and
+the sensor-block order) with ``ec msg layout --json`` so drift in any of them fails CI.
 """
 
 import ctypes
@@ -10,15 +11,35 @@ ARM_DOF = 7
 IMAGE_WIDTH = 320
 IMAGE_HEIGHT = 240
 
-# JointCommand.kind
+# JointCommand.kind (Rust: command_kind)
 STEP, PING, RESET, SHUTDOWN = 0, 1, 2, 3
-# JointCommand.flags
+# JointCommand.flags (Rust: command_flags)
 FLAG_RENDER = 1
 FLAG_PRIVILEGED = 2
-# PrivilegedState.kind
+# SceneCommand.kind (Rust: scene_kind)
+SCENE_MOVE_BASE = 1
+# PrivilegedState.kind (Rust: mechanism_kind)
 MECH_NONE, MECH_LOCK, MECH_DRAWER = 0, 1, 2
-# RobotState.status
+# PrivilegedState.finger_contacts bits (Rust: finger_contact)
+FINGER_LEFT, FINGER_RIGHT = 1, 2
+# RobotState.status (Rust: state_status)
 STATUS_OK, STATUS_SIM_UNSTABLE, STATUS_BAD_COMMAND = 0, 1, 2
+
+#: Rust constant group → (message field, bits?, {Rust name: name of the constant in this module}).
+CONSTANT_GROUPS = {
+    "command_kind": (
+        "ec::JointCommand.kind", False, {"STEP": "STEP", "PING": "PING", "RESET": "RESET", "SHUTDOWN": "SHUTDOWN"}
+    ),
+    "command_flags": ("ec::JointCommand.flags", True, {"RENDER": "FLAG_RENDER", "PRIVILEGED": "FLAG_PRIVILEGED"}),
+    "scene_kind": ("ec::SceneCommand.kind", False, {"MOVE_BASE": "SCENE_MOVE_BASE"}),
+    "mechanism_kind": ("ec::PrivilegedState.kind", False, {"NONE": "MECH_NONE", "LOCK": "MECH_LOCK", "DRAWER": "MECH_DRAWER"}),
+    "finger_contact": ("ec::PrivilegedState.finger_contacts", True, {"LEFT": "FINGER_LEFT", "RIGHT": "FINGER_RIGHT"}),
+    "state_status": (
+        "ec::RobotState.status",
+        False,
+        {"OK": "STATUS_OK", "SIM_UNSTABLE": "STATUS_SIM_UNSTABLE", "BAD_COMMAND": "STATUS_BAD_COMMAND"},
+    ),
+}
 
 
 class JointCommand(ctypes.Structure):
@@ -76,9 +97,6 @@ class CameraFrame(ctypes.Structure):
         return "ec::CameraFrame"
 
 
-SCENE_MOVE_BASE = 1
-
-
 class SceneCommand(ctypes.Structure):
     _fields_ = [
         ("seq", ctypes.c_uint64),
@@ -117,12 +135,28 @@ class PrivilegedState(ctypes.Structure):
 
 MESSAGES = (JointCommand, RobotState, CameraFrame, SceneCommand, PrivilegedState)
 
-#: RobotState fields the sidecar fills from MuJoCo's sensordata in one copy, in sensor order.
+#: RobotState fields the sidecar fills from MuJoCo's sensordata in one copy, in sensor order
+#: (``world.py`` adds the sensors in this order).
 SENSOR_BLOCK = ("q", "dq", "tau_measured", "wrench_sensor", "gripper_width")
 
 
+def sensor_block() -> list[dict]:
+    """The SENSOR_BLOCK fields: byte offset in RobotState, first index in sensordata, f64 count."""
+    out, index = [], 0
+    for name in SENSOR_BLOCK:
+        descriptor = getattr(RobotState, name)
+        count = descriptor.size // ctypes.sizeof(ctypes.c_double)
+        out.append({"name": name, "offset": descriptor.offset, "sensor_index": index, "len": count})
+        index += count
+    return out
+
+
+#: Number of f64s the sensor block holds (MuJoCo sensordata values that mirror it).
+SENSOR_BLOCK_LEN = sum(f["len"] for f in sensor_block())
+
+
 def layouts() -> list[dict]:
-    """The same shape as ``ec msg layout --json`` prints."""
+    """The message layouts: ``contract()["messages"]``, the same as ``ec msg layout --json``'s."""
     out = []
     for cls in MESSAGES:
         fields = []
@@ -140,12 +174,52 @@ def layouts() -> list[dict]:
     return out
 
 
-def service_names(prefix: str) -> dict[str, str]:
-    """iceoryx2 service names of one session (must match ``ipc.rs``)."""
+def constants() -> dict[str, dict]:
+    """The constants by Rust group, from this module's names (the same shape as Rust's)."""
+    import sys
+
+    module = sys.modules[__name__]
     return {
-        "command": f"{prefix}/command",
-        "state": f"{prefix}/state",
-        "camera": f"{prefix}/camera",
-        "privileged": f"{prefix}/privileged",
-        "scene": f"{prefix}/scene",
+        group: {"field": field, "bits": bits, "values": {rust: getattr(module, ours) for rust, ours in names.items()}}
+        for group, (field, bits, names) in sorted(CONSTANT_GROUPS.items())
+    }
+
+
+#: Channel of a session → (message type, direction); its service is ``<prefix>/<channel>``.
+CHANNELS = {
+    "command": (JointCommand, "runtime->sidecar"),
+    "state": (RobotState, "sidecar->runtime"),
+    "camera": (CameraFrame, "sidecar->runtime"),
+    "privileged": (PrivilegedState, "sidecar->runtime"),
+    "scene": (SceneCommand, "runtime->sidecar"),
+}
+
+#: The prefix :func:`contract` names services under when none is given (as Rust's).
+PREFIX_PLACEHOLDER = "{prefix}"
+
+
+def service_names(prefix: str) -> dict[str, str]:
+    """iceoryx2 service names of one session, by channel (must match ``messages.rs``)."""
+    return {channel: f"{prefix}/{channel}" for channel in CHANNELS}
+
+
+def services(prefix: str) -> dict:
+    names = service_names(prefix)
+    return {
+        "prefix": prefix,
+        "channels": [
+            {"channel": channel, "service": names[channel], "type_name": cls.type_name(), "direction": direction}
+            for channel, (cls, direction) in CHANNELS.items()
+        ],
+    }
+
+
+def contract(prefix: str | None = None) -> dict:
+    """The same object as ``ec msg layout --json`` prints and ``ec_runtime.message_layouts()``
+    returns: ``{"messages", "constants", "services", "sensor_block"}``."""
+    return {
+        "messages": layouts(),
+        "constants": constants(),
+        "services": services(PREFIX_PLACEHOLDER if prefix is None else prefix),
+        "sensor_block": sensor_block(),
     }

@@ -5,6 +5,8 @@ when a ``JointCommand`` arrives, and every command is answered by exactly one ``
 (lockstep). A command with the RENDER flag also publishes a ``CameraFrame`` before the state.
 
 The sidecar leaves cleanly on a SHUTDOWN command, when its parent process goes away, or on SIGTERM.
+It ignores SIGINT: it shares the runtime's process group, so Ctrl-C in a terminal reaches it too,
+and the runtime, which finishes its recordings first, then shuts it down.
 Logs go to stderr (the runtime keeps the last lines for its error messages).
 """
 
@@ -16,10 +18,34 @@ import logging
 import math
 import os
 import signal
-import sys
-import time
 
-import numpy as np
+if __name__ == "__main__":
+    # Before the slow imports: a Ctrl-C that reaches the whole process group during start-up must
+    # not kill the sidecar either (main() sets it again for callers that import this module).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from .messages import (  # noqa: E402
+    FINGER_LEFT,
+    FINGER_RIGHT,
+    FLAG_PRIVILEGED,
+    FLAG_RENDER,
+    MECH_DRAWER,
+    MECH_LOCK,
+    MECH_NONE,
+    PING,
+    RESET,
+    SCENE_MOVE_BASE,
+    SHUTDOWN,
+    STATUS_BAD_COMMAND,
+    STATUS_OK,
+    STATUS_SIM_UNSTABLE,
+    STEP,
+)
 
 log = logging.getLogger("ec_perception.sidecar")
 
@@ -31,6 +57,8 @@ SPIN_SECONDS = 0.0001
 SLICE_SECONDS = 0.02
 #: Without a doorbell (a sidecar started by hand): sleep between polls.
 IDLE_SLEEP = 0.0002
+#: ``ec_runtime.SidecarLoop.run()``'s first value: the runtime went away (else: a command to handle).
+LOOP_PARENT_GONE = 1
 
 #: Byte offsets in the doorbell page of the runtime's and the sidecar's futex words
 #: (``ipc::DOORBELL_OFFSETS``) and CPU hints (``ipc::DOORBELL_CPU_OFFSETS``).
@@ -186,8 +214,6 @@ class Sidecar:
         st.frame_seq = self.frame_seq
 
     def _init_privileged(self, m, PrivilegedState) -> None:
-        from .messages import MECH_DRAWER, MECH_LOCK, MECH_NONE
-
         self.privileged = PrivilegedState()
         self._publish_privileged = None
         mech = self.world.scene.mechanism
@@ -257,7 +283,7 @@ class Sidecar:
             if other is None:
                 continue
             body = m.geom_bodyid[other]
-            contacts |= 1 if body == left else 2 if body == right else 0
+            contacts |= FINGER_LEFT if body == left else FINGER_RIGHT if body == right else 0
         p.finger_contacts = contacts
 
     def _send_state(self) -> None:
@@ -295,12 +321,12 @@ class Sidecar:
         ``mj_step1`` prepares the next state, so the published state is the one after the step.
         """
         cmd = self.cmd
-        status = 0
+        status = STATUS_OK
         if self.scene_commands is not None:
             scene = self.scene_commands.receive()
             if scene is not None:
                 c = scene.payload().contents
-                if c.kind == 1:
+                if c.kind == SCENE_MOVE_BASE:
                     self._start_base_motion(c.dx, c.dy, c.dyaw, c.duration)
                 del scene
         if self._motion is not None:
@@ -311,7 +337,7 @@ class Sidecar:
             self.d_ctrl[:] = tau
         else:
             self.d_ctrl[:] = 0.0
-            status = 2
+            status = STATUS_BAD_COMMAND
         m, d = self.world.model, self.world.data
         d.ctrl[self.gripper_act] = cmd.gripper_width
         if cmd.gripper_force != self.gripper_force:
@@ -326,10 +352,10 @@ class Sidecar:
             # MuJoCo resets the data when accelerations blow up (mjWARN_BADQACC).
             self.unstable = True
             log.warning("simulation unstable after t=%.3f s (MuJoCo reset the state)", before)
-        return 1 if (self.unstable and status == 0) else status
+        return STATUS_SIM_UNSTABLE if (self.unstable and status == STATUS_OK) else status
 
     def publish_initial(self) -> None:
-        self._fill_state(0, 0)
+        self._fill_state(0, STATUS_OK)
         self._send_state()
 
     # -- loops -------------------------------------------------------------------------------------
@@ -382,35 +408,35 @@ class Sidecar:
         self._publish_frame = lambda frame: loop.send_frame(ctypes.addressof(frame))
         self._publish_privileged = lambda p: loop.send_privileged(ctypes.addressof(p))
         log.info("stepping natively (ec_runtime.SidecarLoop)")
-        loop.send_state(0, 0)
+        loop.send_state(0, STATUS_OK)
         while True:
             reason, kind, flags, seq, status = loop.run()
-            if reason == 1:
+            if reason == LOOP_PARENT_GONE:
                 log.info("runtime went away; leaving")
                 return 0
-            if kind == 0:  # STEP with RENDER or PRIVILEGED: the step is taken, the rest is ours
-                if flags & 1:
+            if kind == STEP:  # with RENDER or PRIVILEGED: the step is taken, the rest is ours
+                if flags & FLAG_RENDER:
                     self._render(loop.step_count)
                     loop.frame_seq = self.frame_seq
-                if flags & 2:
+                if flags & FLAG_PRIVILEGED:
                     self._fill_privileged(seq, loop.step_count)
                     self._publish_privileged(self.privileged)
                 loop.send_state(seq, status)
-            elif kind == 2:  # RESET
+            elif kind == RESET:
                 self.world.reset()
                 self.mujoco.mj_step1(m, d)
                 loop.reset()
-                if flags & 1:
+                if flags & FLAG_RENDER:
                     self._render(0)
                     loop.frame_seq = self.frame_seq
-                loop.send_state(seq, 0)
-            elif kind == 3:  # SHUTDOWN
+                loop.send_state(seq, STATUS_OK)
+            elif kind == SHUTDOWN:
                 log.info("shutdown requested")
-                loop.send_state(seq, 0)
+                loop.send_state(seq, STATUS_OK)
                 return 0
             else:
                 log.error("unknown command kind %d", kind)
-                loop.send_state(seq, 2)
+                loop.send_state(seq, STATUS_BAD_COMMAND)
 
     def run_python(self) -> int:
         iox2 = self._iox2
@@ -443,7 +469,10 @@ class Sidecar:
                 publish()
                 ring()
 
-        fill_state(0, 0)
+        # Module constants as locals: the hot loop looks them up once per command.
+        step, ping, reset, shutdown = STEP, PING, RESET, SHUTDOWN
+        render, privileged, ok, bad_command = FLAG_RENDER, FLAG_PRIVILEGED, STATUS_OK, STATUS_BAD_COMMAND
+        fill_state(0, ok)
         send_state()
         while True:
             sample = commands.receive()
@@ -469,32 +498,32 @@ class Sidecar:
             memmove(cmd_addr, sample.payload_ptr, cmd_size)
             del sample
             kind = cmd.kind
-            if kind == 0:  # STEP
+            if kind == step:
                 status = apply()
-                if cmd.flags & 1:
+                if cmd.flags & render:
                     self._render(self.step_count)
-                if cmd.flags & 2:
+                if cmd.flags & privileged:
                     self._fill_privileged(cmd.seq, self.step_count)
                     self._publish_privileged(self.privileged)
-            elif kind == 1:  # PING
-                status = 0
-            elif kind == 2:  # RESET
+            elif kind == ping:
+                status = ok
+            elif kind == reset:
                 self.world.reset()
                 self._motion = None
                 self.mujoco.mj_step1(self.world.model, self.world.data)
                 self.step_count = 0
                 self.unstable = False
-                status = 0
-                if cmd.flags & 1:
+                status = ok
+                if cmd.flags & render:
                     self._render(0)
-            elif kind == 3:  # SHUTDOWN
+            elif kind == shutdown:
                 log.info("shutdown requested")
-                fill_state(cmd.seq, 0)
+                fill_state(cmd.seq, ok)
                 send_state()
                 return 0
             else:
                 log.error("unknown command kind %d", kind)
-                status = 2
+                status = bad_command
             fill_state(cmd.seq, status)
             send_state()
 
@@ -524,6 +553,9 @@ def _mjdata_time_address(d) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # First of all: Ctrl-C in the terminal signals the whole process group, runtime and sidecar;
+    # the runtime finishes its files, then ends the sidecar (SHUTDOWN, SIGTERM or its own exit).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     parser = argparse.ArgumentParser(prog="python -m ec_perception.sidecar", description=__doc__)
     parser.add_argument("--prefix", required=True, help="iceoryx2 service-name prefix of the session")
     parser.add_argument("--scene", default="empty")

@@ -15,7 +15,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from . import mechanisms, project_root, scenes
+from . import mechanisms, messages, project_root, scenes
 
 ARM_JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
 FINGER_JOINTS = ["panda_finger_joint1", "panda_finger_joint2"]
@@ -124,7 +124,8 @@ def build_scene(scene: str = "empty", seed: int = 0, urdf: Path | None = None) -
     # The sensor frame is panda_ft_sensor; the hand is rotated −45° about z from it, so the site
     # turns back by +45° to report in sensor axes.
     hand.add_site(name="ft_site", pos=[0, 0, 0], quat=[math.cos(math.pi / 8), 0, 0, math.sin(math.pi / 8)])
-    # Sensor order = RobotState's q … gripper_width block (messages.SENSOR_BLOCK): one copy fills it.
+    # Sensor order = messages.SENSOR_BLOCK (RobotState's q, dq, tau_measured, wrench_sensor,
+    # gripper_width, contiguous): one copy of sensordata[:SENSOR_BLOCK_LEN] fills it.
     joint, obj_joint = mujoco.mjtSensor, mujoco.mjtObj.mjOBJ_JOINT
     for name in ARM_JOINTS:
         spec.add_sensor(name=f"q_{name}", type=joint.mjSENS_JOINTPOS, objtype=obj_joint, objname=name)
@@ -181,5 +182,5 @@ class World:
         self.data.ctrl[self.model.actuator("gripper").id] = gripper_width
         mujoco.mj_forward(self.model, self.data)
 
-    #: Number of sensordata values that mirror RobotState's sensor block.
-    SENSOR_BLOCK_SIZE = 7 + 7 + 7 + 6 + 1
+    #: Number of sensordata values that mirror RobotState's sensor block (messages.SENSOR_BLOCK).
+    SENSOR_BLOCK_SIZE = messages.SENSOR_BLOCK_LEN
