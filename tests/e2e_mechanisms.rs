@@ -113,10 +113,11 @@ fn a_drawer_does_not_slide_before_its_handle_turns() {
 #[test]
 fn the_scripted_demonstrator_opens_every_lock_and_drawer_with_a_grasp_that_holds() {
     let _guard = serial();
-    // Scene seed 1 is left out for the drawers: there the demonstrator's grasp plan ends at joint
-    // 5's limit and it pulls against the limit (p95 11–32 N), a planning defect of its own.
+    // Scene seed 1 places both drawers nearly facing the robot, where a square grasp of the bar
+    // needs joint 5 beyond its limit: the demonstrator holds the bar turned about the finger axis
+    // (`ec_augment::demonstrator::BAR_TURNS`).
     let mut runs: Vec<(String, u64)> = mechanisms().into_iter().enumerate().map(|(i, name)| (name, [0, 2, 3][i % 3])).collect();
-    runs.extend([("lock2".to_string(), 1), ("drawer1".to_string(), 3)]);
+    runs.extend([("lock2", 1), ("drawer1", 3), ("drawer1", 1), ("drawer2", 1)].map(|(name, seed)| (name.to_string(), seed)));
     for (name, seed) in runs {
         let options = DemoOptions { session: scene(&name, seed), out: temp(&format!("{name}-{seed}.mcap")), ..DemoOptions::default() };
         let summary = demo::record(&options).unwrap_or_else(|e| panic!("{name}: {e:#}"));

@@ -2,10 +2,12 @@
 //! talks to processes directly.
 //!
 //! Here: the demonstration type and its segmentation over the whole pose, contact augmentation
-//! (Algorithm 1) and its baseline, the EC policy type and running a policy. Next: the vision
-//! funnel.
+//! (Algorithm 1) and its baseline, the EC policy type and running a policy, and the scripted
+//! demonstrator's strategies ([`demonstrator`]: the only code here that sees the simulator's
+//! truth, through a [`demonstrator::Rig`] the runtime hands it). Next: the vision funnel.
 
 pub mod contact;
+pub mod demonstrator;
 pub mod policy;
 pub mod segment;
 

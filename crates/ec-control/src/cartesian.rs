@@ -134,6 +134,57 @@ where
         self.posture_follows = false;
         self.impedance.posture = posture;
     }
+
+    pub fn frames(&self) -> &EndEffectorFrames {
+        &self.frames
+    }
+
+    /// The arm in joint space through this adapter's [`TorqueGuard`]: a [`Plant`] of
+    /// [`ArmState`]/[`ArmCommand`] for joint-space controllers ([`crate::JointMove`]) that keeps
+    /// this adapter's Cartesian state current and shares its torque-rate history.
+    pub fn joint_space(&mut self) -> JointSpace<'_, 'm, P> {
+        JointSpace { hand: self }
+    }
+}
+
+/// See [`ArmEndEffector::joint_space`].
+pub struct JointSpace<'a, 'm, P> {
+    hand: &'a mut ArmEndEffector<'m, P>,
+}
+
+impl<'m, P> JointSpace<'_, 'm, P> {
+    pub fn hand(&self) -> &ArmEndEffector<'m, P> {
+        self.hand
+    }
+}
+
+impl<P> Plant for JointSpace<'_, '_, P>
+where
+    P: Plant<State = ArmState, Command = ArmCommand>,
+{
+    type State = ArmState;
+    type Command = ArmCommand;
+    type Error = P::Error;
+
+    fn state(&self) -> &ArmState {
+        self.hand.plant.state()
+    }
+
+    fn step(&mut self, command: &ArmCommand) -> Result<&ArmState, P::Error> {
+        let hand = &mut *self.hand;
+        let arm = *hand.plant.state();
+        let (tau, safety) = hand.guard.apply(&command.tau, &arm.q, &arm.dq);
+        let arm_command = ArmCommand { tau, ..*command };
+        hand.last_safety = safety;
+        hand.last_command = arm_command;
+        let arm = *hand.plant.step(&arm_command)?;
+        hand.state = ArmEndEffector::<P>::measure(hand.model, &hand.frames, &arm);
+        Ok(hand.plant.state())
+    }
+
+    fn dt(&self) -> f64 {
+        self.hand.plant.dt()
+    }
 }
 
 impl<P> Plant for ArmEndEffector<'_, P>

@@ -1,5 +1,6 @@
-//! Free-space motions for setting up a grasp: a joint-space move, a Cartesian move, closing the
-//! gripper and holding. All are [`Controller`]s run by [`crate::run`].
+//! Free-space motions for setting up a grasp: a joint-space move, a Cartesian move, a set point
+//! that follows a given path with a feed-forward wrench, closing the gripper and holding. All are
+//! [`Controller`]s run by [`crate::run`].
 
 use nalgebra::{Isometry3, Vector6};
 
@@ -152,5 +153,63 @@ impl Controller<EeState, EeCommand> for Hold {
             return Control::Stop(Event::Reached);
         }
         Control::Command(self.command)
+    }
+}
+
+/// Follows a set point given as a function of the time since the first tick (s), with the
+/// feed-forward wrench the robot applies (base frame) from the same function, for `duration` s;
+/// ends with [`Event::Reached`]. The set-point twist is zero: the impedance damps the hand's own
+/// velocity. The scripted demonstrator's approach (a minimum-jerk path bent by a wobble, with a
+/// person's inconsistent force on top) is one.
+pub struct FollowSetpoint<F> {
+    path: F,
+    duration: f64,
+    start: Option<f64>,
+    pub gripper_width: f64,
+    pub gripper_force: f64,
+}
+
+impl<F> FollowSetpoint<F>
+where
+    F: FnMut(f64) -> (Isometry3<f64>, Vector6<f64>),
+{
+    pub fn new(duration: f64, gripper_width: f64, gripper_force: f64, path: F) -> Self {
+        Self { path, duration, start: None, gripper_width, gripper_force }
+    }
+
+    pub fn duration(&self) -> f64 {
+        self.duration
+    }
+}
+
+impl<F> Controller<EeState, EeCommand> for FollowSetpoint<F>
+where
+    F: FnMut(f64) -> (Isometry3<f64>, Vector6<f64>),
+{
+    fn tick(&mut self, state: &EeState) -> Control<EeCommand> {
+        let t0 = *self.start.get_or_insert(state.time);
+        let t = state.time - t0;
+        // `duration / dt` ticks rounded up (a nanosecond of slack for the clock's rounding).
+        if t >= self.duration - 1e-9 {
+            return Control::Stop(Event::Reached);
+        }
+        let (setpoint, wrench) = (self.path)(t);
+        Control::Command(EeCommand { setpoint, twist: Vector6::zeros(), wrench, gripper_width: self.gripper_width, gripper_force: self.gripper_force })
+    }
+}
+
+/// A path for [`FollowSetpoint`]: along `trajectory`, bent sideways by `wobble · sin(π s)` (zero
+/// at both ends, s the normalised time), with `wrench(t)` on top.
+pub fn min_jerk_path(
+    trajectory: MinJerkPose,
+    wobble: nalgebra::Vector3<f64>,
+    mut wrench: impl FnMut(f64) -> Vector6<f64>,
+) -> impl FnMut(f64) -> (Isometry3<f64>, Vector6<f64>) {
+    let duration = trajectory.duration();
+    move |t: f64| {
+        let s = (t / duration).clamp(0.0, 1.0);
+        let mut setpoint = trajectory.at(t);
+        setpoint.translation.vector += wobble * (std::f64::consts::PI * s).sin();
+        (setpoint, wrench(t))
     }
 }

@@ -1,8 +1,10 @@
 //! Reaching a Cartesian target: a minimum-jerk set point tracked by the impedance controller,
-//! every command passed through the [`TorqueGuard`].
+//! every command passed through the [`TorqueGuard`]. [`ReachController::controller`] makes it a
+//! [`Controller`] for [`crate::run`].
 
 use nalgebra::{Isometry3, Vector6};
 
+use crate::control_loop::{Control, Controller};
 use crate::impedance::{CartesianImpedance, ImpedanceGains, ImpedanceOutput};
 use crate::robot::{JointVector, RobotModel};
 use crate::safety::{SafetyFlags, TorqueGuard};
@@ -79,6 +81,14 @@ impl ReachController {
         &self.impedance.posture
     }
 
+    /// This reach as a [`Controller`] for [`crate::run`]: each tick's [`ReachStatus`] goes to
+    /// `report` (an observer that wants the errors or safety flags reads them from there). It
+    /// never stops by itself (holding the goal once there): the loop's tick limit ends it with
+    /// [`crate::Event::Timeout`].
+    pub fn controller<'a, F: FnMut(&ReachStatus)>(&'a mut self, model: &'a RobotModel, report: F) -> Reach<'a, F> {
+        Reach { reach: self, model, report }
+    }
+
     /// Computes the next command for `state`.
     pub fn tick(&mut self, model: &RobotModel, state: &ArmState) -> ReachStatus {
         let t = state.time - self.start_time;
@@ -99,5 +109,20 @@ impl ReachController {
             orientation_error,
             settled,
         }
+    }
+}
+
+/// See [`ReachController::controller`].
+pub struct Reach<'a, F> {
+    reach: &'a mut ReachController,
+    model: &'a RobotModel,
+    report: F,
+}
+
+impl<F: FnMut(&ReachStatus)> Controller<ArmState, ArmCommand> for Reach<'_, F> {
+    fn tick(&mut self, state: &ArmState) -> Control<ArmCommand> {
+        let status = self.reach.tick(self.model, state);
+        (self.report)(&status);
+        Control::Command(status.command)
     }
 }

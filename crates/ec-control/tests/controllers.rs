@@ -4,7 +4,10 @@
 use std::convert::Infallible;
 use std::path::Path;
 
-use ec_control::{ArmCommand, ArmState, JointVector, Plant, ReachController, RobotModel, TorqueGuard};
+use ec_control::{
+    run, run_quiet, ArmCommand, ArmEndEffector, ArmState, EndEffectorFrames, Event, FollowSetpoint, ImpedanceGains, JointMove, JointVector, MinJerkPose, Plant,
+    ReachController, RobotModel, RunLimits, ToolLoad, TorqueGuard,
+};
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
 
 struct UnitInertiaArm {
@@ -58,6 +61,71 @@ fn reach_converges_on_the_test_plant() {
     }
     let last = last.unwrap();
     assert!(last.settled, "error {} m / {} rad", last.position_error, last.orientation_error);
+}
+
+#[test]
+fn the_reach_runs_in_the_one_loop_and_reports_every_tick() {
+    let model = panda();
+    let tcp = model.frame("panda_hand_tcp").unwrap();
+    let mut plant = UnitInertiaArm { state: ArmState { q: JointVector::from(READY), ..ArmState::default() }, dt: 0.001 };
+    let start = model.forward_kinematics(&plant.state.q, tcp, 0.0);
+    let goal = Translation3::from(Vector3::new(0.05, 0.04, -0.03)) * start;
+    let mut reach = ReachController::new(&model, tcp, Default::default(), plant.state(), goal, plant.dt());
+    let mut reports = Vec::new();
+    let outcome = run_quiet(&mut plant, &mut reach.controller(&model, |s| reports.push(*s)), RunLimits { max_ticks: 3000 }).unwrap();
+    // It holds the goal until the loop's limit ends it.
+    assert_eq!((outcome.event, outcome.ticks), (Event::Timeout, 3000));
+    assert_eq!(reports.len(), 3000);
+    let last = reports.last().unwrap();
+    assert!(last.settled, "error {} m / {} rad", last.position_error, last.orientation_error);
+}
+
+/// The Cartesian adapter over the unit-inertia arm (no wrist sensor load to speak of).
+fn hand(model: &RobotModel, arm: UnitInertiaArm) -> ArmEndEffector<'_, UnitInertiaArm> {
+    let tcp = model.frame("panda_hand_tcp").unwrap();
+    let (sensor, load) = ToolLoad::from_model(model, "panda_ft_sensor").unwrap();
+    ArmEndEffector::new(arm, model, EndEffectorFrames { tcp, sensor, load }, ImpedanceGains::default())
+}
+
+#[test]
+fn a_joint_move_through_the_adapter_keeps_its_cartesian_state_current() {
+    let model = panda();
+    let mut hand = hand(&model, UnitInertiaArm { state: ArmState { q: JointVector::from(READY), ..ArmState::default() }, dt: 0.001 });
+    let target = JointVector::from([0.3, -0.5, 0.1, -2.1, 0.2, 1.8, 0.5]);
+    let mut to = JointMove::new(target, 1.0, 0.08);
+    let outcome = run(&mut hand.joint_space(), &mut to, RunLimits::seconds(10.0, 0.001), |p, _| {
+        // The adapter's own state follows every joint-space step.
+        assert_eq!(p.hand().state().time, p.state().time);
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(outcome.event, Event::Reached);
+    // (The wrist joint, 50 N·m/rad on a unit inertia, is the slowest to settle.)
+    assert!((hand.inner().state().q - target).amax() < 0.02, "{:?}", hand.inner().state().q - target);
+    let tcp = hand.frames().tcp;
+    let expected = model.forward_kinematics(&target, tcp, 0.0);
+    assert!((hand.state().pose.translation.vector - expected.translation.vector).norm() < 0.01);
+}
+
+#[test]
+fn a_set_point_path_is_followed_for_its_duration() {
+    let model = panda();
+    let mut hand = hand(&model, UnitInertiaArm { state: ArmState { q: JointVector::from(READY), ..ArmState::default() }, dt: 0.001 });
+    let start = hand.state().pose;
+    let goal = Translation3::from(Vector3::new(0.0, 0.06, -0.04)) * start;
+    let trajectory = MinJerkPose::new(start, goal, 0.1, 0.8);
+    let wobble = Vector3::new(0.004, 0.0, 0.0);
+    let path = ec_control::min_jerk_path(trajectory, wobble, |_| nalgebra::Vector6::zeros());
+    let mut follow = FollowSetpoint::new(trajectory.duration(), 0.08, 40.0, path);
+    let mut max_wobble: f64 = 0.0;
+    let outcome = run(&mut hand, &mut follow, RunLimits::seconds(10.0, 0.001), |_, c| {
+        max_wobble = max_wobble.max((c.setpoint.translation.vector - start.translation.vector).x);
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(outcome.event, Event::Reached);
+    assert_eq!(outcome.ticks, (trajectory.duration() / 0.001).ceil() as u64);
+    assert!((max_wobble - 0.004).abs() < 1e-4, "{max_wobble}");
 }
 
 #[test]

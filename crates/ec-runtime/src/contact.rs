@@ -17,7 +17,7 @@ use serde_json::json;
 use crate::demo::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED};
 use crate::demo_file::{self, DemoFile};
 use crate::recorder::{RecordOptions, Recorder, TOPIC_STATE};
-use crate::session::RobotFrames;
+use crate::frames::RobotFrames;
 use crate::sidecar::{SessionConfig, SimSession};
 
 pub const TOPIC_PHASE: &str = "/augment/phase";
@@ -111,7 +111,7 @@ fn joint_state_at(path: &Path, time: f64) -> anyhow::Result<JointVector> {
 }
 
 pub fn end_effector_frames(robot: &RobotFrames) -> EndEffectorFrames {
-    EndEffectorFrames { tcp: robot.tcp, sensor: robot.sensor, load: robot.load }
+    robot.end_effector()
 }
 
 type Observe<'a, 'm> = dyn FnMut(&ArmEndEffector<'m, SimSession>, &EeCommand, &Phase) -> Result<(), Interrupt> + 'a;

@@ -11,7 +11,7 @@ use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector6};
 use crate::demo::{MARKER_GRASP_CLOSED, MARKER_OPENING_DONE, TOPIC_MARKER};
 use crate::recorder::{TOPIC_STATE, TOPIC_TF, TOPIC_WRENCH};
 use crate::recording::{self, ReadError};
-use crate::session::TCP_FRAME;
+use crate::frames::TCP_FRAME;
 
 #[derive(Debug, thiserror::Error)]
 pub enum DemoFileError {

@@ -7,6 +7,7 @@ pub mod contact;
 pub mod demo;
 pub mod demo_file;
 pub mod env;
+pub mod frames;
 pub mod interrupt;
 pub mod ipc;
 pub mod messages;

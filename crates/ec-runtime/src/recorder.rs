@@ -346,7 +346,7 @@ impl Recorder {
     /// produced (with the external wrench and the TCP pose), and the camera frame if one came.
     pub fn tick(
         &mut self,
-        robot: &crate::session::RobotFrames,
+        robot: &crate::frames::RobotFrames,
         command_time: f64,
         command: &ec_control::ArmCommand,
         safety: &ec_control::SafetyFlags,
@@ -357,10 +357,10 @@ impl Recorder {
         self.command(command_time, command, safety)?;
         self.robot_state(raw)?;
         self.wrench(raw.time, &raw.wrench_sensor, &robot.external_wrench(&state))?;
-        self.transform(raw.time, crate::session::BASE_FRAME, crate::session::TCP_FRAME, &robot.tcp_pose(&state))?;
+        self.transform(raw.time, crate::frames::BASE_FRAME, crate::frames::TCP_FRAME, &robot.tcp_pose(&state))?;
         if let Some(frame) = frame {
-            self.transform(raw.time, crate::session::BASE_FRAME, crate::session::CAMERA_FRAME, &robot.camera_pose(&state))?;
-            self.camera_frame(frame, crate::session::CAMERA_FRAME)?;
+            self.transform(raw.time, crate::frames::BASE_FRAME, crate::frames::CAMERA_FRAME, &robot.camera_pose(&state))?;
+            self.camera_frame(frame, crate::frames::CAMERA_FRAME)?;
         }
         Ok(())
     }

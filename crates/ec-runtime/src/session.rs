@@ -1,55 +1,23 @@
 //! A closed-loop session: start the sidecar, reach a Cartesian target (or hold still) for a
 //! duration of simulated time, optionally recording everything to MCAP.
 
+use std::cell::Cell;
 use std::collections::BTreeMap;
 use std::hash::Hasher;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use ec_control::{ImpedanceGains, ReachController, RobotModel, ToolLoad};
+use ec_control::{ArmCommand, ArmState, ImpedanceGains, Interrupt, Plant, ReachController, ReachStatus, RunError, RunLimits};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
+use crate::ipc::FrameSample;
 use crate::recorder::Recorder;
-use crate::sidecar::{SessionConfig, SimSession};
+use crate::sidecar::{SessionConfig, SimError, SimSession};
 
-pub const TCP_FRAME: &str = "panda_hand_tcp";
-pub const SENSOR_FRAME: &str = "panda_ft_sensor";
-pub const CAMERA_FRAME: &str = "panda_camera_optical_frame";
-pub const BASE_FRAME: &str = "panda_link0";
-
-/// The robot model with the frames every session uses, and the wrist-sensor load.
-pub struct RobotFrames {
-    pub model: RobotModel,
-    pub tcp: ec_control::FrameId,
-    pub camera: ec_control::FrameId,
-    pub sensor: ec_control::FrameId,
-    pub load: ToolLoad,
-}
-
-impl RobotFrames {
-    pub fn load(urdf: &std::path::Path) -> anyhow::Result<Self> {
-        let model = RobotModel::from_urdf_file(urdf, TCP_FRAME)?;
-        let tcp = model.frame(TCP_FRAME)?;
-        let camera = model.frame(CAMERA_FRAME)?;
-        let (sensor, load) = ToolLoad::from_model(&model, SENSOR_FRAME)?;
-        Ok(Self { model, tcp, camera, sensor, load })
-    }
-
-    pub fn tcp_pose(&self, state: &ec_control::ArmState) -> Isometry3<f64> {
-        self.model.forward_kinematics(&state.q, self.tcp, 0.5 * state.gripper_width)
-    }
-
-    pub fn camera_pose(&self, state: &ec_control::ArmState) -> Isometry3<f64> {
-        self.model.forward_kinematics(&state.q, self.camera, 0.5 * state.gripper_width)
-    }
-
-    /// Wrench the environment exerts on the hand (base frame, about the sensor origin).
-    pub fn external_wrench(&self, state: &ec_control::ArmState) -> nalgebra::Vector6<f64> {
-        let sensor_pose = self.model.forward_kinematics(&state.q, self.sensor, 0.5 * state.gripper_width);
-        self.load.external_wrench(&state.wrench_sensor, &sensor_pose)
-    }
-}
+// The frames moved to [`crate::frames`] (the recorder needs them, and a session records): kept
+// here for the users of `session::…`.
+pub use crate::frames::{RobotFrames, BASE_FRAME, CAMERA_FRAME, SENSOR_FRAME, TCP_FRAME};
 
 /// A Cartesian goal for the TCP: a position and a yaw about the base z axis, gripper pointing down.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -178,11 +146,10 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
         None => None,
     };
 
-    use ec_control::Plant;
     let state0 = *sim.state();
     let start = robot.tcp_pose(&state0);
     let goal = options.target.map(|t| t.pose()).unwrap_or(start);
-    let mut controller = ReachController::new(&robot.model, robot.tcp, options.gains, &state0, goal, sim.dt());
+    let mut reach = ReachController::new(&robot.model, robot.tcp, options.gains, &state0, goal, sim.dt());
 
     let ticks = (options.duration / sim.dt()).round() as u64;
     let mut digest = Fnv::default();
@@ -192,31 +159,31 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
     let mut max_force: f64 = 0.0;
     let mut clamped = 0;
     let mut frames = 0;
-    let mut pending_move = options.move_base;
-    for tick in 0..ticks {
-        let state = *sim.state();
-        if let Some(m) = pending_move.filter(|m| state.time - state0.time >= m.at) {
-            sim.move_base(m.dx, m.dy, m.dyaw, m.duration)?;
-            pending_move = None;
-        }
-        let status = controller.tick(&robot.model, &state);
+    let mut record_error = None;
+    let render_every = if recorder.is_some() { options.render_every } else { 0 };
+    let mut stage = Stage { sim: &mut sim, render_every, ticks: 0, frame: None, pending_move: options.move_base, t0: state0.time, command_time: state0.time };
+    // The reach reports each tick's status (errors, safety flags) for the observer.
+    let status = Cell::new(None::<ReachStatus>);
+    let mut controller = reach.controller(&robot.model, |s| status.set(Some(*s)));
+    let outcome = ec_control::run(&mut stage, &mut controller, RunLimits { max_ticks: ticks }, |stage, command| {
+        let status = status.get().expect("the reach reports every tick");
+        let time = stage.command_time;
         if status.safety.torque_clamped {
             clamped += 1;
         }
-        let render = recorder.is_some() && options.render_every > 0 && tick % options.render_every == 0;
-        let frame = if render { sim.step_rendered(&status.command)? } else {
-            sim.step(&status.command)?;
-            None
-        };
-        digest.write_state(sim.raw_state());
-        let external = robot.external_wrench(sim.state());
+        digest.write_state(stage.sim.raw_state());
+        let external = robot.external_wrench(stage.sim.state());
         max_force = max_force.max(external.fixed_rows::<3>(0).norm());
         if let Some(rec) = recorder.as_mut() {
-            rec.tick(&robot, state.time, &status.command, &status.safety, sim.raw_state(), frame.as_deref())?;
-            frames += u64::from(frame.is_some());
+            rec.tick(&robot, time, command, &status.safety, stage.sim.raw_state(), stage.frame.as_deref()).map_err(|e| {
+                let message = e.to_string();
+                record_error = Some(e);
+                Interrupt(message)
+            })?;
+            frames += u64::from(stage.frame.is_some());
         }
         match (status.settled, settle_time) {
-            (true, None) => settle_time = Some(state.time - state0.time),
+            (true, None) => settle_time = Some(time - state0.time),
             (false, Some(_)) => {
                 settle_time = None;
                 max_deviation = 0.0;
@@ -226,6 +193,13 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
         if settle_time.is_some() || options.target.is_none() {
             max_deviation = max_deviation.max(status.position_error);
         }
+        Ok(())
+    });
+    match outcome {
+        Ok(_) => {}
+        Err(RunError::Plant(e)) => return Err(e.into()),
+        Err(RunError::Interrupted(i)) => return Err(record_error.map_or_else(|| anyhow::anyhow!(i.0), anyhow::Error::from)),
+        Err(e) => return Err(e.into()),
     }
     let final_state = *sim.state();
     let final_pose = robot.tcp_pose(&final_state);
@@ -254,6 +228,52 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
         state_digest: format!("{:016x}", digest.0),
         recording,
     })
+}
+
+/// The sidecar as a session's plant: it renders the wrist camera every `render_every`-th step
+/// (0 = never) and moves the mechanism's base when the session asked for it.
+struct Stage<'s> {
+    sim: &'s mut SimSession,
+    render_every: u64,
+    /// Steps so far.
+    ticks: u64,
+    /// The frame the latest step rendered.
+    frame: Option<FrameSample>,
+    pending_move: Option<BaseMove>,
+    t0: f64,
+    /// Time of the state the latest command was computed from.
+    command_time: f64,
+}
+
+impl Plant for Stage<'_> {
+    type State = ArmState;
+    type Command = ArmCommand;
+    type Error = SimError;
+
+    fn state(&self) -> &ArmState {
+        self.sim.state()
+    }
+
+    fn step(&mut self, command: &ArmCommand) -> Result<&ArmState, SimError> {
+        let time = self.sim.state().time;
+        if let Some(m) = self.pending_move.filter(|m| time - self.t0 >= m.at) {
+            self.sim.move_base(m.dx, m.dy, m.dyaw, m.duration)?;
+            self.pending_move = None;
+        }
+        self.frame = None;
+        if self.render_every > 0 && self.ticks.is_multiple_of(self.render_every) {
+            self.frame = self.sim.step_rendered(command)?;
+        } else {
+            self.sim.step(command)?;
+        }
+        self.command_time = time;
+        self.ticks += 1;
+        Ok(self.sim.state())
+    }
+
+    fn dt(&self) -> f64 {
+        self.sim.dt()
+    }
 }
 
 /// 64-bit FNV-1a, enough to tell state sequences apart.

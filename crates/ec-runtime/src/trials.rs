@@ -26,7 +26,8 @@ use serde_json::json;
 
 use crate::messages::{mechanism_kind, PrivilegedState};
 use crate::recorder::{RecordOptions, Recorder};
-use crate::session::{Fnv, RobotFrames};
+use crate::frames::RobotFrames;
+use crate::session::Fnv;
 use crate::sidecar::{SessionConfig, SimError, SimSession};
 
 pub const TOPIC_TRUTH: &str = "/trial/truth";

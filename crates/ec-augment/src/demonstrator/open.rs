@@ -1,0 +1,206 @@
+//! Opening strategies: set points servoed on the mechanism's true joints, with the person's
+//! inconsistent force on top.
+
+use ec_control::{Control, Controller, EeCommand, Event, JointVector, Plant, RunError};
+use nalgebra::{Isometry3, UnitQuaternion, Vector3, Vector6};
+use rand::Rng;
+
+use super::{
+    drive, hold, pull_axis, DemoCommand, DemoState, Grasped, Hand, InconsistentForce, Marker, MechanismKind, Observer, Rig, GRASP_FORCE, PLANNED_TURN_MARGIN,
+    PULL_FRACTION,
+};
+
+/// What a servo's update answers each tick.
+pub(crate) enum Next {
+    /// Command the set point with this force (N, base frame, applied by the robot).
+    Go(Vector3<f64>),
+    /// The same, and steer the redundancy toward this posture.
+    Steer(Vector3<f64>, JointVector),
+    /// Command the set point with this force, then stop.
+    Last(Vector3<f64>),
+    /// Stop now.
+    Stop,
+}
+
+/// A set point moved each tick by `update` from the demonstrator's state (truth included); ends
+/// with [`Event::Reached`] when `update` says so (the loop's tick limit bounds it otherwise).
+pub(crate) struct Servo<U> {
+    pub setpoint: Isometry3<f64>,
+    update: U,
+    stop_next: bool,
+}
+
+impl<U: FnMut(&DemoState, &mut Isometry3<f64>) -> Next> Servo<U> {
+    pub fn new(setpoint: Isometry3<f64>, update: U) -> Self {
+        Self { setpoint, update, stop_next: false }
+    }
+}
+
+impl<U: FnMut(&DemoState, &mut Isometry3<f64>) -> Next> Controller<DemoState, DemoCommand> for Servo<U> {
+    fn tick(&mut self, state: &DemoState) -> Control<DemoCommand> {
+        if self.stop_next {
+            return Control::Stop(Event::Reached);
+        }
+        let (force, posture) = match (self.update)(state, &mut self.setpoint) {
+            Next::Stop => return Control::Stop(Event::Reached),
+            Next::Last(force) => {
+                self.stop_next = true;
+                (force, None)
+            }
+            Next::Go(force) => (force, None),
+            Next::Steer(force, posture) => (force, Some(posture)),
+        };
+        let mut wrench = Vector6::zeros();
+        wrench.fixed_rows_mut::<3>(0).copy_from(&force);
+        let ee = EeCommand { setpoint: self.setpoint, twist: Vector6::zeros(), wrench, gripper_width: 0.0, gripper_force: GRASP_FORCE };
+        Control::Command(DemoCommand { ee, posture })
+    }
+}
+
+/// Opens the grasped mechanism the way a person who knows it would, with a seeded person's
+/// force; [`Marker::OpeningDone`] if it opened. Returns whether it did.
+pub fn open<'m, R: Rig>(
+    hand: &mut Hand<'m, R>,
+    grasped: &Grasped,
+    rng: &mut impl Rng,
+    observer: &mut dyn Observer<Hand<'m, R>>,
+) -> super::DemoResult<bool, R::Error> {
+    let force = InconsistentForce::new(rng);
+    let opened = match hand.inner().truth().kind {
+        MechanismKind::Lock => open_lock(hand, grasped, rng, &force, observer)?,
+        _ => open_drawer(hand, grasped, rng, &force, observer)?,
+    };
+    if opened {
+        observer.marker(hand, Marker::OpeningDone).map_err(RunError::Interrupted)?;
+    }
+    Ok(opened)
+}
+
+type Run<T, E> = Result<T, RunError<E>>;
+
+/// Lift to the junction (servoing on the true lift), slide along the channel, let the knob drop
+/// into the notch if there is one.
+fn open_lock<'m, R: Rig>(
+    hand: &mut Hand<'m, R>,
+    grasped: &Grasped,
+    rng: &mut impl Rng,
+    force: &InconsistentForce,
+    observer: &mut dyn Observer<Hand<'m, R>>,
+) -> Run<bool, R::Error> {
+    let truth = hand.inner().truth();
+    let slide_axis = truth.base_pose.rotation * Vector3::x();
+    let (lift_target, travel) = (truth.travels[0], truth.travels[1]);
+    let dt = hand.dt();
+    let t0 = hand.state().time;
+    // Lift: raise the set point until the pin is at the junction, then hold it there.
+    let lift_speed = rng.random_range(0.015..0.03);
+    let mut settled = 0;
+    let mut lift = Servo::new(grasped.grasp, |s: &DemoState, setpoint: &mut Isometry3<f64>| {
+        let error = lift_target - s.truth.joint_positions[0];
+        setpoint.translation.vector.z += (error * 4.0).clamp(-lift_speed, lift_speed) * dt;
+        settled = if error.abs() < 0.0002 { settled + 1 } else { 0 };
+        let f = force.at(s.ee.time - t0);
+        if settled > 100 {
+            Next::Last(f)
+        } else {
+            Next::Go(f)
+        }
+    });
+    drive(hand, &mut lift, 6.0, observer)?;
+    // Slide, keeping the pin on the channel axis with the same servo.
+    let slide_speed = rng.random_range(0.02..0.04);
+    let mut at_end = 0;
+    let mut slide = Servo::new(lift.setpoint, |s: &DemoState, setpoint: &mut Isometry3<f64>| {
+        let lift_error = lift_target - s.truth.joint_positions[0];
+        setpoint.translation.vector.z += (lift_error * 4.0).clamp(-0.01, 0.01) * dt;
+        let remaining = travel - s.truth.joint_positions[1];
+        setpoint.translation.vector += slide_axis * (remaining * 3.0).clamp(-slide_speed, slide_speed) * dt;
+        // At the end and settled there (the hand too), before letting the knob drop.
+        at_end = if remaining < 0.0002 { at_end + 1 } else { 0 };
+        let f = force.at(s.ee.time - t0);
+        if at_end > 250 {
+            Next::Last(f)
+        } else {
+            Next::Go(f)
+        }
+    });
+    drive(hand, &mut slide, 8.0, observer)?;
+    // Let the knob drop into the notch (if any): keep the slide servo on the channel end and lower
+    // until the hand feels the notch floor (or the channel floor) push back.
+    let mut stepped = false;
+    let mut drop = Servo::new(slide.setpoint, |s: &DemoState, setpoint: &mut Isometry3<f64>| {
+        let pushed_up = -s.ee.applied[2];
+        if std::mem::replace(&mut stepped, true) && pushed_up > 1.5 {
+            return Next::Stop;
+        }
+        setpoint.translation.vector.z -= 0.01 * dt;
+        let remaining = travel - s.truth.joint_positions[1];
+        setpoint.translation.vector += slide_axis * (remaining * 3.0).clamp(-0.01, 0.01) * dt;
+        Next::Go(force.at(s.ee.time - t0))
+    });
+    drive(hand, &mut drop, 1.5, observer)?;
+    hold(hand, &drop.setpoint, 0.3, 0.0, GRASP_FORCE, observer)?;
+    Ok(hand.inner().truth().opened())
+}
+
+/// Turn the handle past its release angle (about its axis), then pull along the slide.
+fn open_drawer<'m, R: Rig>(
+    hand: &mut Hand<'m, R>,
+    grasped: &Grasped,
+    rng: &mut impl Rng,
+    force: &InconsistentForce,
+    observer: &mut dyn Observer<Hand<'m, R>>,
+) -> Run<bool, R::Error> {
+    let truth = hand.inner().truth();
+    // The handle joint turns about the cabinet's −x axis, the pull direction.
+    let axis = pull_axis(&truth);
+    let into = -axis.into_inner();
+    let (release, travel) = (truth.travels[0], truth.travels[1]);
+    let pivot = truth.grasp_pose.translation.vector;
+    let dt = hand.dt();
+    let t0 = hand.state().time;
+    let turn_speed: f64 = rng.random_range(0.4..0.7);
+    // Steer the arm's redundancy along the plan: from the grasp configuration toward the planned
+    // turned one as the handle turns, then toward the pulled one as the drawer slides (a posture
+    // set far from the arm at once pulls the hand off the handle through the nullspace's leak).
+    let plan = &grasped.plan;
+    let (q_turned, q_pulled) = (plan.q_after.first().copied(), plan.q_after.get(1).copied());
+    let planned_turn = release + PLANNED_TURN_MARGIN;
+    let along = |from: JointVector, to: JointVector, s: f64| from + (to - from) * s.clamp(0.0, 1.0);
+    let at_grasp = hand.inner().state().q;
+    let mut turn = Servo::new(grasped.grasp, |s: &DemoState, setpoint: &mut Isometry3<f64>| {
+        let remaining = release + 0.12 - s.truth.joint_positions[0];
+        if remaining < 0.0 {
+            return Next::Stop;
+        }
+        // About the handle's axis through its pivot (the TCP sits on it unless the grasp is deeper).
+        let step = UnitQuaternion::from_axis_angle(&axis, turn_speed.min(remaining * 4.0 + 0.05) * dt);
+        setpoint.translation.vector = pivot + step * (setpoint.translation.vector - pivot);
+        setpoint.rotation = step * setpoint.rotation;
+        // Knowing the catch, the demonstrator does not pull while turning.
+        let noise = force.at(s.ee.time - t0);
+        let noise = noise - into * noise.dot(&into).min(0.0);
+        match q_turned {
+            Some(q) => Next::Steer(noise, along(at_grasp, q, s.truth.joint_positions[0] / planned_turn)),
+            None => Next::Go(noise),
+        }
+    });
+    drive(hand, &mut turn, 6.0, observer)?;
+    let at_turn = hand.inner().state().q;
+    let pull_speed: f64 = rng.random_range(0.04..0.07);
+    let mut pull = Servo::new(turn.setpoint, |s: &DemoState, setpoint: &mut Isometry3<f64>| {
+        let remaining = PULL_FRACTION * travel - s.truth.joint_positions[1];
+        if remaining < 0.0 {
+            return Next::Stop;
+        }
+        setpoint.translation.vector += axis.into_inner() * pull_speed.min(remaining * 3.0 + 0.005) * dt;
+        let f = force.at(s.ee.time - t0);
+        match q_pulled {
+            Some(q) => Next::Steer(f, along(at_turn, q, s.truth.joint_positions[1] / (PULL_FRACTION * travel))),
+            None => Next::Go(f),
+        }
+    });
+    drive(hand, &mut pull, 10.0, observer)?;
+    hold(hand, &pull.setpoint, 0.3, 0.0, GRASP_FORCE, observer)?;
+    Ok(hand.inner().truth().opened())
+}
