@@ -42,6 +42,16 @@ fi
 command -v cargo >/dev/null 2>&1 || fail "cargo not found: install Rust >= 1.85 (rustup, or Debian's cargo on trixie or newer)"
 rust_minor=$(rustc --version | sed -E 's/^rustc 1\.([0-9]+).*/\1/')
 [ "${rust_minor:-0}" -ge 85 ] || fail "Rust >= 1.85 needed, found $(rustc --version)"
+# rustfmt and clippy for ./test.sh's checks.
+if ! cargo fmt --version >/dev/null 2>&1 || ! cargo clippy --version >/dev/null 2>&1; then
+  if command -v rustup >/dev/null 2>&1; then
+    say "adding rustfmt and clippy (rustup)"
+    rustup component add rustfmt clippy >/dev/null 2>&1 || true
+  elif [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    say "installing Debian's rustfmt and rust-clippy"
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends rustfmt rust-clippy >/dev/null || true
+  fi
+fi
 
 # 2. Python venv ----------------------------------------------------------------------------------
 if [ ! -x .venv/bin/python ]; then

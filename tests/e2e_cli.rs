@@ -165,10 +165,9 @@ fn bench_loop_json_has_every_field() {
     let out = ec(&["bench", "loop", "--steps", "300", "--json"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    for field in [
-        "closed_loop_steps_per_s", "raw_mujoco_steps_per_s", "python_loop_steps_per_s",
-        "rtt_us_p50", "rtt_us_p99", "control_us_p50", "render_fps_320x240",
-    ] {
+    for field in
+        ["closed_loop_steps_per_s", "raw_mujoco_steps_per_s", "python_loop_steps_per_s", "rtt_us_p50", "rtt_us_p99", "control_us_p50", "render_fps_320x240"]
+    {
         assert!(v[field].as_f64().is_some_and(|x| x > 0.0), "{field} in {v}");
     }
 }
@@ -315,7 +314,9 @@ fn a_flipped_byte_inside_a_chunk_is_a_clear_error() {
     let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
     assert!(summary.chunk_indexes.len() >= 3, "small chunks: {}", summary.chunk_indexes.len());
     let chunk = &summary.chunk_indexes[1];
-    for (name, at) in [("flipped.mcap", chunk.chunk_start_offset + chunk.chunk_length / 2), ("flipped-end.mcap", chunk.chunk_start_offset + chunk.chunk_length - 20)] {
+    for (name, at) in
+        [("flipped.mcap", chunk.chunk_start_offset + chunk.chunk_length / 2), ("flipped-end.mcap", chunk.chunk_start_offset + chunk.chunk_length - 20)]
+    {
         let mut bad = bytes.clone();
         bad[at as usize] ^= 0x01;
         let path = dir.join(name);

@@ -119,7 +119,27 @@ fn augmentation_finds_the_channel_and_records_every_hypothesis_test() {
 fn the_augmented_policy_opens_locks_it_never_saw_and_runs_resume() {
     let f = fixture();
     let out = dir("trials");
-    let run = |n: &str| ok(ec(&["trials", "open", "--policy", s(&f.lock_policy), "--policy", s(&f.lock_baseline), "--scene", "lock2,lock3", "--n", n, "--seed", "5", "--workers", "2", "--out", s(&out), "--json"]));
+    let run = |n: &str| {
+        ok(ec(&[
+            "trials",
+            "open",
+            "--policy",
+            s(&f.lock_policy),
+            "--policy",
+            s(&f.lock_baseline),
+            "--scene",
+            "lock2,lock3",
+            "--n",
+            n,
+            "--seed",
+            "5",
+            "--workers",
+            "2",
+            "--out",
+            s(&out),
+            "--json",
+        ]))
+    };
     let first = json(&run("2"));
     assert_eq!(first["ran"], 8);
     let cells = first["cells"].as_array().unwrap();
@@ -225,7 +245,23 @@ fn a_drawer_policy_turns_then_pulls_and_transfers_to_the_other_drawer() {
     assert!(angle_deg(axis(&steps[0], "force"), axis(&steps[1], "motion")) < 10.0);
     assert_eq!(v["provenance"]["steps"][0]["ended_by"], "constraint_change", "the catch's release is a contact-changing event");
     let out = dir("drawer-trials");
-    let r = json(&ok(ec(&["trials", "open", "--policy", s(&p), "--scene", "drawer1,drawer2", "--n", "1", "--seed", "2", "--out", s(&out), "--record-every", "0", "--json"])));
+    let r = json(&ok(ec(&[
+        "trials",
+        "open",
+        "--policy",
+        s(&p),
+        "--scene",
+        "drawer1,drawer2",
+        "--n",
+        "1",
+        "--seed",
+        "2",
+        "--out",
+        s(&out),
+        "--record-every",
+        "0",
+        "--json",
+    ])));
     for c in r["cells"].as_array().unwrap() {
         assert_eq!(c["successes"], 1, "{c}");
     }
@@ -284,7 +320,7 @@ fn ctrl_c_keeps_finished_trials_and_a_killed_sidecar_is_errored_not_failed() {
     let out = dir("interrupt");
     let args = ["trials", "open", "--policy", s(&f.lock_policy), "--scene", "lock1", "--n", "6", "--seed", "3", "--out", s(&out), "--json"];
     // Ctrl-C once two trials are done.
-    let mut child = Command::new(env!("CARGO_BIN_EXE_ec")).args(args).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_ec")).args(args).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
     let start = std::time::Instant::now();
     while results_in(&out) < 2 && start.elapsed().as_secs() < 120 {
         std::thread::sleep(std::time::Duration::from_millis(100));
@@ -299,7 +335,7 @@ fn ctrl_c_keeps_finished_trials_and_a_killed_sidecar_is_errored_not_failed() {
 
     // Resume, and kill the sidecar of the first trial that starts: that trial is errored, the
     // runner starts a new sidecar for the next one.
-    let mut child = Command::new(env!("CARGO_BIN_EXE_ec")).args(args).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_ec")).args(args).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
     let start = std::time::Instant::now();
     let mut killed = false;
     while !killed && start.elapsed().as_secs() < 60 {
@@ -338,7 +374,25 @@ fn stiff_sideways_impedance_does_not_carry_the_pin_into_the_channel_force_regula
     let stiff = d.join("stiff.json");
     std::fs::write(&stiff, serde_json::to_string_pretty(&p).unwrap()).unwrap();
     let out = d.join("trials");
-    let r = json(&ok(ec(&["trials", "open", "--policy", s(&regulated), "--policy", s(&stiff), "--scene", "lock1", "--n", "1", "--seed", "1", "--out", s(&out), "--record-every", "0", "--json"])));
+    let r = json(&ok(ec(&[
+        "trials",
+        "open",
+        "--policy",
+        s(&regulated),
+        "--policy",
+        s(&stiff),
+        "--scene",
+        "lock1",
+        "--n",
+        "1",
+        "--seed",
+        "1",
+        "--out",
+        s(&out),
+        "--record-every",
+        "0",
+        "--json",
+    ])));
     let cells = r["cells"].as_array().unwrap();
     let cell = |name: &str| cells.iter().find(|c| c["policy"].as_str().unwrap().ends_with(name)).unwrap().clone();
     assert_eq!(cell("regulated.json")["successes"], 1, "{}", cell("regulated.json"));
@@ -368,6 +422,9 @@ fn notch_impacts_in_a_recorded_demonstration_do_not_fire_the_force_limit() {
     // A sustained push of the same size does fire.
     let pose = opening.samples[0].pose;
     let push = nalgebra::Vector6::new(0.0, 0.0, raw_peak.max(35.0), 0.0, 0.0, 0.0);
-    let fired = (0..200).any(|k| monitor.update(&MonitorInput { time: 100.0 + k as f64 * 0.001, pose: &pose, applied: &push, motion: None, initial_motion: None, force: None }) == Some(Event::ForceLimit));
+    let fired = (0..200).any(|k| {
+        monitor.update(&MonitorInput { time: 100.0 + k as f64 * 0.001, pose: &pose, applied: &push, motion: None, initial_motion: None, force: None })
+            == Some(Event::ForceLimit)
+    });
     assert!(fired);
 }

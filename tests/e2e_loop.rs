@@ -99,12 +99,7 @@ fn native_and_python_stepping_give_identical_states_and_images() {
     assert_eq!(native.camera_frames, python.camera_frames);
     let images = |path: &std::path::Path| -> Vec<Vec<u8>> {
         let bytes = std::fs::read(path).unwrap();
-        mcap::MessageStream::new(&bytes)
-            .unwrap()
-            .map(|m| m.unwrap())
-            .filter(|m| m.channel.topic == "/camera/wrist/rgb")
-            .map(|m| m.data.into_owned())
-            .collect()
+        mcap::MessageStream::new(&bytes).unwrap().map(|m| m.unwrap()).filter(|m| m.channel.topic == "/camera/wrist/rgb").map(|m| m.data.into_owned()).collect()
     };
     let (a, b) = (images(&dir.join("native.mcap")), images(&dir.join("python.mcap")));
     assert_eq!(a.len(), 6);
@@ -211,7 +206,9 @@ fn wrist_sensor_reads_the_hand_weight_and_compensation_removes_it() {
 #[test]
 fn stale_shared_memory_of_a_killed_run_is_cleaned_at_start() {
     let _guard = serial();
-    let count = || std::fs::read_dir("/dev/shm").map(|d| d.filter_map(Result::ok).filter(|e| e.file_name().to_string_lossy().starts_with("iox2_")).count()).unwrap_or(0);
+    let count = || {
+        std::fs::read_dir("/dev/shm").map(|d| d.filter_map(Result::ok).filter(|e| e.file_name().to_string_lossy().starts_with("iox2_")).count()).unwrap_or(0)
+    };
     let before = count();
     // A whole `ec run` killed hard, runtime and sidecar both, so neither can clean up.
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ec"))

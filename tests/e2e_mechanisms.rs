@@ -151,13 +151,13 @@ fn the_scripted_demonstrator_opens_every_lock_and_drawer_with_a_grasp_that_holds
         let (lo, hi) = opening.samples.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), s| (lo.min(s.gripper_width), hi.max(s.gripper_width)));
         assert!(
             (lo - part_width).abs() <= WIDTH_TOLERANCE && (hi - part_width).abs() <= WIDTH_TOLERANCE,
-            "{name}: gripper width {:.2}–{:.2} mm on a {:.1} mm part", lo * 1e3, hi * 1e3, part_width * 1e3
+            "{name}: gripper width {:.2}–{:.2} mm on a {:.1} mm part",
+            lo * 1e3,
+            hi * 1e3,
+            part_width * 1e3
         );
-        let in_hand: Vec<Isometry3<f64>> = opening
-            .samples
-            .iter()
-            .filter_map(|s| truth.get(&((s.time * 1e9).round() as u64)).map(|v| s.pose.inverse() * pose7(&v["grasp_pose"])))
-            .collect();
+        let in_hand: Vec<Isometry3<f64>> =
+            opening.samples.iter().filter_map(|s| truth.get(&((s.time * 1e9).round() as u64)).map(|v| s.pose.inverse() * pose7(&v["grasp_pose"]))).collect();
         assert!(in_hand.len() > 100, "{name}: {} joined samples", in_hand.len());
         let slip = in_hand.iter().map(|p| (p.translation.vector - in_hand[0].translation.vector).norm()).fold(0.0, f64::max);
         assert!(slip < MAX_SLIP, "{name}: the part slipped {:.2} mm in the fingers while opening", slip * 1e3);
@@ -173,12 +173,13 @@ fn every_grasp_reads_the_part_width_and_holds_a_5n_sideways_push() {
         let part = r.end.grasp_width;
         eprintln!(
             "{name}: gripper width {:.2} mm on {:.1} mm, push {:.2} N, slip {:.2} mm / {:.2}°",
-            r.gripper_width * 1e3, part * 1e3, r.push_force, r.max_slip * 1e3, r.max_slip_angle.to_degrees()
+            r.gripper_width * 1e3,
+            part * 1e3,
+            r.push_force,
+            r.max_slip * 1e3,
+            r.max_slip_angle.to_degrees()
         );
-        assert!(
-            (r.gripper_width - part).abs() <= WIDTH_TOLERANCE,
-            "{name}: gripper width {:.2} mm on a {:.1} mm part", r.gripper_width * 1e3, part * 1e3
-        );
+        assert!((r.gripper_width - part).abs() <= WIDTH_TOLERANCE, "{name}: gripper width {:.2} mm on a {:.1} mm part", r.gripper_width * 1e3, part * 1e3);
         // The push really reached the part (the mechanism resists it; the hand barely moves) ...
         assert!(r.push_force > 0.9 * demo::SIDE_PUSH_FORCE, "{name}: pushed with only {:.2} N", r.push_force);
         // ... and the part stayed where the fingers hold it.

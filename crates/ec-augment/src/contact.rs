@@ -8,8 +8,8 @@
 //! drives a [`Plant`] of end-effector states; nothing privileged is reachable from here.
 
 use ec_control::{
-    run, AdaptiveCompliant, AdaptiveGains, AdaptiveTask, Direction, EeCommand, EeState, Event, EventThresholds, Hold, Interrupt, Plant, PoseMove,
-    RunError, RunLimits,
+    run, AdaptiveCompliant, AdaptiveGains, AdaptiveTask, Direction, EeCommand, EeState, Event, EventThresholds, Hold, Interrupt, Plant, PoseMove, RunError,
+    RunLimits,
 };
 use nalgebra::{Isometry3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -184,7 +184,15 @@ fn limits_for(task: &AdaptiveTask, dt: f64) -> RunLimits {
 }
 
 /// Applies one hypothesis with no commanded motion and judges it.
-fn test_hypothesis<P>(plant: &mut P, segment: usize, name: &str, direction: Direction, params: &ContactParams, gains: &AdaptiveGains, observe: &mut Observer<P>) -> RunResult<HypothesisTest, P::Error>
+fn test_hypothesis<P>(
+    plant: &mut P,
+    segment: usize,
+    name: &str,
+    direction: Direction,
+    params: &ContactParams,
+    gains: &AdaptiveGains,
+    observe: &mut Observer<P>,
+) -> RunResult<HypothesisTest, P::Error>
 where
     P: Plant<State = EeState, Command = EeCommand>,
 {
@@ -272,13 +280,21 @@ where
 
 /// Algorithm 1 on a plant holding the demonstrated grasp (see the module docs). Returns the
 /// augmented policy, with every hypothesis test in its provenance.
-pub fn augment_contact<P>(plant: &mut P, segments: &[Segment], demo: &DemoInfo, params: &ContactParams, gains: &AdaptiveGains, observe: &mut Observer<P>) -> RunResult<Policy, P::Error>
+pub fn augment_contact<P>(
+    plant: &mut P,
+    segments: &[Segment],
+    demo: &DemoInfo,
+    params: &ContactParams,
+    gains: &AdaptiveGains,
+    observe: &mut Observer<P>,
+) -> RunResult<Policy, P::Error>
 where
     P: Plant<State = EeState, Command = EeCommand>,
 {
     let frame = canonical_grasp_frame(&plant.state().pose);
     let gravity = Vector3::from(params.gravity);
-    let mut provenance = Provenance { demonstration: demo.path.clone(), scene: demo.scene.clone(), seed: demo.seed, segments: segments.len(), ..Provenance::default() };
+    let mut provenance =
+        Provenance { demonstration: demo.path.clone(), scene: demo.scene.clone(), seed: demo.seed, segments: segments.len(), ..Provenance::default() };
     let mut steps = Vec::new();
     for (i, segment) in segments.iter().enumerate() {
         let mut tests = Vec::new();
@@ -307,7 +323,11 @@ where
             "segment {}: {} tested {}; chose {name}; moved {:.4} until {}",
             i + 1,
             crate::policy::describe_direction(&segment.motion),
-            tests.iter().map(|t| format!("{}={} ({:+.4} after settling)", t.hypothesis, if t.valid { "still" } else { "moved" }, t.displacement_after_settling)).collect::<Vec<_>>().join(", "),
+            tests
+                .iter()
+                .map(|t| format!("{}={} ({:+.4} after settling)", t.hypothesis, if t.valid { "still" } else { "moved" }, t.displacement_after_settling))
+                .collect::<Vec<_>>()
+                .join(", "),
             record.progress,
             record.ended_by
         ));
@@ -338,7 +358,9 @@ pub fn baseline_policy(segments: &[Segment], demo: &DemoInfo, params: &ContactPa
         summary: segments
             .iter()
             .enumerate()
-            .map(|(i, s)| format!("segment {}: force direction = demonstrated mean {:?} ({:.2} N)", i + 1, s.mean_force_direction, Vector3::from(s.mean_force).norm()))
+            .map(|(i, s)| {
+                format!("segment {}: force direction = demonstrated mean {:?} ({:.2} N)", i + 1, s.mean_force_direction, Vector3::from(s.mean_force).norm())
+            })
             .collect(),
         ..Provenance::default()
     };

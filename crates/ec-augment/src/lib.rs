@@ -38,10 +38,7 @@ pub struct Demonstration {
 impl Demonstration {
     /// Length of the end-effector path (m).
     pub fn path_length(&self) -> f64 {
-        self.samples
-            .windows(2)
-            .map(|w| (w[1].pose.translation.vector - w[0].pose.translation.vector).norm())
-            .sum()
+        self.samples.windows(2).map(|w| (w[1].pose.translation.vector - w[0].pose.translation.vector).norm()).sum()
     }
 }
 

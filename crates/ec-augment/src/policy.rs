@@ -173,7 +173,11 @@ impl Policy {
         }
         if let Some(kind) = value.get("kind").and_then(|k| k.as_str()) {
             if !["augmented", "demonstration"].contains(&kind) {
-                return Err(PolicyError::Invalid { path: path.into(), field: "kind".into(), message: format!("unknown kind '{kind}' (expected 'augmented' or 'demonstration')") });
+                return Err(PolicyError::Invalid {
+                    path: path.into(),
+                    field: "kind".into(),
+                    message: format!("unknown kind '{kind}' (expected 'augmented' or 'demonstration')"),
+                });
             }
         }
         let policy: Policy = serde_json::from_value(value).map_err(|e| malformed(e.to_string()))?;

@@ -127,11 +127,8 @@ pub fn segment(demo: &Demonstration, params: &SegmentationParams) -> Result<Vec<
             let length = chord.norm();
             let rotation = (samples[b].pose.rotation * samples[a].pose.rotation.inverse()).scaled_axis();
             let angle = rotation.norm();
-            let (motion, extent) = if angle * params.rotation_scale > length {
-                (Direction::angular(rotation), angle)
-            } else {
-                (Direction::linear(chord), length)
-            };
+            let (motion, extent) =
+                if angle * params.rotation_scale > length { (Direction::angular(rotation), angle) } else { (Direction::linear(chord), length) };
             let force: Vector3<f64> = samples[a..=b].iter().map(|s| -s.wrench.fixed_rows::<3>(0)).sum::<Vector3<f64>>() / (b - a + 1) as f64;
             let force_direction = if force.norm() > 1e-9 { force.normalize() } else { Vector3::zeros() };
             Segment {
@@ -200,7 +197,12 @@ mod tests {
                 let p = a.lerp(&b, s) + wiggle;
                 let mut wrench = Vector6::zeros();
                 wrench[0] = -1.0; // applied force +x
-                samples.push(DemoSample { time: t, pose: Isometry3::from_parts(Translation3::from(p), UnitQuaternion::identity()), wrench, gripper_width: 0.03 });
+                samples.push(DemoSample {
+                    time: t,
+                    pose: Isometry3::from_parts(Translation3::from(p), UnitQuaternion::identity()),
+                    wrench,
+                    gripper_width: 0.03,
+                });
                 t += 0.001;
             }
         }
@@ -228,12 +230,22 @@ mod tests {
         for i in 0..2000 {
             let turn = UnitQuaternion::from_axis_angle(&axis, 1.0 * i as f64 / 2000.0);
             let wobble = Vector3::new(0.0, 0.0005 * (i as f64 * 0.01).sin(), 0.0);
-            samples.push(DemoSample { time: i as f64 * 0.001, pose: Isometry3::from_parts(Translation3::from(start.translation.vector + wobble), turn * start.rotation), wrench: Vector6::zeros(), gripper_width: 0.02 });
+            samples.push(DemoSample {
+                time: i as f64 * 0.001,
+                pose: Isometry3::from_parts(Translation3::from(start.translation.vector + wobble), turn * start.rotation),
+                wrench: Vector6::zeros(),
+                gripper_width: 0.02,
+            });
         }
         let turned = UnitQuaternion::from_axis_angle(&axis, 1.0) * start.rotation;
         for i in 0..3000 {
             let p = start.translation.vector + Vector3::new(-0.15 * i as f64 / 3000.0, 0.0, 0.0);
-            samples.push(DemoSample { time: 2.0 + i as f64 * 0.001, pose: Isometry3::from_parts(Translation3::from(p), turned), wrench: Vector6::zeros(), gripper_width: 0.02 });
+            samples.push(DemoSample {
+                time: 2.0 + i as f64 * 0.001,
+                pose: Isometry3::from_parts(Translation3::from(p), turned),
+                wrench: Vector6::zeros(),
+                gripper_width: 0.02,
+            });
         }
         let segments = segment(&Demonstration { samples }, &SegmentationParams::default()).unwrap();
         assert_eq!(segments.len(), 2, "{segments:#?}");

@@ -334,9 +334,9 @@ impl EventMonitor {
                 let rate = (progress - p_old) / (input.time - t_old);
                 // Not a stall while the hand is giving way along the force: that is a constraint
                 // change on its way (a pin at a junction stops rising as it starts to slide).
-                let force_limit = input.force.map_or(f64::INFINITY, |(l, _)| {
-                    0.25 * if l { self.thresholds.constraint_change_m } else { self.thresholds.constraint_change_rad }
-                });
+                let force_limit = input
+                    .force
+                    .map_or(f64::INFINITY, |(l, _)| 0.25 * if l { self.thresholds.constraint_change_m } else { self.thresholds.constraint_change_rad });
                 let giving_way = (along_force - f_old).abs() > force_limit;
                 if rate < self.thresholds.stall_fraction * speed && !giving_way {
                     return Some(Event::Stall);
@@ -374,7 +374,9 @@ mod tests {
         // 35 N held: fires after filter rise + 30 ms, not before 30 ms.
         let mut fired = None;
         for k in 2000..2200 {
-            if let Some(e) = m.update(&MonitorInput { time: k as f64 * dt, pose: &pose, applied: &wrench(0.0, 35.0), motion: None, initial_motion: None, force: None }) {
+            if let Some(e) =
+                m.update(&MonitorInput { time: k as f64 * dt, pose: &pose, applied: &wrench(0.0, 35.0), motion: None, initial_motion: None, force: None })
+            {
                 fired = Some((e, k - 2000));
                 break;
             }
@@ -393,9 +395,17 @@ mod tests {
         let mut event = None;
         for k in 0..3000 {
             let t = k as f64 * dt;
-            let px = if t < 0.1 { 0.04 * t } else if t < 1.5 { 0.004 } else { 0.004 + 0.02 * (t - 1.5) };
+            let px = if t < 0.1 {
+                0.04 * t
+            } else if t < 1.5 {
+                0.004
+            } else {
+                0.004 + 0.02 * (t - 1.5)
+            };
             let pose = at(px, 0.0);
-            if let Some(e) = m.update(&MonitorInput { time: t, pose: &pose, applied: &wrench(5.0, 0.0), motion: None, initial_motion: None, force: Some((true, x)) }) {
+            if let Some(e) =
+                m.update(&MonitorInput { time: t, pose: &pose, applied: &wrench(5.0, 0.0), motion: None, initial_motion: None, force: Some((true, x)) })
+            {
                 event = Some((e, t));
                 break;
             }
@@ -416,7 +426,14 @@ mod tests {
             let t = k as f64 * dt;
             let pz = 0.02 * t.min(1.0); // moves at the commanded 2 cm/s for 1 s, then blocked
             let pose = at(0.0, pz);
-            if let Some(e) = m.update(&MonitorInput { time: t, pose: &pose, applied: &wrench(0.0, 0.0), motion: Some((true, z, 0.02)), initial_motion: Some(z), force: None }) {
+            if let Some(e) = m.update(&MonitorInput {
+                time: t,
+                pose: &pose,
+                applied: &wrench(0.0, 0.0),
+                motion: Some((true, z, 0.02)),
+                initial_motion: Some(z),
+                force: None,
+            }) {
                 event = Some((e, t));
                 break;
             }
@@ -435,7 +452,13 @@ mod tests {
         for k in 0..3000 {
             let t = k as f64 * 0.001;
             // pushing down 3 N from 0.5 s to 1.5 s, then 1 N (inside the band), then 0.
-            let f = if (0.5..1.5).contains(&t) { -3.0 } else if (1.5..2.0).contains(&t) { -1.0 } else { 0.0 };
+            let f = if (0.5..1.5).contains(&t) {
+                -3.0
+            } else if (1.5..2.0).contains(&t) {
+                -1.0
+            } else {
+                0.0
+            };
             if let Some(e) = m.update(&MonitorInput { time: t, pose: &pose, applied: &wrench(0.0, f), motion: None, initial_motion: None, force: None }) {
                 events.push((e, t));
             }

@@ -23,7 +23,15 @@ impl IkSolution {
 impl RobotModel {
     /// [`Self::inverse_kinematics`] from `q0` and from `extra_starts` seeded random
     /// configurations; the converged solution farthest from the joint limits wins.
-    pub fn inverse_kinematics_multistart(&self, q0: &JointVector, frame: FrameId, target: &Isometry3<f64>, finger: f64, extra_starts: usize, seed: u64) -> IkSolution {
+    pub fn inverse_kinematics_multistart(
+        &self,
+        q0: &JointVector,
+        frame: FrameId,
+        target: &Isometry3<f64>,
+        finger: f64,
+        extra_starts: usize,
+        seed: u64,
+    ) -> IkSolution {
         let limits = self.joint_limits();
         let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
         let mut uniform = || {

@@ -77,13 +77,7 @@ impl CartesianImpedance {
         let kr = gains.rotational_stiffness;
         let dt = 2.0 * gains.damping_ratio * (kt * gains.nominal_mass).sqrt();
         let dr = 2.0 * gains.damping_ratio * (kr * gains.nominal_inertia).sqrt();
-        Self {
-            gains,
-            frame,
-            stiffness: Vector6::new(kt, kt, kt, kr, kr, kr),
-            damping: Vector6::new(dt, dt, dt, dr, dr, dr),
-            posture,
-        }
+        Self { gains, frame, stiffness: Vector6::new(kt, kt, kt, kr, kr, kr), damping: Vector6::new(dt, dt, dt, dr, dr, dr), posture }
     }
 
     pub fn gains(&self) -> &ImpedanceGains {
@@ -125,8 +119,7 @@ impl CartesianImpedance {
             Some(chol) => {
                 let pinv_t: SMatrix<f64, 6, ARM_DOF> = chol.solve(&j); // (J Jᵀ)⁻¹ J = J⁺ᵀ
                 let projector = SMatrix::<f64, ARM_DOF, ARM_DOF>::identity() - j.transpose() * pinv_t;
-                let posture_torque = (self.posture - state.q) * self.gains.nullspace_stiffness
-                    - state.dq * self.gains.nullspace_damping;
+                let posture_torque = (self.posture - state.q) * self.gains.nullspace_stiffness - state.dq * self.gains.nullspace_damping;
                 projector * posture_torque
             }
             None => JointVector::zeros(),

@@ -26,8 +26,8 @@ pub use control_loop::{run, run_quiet, CheckedCommand, Control, Controller, Inte
 pub use events::{Event, EventMonitor, EventThresholds};
 pub use grasp::{plan_grasp, GraspPlan, GraspRequest};
 pub use ik::IkSolution;
-pub use motion::{min_jerk_path, CloseGripper, FollowSetpoint, Hold, JointMove, PoseMove};
 pub use impedance::{CartesianImpedance, ImpedanceGains, ImpedanceOutput};
+pub use motion::{min_jerk_path, CloseGripper, FollowSetpoint, Hold, JointMove, PoseMove};
 pub use reach::{Reach, ReachController, ReachStatus};
 pub use robot::{FrameId, Jacobian, JointVector, ModelError, RobotModel, ARM_DOF};
 pub use safety::{SafetyFlags, TorqueGuard};

@@ -53,14 +53,7 @@ impl ReachController {
     pub const MAX_SPEED: f64 = 0.25;
     pub const MAX_ANGULAR_SPEED: f64 = 1.0;
 
-    pub fn new(
-        model: &RobotModel,
-        frame: crate::FrameId,
-        gains: ImpedanceGains,
-        state: &ArmState,
-        goal: Isometry3<f64>,
-        dt: f64,
-    ) -> Self {
+    pub fn new(model: &RobotModel, frame: crate::FrameId, gains: ImpedanceGains, state: &ArmState, goal: Isometry3<f64>, dt: f64) -> Self {
         let start = model.forward_kinematics(&state.q, frame, 0.5 * state.gripper_width);
         Self {
             impedance: CartesianImpedance::new(gains, frame, state.q),

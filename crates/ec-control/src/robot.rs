@@ -35,9 +35,13 @@ pub enum ModelError {
 enum Motion {
     Fixed,
     /// Revolute arm joint `index` (0-based into the arm joint vector).
-    ArmRevolute { index: usize },
+    ArmRevolute {
+        index: usize,
+    },
     /// Gripper finger: prismatic, displaced by `multiplier * finger_position`.
-    Finger { multiplier: f64 },
+    Finger {
+        multiplier: f64,
+    },
 }
 
 #[derive(Debug, Clone)]
@@ -87,29 +91,20 @@ fn isometry_from_pose(pose: &urdf_rs::Pose) -> Isometry3<f64> {
     let [x, y, z] = pose.xyz.0;
     let [roll, pitch, yaw] = pose.rpy.0;
     // nalgebra's from_euler_angles is URDF's fixed-axis roll-pitch-yaw: Rz(yaw)·Ry(pitch)·Rx(roll).
-    Isometry3::from_parts(
-        Translation3::new(x, y, z),
-        UnitQuaternion::from_euler_angles(roll, pitch, yaw),
-    )
+    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(roll, pitch, yaw))
 }
 
 impl RobotModel {
     /// Loads a URDF file. `arm_tip` names the link whose root path defines the arm joints.
     pub fn from_urdf_file(path: impl AsRef<Path>, arm_tip: &str) -> Result<Self, ModelError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io { path: path.to_path_buf(), source })?;
         Self::from_urdf_str(&text, path, arm_tip)
     }
 
     /// Parses URDF text; `source` is only used in error messages.
     pub fn from_urdf_str(text: &str, source: &Path, arm_tip: &str) -> Result<Self, ModelError> {
-        let robot = urdf_rs::read_from_string(text).map_err(|e| ModelError::Malformed {
-            path: source.to_path_buf(),
-            message: e.to_string(),
-        })?;
+        let robot = urdf_rs::read_from_string(text).map_err(|e| ModelError::Malformed { path: source.to_path_buf(), message: e.to_string() })?;
         let structure = |message: String| ModelError::Structure { path: source.to_path_buf(), message };
 
         if robot.links.is_empty() {
@@ -124,12 +119,10 @@ impl RobotModel {
         let mut parent_joint: Vec<Option<&urdf_rs::Joint>> = vec![None; robot.links.len()];
         for joint in &robot.joints {
             let lookup = |role: &str, name: &str| {
-                by_name.get(name).copied().ok_or_else(|| {
-                    structure(format!(
-                        "<joint name=\"{}\"> names {role} link \"{name}\", which is not a <link> of this file",
-                        joint.name
-                    ))
-                })
+                by_name
+                    .get(name)
+                    .copied()
+                    .ok_or_else(|| structure(format!("<joint name=\"{}\"> names {role} link \"{name}\", which is not a <link> of this file", joint.name)))
             };
             lookup("parent", &joint.parent.link)?;
             let child = lookup("child", &joint.child.link)?;
@@ -145,9 +138,7 @@ impl RobotModel {
         }
 
         // Arm joints: the revolute joints on the path from the root to `arm_tip`.
-        let tip = *by_name.get(arm_tip).ok_or_else(|| {
-            structure(format!("arm tip link \"{arm_tip}\" is not a <link> of this file"))
-        })?;
+        let tip = *by_name.get(arm_tip).ok_or_else(|| structure(format!("arm tip link \"{arm_tip}\" is not a <link> of this file")))?;
         let mut path_joints = Vec::new();
         let mut cursor = tip;
         let mut guard = 0;
@@ -176,26 +167,15 @@ impl RobotModel {
                         )));
                     }
                     arm_index.insert(name.clone(), limits.len());
-                    limits.push(JointLimits {
-                        name: name.clone(),
-                        lower: l.lower,
-                        upper: l.upper,
-                        velocity: l.velocity,
-                        effort: l.effort,
-                    });
+                    limits.push(JointLimits { name: name.clone(), lower: l.lower, upper: l.upper, velocity: l.velocity, effort: l.effort });
                 }
                 other => {
-                    return Err(structure(format!(
-                        "<joint name=\"{name}\"> on the arm path is {other:?}; only revolute and fixed joints are supported there"
-                    )))
+                    return Err(structure(format!("<joint name=\"{name}\"> on the arm path is {other:?}; only revolute and fixed joints are supported there")))
                 }
             }
         }
         if limits.len() != ARM_DOF {
-            return Err(structure(format!(
-                "expected {ARM_DOF} revolute joints from the root to \"{arm_tip}\", found {}",
-                limits.len()
-            )));
+            return Err(structure(format!("expected {ARM_DOF} revolute joints from the root to \"{arm_tip}\", found {}", limits.len())));
         }
 
         let mut links = Vec::with_capacity(robot.links.len());
@@ -212,12 +192,8 @@ impl RobotModel {
                     let axis = if movable { Unit::new_normalize(axis) } else { Vector3::z_axis() };
                     let motion = match &joint.joint_type {
                         urdf_rs::JointType::Fixed => Motion::Fixed,
-                        urdf_rs::JointType::Revolute if arm_index.contains_key(&joint.name) => {
-                            Motion::ArmRevolute { index: arm_index[&joint.name] }
-                        }
-                        urdf_rs::JointType::Prismatic => Motion::Finger {
-                            multiplier: joint.mimic.as_ref().and_then(|m| m.multiplier).unwrap_or(1.0),
-                        },
+                        urdf_rs::JointType::Revolute if arm_index.contains_key(&joint.name) => Motion::ArmRevolute { index: arm_index[&joint.name] },
+                        urdf_rs::JointType::Prismatic => Motion::Finger { multiplier: joint.mimic.as_ref().and_then(|m| m.multiplier).unwrap_or(1.0) },
                         other => {
                             return Err(structure(format!(
                                 "<joint name=\"{}\"> of type {other:?} off the arm path is not supported (only prismatic fingers)",
@@ -274,10 +250,7 @@ impl RobotModel {
 
     /// Index of a frame, with an error that lists the available ones.
     pub fn frame(&self, name: &str) -> Result<FrameId, ModelError> {
-        self.by_name.get(name).map(|&i| FrameId(i)).ok_or_else(|| ModelError::UnknownFrame {
-            name: name.to_string(),
-            available: self.frame_names().join(", "),
-        })
+        self.by_name.get(name).map(|&i| FrameId(i)).ok_or_else(|| ModelError::UnknownFrame { name: name.to_string(), available: self.frame_names().join(", ") })
     }
 
     /// Pose of `frame` in the base frame. `finger` is the finger joint position (m, half the
@@ -306,13 +279,7 @@ impl RobotModel {
 
     /// Walks root→frame; calls `on_arm_joint(index, joint origin, joint axis)` in the base frame.
     #[inline]
-    fn walk(
-        &self,
-        q: &JointVector,
-        frame: FrameId,
-        finger: f64,
-        mut on_arm_joint: impl FnMut(usize, Vector3<f64>, Vector3<f64>),
-    ) -> Isometry3<f64> {
+    fn walk(&self, q: &JointVector, frame: FrameId, finger: f64, mut on_arm_joint: impl FnMut(usize, Vector3<f64>, Vector3<f64>)) -> Isometry3<f64> {
         let mut pose = Isometry3::identity();
         for &i in &self.chains[frame.0] {
             let link = &self.links[i];
@@ -381,6 +348,7 @@ pub fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 
     fn panda() -> RobotModel {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/robots/panda/panda.urdf");
@@ -391,7 +359,7 @@ mod tests {
     fn ready_pose_tcp_matches_known_value() {
         // Franka's ready pose puts the flange at x ≈ 0.307 m, z ≈ 0.59 m pointing down.
         let model = panda();
-        let q = JointVector::from_column_slice(&[0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398]);
+        let q = JointVector::from_column_slice(&[0.0, -FRAC_PI_4, 0.0, -3.0 * FRAC_PI_4, 0.0, FRAC_PI_2, FRAC_PI_4]);
         let flange = model.forward_kinematics(&q, model.frame("panda_link8").unwrap(), 0.0);
         assert!((flange.translation.x - 0.30702).abs() < 1e-3, "{}", flange.translation);
         assert!(flange.translation.y.abs() < 1e-6);
@@ -434,9 +402,7 @@ mod tests {
 
     #[test]
     fn malformed_urdf_names_file() {
-        let err = RobotModel::from_urdf_str("<robot name='x'><link name='a'>", Path::new("bad.urdf"), "a")
-            .unwrap_err()
-            .to_string();
+        let err = RobotModel::from_urdf_str("<robot name='x'><link name='a'>", Path::new("bad.urdf"), "a").unwrap_err().to_string();
         assert!(err.contains("bad.urdf"), "{err}");
     }
 

@@ -87,7 +87,18 @@ pub struct PrismaticPlant {
 impl PrismaticPlant {
     pub fn new(origin: Isometry3<f64>, axis: Vector3<f64>, range: (f64, f64)) -> Self {
         let state = EeState { time: 0.0, pose: origin, twist: Vector6::zeros(), applied: Vector6::zeros(), gripper_width: 0.03 };
-        Self { axis: axis.normalize(), origin, range, friction_n: 1.0, mass: 1.0, s: 0.0, ds: 0.0, impedance: Impedance::new(&ImpedanceGains::default()), state, dt: 0.001 }
+        Self {
+            axis: axis.normalize(),
+            origin,
+            range,
+            friction_n: 1.0,
+            mass: 1.0,
+            s: 0.0,
+            ds: 0.0,
+            impedance: Impedance::new(&ImpedanceGains::default()),
+            state,
+            dt: 0.001,
+        }
     }
 }
 
@@ -115,7 +126,13 @@ impl Plant for PrismaticPlant {
         let pose = Isometry3::from_parts(Translation3::from(self.origin.translation.vector + self.axis * self.s), self.origin.rotation);
         // What the hand pushes into the environment: everything but the part's own inertia.
         let applied = six(lin(&w) - self.axis * (self.mass * acc), ang(&w));
-        self.state = EeState { time: self.state.time + self.dt, pose, twist: six(self.axis * self.ds, Vector3::zeros()), applied, gripper_width: command.gripper_width.max(0.03) };
+        self.state = EeState {
+            time: self.state.time + self.dt,
+            pose,
+            twist: six(self.axis * self.ds, Vector3::zeros()),
+            applied,
+            gripper_width: command.gripper_width.max(0.03),
+        };
         Ok(&self.state)
     }
 
@@ -251,7 +268,18 @@ pub struct PassagePlant {
 impl PassagePlant {
     pub fn new(frame: Isometry3<f64>, geometry: PassageGeometry) -> Self {
         let state = EeState { time: 0.0, pose: frame, twist: Vector6::zeros(), applied: Vector6::zeros(), gripper_width: 0.03 };
-        Self { geometry, frame, mu: 0.3, mass: 1.0, spring: 30.0, pin: (0.0, 0.0), velocity: (0.0, 0.0), impedance: Impedance::new(&ImpedanceGains::default()), state, dt: 0.001 }
+        Self {
+            geometry,
+            frame,
+            mu: 0.3,
+            mass: 1.0,
+            spring: 30.0,
+            pin: (0.0, 0.0),
+            velocity: (0.0, 0.0),
+            impedance: Impedance::new(&ImpedanceGains::default()),
+            state,
+            dt: 0.001,
+        }
     }
 
     /// Nearest feasible pin position to (x, z): the union of the slot and the channel.

@@ -29,7 +29,8 @@ fn direction_estimate_converges_from_30_degrees_off_within_5_cm() {
     let perpendicular = axis.cross(&Vector3::z()).normalize();
     let wrong = (axis * 30f64.to_radians().cos() + perpendicular * 30f64.to_radians().sin()).normalize();
     let mut plant = PrismaticPlant::new(origin(), axis, (-0.01, 0.5));
-    let mut controller = AdaptiveCompliant::new(AdaptiveTask { max_length: 0.05, ..task(Some(Direction::linear(wrong)), 0.03, None, 0.0) }, AdaptiveGains::default());
+    let mut controller =
+        AdaptiveCompliant::new(AdaptiveTask { max_length: 0.05, ..task(Some(Direction::linear(wrong)), 0.03, None, 0.0) }, AdaptiveGains::default());
     let outcome = run_quiet(&mut plant, &mut controller, RunLimits::seconds(10.0, 0.001)).unwrap();
     let estimate = controller.direction_estimate().unwrap().vector();
     let error = estimate.angle(&axis).to_degrees();
@@ -60,7 +61,8 @@ fn a_door_arc_is_followed() {
     let mut plant = RevolutePlant::new(start, center, Vector3::z(), (-0.1, 1.2));
     // Start tangent to the arc (−x at the start, for +z rotation about a centre at +y).
     let tangent = Vector3::z().cross(&(start.translation.vector - center)).normalize();
-    let mut controller = AdaptiveCompliant::new(AdaptiveTask { max_length: 0.15, ..task(Some(Direction::linear(tangent)), 0.03, None, 0.0) }, AdaptiveGains::default());
+    let mut controller =
+        AdaptiveCompliant::new(AdaptiveTask { max_length: 0.15, ..task(Some(Direction::linear(tangent)), 0.03, None, 0.0) }, AdaptiveGains::default());
     let outcome = run_quiet(&mut plant, &mut controller, RunLimits::seconds(20.0, 0.001)).unwrap();
     let now_tangent = Vector3::z().cross(&(plant.state().pose.translation.vector - center)).normalize();
     let error = controller.direction_estimate().unwrap().vector().angle(&now_tangent).to_degrees();
@@ -88,7 +90,8 @@ fn lift(force: Option<Direction>) -> (PassagePlant, Event) {
     let frame = Isometry3::from_parts(Translation3::new(0.55, -0.05, 0.1), UnitQuaternion::from_euler_angles(0.0, 0.0, 0.7));
     let mut plant = PassagePlant::new(frame, PassageGeometry::default());
     let up = frame.rotation * Vector3::z();
-    let mut controller = AdaptiveCompliant::new(AdaptiveTask { max_length: 0.06, ..task(Some(Direction::linear(up)), 0.02, force, 5.0) }, AdaptiveGains::default());
+    let mut controller =
+        AdaptiveCompliant::new(AdaptiveTask { max_length: 0.06, ..task(Some(Direction::linear(up)), 0.02, force, 5.0) }, AdaptiveGains::default());
     let outcome = run_quiet(&mut plant, &mut controller, RunLimits::seconds(10.0, 0.001)).unwrap();
     (plant, outcome.event)
 }
@@ -115,7 +118,8 @@ fn pushing_into_a_wall_is_no_motion_after_the_play() {
     // A hypothesis test: force along the channel at rest (2 mm of play, then the slot wall).
     let frame = Isometry3::from_parts(Translation3::new(0.55, 0.0, 0.1), UnitQuaternion::identity());
     let mut plant = PassagePlant::new(frame, PassageGeometry::default());
-    let mut controller = AdaptiveCompliant::new(AdaptiveTask { max_duration: 1.5, ..task(None, 0.0, Some(Direction::linear(Vector3::x())), 5.0) }, AdaptiveGains::default());
+    let mut controller =
+        AdaptiveCompliant::new(AdaptiveTask { max_duration: 1.5, ..task(None, 0.0, Some(Direction::linear(Vector3::x())), 5.0) }, AdaptiveGains::default());
     let outcome = run_quiet(&mut plant, &mut controller, RunLimits::seconds(5.0, 0.001)).unwrap();
     assert_eq!(outcome.event, Event::Timeout, "no motion beyond the play");
     assert!((plant.pin.0 - 0.002).abs() < 1e-4, "the play was taken up: {:?}", plant.pin);
@@ -124,8 +128,8 @@ fn pushing_into_a_wall_is_no_motion_after_the_play() {
     // Pushing down at the junction moves (the slot is open below): a constraint change.
     let mut plant = PassagePlant::new(frame, PassageGeometry::default());
     plant.set_pin(0.001, 0.03);
-    let mut controller = AdaptiveCompliant::new(AdaptiveTask { max_duration: 1.5, ..task(None, 0.0, Some(Direction::linear(-Vector3::z())), 5.0) }, AdaptiveGains::default());
+    let mut controller =
+        AdaptiveCompliant::new(AdaptiveTask { max_duration: 1.5, ..task(None, 0.0, Some(Direction::linear(-Vector3::z())), 5.0) }, AdaptiveGains::default());
     let outcome = run_quiet(&mut plant, &mut controller, RunLimits::seconds(5.0, 0.001)).unwrap();
     assert_eq!(outcome.event, Event::ConstraintChange);
 }
-

@@ -2,6 +2,7 @@
 //! viscous friction): pure logic, milliseconds, no simulator.
 
 use std::convert::Infallible;
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 use std::path::Path;
 
 use ec_control::{
@@ -40,7 +41,7 @@ fn panda() -> RobotModel {
     RobotModel::from_urdf_file(path, "panda_hand_tcp").unwrap()
 }
 
-const READY: [f64; 7] = [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398];
+const READY: [f64; 7] = [0.0, -FRAC_PI_4, 0.0, -3.0 * FRAC_PI_4, 0.0, FRAC_PI_2, FRAC_PI_4];
 
 #[test]
 fn reach_converges_on_the_test_plant() {

@@ -11,9 +11,9 @@ mod sidecar_loop;
 
 use std::path::PathBuf;
 
-use ec_control::{JointVector, RobotModel as Model};
 use ::ec_runtime::session::{self, RunOptions, Target};
 use ::ec_runtime::sidecar::SessionConfig;
+use ec_control::{JointVector, RobotModel as Model};
 use pyo3::exceptions::{PyFileExistsError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
@@ -130,9 +130,7 @@ fn run_session(
 ) -> PyResult<Py<PyAny>> {
     let target = match target {
         None => None,
-        Some(v) if v.len() == 3 || v.len() == 4 => {
-            Some(Target { position: [v[0], v[1], v[2]], yaw: v.get(3).copied().unwrap_or(0.0) })
-        }
+        Some(v) if v.len() == 3 || v.len() == 4 => Some(Target { position: [v[0], v[1], v[2]], yaw: v.get(3).copied().unwrap_or(0.0) }),
         Some(v) => return Err(PyValueError::new_err(format!("target: expected (x, y, z) or (x, y, z, yaw), got {} values", v.len()))),
     };
     if let Some(path) = &record {
@@ -190,14 +188,7 @@ fn augment_contact(py: Python<'_>, demo: PathBuf, out: PathBuf, method: &str, re
             }
         }
     }
-    let options = ::ec_runtime::contact::AugmentOptions {
-        demo,
-        out,
-        record,
-        overwrite,
-        params: Default::default(),
-        urdf: ::ec_runtime::env::default_urdf(),
-    };
+    let options = ::ec_runtime::contact::AugmentOptions { demo, out, record, overwrite, params: Default::default(), urdf: ::ec_runtime::env::default_urdf() };
     let outcome = match method {
         "augmented" => interruptible(py, || ::ec_runtime::contact::augment(&options))?,
         "demonstration" => ::ec_runtime::contact::demonstration_policy(&options),
@@ -213,7 +204,16 @@ fn augment_contact(py: Python<'_>, demo: PathBuf, out: PathBuf, method: &str, re
 #[pyfunction]
 #[pyo3(signature = (policies, scenes, n=50, seed=0, workers=1, out=PathBuf::from("runs/trials"), record_every=10))]
 #[allow(clippy::too_many_arguments)]
-fn run_trials(py: Python<'_>, policies: Vec<PathBuf>, scenes: Vec<String>, n: u32, seed: u64, workers: usize, out: PathBuf, record_every: u64) -> PyResult<Py<PyAny>> {
+fn run_trials(
+    py: Python<'_>,
+    policies: Vec<PathBuf>,
+    scenes: Vec<String>,
+    n: u32,
+    seed: u64,
+    workers: usize,
+    out: PathBuf,
+    record_every: u64,
+) -> PyResult<Py<PyAny>> {
     let options = ::ec_runtime::trials::TrialsOptions {
         experiment: ::ec_runtime::trials::Experiment::Open,
         policies,

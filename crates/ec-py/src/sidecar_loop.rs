@@ -8,7 +8,9 @@ use std::ffi::{c_void, CString};
 use std::time::{Duration, Instant};
 
 use ::ec_runtime::ipc::{publisher, subscriber, Doorbell, Side};
-use ::ec_runtime::messages::{command_flags, command_kind, scene_kind, state_status, CameraFrame, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF};
+use ::ec_runtime::messages::{
+    command_flags, command_kind, scene_kind, state_status, CameraFrame, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF,
+};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -100,9 +102,7 @@ impl SidecarLoop {
     #[new]
     #[pyo3(signature = (prefix, libmujoco, addresses, parent_pid, doorbell_fd = -1))]
     fn new(prefix: &str, libmujoco: &str, addresses: std::collections::HashMap<String, usize>, parent_pid: i32, doorbell_fd: i32) -> PyResult<Self> {
-        let get = |key: &str| {
-            addresses.get(key).copied().filter(|a| *a != 0).ok_or_else(|| PyValueError::new_err(format!("missing address '{key}'")))
-        };
+        let get = |key: &str| addresses.get(key).copied().filter(|a| *a != 0).ok_or_else(|| PyValueError::new_err(format!("missing address '{key}'")));
         let p = Pointers {
             model: get("model")? as *const c_void,
             data: get("data")? as *mut c_void,
@@ -141,11 +141,7 @@ impl SidecarLoop {
         let frames = publisher::<CameraFrame>(&node, prefix, "camera", None).map_err(ipc_err)?;
         let privileged = publisher::<PrivilegedState>(&node, prefix, "privileged", None).map_err(ipc_err)?;
         let scene = subscriber::<SceneCommand>(&node, prefix, "scene", None).map_err(ipc_err)?;
-        let bell = if doorbell_fd >= 0 {
-            Some(Doorbell::from_fd(doorbell_fd).map_err(|e| PyOSError::new_err(format!("doorbell: {e}")))?)
-        } else {
-            None
-        };
+        let bell = if doorbell_fd >= 0 { Some(Doorbell::from_fd(doorbell_fd).map_err(|e| PyOSError::new_err(format!("doorbell: {e}")))?) } else { None };
         let zero = JointCommand::default();
         Ok(Self {
             bell,
@@ -253,11 +249,7 @@ impl SidecarLoop {
 }
 
 /// Copies a ctypes mirror of `T` at `address` into a loaned sample and sends it.
-fn send_from_address<T: std::fmt::Debug + ZeroCopySend>(
-    publisher: &Publisher<ipc::Service, T, ()>,
-    address: usize,
-    what: &str,
-) -> PyResult<()> {
+fn send_from_address<T: std::fmt::Debug + ZeroCopySend>(publisher: &Publisher<ipc::Service, T, ()>, address: usize, what: &str) -> PyResult<()> {
     if address == 0 {
         return Err(PyValueError::new_err(format!("null {what} address")));
     }

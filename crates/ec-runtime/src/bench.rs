@@ -164,11 +164,7 @@ pub fn run_loop(steps: u64, scene: &str, mut progress: impl FnMut(&str)) -> anyh
         .env("EC_ROOT", env::project_root())
         .output()
         .with_context(|| format!("running the Python baselines with {}", env::python().display()))?;
-    anyhow::ensure!(
-        output.status.success(),
-        "the Python baselines failed: {}",
-        String::from_utf8_lossy(&output.stderr).lines().last().unwrap_or("")
-    );
+    anyhow::ensure!(output.status.success(), "the Python baselines failed: {}", String::from_utf8_lossy(&output.stderr).lines().last().unwrap_or(""));
     let baselines: PythonBaselines = serde_json::from_slice(&output.stdout).context("parsing the Python baselines' JSON")?;
 
     let control = sorted(control_us);

@@ -9,15 +9,18 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use ec_augment::{ContactParams, DemoInfo, Phase, Policy, Segment, SegmentationParams};
-use ec_control::{run, AdaptiveGains, ArmEndEffector, CloseGripper, EeCommand, EndEffectorFrames, ImpedanceGains, Interrupt, JointMove, JointVector, Plant, PoseMove, RunLimits};
+use ec_control::{
+    run, AdaptiveGains, ArmEndEffector, CloseGripper, EeCommand, EndEffectorFrames, ImpedanceGains, Interrupt, JointMove, JointVector, Plant, PoseMove,
+    RunLimits,
+};
 use nalgebra::Isometry3;
 use serde::Serialize;
 use serde_json::json;
 
 use crate::demo::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED};
 use crate::demo_file::{self, DemoFile};
-use crate::recorder::{RecordOptions, Recorder, TOPIC_STATE};
 use crate::frames::RobotFrames;
+use crate::recorder::{RecordOptions, Recorder, TOPIC_STATE};
 use crate::sidecar::{SessionConfig, SimSession};
 
 pub const TOPIC_PHASE: &str = "/augment/phase";
@@ -118,7 +121,12 @@ type Observe<'a, 'm> = dyn FnMut(&ArmEndEffector<'m, SimSession>, &EeCommand, &P
 
 /// Takes the demonstrated grasp without privileged data: joint-space move to the demonstration's
 /// approach start, the Cartesian approach to the demonstrated grasp pose, close the gripper.
-pub fn take_demonstrated_grasp<'m>(mut sim: SimSession, robot: &'m RobotFrames, demo: &ContactDemo, observe: &mut Observe<'_, 'm>) -> anyhow::Result<ArmEndEffector<'m, SimSession>> {
+pub fn take_demonstrated_grasp<'m>(
+    mut sim: SimSession,
+    robot: &'m RobotFrames,
+    demo: &ContactDemo,
+    observe: &mut Observe<'_, 'm>,
+) -> anyhow::Result<ArmEndEffector<'m, SimSession>> {
     let mut to_start = JointMove::new(demo.approach_q, 1.0, demo.open_width);
     run(&mut sim, &mut to_start, RunLimits::seconds(20.0, 0.001), |_, _| Ok(())).context("moving to the demonstration's approach start")?;
     let mut hand = ArmEndEffector::new(sim, &robot.model, end_effector_frames(robot), ImpedanceGains::default());
@@ -228,7 +236,6 @@ pub fn augment(options: &AugmentOptions) -> anyhow::Result<AugmentSummary> {
     };
     let mut hand = take_demonstrated_grasp(sim, &robot, &demo, &mut observe)?;
     let policy = ec_augment::augment_contact(&mut hand, &demo.segments, &demo.info(), &options.params, &AdaptiveGains::default(), &mut observe);
-    drop(observe);
     let sim_time = hand.state().time - t0;
     hand.into_inner().shutdown()?;
     let mut policy = policy.context("contact augmentation")?;
@@ -252,7 +259,9 @@ pub fn augment(options: &AugmentOptions) -> anyhow::Result<AugmentSummary> {
 fn phase_json(phase: &Phase, time: f64) -> serde_json::Value {
     let stamp = json!({"sec": time.floor() as u64, "nsec": (time.fract() * 1e9).round() as u64});
     match phase {
-        Phase::Test { segment, hypothesis, direction } => json!({"timestamp": stamp, "phase": "test", "segment": segment, "hypothesis": hypothesis, "direction": direction}),
+        Phase::Test { segment, hypothesis, direction } => {
+            json!({"timestamp": stamp, "phase": "test", "segment": segment, "hypothesis": hypothesis, "direction": direction})
+        }
         Phase::Return { segment } => json!({"timestamp": stamp, "phase": "return", "segment": segment}),
         Phase::Step { index } => json!({"timestamp": stamp, "phase": "step", "segment": index}),
         Phase::Hold => json!({"timestamp": stamp, "phase": "hold"}),

@@ -9,9 +9,9 @@ use ec_augment::{DemoSample, Demonstration};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector6};
 
 use crate::demo::{MARKER_GRASP_CLOSED, MARKER_OPENING_DONE, TOPIC_MARKER};
+use crate::frames::TCP_FRAME;
 use crate::recorder::{TOPIC_STATE, TOPIC_TF, TOPIC_WRENCH};
 use crate::recording::{self, ReadError};
-use crate::frames::TCP_FRAME;
 
 #[derive(Debug, thiserror::Error)]
 pub enum DemoFileError {
@@ -101,7 +101,8 @@ pub fn read(path: &Path) -> Result<DemoFile, DemoFileError> {
                 let tr = v.get("translation").ok_or_else(|| bad("missing 'translation'".into()))?;
                 let ro = v.get("rotation").ok_or_else(|| bad("missing 'rotation'".into()))?;
                 let p = Translation3::new(number(tr, "x").map_err(bad)?, number(tr, "y").map_err(bad)?, number(tr, "z").map_err(bad)?);
-                let q = Quaternion::new(number(ro, "w").map_err(bad)?, number(ro, "x").map_err(bad)?, number(ro, "y").map_err(bad)?, number(ro, "z").map_err(bad)?);
+                let q =
+                    Quaternion::new(number(ro, "w").map_err(bad)?, number(ro, "x").map_err(bad)?, number(ro, "y").map_err(bad)?, number(ro, "z").map_err(bad)?);
                 poses.insert(t, Isometry3::from_parts(p, UnitQuaternion::from_quaternion(q)));
             }
             TOPIC_WRENCH => {
@@ -130,9 +131,7 @@ pub fn read(path: &Path) -> Result<DemoFile, DemoFileError> {
     }
     let samples = poses
         .iter()
-        .filter_map(|(t, pose)| {
-            Some(DemoSample { time: *t as f64 * 1e-9, pose: *pose, wrench: *wrenches.get(t)?, gripper_width: *widths.get(t)? })
-        })
+        .filter_map(|(t, pose)| Some(DemoSample { time: *t as f64 * 1e-9, pose: *pose, wrench: *wrenches.get(t)?, gripper_width: *widths.get(t)? }))
         .collect();
     let metadata = reader.metadata().clone();
     Ok(DemoFile { path: path.into(), all: Demonstration { samples }, markers, metadata, recovered })

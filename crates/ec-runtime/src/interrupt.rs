@@ -40,9 +40,7 @@ pub struct Interrupted(pub i32);
 
 extern "C" fn on_signal(signal: libc::c_int) {
     // Only async-signal-safe work here: atomics and _exit.
-    let first = SIGNAL
-        .compare_exchange(0, signal, Ordering::SeqCst, Ordering::SeqCst)
-        .is_ok();
+    let first = SIGNAL.compare_exchange(0, signal, Ordering::SeqCst, Ordering::SeqCst).is_ok();
     if !first || DEFERRALS.load(Ordering::SeqCst) == 0 {
         unsafe { libc::_exit(128 + signal) };
     }

@@ -28,10 +28,7 @@ fn iox<E: core::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> IpcError {
 
 /// A prefix no other run on this machine uses: `ec/<pid>-<nanoseconds>`.
 pub fn unique_prefix() -> String {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos())
-        .unwrap_or_default();
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or_default();
     format!("ec/{}-{:x}", std::process::id(), nanos & 0xffff_ffff_ffff)
 }
 
@@ -217,9 +214,7 @@ impl Doorbell {
     fn map(fd: std::os::fd::OwnedFd) -> std::io::Result<Self> {
         use std::os::fd::AsRawFd;
         // SAFETY: a shared mapping of a file we hold open; unmapped in Drop.
-        let page = unsafe {
-            libc::mmap(std::ptr::null_mut(), DOORBELL_BYTES, libc::PROT_READ | libc::PROT_WRITE, libc::MAP_SHARED, fd.as_raw_fd(), 0)
-        };
+        let page = unsafe { libc::mmap(std::ptr::null_mut(), DOORBELL_BYTES, libc::PROT_READ | libc::PROT_WRITE, libc::MAP_SHARED, fd.as_raw_fd(), 0) };
         if page == libc::MAP_FAILED {
             return Err(std::io::Error::last_os_error());
         }
@@ -351,9 +346,8 @@ mod tests {
             let (bell, ready) = (Arc::clone(&bell), Arc::clone(&ready));
             std::thread::spawn(move || {
                 let t = Instant::now();
-                let got = bell.wait(Side::Runtime, Duration::from_micros(20), Duration::from_secs(5), || {
-                    Ok::<_, ()>(ready.load(Ordering::SeqCst).then_some(()))
-                });
+                let got =
+                    bell.wait(Side::Runtime, Duration::from_micros(20), Duration::from_secs(5), || Ok::<_, ()>(ready.load(Ordering::SeqCst).then_some(())));
                 (got, t.elapsed())
             })
         };

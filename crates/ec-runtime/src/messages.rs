@@ -263,16 +263,10 @@ fn size_of_field<T, F>(_: impl Fn(&T) -> &F) -> usize {
 pub fn layouts() -> Vec<MessageLayout> {
     vec![
         layout!(JointCommand, seq, kind, flags, tau, gripper_width, gripper_force),
-        layout!(
-            RobotState, seq, step, time, q, dq, tau_measured, wrench_sensor, gripper_width, coriolis, status,
-            frame_seq
-        ),
+        layout!(RobotState, seq, step, time, q, dq, tau_measured, wrench_sensor, gripper_width, coriolis, status, frame_seq),
         layout!(CameraFrame, frame_seq, step, time, fx, fy, cx, cy, width, height, rgb, depth),
         layout!(SceneCommand, seq, kind, reserved, dx, dy, dyaw, duration),
-        layout!(
-            PrivilegedState, seq, step, time, joint_positions, travels, base_pose, grasp_pose, grasp_width, open_fraction,
-            kind, finger_contacts
-        ),
+        layout!(PrivilegedState, seq, step, time, joint_positions, travels, base_pose, grasp_pose, grasp_width, open_fraction, kind, finger_contacts),
     ]
 }
 
@@ -342,36 +336,12 @@ pub fn constants() -> BTreeMap<&'static str, ConstantGroup> {
     use mechanism_kind as m;
     use state_status as s;
     BTreeMap::from([
-        (
-            "command_kind",
-            group(
-                "ec::JointCommand.kind",
-                false,
-                &[("STEP", k::STEP), ("PING", k::PING), ("RESET", k::RESET), ("SHUTDOWN", k::SHUTDOWN)],
-            ),
-        ),
+        ("command_kind", group("ec::JointCommand.kind", false, &[("STEP", k::STEP), ("PING", k::PING), ("RESET", k::RESET), ("SHUTDOWN", k::SHUTDOWN)])),
         ("command_flags", group("ec::JointCommand.flags", true, &[("RENDER", f::RENDER), ("PRIVILEGED", f::PRIVILEGED)])),
         ("scene_kind", group("ec::SceneCommand.kind", false, &[("MOVE_BASE", scene_kind::MOVE_BASE)])),
-        (
-            "mechanism_kind",
-            group("ec::PrivilegedState.kind", false, &[("NONE", m::NONE), ("LOCK", m::LOCK), ("DRAWER", m::DRAWER)]),
-        ),
-        (
-            "finger_contact",
-            group(
-                "ec::PrivilegedState.finger_contacts",
-                true,
-                &[("LEFT", finger_contact::LEFT), ("RIGHT", finger_contact::RIGHT)],
-            ),
-        ),
-        (
-            "state_status",
-            group(
-                "ec::RobotState.status",
-                false,
-                &[("OK", s::OK), ("SIM_UNSTABLE", s::SIM_UNSTABLE), ("BAD_COMMAND", s::BAD_COMMAND)],
-            ),
-        ),
+        ("mechanism_kind", group("ec::PrivilegedState.kind", false, &[("NONE", m::NONE), ("LOCK", m::LOCK), ("DRAWER", m::DRAWER)])),
+        ("finger_contact", group("ec::PrivilegedState.finger_contacts", true, &[("LEFT", finger_contact::LEFT), ("RIGHT", finger_contact::RIGHT)])),
+        ("state_status", group("ec::RobotState.status", false, &[("OK", s::OK), ("SIM_UNSTABLE", s::SIM_UNSTABLE), ("BAD_COMMAND", s::BAD_COMMAND)])),
     ])
 }
 
@@ -391,12 +361,7 @@ pub fn services(prefix: &str) -> Services {
         prefix: prefix.to_string(),
         channels: channels
             .into_iter()
-            .map(|(channel, type_name, direction)| ServiceLayout {
-                channel,
-                service: service_name(prefix, channel),
-                type_name,
-                direction,
-            })
+            .map(|(channel, type_name, direction)| ServiceLayout { channel, service: service_name(prefix, channel), type_name, direction })
             .collect(),
     }
 }
@@ -419,12 +384,7 @@ pub fn sensor_block() -> Vec<SensorField> {
 
 /// The whole contract, services named under `prefix` (default [`PREFIX_PLACEHOLDER`]).
 pub fn contract(prefix: Option<&str>) -> Contract {
-    Contract {
-        messages: layouts(),
-        constants: constants(),
-        services: services(prefix.unwrap_or(PREFIX_PLACEHOLDER)),
-        sensor_block: sensor_block(),
-    }
+    Contract { messages: layouts(), constants: constants(), services: services(prefix.unwrap_or(PREFIX_PLACEHOLDER)), sensor_block: sensor_block() }
 }
 
 #[cfg(test)]

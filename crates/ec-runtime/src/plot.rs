@@ -16,8 +16,8 @@ fn ensure_font() -> anyhow::Result<()> {
     static FONT: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
     FONT.get_or_init(|| {
         let path = std::env::var_os("EC_FONT").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(DEFAULT_FONT));
-        let bytes = std::fs::read(&path)
-            .map_err(|e| format!("no font at {} ({e}): apt-get install fonts-dejavu-core, or set EC_FONT to a .ttf", path.display()))?;
+        let bytes =
+            std::fs::read(&path).map_err(|e| format!("no font at {} ({e}): apt-get install fonts-dejavu-core, or set EC_FONT to a .ttf", path.display()))?;
         plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(bytes.into_boxed_slice()))
             .map_err(|_| format!("{} is not a usable TrueType font", path.display()))
     })
@@ -148,7 +148,8 @@ pub fn trial_figure(trials: &[(String, PathBuf)], out: &Path) -> anyhow::Result<
         let t1 = s.joints.last().map(|j| j.0 - t0).unwrap_or(1.0).max(0.1);
         let (left, right) = (&rows[2 * k], &rows[2 * k + 1]);
         let (unit, scale, names) = if s.lock { ("mm", 1000.0, ["lift", "slide"]) } else { ("rad / cm", 1.0, ["handle (rad)", "drawer (cm)"]) };
-        let values: Vec<(f64, [f64; 2])> = s.joints.iter().map(|(t, j)| (t - t0, if s.lock { [j[0] * scale, j[1] * scale] } else { [j[0], j[1] * 100.0] })).collect();
+        let values: Vec<(f64, [f64; 2])> =
+            s.joints.iter().map(|(t, j)| (t - t0, if s.lock { [j[0] * scale, j[1] * scale] } else { [j[0], j[1] * 100.0] })).collect();
         let hi = values.iter().flat_map(|v| v.1).fold(1.0f64, f64::max) * 1.1;
         let mut chart = ChartBuilder::on(left)
             .caption(format!("{}: mechanism", s.label), ("sans-serif", 16))

@@ -205,9 +205,7 @@ impl Recorder {
             let id = writer.add_channel(schema_id, topic, "json", &BTreeMap::new()).map_err(werr)?;
             channels.insert(topic, Channel { id, sequence: 0 });
         }
-        writer
-            .write_metadata(&mcap::records::Metadata { name: "ec.session".into(), metadata: metadata.clone() })
-            .map_err(werr)?;
+        writer.write_metadata(&mcap::records::Metadata { name: "ec.session".into(), metadata: metadata.clone() }).map_err(werr)?;
         Ok((writer, channels))
     }
 
@@ -264,12 +262,7 @@ impl Recorder {
         self.writer()?;
         let channel = self.channels.get_mut(topic).expect("topic registered in create()");
         channel.sequence += 1;
-        let header = mcap::records::MessageHeader {
-            channel_id: channel.id,
-            sequence: channel.sequence,
-            log_time: time_ns(time),
-            publish_time: time_ns(time),
-        };
+        let header = mcap::records::MessageHeader { channel_id: channel.id, sequence: channel.sequence, log_time: time_ns(time), publish_time: time_ns(time) };
         let data = serde_json::to_vec(value).expect("JSON values serialize");
         let path = &self.path;
         let writer = self.writer.as_mut().expect("checked by writer()");
@@ -407,7 +400,9 @@ impl Drop for Recorder {
         match self.finish_in_place(&ended) {
             Ok(()) => tracing::warn!(
                 "recording {} ended early ({ended}); finished it with {} messages up to t = {:.3} s",
-                self.path.display(), self.messages, self.last_time
+                self.path.display(),
+                self.messages,
+                self.last_time
             ),
             Err(e) => tracing::warn!("{e}"),
         }
@@ -435,7 +430,8 @@ mod tests {
     }
 
     fn partials(dir: &Path) -> Vec<String> {
-        let mut names: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).filter(|n| n.ends_with(".partial")).collect();
+        let mut names: Vec<String> =
+            std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).filter(|n| n.ends_with(".partial")).collect();
         names.sort();
         names
     }

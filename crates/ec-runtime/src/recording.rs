@@ -35,21 +35,11 @@ use serde::Serialize;
 #[derive(Debug, thiserror::Error)]
 pub enum ReadError {
     #[error("cannot read {path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    Io { path: PathBuf, source: std::io::Error },
     #[error("{path}: not an MCAP file (it does not start with the MCAP magic bytes)")]
     NotMcap { path: PathBuf },
-    #[error(
-        "{path}: corrupt recording at byte {offset} (after {messages} good messages): {message}"
-    )]
-    Corrupt {
-        path: PathBuf,
-        offset: u64,
-        messages: u64,
-        message: String,
-    },
+    #[error("{path}: corrupt recording at byte {offset} (after {messages} good messages): {message}")]
+    Corrupt { path: PathBuf, offset: u64, messages: u64, message: String },
 }
 
 /// A channel with its schema.
@@ -108,14 +98,8 @@ impl ReadReport {
     /// "recovered N messages up to t = … s; the file was cut off (…)".
     pub fn recovery_line(&self) -> Option<String> {
         let reason = self.cut_off.as_ref()?;
-        let upto = self
-            .last_time_s
-            .map(|t| format!(" up to t = {t:.3} s"))
-            .unwrap_or_default();
-        Some(format!(
-            "recovered {} messages{upto}; the file was cut off ({reason})",
-            self.messages
-        ))
+        let upto = self.last_time_s.map(|t| format!(" up to t = {t:.3} s")).unwrap_or_default();
+        Some(format!("recovered {} messages{upto}; the file was cut off ({reason})", self.messages))
     }
 }
 
@@ -158,13 +142,7 @@ pub fn read(path: &Path) -> Result<Recording, ReadError> {
     let messages = reader.by_ref().collect::<Result<Vec<_>, _>>()?;
     let mut channels: Vec<_> = reader.channels.values().cloned().collect();
     channels.sort_by_key(|c| c.id);
-    Ok(Recording {
-        path: path.into(),
-        messages,
-        channels,
-        metadata: reader.metadata,
-        report: reader.report,
-    })
+    Ok(Recording { path: path.into(), messages, channels, metadata: reader.metadata, report: reader.report })
 }
 
 enum Stop {
@@ -174,10 +152,7 @@ enum Stop {
 
 impl Reader {
     pub fn open(path: &Path) -> Result<Self, ReadError> {
-        let io = |source| ReadError::Io {
-            path: path.into(),
-            source,
-        };
+        let io = |source| ReadError::Io { path: path.into(), source };
         let mut file = File::open(path).map_err(io)?;
         let len = file.metadata().map_err(io)?.len();
         let magic_len = mcap::MAGIC.len() as u64;
@@ -246,10 +221,7 @@ impl Reader {
     }
 
     fn read_exact(&mut self, buf: &mut [u8]) -> Result<(), ReadError> {
-        self.file.read_exact(buf).map_err(|source| ReadError::Io {
-            path: self.path.clone(),
-            source,
-        })?;
+        self.file.read_exact(buf).map_err(|source| ReadError::Io { path: self.path.clone(), source })?;
         self.pos += buf.len() as u64;
         Ok(())
     }
@@ -276,11 +248,7 @@ impl Reader {
             } else {
                 format!("the record at byte {start} (opcode {opcode:#04x}) needs {length} bytes, {} remain", self.len - self.pos)
             };
-            return Ok(Some(if self.ends_with_magic {
-                Stop::Corrupt(what)
-            } else {
-                Stop::CutOff(what)
-            }));
+            return Ok(Some(if self.ends_with_magic { Stop::Corrupt(what) } else { Stop::CutOff(what) }));
         }
         let mut body = vec![0u8; length as usize];
         self.read_exact(&mut body)?;
@@ -290,21 +258,13 @@ impl Reader {
         }
         let record = match mcap::parse_record(opcode, &body) {
             Ok(record) => record,
-            Err(e) => {
-                return Ok(Some(Stop::Corrupt(format!(
-                    "record at byte {start} (opcode {opcode:#04x}): {e}"
-                ))))
-            }
+            Err(e) => return Ok(Some(Stop::Corrupt(format!("record at byte {start} (opcode {opcode:#04x}): {e}")))),
         };
         match record {
             Record::Chunk { header, data } => {
-                let records = match mcap::read::ChunkReader::new(header, &data)
-                    .and_then(|r| r.collect::<Result<Vec<_>, _>>())
-                {
+                let records = match mcap::read::ChunkReader::new(header, &data).and_then(|r| r.collect::<Result<Vec<_>, _>>()) {
                     Ok(records) => records,
-                    Err(e) => {
-                        return Ok(Some(Stop::Corrupt(format!("chunk at byte {start}: {e}"))))
-                    }
+                    Err(e) => return Ok(Some(Stop::Corrupt(format!("chunk at byte {start}: {e}")))),
                 };
                 for record in records {
                     if let Some(stop) = self.take(record, start) {
@@ -323,11 +283,7 @@ impl Reader {
                 self.report.complete = true;
                 self.state = State::Done;
                 if !self.ends_with_magic {
-                    tracing::warn!(
-                        "{}: all {} messages read, but the summary after them is cut off",
-                        self.path.display(),
-                        self.report.messages
-                    );
+                    tracing::warn!("{}: all {} messages read, but the summary after them is cut off", self.path.display(), self.report.messages);
                 }
             }
             other => {
@@ -342,38 +298,22 @@ impl Reader {
     fn take(&mut self, record: Record<'_>, offset: u64) -> Option<Stop> {
         match record {
             Record::Schema { header, data } => {
-                self.schemas
-                    .insert(header.id, (header.name, header.encoding, data.into_owned()));
+                self.schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
             }
             Record::Channel(c) => {
                 let (schema_name, schema_encoding, schema) = match c.schema_id {
                     0 => Default::default(),
                     id => match self.schemas.get(&id) {
                         Some(s) => s.clone(),
-                        None => {
-                            return Some(Stop::Corrupt(format!(
-                                "channel '{}' at byte {offset} names unknown schema {id}",
-                                c.topic
-                            )))
-                        }
+                        None => return Some(Stop::Corrupt(format!("channel '{}' at byte {offset} names unknown schema {id}", c.topic))),
                     },
                 };
-                let channel = Channel {
-                    id: c.id,
-                    topic: c.topic,
-                    message_encoding: c.message_encoding,
-                    schema_name,
-                    schema_encoding,
-                    schema,
-                };
+                let channel = Channel { id: c.id, topic: c.topic, message_encoding: c.message_encoding, schema_name, schema_encoding, schema };
                 self.channels.insert(c.id, Arc::new(channel));
             }
             Record::Message { header, data } => {
                 let Some(channel) = self.channels.get(&header.channel_id) else {
-                    return Some(Stop::Corrupt(format!(
-                        "message at byte {offset} is on unknown channel {}",
-                        header.channel_id
-                    )));
+                    return Some(Stop::Corrupt(format!("message at byte {offset} is on unknown channel {}", header.channel_id)));
                 };
                 self.pending.push_back(Message {
                     channel: channel.clone(),
@@ -414,12 +354,7 @@ impl Iterator for Reader {
                 Ok(Some(Stop::Corrupt(message))) => {
                     self.state = State::Done;
                     self.pending.clear();
-                    return Some(Err(ReadError::Corrupt {
-                        path: self.path.clone(),
-                        offset: self.pos,
-                        messages: self.report.messages,
-                        message,
-                    }));
+                    return Some(Err(ReadError::Corrupt { path: self.path.clone(), offset: self.pos, messages: self.report.messages, message }));
                 }
                 Err(e) => {
                     self.state = State::Done;
@@ -444,22 +379,11 @@ mod tests {
 
     /// A small recording: 3000 messages on a project topic, several chunks.
     fn write_sample(path: &Path) {
-        let mut rec = Recorder::create_with(
-            path,
-            &BTreeMap::from([("scene".to_string(), "test".to_string())]),
-            RecordOptions::default(),
-        )
-        .unwrap();
-        rec.add_topic("/test/value", "ec.Test", r#"{"type":"object"}"#)
-            .unwrap();
+        let mut rec = Recorder::create_with(path, &BTreeMap::from([("scene".to_string(), "test".to_string())]), RecordOptions::default()).unwrap();
+        rec.add_topic("/test/value", "ec.Test", r#"{"type":"object"}"#).unwrap();
         for i in 0..3000u64 {
             let t = i as f64 * 1e-3;
-            rec.json(
-                "/test/value",
-                t,
-                &serde_json::json!({"i": i, "pad": "x".repeat(100 + (i % 37) as usize)}),
-            )
-            .unwrap();
+            rec.json("/test/value", t, &serde_json::json!({"i": i, "pad": "x".repeat(100 + (i % 37) as usize)})).unwrap();
         }
         rec.finish().unwrap();
     }
@@ -487,11 +411,7 @@ mod tests {
         let path = dir.join("a.mcap");
         write_sample(&path);
         let bytes = std::fs::read(&path).unwrap();
-        let chunks = mcap::Summary::read(&bytes)
-            .unwrap()
-            .unwrap()
-            .chunk_indexes
-            .len();
+        let chunks = mcap::Summary::read(&bytes).unwrap().unwrap().chunk_indexes.len();
         assert!(chunks >= 3, "small chunks: {chunks}");
         // The data end record (13 bytes) sits just before the summary.
         let data_end = mcap::read::footer(&bytes).unwrap().summary_start as usize - 13;
@@ -502,16 +422,10 @@ mod tests {
             std::fs::write(&cut, &bytes[..at]).unwrap();
             let rec = read(&cut).unwrap_or_else(|e| panic!("cut at {at}: {e}"));
             let n = rec.messages.len();
-            assert!(
-                n >= last || at == bytes.len() - 30,
-                "cut at {at}: {n} < {last}"
-            );
+            assert!(n >= last || at == bytes.len() - 30, "cut at {at}: {n} < {last}");
             last = n;
             if at < data_end {
-                assert!(
-                    !rec.report.complete && rec.report.cut_off.is_some(),
-                    "cut at {at}"
-                );
+                assert!(!rec.report.complete && rec.report.cut_off.is_some(), "cut at {at}");
             }
             for (k, m) in rec.messages.iter().enumerate() {
                 assert_eq!(m.json().unwrap()["i"], k as u64);
@@ -533,22 +447,13 @@ mod tests {
         let chunk = &summary.chunk_indexes[1];
         // Inside the compressed records, away from the chunk header.
         let at = (chunk.chunk_start_offset + chunk.chunk_length - 40) as usize;
-        for (i, flip) in [
-            at,
-            (chunk.chunk_start_offset + chunk.chunk_length / 2) as usize,
-        ]
-        .into_iter()
-        .enumerate()
-        {
+        for (i, flip) in [at, (chunk.chunk_start_offset + chunk.chunk_length / 2) as usize].into_iter().enumerate() {
             let mut bad = bytes.clone();
             bad[flip] ^= 0x10;
             let file = dir.join(format!("flipped{i}.mcap"));
             std::fs::write(&file, &bad).unwrap();
             let err = read(&file).unwrap_err().to_string();
-            assert!(
-                err.contains(&format!("flipped{i}.mcap")) && err.contains("corrupt"),
-                "{err}"
-            );
+            assert!(err.contains(&format!("flipped{i}.mcap")) && err.contains("corrupt"), "{err}");
         }
         // A flipped byte in the metadata (outside any chunk) fails the data-section CRC.
         let meta = bytes.windows(4).position(|w| w == b"test").unwrap();
@@ -562,16 +467,10 @@ mod tests {
     fn foreign_and_tiny_files() {
         let dir = temp_dir("foreign");
         std::fs::write(dir.join("t.mcap"), "not an mcap at all").unwrap();
-        assert!(matches!(
-            read(&dir.join("t.mcap")),
-            Err(ReadError::NotMcap { .. })
-        ));
+        assert!(matches!(read(&dir.join("t.mcap")), Err(ReadError::NotMcap { .. })));
         std::fs::write(dir.join("empty.mcap"), "").unwrap();
         let rec = read(&dir.join("empty.mcap")).unwrap();
         assert!(rec.messages.is_empty() && rec.report.cut_off.is_some());
-        assert!(matches!(
-            read(&dir.join("missing.mcap")),
-            Err(ReadError::Io { .. })
-        ));
+        assert!(matches!(read(&dir.join("missing.mcap")), Err(ReadError::Io { .. })));
     }
 }

@@ -47,7 +47,11 @@ impl Target {
         // The TCP sits 0.107 + 0.1034 m beyond the wrist; the wrist reaches ~0.855 m.
         let wrist = p + Vector3::new(0.0, 0.0, 0.2104);
         if (wrist - shoulder).norm() > 0.85 {
-            return Err(format!("target {:?} is out of reach (wrist would be {:.3} m from the shoulder, max 0.85 m)", self.position, (wrist - shoulder).norm()));
+            return Err(format!(
+                "target {:?} is out of reach (wrist would be {:.3} m from the shoulder, max 0.85 m)",
+                self.position,
+                (wrist - shoulder).norm()
+            ));
         }
         if p.z < 0.01 {
             return Err(format!("target z = {:.3} m is at or below the table top (z = 0)", p.z));

@@ -180,8 +180,7 @@ impl Watch {
                     self.progress = Some((elapsed, cpu));
                     None
                 }
-                Some((since, _)) => (elapsed > liveness && elapsed - since >= liveness / 2)
-                    .then_some((liveness, "it is idle: sleeping without using CPU")),
+                Some((since, _)) => (elapsed > liveness && elapsed - since >= liveness / 2).then_some((liveness, "it is idle: sleeping without using CPU")),
                 None => {
                     self.progress = Some((elapsed, cpu));
                     None
@@ -324,14 +323,7 @@ impl SimSession {
     pub fn exchange(&mut self, kind: u32, flags: u32, command: &ArmCommand) -> Result<&RobotState, SimError> {
         self.seq += 1;
         let tau: [f64; ARM_DOF] = command.tau.into();
-        self.ports.send(JointCommand {
-            seq: self.seq,
-            kind,
-            flags,
-            tau,
-            gripper_width: command.gripper_width,
-            gripper_force: command.gripper_force,
-        })?;
+        self.ports.send(JointCommand { seq: self.seq, kind, flags, tau, gripper_width: command.gripper_width, gripper_force: command.gripper_force })?;
         let patience = patience_for(flags, self.rendered);
         self.raw = self.wait_for(self.seq, patience, "during the session")?;
         self.rendered |= flags & command_flags::RENDER != 0;

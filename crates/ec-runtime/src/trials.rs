@@ -24,9 +24,9 @@ use ec_control::{ArmEndEffector, EeCommand, Event, EventThresholds, ImpedanceGai
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
+use crate::frames::RobotFrames;
 use crate::messages::{mechanism_kind, PrivilegedState};
 use crate::recorder::{RecordOptions, Recorder};
-use crate::frames::RobotFrames;
 use crate::session::Fnv;
 use crate::sidecar::{SessionConfig, SimError, SimSession};
 
@@ -180,7 +180,12 @@ struct Job {
 pub fn available_mechanisms() -> Vec<String> {
     let dir = std::env::var_os("EC_MECHANISMS_DIR").map(PathBuf::from).unwrap_or_else(|| crate::env::project_root().join("assets").join("mechanisms"));
     let mut names: Vec<String> = std::fs::read_dir(&dir)
-        .map(|entries| entries.filter_map(|e| e.ok()).filter_map(|e| e.path().file_stem().filter(|_| e.path().extension().is_some_and(|x| x == "toml")).map(|s| s.to_string_lossy().into_owned())).collect())
+        .map(|entries| {
+            entries
+                .filter_map(|e| e.ok())
+                .filter_map(|e| e.path().file_stem().filter(|_| e.path().extension().is_some_and(|x| x == "toml")).map(|s| s.to_string_lossy().into_owned()))
+                .collect()
+        })
         .unwrap_or_default();
     names.sort();
     names
@@ -431,7 +436,8 @@ pub fn markdown(cells: &[Cell], n_per_cell: u32) -> String {
     }
     s += "\nFailure reasons (errored trials, where a process died, are not counted in n):\n\n| Method | Scene | Failures | Errored |\n|---|---|---|---|\n";
     for c in cells {
-        let failures = if c.failures.is_empty() { "none".to_string() } else { c.failures.iter().map(|(r, k)| format!("{r} {k}")).collect::<Vec<_>>().join(", ") };
+        let failures =
+            if c.failures.is_empty() { "none".to_string() } else { c.failures.iter().map(|(r, k)| format!("{r} {k}")).collect::<Vec<_>>().join(", ") };
         let name = Path::new(&c.policy).file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
         s += &format!("| {} (`{name}`) | {} | {failures} | {} |\n", c.method, c.scene, c.errored);
     }
@@ -447,7 +453,10 @@ pub fn csv(cells: &[Cell]) -> String {
     let mut s = String::from("experiment,method,policy,scene,n,successes,rate,ci95_lo,ci95_hi,errored,failures\n");
     for c in cells {
         let failures = c.failures.iter().map(|(r, k)| format!("{r}={k}")).collect::<Vec<_>>().join(";");
-        s += &format!("{},{},{},{},{},{},{:.4},{:.4},{:.4},{},{}\n", c.experiment, c.method, c.policy, c.scene, c.n, c.successes, c.rate, c.ci95[0], c.ci95[1], c.errored, failures);
+        s += &format!(
+            "{},{},{},{},{},{},{:.4},{:.4},{:.4},{},{}\n",
+            c.experiment, c.method, c.policy, c.scene, c.n, c.successes, c.rate, c.ci95[0], c.ci95[1], c.errored, failures
+        );
     }
     s
 }
@@ -567,7 +576,6 @@ fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, 
         })
     };
     let outcome = ec_augment::execute(&mut hand, &entry.policy, 40.0, 0.3, &mut observe);
-    drop(observe);
     let execution = match outcome {
         Ok(e) => Some(e),
         Err(RunError::Interrupted(_)) if timed_out => None,

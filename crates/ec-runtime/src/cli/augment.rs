@@ -25,7 +25,9 @@ pub enum Command {
     /// motion, keeps the first that holds still after the play settled, and moves on with the
     /// adaptive compliant controller until a contact event. `--method demonstration` writes the
     /// baseline from the demonstration alone.
-    #[command(after_help = "Examples:\n  ec demo record --scene lock1 --seed 0 --out demo.mcap\n  ec augment contact --demo demo.mcap --out policy.json --record aug.mcap\n  ec augment contact --demo demo.mcap --method demonstration --out baseline.json\n  ec policy show policy.json")]
+    #[command(
+        after_help = "Examples:\n  ec demo record --scene lock1 --seed 0 --out demo.mcap\n  ec augment contact --demo demo.mcap --out policy.json --record aug.mcap\n  ec augment contact --demo demo.mcap --method demonstration --out baseline.json\n  ec policy show policy.json"
+    )]
     Contact {
         /// A demonstration recorded by `ec demo record`.
         #[arg(long, value_name = "FILE.mcap")]

@@ -65,7 +65,10 @@ fn bench_loop(steps: u64, scene: &str, json: bool) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(&result)?);
         return Ok(());
     }
-    println!("closed loop       {:>10.0} steps/s   (sidecar stepping in Python: {:.0})", result.closed_loop_steps_per_s, result.closed_loop_python_sidecar_steps_per_s);
+    println!(
+        "closed loop       {:>10.0} steps/s   (sidecar stepping in Python: {:.0})",
+        result.closed_loop_steps_per_s, result.closed_loop_python_sidecar_steps_per_s
+    );
     println!("raw MuJoCo        {:>10.0} steps/s   closed/raw    {:.2} (target >= 0.5)", result.raw_mujoco_steps_per_s, result.closed_over_raw);
     println!("Python loop       {:>10.0} steps/s   closed/python {:.2} (target >= 1.5)", result.python_loop_steps_per_s, result.closed_over_python);
     println!("round trip        p50 {:.1} us, p99 {:.1} us (target p99 <= 50)", result.rtt_us_p50, result.rtt_us_p99);
@@ -112,7 +115,14 @@ fn bench_trials(policy: Option<std::path::PathBuf>, scene: &str, trials: u32, js
             options.session.scene = "lock1".into();
             ec_runtime::demo::record(&options)?;
             let out = work.join("policy.json");
-            let augment = ec_runtime::contact::AugmentOptions { demo, out: out.clone(), record: None, overwrite: true, params: Default::default(), urdf: ec_runtime::env::default_urdf() };
+            let augment = ec_runtime::contact::AugmentOptions {
+                demo,
+                out: out.clone(),
+                record: None,
+                overwrite: true,
+                params: Default::default(),
+                urdf: ec_runtime::env::default_urdf(),
+            };
             ec_runtime::contact::augment(&augment)?;
             out
         }
@@ -124,8 +134,14 @@ fn bench_trials(policy: Option<std::path::PathBuf>, scene: &str, trials: u32, js
         println!("{}", serde_json::to_string(&result)?);
         return Ok(());
     }
-    println!("per trial         {:.2} s wall ({:.1} s simulated, {:.1}x real time inside a trial)", result.wall_s_per_trial, result.simulated_s_per_trial, result.sim_over_wall);
-    println!("throughput        {:.2} trials/s with 1 worker, {:.2} with 2 ({:.2}x)", result.trials_per_s_1_worker, result.trials_per_s_2_workers, result.speedup_2_over_1);
+    println!(
+        "per trial         {:.2} s wall ({:.1} s simulated, {:.1}x real time inside a trial)",
+        result.wall_s_per_trial, result.simulated_s_per_trial, result.sim_over_wall
+    );
+    println!(
+        "throughput        {:.2} trials/s with 1 worker, {:.2} with 2 ({:.2}x)",
+        result.trials_per_s_1_worker, result.trials_per_s_2_workers, result.speedup_2_over_1
+    );
     println!("sidecar           restart {:.2} s, reset {:.4} s", result.sidecar_restart_s, result.sidecar_reset_s);
     println!("lock table        300 trials in {:.0} s projected with 2 workers (goal <= 600 s)", result.projected_lock_table_s);
     Ok(())

@@ -15,7 +15,9 @@ pub enum Command {
     /// wrench, gripper, wrist camera, markers, and the scene's name and seed. The simulator's truth
     /// (mechanism joints, base and true grasp poses, finger contacts: /privileged/mechanism, with
     /// the markers) goes to a separate file beside it, <out stem>.truth.mcap.
-    #[command(after_help = "Examples:\n  ec demo record --scene lock1 --seed 0 --out demo.mcap\n  ec demo record --scene lock1 --seed 0 --demonstrator-seed 7 --out demo-b.mcap   # same lock, another \"person\"\n  ec demo record --scene drawer1 --seed 2 --out runs/drawer1-demo.mcap")]
+    #[command(
+        after_help = "Examples:\n  ec demo record --scene lock1 --seed 0 --out demo.mcap\n  ec demo record --scene lock1 --seed 0 --demonstrator-seed 7 --out demo-b.mcap   # same lock, another \"person\"\n  ec demo record --scene drawer1 --seed 2 --out runs/drawer1-demo.mcap"
+    )]
     Record {
         /// lock1 … lock3, drawer1, drawer2 (optionally with :clutter).
         #[arg(long)]
@@ -69,15 +71,22 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
             } else {
                 println!(
                     "{} seed {}: opened ({:.0} %), {} camera frames, opening took {:.1} s with applied force p95 {:.1} N (peak {:.1} N) -> {} (truth: {})",
-                    summary.scene, summary.seed, 100.0 * summary.progress, summary.camera_frames, summary.duration_s,
-                    summary.p95_applied_force_n, summary.max_applied_force_n, summary.out.display(), summary.truth.display()
+                    summary.scene,
+                    summary.seed,
+                    100.0 * summary.progress,
+                    summary.camera_frames,
+                    summary.duration_s,
+                    summary.p95_applied_force_n,
+                    summary.max_applied_force_n,
+                    summary.out.display(),
+                    summary.truth.display()
                 );
             }
         }
         Command::Segments { file, json } => {
             let demo = ec_runtime::demo_file::read(&file)?;
-            let segments = ec_augment::segment(&demo.opening(), &ec_augment::SegmentationParams::default())
-                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            let segments =
+                ec_augment::segment(&demo.opening(), &ec_augment::SegmentationParams::default()).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
             if json {
                 println!("{}", serde_json::json!({ "segments": segments }));
             } else {
@@ -95,8 +104,8 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
         }
         Command::Plot { file, out } => {
             let demo = ec_runtime::demo_file::read(&file)?;
-            let segments = ec_augment::segment(&demo.opening(), &ec_augment::SegmentationParams::default())
-                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            let segments =
+                ec_augment::segment(&demo.opening(), &ec_augment::SegmentationParams::default()).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
             let title = format!("demonstrated force, {}", file.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
             ec_runtime::plot::force_profile(&demo, &segments, &out, &title)?;
             println!("{}", out.display());

@@ -76,7 +76,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             let probe = shm.join(format!("ec-doctor-{}", std::process::id()));
             let writable = std::fs::write(&probe, b"x").is_ok();
             let _ = std::fs::remove_file(&probe);
-            Check { name: "/dev/shm", ok: writable, detail: if writable { "writable".into() } else { "not writable".into() }, fix: (!writable).then(|| "iceoryx2 needs a writable /dev/shm (docker: --shm-size=1g)".into()) }
+            Check {
+                name: "/dev/shm",
+                ok: writable,
+                detail: if writable { "writable".into() } else { "not writable".into() },
+                fix: (!writable).then(|| "iceoryx2 needs a writable /dev/shm (docker: --shm-size=1g)".into()),
+            }
         }
         _ => Check { name: "/dev/shm", ok: false, detail: "missing".into(), fix: Some("mount a tmpfs at /dev/shm".into()) },
     });
@@ -139,7 +144,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         checks.push(Check {
             name: "offscreen GL",
             ok: gl_ok,
-            detail: format!("MUJOCO_GL={} {}", probe["gl"]["backend"].as_str().unwrap_or("?"), probe["gl"]["error"].as_str().unwrap_or(if gl_ok { "renders" } else { "" })),
+            detail: format!(
+                "MUJOCO_GL={} {}",
+                probe["gl"]["backend"].as_str().unwrap_or("?"),
+                probe["gl"]["error"].as_str().unwrap_or(if gl_ok { "renders" } else { "" })
+            ),
             fix: (!gl_ok).then(|| "apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 (or libosmesa6 with MUJOCO_GL=osmesa)".into()),
         });
     }

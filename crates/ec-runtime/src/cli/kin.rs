@@ -11,7 +11,9 @@ use serde_json::json;
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Forward kinematics of one frame: prints {"frame", "position", "quaternion_wxyz"}.
-    #[command(after_help = "Examples:\n  ec kin fk --q 0,-0.785,0,-2.356,0,1.571,0.785\n  ec kin fk --q 0,0,0,-1.5,0,1.5,0 --frame panda_camera_optical_frame")]
+    #[command(
+        after_help = "Examples:\n  ec kin fk --q 0,-0.785,0,-2.356,0,1.571,0.785\n  ec kin fk --q 0,0,0,-1.5,0,1.5,0 --frame panda_camera_optical_frame"
+    )]
     Fk(KinArgs),
     /// Geometric Jacobian (6×7, linear rows first, base frame) of one frame.
     #[command(after_help = "Example:\n  ec kin jacobian --q 0,-0.785,0,-2.356,0,1.571,0.785")]

@@ -7,7 +7,9 @@ use ec_runtime::session::{self, RunOptions, Target};
 use ec_runtime::sidecar::SessionConfig;
 
 #[derive(Debug, clap::Args)]
-#[command(after_help = "Exit status: 0 done (with --target: the reach settled); 1 error or the reach did not settle; 130/143 interrupted (the recording is finished first).\n\nExamples:\n  ec run --scene empty --target 0.45,0.1,0.35 --duration 2\n  ec run --target 0.4,-0.15,0.3,0.5 --duration 3 --record runs/reach.mcap --json\n  ec run --duration 5            # hold the start pose\n  ec run --scene lock1 --duration 3 --move-base 0.05,-0.02,0.4,1.0,0.5 --record runs/nudge.mcap")]
+#[command(
+    after_help = "Exit status: 0 done (with --target: the reach settled); 1 error or the reach did not settle; 130/143 interrupted (the recording is finished first).\n\nExamples:\n  ec run --scene empty --target 0.45,0.1,0.35 --duration 2\n  ec run --target 0.4,-0.15,0.3,0.5 --duration 3 --record runs/reach.mcap --json\n  ec run --duration 5            # hold the start pose\n  ec run --scene lock1 --duration 3 --move-base 0.05,-0.02,0.4,1.0,0.5 --record runs/nudge.mcap"
+)]
 pub struct Args {
     /// Scene name (`empty`; more come with the mechanisms).
     #[arg(long, default_value = "empty")]
@@ -79,8 +81,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         println!("{}", serde_json::to_string(&summary)?);
     } else {
         let p = summary.final_position;
-        println!("scene {} seed {}: {} steps ({:.2} s simulated) in {:.2} s wall", summary.scene, summary.seed, summary.steps, summary.sim_time_s, summary.wall_time_s);
-        println!("final TCP position [{:.4}, {:.4}, {:.4}] m, error {:.2} mm / {:.4} rad", p[0], p[1], p[2], summary.final_position_error_m * 1e3, summary.final_orientation_error_rad);
+        println!(
+            "scene {} seed {}: {} steps ({:.2} s simulated) in {:.2} s wall",
+            summary.scene, summary.seed, summary.steps, summary.sim_time_s, summary.wall_time_s
+        );
+        println!(
+            "final TCP position [{:.4}, {:.4}, {:.4}] m, error {:.2} mm / {:.4} rad",
+            p[0],
+            p[1],
+            p[2],
+            summary.final_position_error_m * 1e3,
+            summary.final_orientation_error_rad
+        );
         match (options_target_given, summary.settle_time_s) {
             (false, _) => println!("held the start pose: largest drift {:.3} mm", summary.max_deviation_after_settle_m * 1e3),
             (true, Some(t)) => println!("settled within 2 mm / 0.02 rad after {t:.3} s"),
@@ -93,7 +105,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if options_target_given && summary.settle_time_s.is_none() {
         anyhow::bail!(
             "the reach did not settle within 2 mm / 0.02 rad in {} s (final error {:.2} mm / {:.4} rad); try a longer --duration",
-            args.duration, summary.final_position_error_m * 1e3, summary.final_orientation_error_rad
+            args.duration,
+            summary.final_position_error_m * 1e3,
+            summary.final_orientation_error_rad
         );
     }
     Ok(ExitCode::SUCCESS)

@@ -10,7 +10,9 @@ use ec_runtime::env;
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Render a scene to PNG: the overview camera (default) or the wrist camera at the ready pose.
-    #[command(after_help = "Examples:\n  ec scene render --scene lock2 --seed 3 --out lock2.png\n  ec scene render --scene drawer1:clutter --seed 1 --camera wrist --out wrist.png")]
+    #[command(
+        after_help = "Examples:\n  ec scene render --scene lock2 --seed 3 --out lock2.png\n  ec scene render --scene drawer1:clutter --seed 1 --camera wrist --out wrist.png"
+    )]
     Render {
         /// empty, lock1 … lock3, drawer1, drawer2, optionally with :clutter.
         #[arg(long)]

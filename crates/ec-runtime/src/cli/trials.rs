@@ -39,11 +39,15 @@ pub enum Command {
     /// Opening (Table I "Open"): the privileged planner grasps (the same for every method), the
     /// policy opens. Success: lock slid ≥ 90 % (drawer ≥ 80 %) of its travel, grasp kept, no
     /// force above the safety limit, within the time limit.
-    #[command(after_help = "Examples:\n  ec trials open --policy aug.json --policy baseline.json --scene lock1,lock2,lock3 --n 50 --seed 0 --workers 2\n  ec trials open --policy drawer-aug.json --scene drawer1,drawer2 --n 10 --out runs/drawers --json\n\nOutput in --out: table.md (like the paper's Table I), table.csv, summary.json,\nresults/<policy>/<scene>/trial-NNN.json and recordings/<policy>/<scene>/trial-NNN.mcap.\nCtrl-C keeps every finished trial; rerun the same command to resume.")]
+    #[command(
+        after_help = "Examples:\n  ec trials open --policy aug.json --policy baseline.json --scene lock1,lock2,lock3 --n 50 --seed 0 --workers 2\n  ec trials open --policy drawer-aug.json --scene drawer1,drawer2 --n 10 --out runs/drawers --json\n\nOutput in --out: table.md (like the paper's Table I), table.csv, summary.json,\nresults/<policy>/<scene>/trial-NNN.json and recordings/<policy>/<scene>/trial-NNN.mcap.\nCtrl-C keeps every finished trial; rerun the same command to resume."
+    )]
     Open(Common),
     /// A figure of trial recordings, one row each: mechanism joints (truth) and applied force
     /// over time with the policy's steps.
-    #[command(after_help = "Example:\n  ec trials plot runs/trials/recordings/aug-*/lock1/trial-000.mcap runs/trials/recordings/baseline-*/lock1/trial-000.mcap --label augmented --label baseline --out docs/images/open_trials.png")]
+    #[command(
+        after_help = "Example:\n  ec trials plot runs/trials/recordings/aug-*/lock1/trial-000.mcap runs/trials/recordings/baseline-*/lock1/trial-000.mcap --label augmented --label baseline --out docs/images/open_trials.png"
+    )]
     Plot {
         #[arg(required = true)]
         recordings: Vec<PathBuf>,
@@ -62,7 +66,9 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
             let trials: Vec<(String, PathBuf)> = recordings
                 .iter()
                 .enumerate()
-                .map(|(i, p)| (labels.get(i).cloned().unwrap_or_else(|| p.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default()), p.clone()))
+                .map(|(i, p)| {
+                    (labels.get(i).cloned().unwrap_or_else(|| p.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default()), p.clone())
+                })
                 .collect();
             ec_runtime::plot::trial_figure(&trials, &out)?;
             println!("{}", out.display());
