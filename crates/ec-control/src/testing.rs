@@ -47,6 +47,32 @@ impl Impedance {
     }
 }
 
+/// What every test plant shares: the robot's impedance at the hand, its latest state, the period.
+#[derive(Debug, Clone)]
+struct Hand {
+    impedance: Impedance,
+    state: EeState,
+    dt: f64,
+}
+
+impl Hand {
+    fn at(pose: Isometry3<f64>) -> Self {
+        let state = EeState { time: 0.0, pose, twist: Vector6::zeros(), applied: Vector6::zeros(), gripper_width: 0.03 };
+        Self { impedance: Impedance::new(&ImpedanceGains::default()), state, dt: 0.001 }
+    }
+
+    /// The wrench `command` makes the impedance apply at the hand now.
+    fn wrench(&self, command: &EeCommand) -> Vector6<f64> {
+        self.impedance.wrench(&self.state.pose, &self.state.twist, command)
+    }
+
+    /// One period later, the hand at `pose` moving with `twist`, applying `applied`.
+    fn advance(&mut self, pose: Isometry3<f64>, twist: Vector6<f64>, applied: Vector6<f64>, command: &EeCommand) -> &EeState {
+        self.state = EeState { time: self.state.time + self.dt, pose, twist, applied, gripper_width: command.gripper_width.max(0.03) };
+        &self.state
+    }
+}
+
 fn lin(w: &Vector6<f64>) -> Vector3<f64> {
     w.fixed_rows::<3>(0).into_owned()
 }
@@ -79,26 +105,13 @@ pub struct PrismaticPlant {
     pub mass: f64,
     pub s: f64,
     pub ds: f64,
-    impedance: Impedance,
-    state: EeState,
-    dt: f64,
+    hand: Hand,
 }
 
 impl PrismaticPlant {
     pub fn new(origin: Isometry3<f64>, axis: Vector3<f64>, range: (f64, f64)) -> Self {
-        let state = EeState { time: 0.0, pose: origin, twist: Vector6::zeros(), applied: Vector6::zeros(), gripper_width: 0.03 };
-        Self {
-            axis: axis.normalize(),
-            origin,
-            range,
-            friction_n: 1.0,
-            mass: 1.0,
-            s: 0.0,
-            ds: 0.0,
-            impedance: Impedance::new(&ImpedanceGains::default()),
-            state,
-            dt: 0.001,
-        }
+        let hand = Hand::at(origin);
+        Self { axis: axis.normalize(), origin, range, friction_n: 1.0, mass: 1.0, s: 0.0, ds: 0.0, hand }
     }
 }
 
@@ -108,36 +121,29 @@ impl Plant for PrismaticPlant {
     type Error = Never;
 
     fn state(&self) -> &EeState {
-        &self.state
+        &self.hand.state
     }
 
     fn step(&mut self, command: &EeCommand) -> Result<&EeState, Never> {
-        let w = self.impedance.wrench(&self.state.pose, &self.state.twist, command);
+        let w = self.hand.wrench(command);
         let along = lin(&w).dot(&self.axis);
         let before = self.ds;
         let mut acc = (along + friction(self.ds, self.friction_n)) / self.mass;
-        self.ds += acc * self.dt;
-        self.s += self.ds * self.dt;
+        self.ds += acc * self.hand.dt;
+        self.s += self.ds * self.hand.dt;
         if self.s <= self.range.0 || self.s >= self.range.1 {
             self.s = self.s.clamp(self.range.0, self.range.1);
             self.ds = 0.0;
-            acc = (self.ds - before) / self.dt;
+            acc = (self.ds - before) / self.hand.dt;
         }
         let pose = Isometry3::from_parts(Translation3::from(self.origin.translation.vector + self.axis * self.s), self.origin.rotation);
         // What the hand pushes into the environment: everything but the part's own inertia.
         let applied = six(lin(&w) - self.axis * (self.mass * acc), ang(&w));
-        self.state = EeState {
-            time: self.state.time + self.dt,
-            pose,
-            twist: six(self.axis * self.ds, Vector3::zeros()),
-            applied,
-            gripper_width: command.gripper_width.max(0.03),
-        };
-        Ok(&self.state)
+        Ok(self.hand.advance(pose, six(self.axis * self.ds, Vector3::zeros()), applied, command))
     }
 
     fn dt(&self) -> f64 {
-        self.dt
+        self.hand.dt
     }
 }
 
@@ -156,28 +162,13 @@ pub struct RevolutePlant {
     pub inertia: f64,
     pub angle: f64,
     pub rate: f64,
-    impedance: Impedance,
-    state: EeState,
-    dt: f64,
+    hand: Hand,
 }
 
 impl RevolutePlant {
     pub fn new(start: Isometry3<f64>, center: Vector3<f64>, axis: Vector3<f64>, range: (f64, f64)) -> Self {
-        let state = EeState { time: 0.0, pose: start, twist: Vector6::zeros(), applied: Vector6::zeros(), gripper_width: 0.03 };
-        Self {
-            center,
-            axis: axis.normalize(),
-            start,
-            range,
-            spring: 0.1,
-            friction_nm: 0.05,
-            inertia: 0.02,
-            angle: 0.0,
-            rate: 0.0,
-            impedance: Impedance::new(&ImpedanceGains::default()),
-            state,
-            dt: 0.001,
-        }
+        let hand = Hand::at(start);
+        Self { center, axis: axis.normalize(), start, range, spring: 0.1, friction_nm: 0.05, inertia: 0.02, angle: 0.0, rate: 0.0, hand }
     }
 
     fn pose_at(&self, angle: f64) -> Isometry3<f64> {
@@ -198,31 +189,30 @@ impl Plant for RevolutePlant {
     type Error = Never;
 
     fn state(&self) -> &EeState {
-        &self.state
+        &self.hand.state
     }
 
     fn step(&mut self, command: &EeCommand) -> Result<&EeState, Never> {
-        let w = self.impedance.wrench(&self.state.pose, &self.state.twist, command);
-        let j = self.jacobian(&self.state.pose);
+        let w = self.hand.wrench(command);
+        let j = self.jacobian(&self.hand.state.pose);
         let effective = self.inertia + (lin(&j).norm_squared()) * 1.0;
         let torque = w.dot(&j) - self.spring * self.angle + friction(self.rate, self.friction_nm);
         let before = self.rate;
-        self.rate += torque / effective * self.dt;
-        self.angle += self.rate * self.dt;
+        self.rate += torque / effective * self.hand.dt;
+        self.angle += self.rate * self.hand.dt;
         if self.angle <= self.range.0 || self.angle >= self.range.1 {
             self.angle = self.angle.clamp(self.range.0, self.range.1);
             self.rate = 0.0;
         }
-        let acc = (self.rate - before) / self.dt;
+        let acc = (self.rate - before) / self.hand.dt;
         let pose = self.pose_at(self.angle);
         let j = self.jacobian(&pose);
         let applied = w - j * (effective * acc) / j.norm_squared().max(1e-9);
-        self.state = EeState { time: self.state.time + self.dt, pose, twist: j * self.rate, applied, gripper_width: command.gripper_width.max(0.03) };
-        Ok(&self.state)
+        Ok(self.hand.advance(pose, j * self.rate, applied, command))
     }
 
     fn dt(&self) -> f64 {
-        self.dt
+        self.hand.dt
     }
 }
 
@@ -260,26 +250,13 @@ pub struct PassagePlant {
     /// Pin position (x, z) in the passage frame and its velocity.
     pub pin: (f64, f64),
     velocity: (f64, f64),
-    impedance: Impedance,
-    state: EeState,
-    dt: f64,
+    hand: Hand,
 }
 
 impl PassagePlant {
     pub fn new(frame: Isometry3<f64>, geometry: PassageGeometry) -> Self {
-        let state = EeState { time: 0.0, pose: frame, twist: Vector6::zeros(), applied: Vector6::zeros(), gripper_width: 0.03 };
-        Self {
-            geometry,
-            frame,
-            mu: 0.3,
-            mass: 1.0,
-            spring: 30.0,
-            pin: (0.0, 0.0),
-            velocity: (0.0, 0.0),
-            impedance: Impedance::new(&ImpedanceGains::default()),
-            state,
-            dt: 0.001,
-        }
+        let hand = Hand::at(frame);
+        Self { geometry, frame, mu: 0.3, mass: 1.0, spring: 30.0, pin: (0.0, 0.0), velocity: (0.0, 0.0), hand }
     }
 
     /// Nearest feasible pin position to (x, z): the union of the slot and the channel.
@@ -300,7 +277,7 @@ impl PassagePlant {
         self.pin = self.project(x, z);
         self.velocity = (0.0, 0.0);
         let p = self.frame.translation.vector + self.frame.rotation * Vector3::new(self.pin.0, 0.0, self.pin.1);
-        self.state.pose = Isometry3::from_parts(Translation3::from(p), self.frame.rotation);
+        self.hand.state.pose = Isometry3::from_parts(Translation3::from(p), self.frame.rotation);
     }
 
     /// The pin has entered the channel beyond the vertical slot.
@@ -320,43 +297,42 @@ impl Plant for PassagePlant {
     type Error = Never;
 
     fn state(&self) -> &EeState {
-        &self.state
+        &self.hand.state
     }
 
     fn step(&mut self, command: &EeCommand) -> Result<&EeState, Never> {
-        let w = self.impedance.wrench(&self.state.pose, &self.state.twist, command);
+        let w = self.hand.wrench(command);
         let rot = self.frame.rotation;
         let local = rot.inverse() * lin(&w);
         let (fx, fz) = (local.x - self.spring * self.pin.0, local.z - self.spring * self.pin.1);
         let (vx, vz) = self.velocity;
         // Free motion, then projection on the feasible set; a blocked axis feels wall friction
         // against the motion along the other.
-        let (mut nx, mut nz) = (vx + fx / self.mass * self.dt, vz + fz / self.mass * self.dt);
-        let target = (self.pin.0 + nx * self.dt, self.pin.1 + nz * self.dt);
+        let (mut nx, mut nz) = (vx + fx / self.mass * self.hand.dt, vz + fz / self.mass * self.hand.dt);
+        let target = (self.pin.0 + nx * self.hand.dt, self.pin.1 + nz * self.hand.dt);
         let projected = self.project(target.0, target.1);
         let blocked_x = (projected.0 - target.0).abs() > 1e-12;
         let blocked_z = (projected.1 - target.1).abs() > 1e-12;
         if blocked_x {
             nx = 0.0;
-            nz += friction(nz, self.mu * fx.abs()) / self.mass * self.dt;
+            nz += friction(nz, self.mu * fx.abs()) / self.mass * self.hand.dt;
         }
         if blocked_z {
             nz = 0.0;
-            nx += friction(nx, self.mu * fz.abs()) / self.mass * self.dt;
+            nx += friction(nx, self.mu * fz.abs()) / self.mass * self.hand.dt;
         }
-        let next = self.project(self.pin.0 + nx * self.dt, self.pin.1 + nz * self.dt);
-        let (ax, az) = ((nx - vx) / self.dt, (nz - vz) / self.dt);
+        let next = self.project(self.pin.0 + nx * self.hand.dt, self.pin.1 + nz * self.hand.dt);
+        let (ax, az) = ((nx - vx) / self.hand.dt, (nz - vz) / self.hand.dt);
         self.pin = next;
         self.velocity = (nx, nz);
         let pose = Isometry3::from_parts(Translation3::from(self.frame.translation.vector + rot * Vector3::new(next.0, 0.0, next.1)), self.frame.rotation);
         let inertial = rot * Vector3::new(self.mass * ax, 0.0, self.mass * az);
         let applied = six(lin(&w) - inertial, ang(&w));
         let twist = six(rot * Vector3::new(nx, 0.0, nz), Vector3::zeros());
-        self.state = EeState { time: self.state.time + self.dt, pose, twist, applied, gripper_width: command.gripper_width.max(0.03) };
-        Ok(&self.state)
+        Ok(self.hand.advance(pose, twist, applied, command))
     }
 
     fn dt(&self) -> f64 {
-        self.dt
+        self.hand.dt
     }
 }
