@@ -428,3 +428,31 @@ fn notch_impacts_in_a_recorded_demonstration_do_not_fire_the_force_limit() {
     });
     assert!(fired);
 }
+
+#[test]
+fn a_demonstration_without_motion_has_no_segments_and_is_refused() {
+    use ec_runtime::demo::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED, MARKER_OPENING_DONE, TOPIC_MARKER};
+    use ec_runtime::messages::RobotState;
+    use ec_runtime::recorder::Recorder;
+    let d = dir("still");
+    let path = d.join("still.mcap");
+    let robot = ec_runtime::frames::RobotFrames::load(&ec_runtime::env::default_urdf()).unwrap();
+    let meta = [("scene".to_string(), "lock1".to_string()), ("seed".to_string(), "0".to_string())].into_iter().collect();
+    let mut rec = Recorder::create(&path, &meta).unwrap();
+    rec.add_topic(TOPIC_MARKER, "ec.Marker", r#"{"type":"object"}"#).unwrap();
+    let q = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+    for k in 0..200u64 {
+        let t = k as f64 * 0.001;
+        let raw = RobotState { step: k, time: t, q, gripper_width: 0.03, ..RobotState::default() };
+        rec.tick(&robot, t, &ec_control::ArmCommand::default(), &ec_control::SafetyFlags::default(), &raw, None).unwrap();
+        for (name, at) in [(MARKER_APPROACH_START, 0), (MARKER_GRASP_CLOSED, 20), (MARKER_OPENING_DONE, 199)] {
+            if k == at {
+                rec.json(TOPIC_MARKER, t, &serde_json::json!({"name": name, "time": t})).unwrap();
+            }
+        }
+    }
+    rec.finish().unwrap();
+    let out = ec(&["augment", "contact", "--demo", s(&path), "--method", "demonstration", "--out", s(&d.join("p.json"))]);
+    assert_clear_error(&out, &["still.mcap", "no segments"]);
+    assert!(!d.join("p.json").exists(), "nothing written");
+}
