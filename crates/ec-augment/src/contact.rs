@@ -217,12 +217,12 @@ where
         gripper_width: 0.0,
         gripper_force: params.gripper_force,
     };
-    let mut controller = AdaptiveCompliant::new(task.clone(), *gains);
+    let mut controller = AdaptiveCompliant::new(task, *gains);
     let phase = Phase::Test { segment, hypothesis: name.to_string(), direction };
     let axis = direction.vector();
     let t0 = plant.state().time;
     let (mut sum, mut count) = (0.0, 0u32);
-    let outcome = run(plant, &mut controller, limits_for(&task, 0.001), |p: &P, c: &EeCommand| {
+    let outcome = run(plant, &mut controller, limits_for(&task, plant.dt()), |p: &P, c: &EeCommand| {
         let s = p.state();
         if s.time - t0 >= params.test_settle_s {
             let block = if linear { 0 } else { 3 };
@@ -242,9 +242,10 @@ where
         let phase = Phase::Return { segment };
         let mut back = PoseMove::new(start, 0.02, 0.0);
         back.gripper_force = params.gripper_force;
-        run(plant, &mut back, RunLimits::seconds(5.0, 0.001), |p: &P, c: &EeCommand| observe(p, c, &phase))?;
+        let dt = plant.dt();
+        run(plant, &mut back, RunLimits::seconds(5.0, dt), |p: &P, c: &EeCommand| observe(p, c, &phase))?;
         let mut hold = Hold::new(start, 0.3, 0.0, params.gripper_force);
-        run(plant, &mut hold, RunLimits::seconds(1.0, 0.001), |p: &P, c: &EeCommand| observe(p, c, &phase))?;
+        run(plant, &mut hold, RunLimits::seconds(1.0, dt), |p: &P, c: &EeCommand| observe(p, c, &phase))?;
     }
     Ok(HypothesisTest {
         segment,
@@ -265,7 +266,7 @@ where
     P: Plant<State = EeState, Command = EeCommand>,
 {
     let t0 = plant.state().time;
-    let limits = limits_for(&task, 0.001);
+    let limits = limits_for(&task, plant.dt());
     let mut controller = AdaptiveCompliant::new(task, *gains);
     let phase = Phase::Step { index };
     let outcome = run(plant, &mut controller, limits, |p: &P, c: &EeCommand| observe(p, c, &phase))?;
@@ -397,6 +398,7 @@ where
     }
     let pose = plant.state().pose;
     let mut hold = Hold::new(pose, final_hold_s, 0.0, gripper_force);
-    run(plant, &mut hold, RunLimits::seconds(final_hold_s + 1.0, 0.001), |p: &P, c: &EeCommand| observe(p, c, &Phase::Hold))?;
+    let dt = plant.dt();
+    run(plant, &mut hold, RunLimits::seconds(final_hold_s + 1.0, dt), |p: &P, c: &EeCommand| observe(p, c, &Phase::Hold))?;
     Ok(Execution { completed: aborted_by.is_none(), steps: records, aborted_by })
 }

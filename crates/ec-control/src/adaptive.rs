@@ -137,7 +137,7 @@ impl Default for AdaptiveGains {
 }
 
 /// One exploitation of a contact constraint: move along `motion` while applying `force`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AdaptiveTask {
     /// None: hold still (a hypothesis test).
     pub motion: Option<Direction>,
@@ -222,7 +222,7 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
         let (t0, start_pose) = *self.start.get_or_insert((state.time, state.pose));
         let dt = self.last_time.map_or(0.0, |t| (state.time - t).max(0.0));
         self.last_time = Some(state.time);
-        let task = self.task.clone();
+        let task = self.task;
         let g = self.gains;
 
         // Events first: a controller that stops sends nothing more.

@@ -130,6 +130,19 @@ where
         self.impedance.posture = self.plant.state().q;
     }
 
+    /// The one way torques leave: through the guard, remembered for recording, then the state
+    /// is measured again.
+    fn send(&mut self, command: &ArmCommand) -> Result<(), P::Error> {
+        let arm = *self.plant.state();
+        let (tau, safety) = self.guard.apply(&command.tau, &arm.q, &arm.dq);
+        let arm_command = ArmCommand { tau, ..*command };
+        self.last_safety = safety;
+        self.last_command = arm_command;
+        let arm = *self.plant.step(&arm_command)?;
+        self.state = Self::measure(self.model, &self.frames, &arm);
+        Ok(())
+    }
+
     pub fn set_posture(&mut self, posture: crate::JointVector) {
         self.posture_follows = false;
         self.impedance.posture = posture;
@@ -171,15 +184,8 @@ where
     }
 
     fn step(&mut self, command: &ArmCommand) -> Result<&ArmState, P::Error> {
-        let hand = &mut *self.hand;
-        let arm = *hand.plant.state();
-        let (tau, safety) = hand.guard.apply(&command.tau, &arm.q, &arm.dq);
-        let arm_command = ArmCommand { tau, ..*command };
-        hand.last_safety = safety;
-        hand.last_command = arm_command;
-        let arm = *hand.plant.step(&arm_command)?;
-        hand.state = ArmEndEffector::<P>::measure(hand.model, &hand.frames, &arm);
-        Ok(hand.plant.state())
+        self.hand.send(command)?;
+        Ok(self.hand.plant.state())
     }
 
     fn dt(&self) -> f64 {
@@ -205,12 +211,7 @@ where
             self.impedance.posture = arm.q;
         }
         let out = self.impedance.compute(self.model, &arm, &command.setpoint, &command.twist, &command.wrench);
-        let (tau, safety) = self.guard.apply(&out.tau, &arm.q, &arm.dq);
-        let arm_command = ArmCommand { tau, gripper_width: command.gripper_width, gripper_force: command.gripper_force };
-        self.last_safety = safety;
-        self.last_command = arm_command;
-        let arm = *self.plant.step(&arm_command)?;
-        self.state = Self::measure(self.model, &self.frames, &arm);
+        self.send(&ArmCommand { tau: out.tau, gripper_width: command.gripper_width, gripper_force: command.gripper_force })?;
         Ok(&self.state)
     }
 

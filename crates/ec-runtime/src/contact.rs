@@ -257,7 +257,7 @@ pub fn augment(options: &AugmentOptions) -> anyhow::Result<AugmentSummary> {
 }
 
 fn phase_json(phase: &Phase, time: f64) -> serde_json::Value {
-    let stamp = json!({"sec": time.floor() as u64, "nsec": (time.fract() * 1e9).round() as u64});
+    let stamp = crate::recorder::stamp(time);
     match phase {
         Phase::Test { segment, hypothesis, direction } => {
             json!({"timestamp": stamp, "phase": "test", "segment": segment, "hypothesis": hypothesis, "direction": direction})

@@ -298,7 +298,7 @@ impl<'m> Observer<Hand<'m, DemoSim>> for Watch<'_> {
 
     fn marker(&mut self, hand: &Hand<'m, DemoSim>, marker: Marker) -> Result<(), Interrupt> {
         let t = hand.inner().sim.state().time;
-        let stamp = json!({"sec": (t.floor() as u64), "nsec": ((t.fract() * 1e9).round() as u64)});
+        let stamp = crate::recorder::stamp(t);
         let value = json!({"timestamp": stamp, "name": marker.name(), "time": t});
         let written = [self.recorder.as_mut(), self.truth_recorder.as_mut()].into_iter().flatten().try_for_each(|r| r.json(TOPIC_MARKER, t, &value));
         written.map_err(|e| self.fail(e))?;

@@ -39,3 +39,12 @@ pub fn perception_package_dir() -> PathBuf {
 }
 
 pub const SETUP_HINT: &str = "run ./scripts/setup.sh (or set EC_PYTHON to an interpreter with the pinned packages)";
+
+/// Fails early (before minutes of work) when `dir` cannot take a new file: writes and removes a
+/// probe file there.
+pub fn ensure_writable_dir(dir: &Path) -> std::io::Result<()> {
+    let probe = dir.join(format!(".ec-write-test-{}", std::process::id()));
+    std::fs::write(&probe, b"")?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}

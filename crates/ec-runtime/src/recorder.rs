@@ -119,7 +119,8 @@ pub struct Recorder {
     _defer: interrupt::DeferGuard,
 }
 
-fn stamp(time: f64) -> serde_json::Value {
+/// A Foxglove timestamp `{sec, nsec}` for `time` (s).
+pub fn stamp(time: f64) -> serde_json::Value {
     let ns = time_ns(time);
     json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
 }

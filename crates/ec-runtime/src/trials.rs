@@ -239,9 +239,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
         policies.push(PolicyEntry { path: path.clone(), id: policy_id(path, &text), policy });
     }
     std::fs::create_dir_all(&options.out).map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;
-    let probe = options.out.join(format!(".write-test-{}", std::process::id()));
-    std::fs::write(&probe, b"").map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;
-    let _ = std::fs::remove_file(&probe);
+    crate::env::ensure_writable_dir(&options.out).map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;
 
     // What is done already (resume), what is left.
     let mut results: BTreeMap<(usize, String, u32), TrialResult> = BTreeMap::new();
@@ -557,7 +555,7 @@ fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, 
                     Phase::Step { index } => ("step", Some(*index)),
                     _ => ("hold", None),
                 };
-                let stamp = json!({"sec": raw.time.floor() as u64, "nsec": (raw.time.fract() * 1e9).round() as u64});
+                let stamp = crate::recorder::stamp(raw.time);
                 rec.json(TOPIC_STEP, raw.time, &json!({"timestamp": stamp, "phase": name, "step": step}))?;
                 last_phase = Some(phase.clone());
             }
@@ -579,11 +577,10 @@ fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, 
     let execution = match outcome {
         Ok(e) => Some(e),
         Err(RunError::Interrupted(_)) if timed_out => None,
-        Err(RunError::Interrupted(i)) => {
+        Err(RunError::Interrupted(_)) => {
             if let Some(e) = record_error {
                 anyhow::bail!("recording failed: {e}");
             }
-            let _ = i;
             anyhow::bail!(crate::interrupt::Interrupted(crate::interrupt::signal().unwrap_or(crate::interrupt::SIGINT)));
         }
         Err(RunError::Plant(e)) => return Err(anyhow::Error::new(e).context("the sidecar failed during the trial")),

@@ -80,8 +80,8 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Fails early (before minutes of work) when `path`'s directory cannot take a file.
-pub fn check_writable(option: &str, path: &std::path::Path) -> anyhow::Result<()> {
+/// Fails early (before the simulation) when the directory of `path` cannot take a file.
+fn check_writable(option: &str, path: &std::path::Path) -> anyhow::Result<()> {
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
@@ -89,8 +89,5 @@ pub fn check_writable(option: &str, path: &std::path::Path) -> anyhow::Result<()
     if !dir.is_dir() {
         anyhow::bail!("{option}: directory {} does not exist", dir.display());
     }
-    let probe = dir.join(format!(".ec-write-test-{}", std::process::id()));
-    std::fs::write(&probe, b"").map_err(|e| anyhow::anyhow!("{option}: cannot write to {}: {e}", dir.display()))?;
-    let _ = std::fs::remove_file(&probe);
-    Ok(())
+    ec_runtime::env::ensure_writable_dir(&dir).map_err(|e| anyhow::anyhow!("{option}: cannot write to {}: {e}", dir.display()))
 }
