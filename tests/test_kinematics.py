@@ -6,7 +6,7 @@ import mujoco
 import pytest
 
 import ec_runtime
-from ec_perception.world import ARM_JOINTS, FINGER_JOINTS, World
+from ec_perception.sim.world import ARM_JOINTS, FINGER_JOINTS, World
 
 N_CONFIGS = 200
 

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ec_perception import mechanisms as M
-from ec_perception import scenes
-from ec_perception.world import World
+from ec_perception.sim import mechanisms as M
+from ec_perception.sim import scenes
+from ec_perception.sim.world import World
 
 from conftest import EC
 

@@ -197,7 +197,7 @@ def test_sensor_block_is_contiguous_in_robot_state():
 
 def test_world_sensors_are_in_sensor_block_order():
     """The MuJoCo sensors the sidecar copies from lie in sensordata where the contract says."""
-    from ec_perception.world import World
+    from ec_perception.sim.world import World
 
     model = World.build().model
     assert World.SENSOR_BLOCK_SIZE == messages.SENSOR_BLOCK_LEN <= model.nsensordata
@@ -213,7 +213,7 @@ def test_world_sensors_are_in_sensor_block_order():
 
 def test_sidecar_uses_the_mirrored_names_not_literals():
     """No ``kind == 0``, ``flags & 1``, ``status = 2`` or ``send_state(seq, 0)`` in the sidecar."""
-    tree = ast.parse(Path(ROOT / "py/perception/ec_perception/sidecar.py").read_text())
+    tree = ast.parse(Path(ROOT / "py/perception/ec_perception/sim/sidecar.py").read_text())
     watched = {"kind", "flags", "status", "reason", "finger_contacts", "contacts"}
 
     def name(node) -> str | None:

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import ec_runtime
-from ec_perception import mechanisms as M
-from ec_perception import world as W
+from ec_perception.sim import mechanisms as M
+from ec_perception.sim import world as W
 
 
 @pytest.fixture()

@@ -4,12 +4,14 @@
 //! Here: the demonstration type and its segmentation over the whole pose, contact augmentation
 //! (Algorithm 1) and its baseline, the EC policy type and running a policy, and the scripted
 //! demonstrator's strategies ([`demonstrator`]: the only code here that sees the simulator's
-//! truth, through a [`demonstrator::Rig`] the runtime hands it). Next: the vision funnel.
+//! truth, through a [`demonstrator::Rig`] the runtime hands it), and the vision side ([`vision`]: the
+//! camera funnel and its labels, the grasp-pose estimate, the visual grasp with search and PBVS).
 
 pub mod contact;
 pub mod demonstrator;
 pub mod policy;
 pub mod segment;
+pub mod vision;
 
 pub use contact::{augment_contact, baseline_policy, execute, ContactParams, DemoInfo, Execution, Phase};
 pub use policy::{canonical_grasp_frame, Policy, PolicyError, PolicyKind, PolicyStep, POLICY_VERSION};

@@ -13,11 +13,13 @@ pub mod grasp;
 pub mod ik;
 pub mod impedance;
 pub mod motion;
+pub mod pbvs;
 pub mod reach;
 pub mod robot;
 pub mod safety;
 pub mod setpoint;
 pub mod testing;
+pub mod vision;
 pub mod wrench;
 
 pub use adaptive::{AdaptiveCompliant, AdaptiveGains, AdaptiveTask, Direction};
@@ -28,10 +30,12 @@ pub use grasp::{plan_grasp, GraspPlan, GraspRequest};
 pub use ik::IkSolution;
 pub use impedance::{CartesianImpedance, ImpedanceGains, ImpedanceOutput};
 pub use motion::{min_jerk_path, CloseGripper, FollowSetpoint, Hold, JointMove, PoseMove};
+pub use pbvs::{symmetric_goal, Pbvs, PbvsGains};
 pub use reach::{Reach, ReachController, ReachStatus};
 pub use robot::{FrameId, Jacobian, JointVector, ModelError, RobotModel, ARM_DOF};
 pub use safety::{SafetyFlags, TorqueGuard};
 pub use setpoint::MinJerkPose;
+pub use vision::{Detection, Eye, Intrinsics, Look};
 pub use wrench::ToolLoad;
 
 use nalgebra::Vector6;

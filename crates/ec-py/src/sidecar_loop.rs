@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use ::ec_runtime::ipc::{publisher, subscriber, Doorbell, Side};
 use ::ec_runtime::messages::{
-    command_flags, command_kind, scene_kind, state_status, CameraFrame, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF,
+    command_flags, command_kind, scene_kind, state_status, CameraFrame, Detections, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF,
 };
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -71,6 +71,7 @@ pub struct SidecarLoop {
     states: Publisher<ipc::Service, RobotState, ()>,
     frames: Publisher<ipc::Service, CameraFrame, ()>,
     privileged: Publisher<ipc::Service, PrivilegedState, ()>,
+    detections: Publisher<ipc::Service, Detections, ()>,
     scene: Subscriber<ipc::Service, SceneCommand, ()>,
     /// Wake-ups shared with the runtime (None: poll and sleep).
     bell: Option<Doorbell>,
@@ -140,6 +141,7 @@ impl SidecarLoop {
         let states = publisher::<RobotState>(&node, prefix, "state", None).map_err(ipc_err)?;
         let frames = publisher::<CameraFrame>(&node, prefix, "camera", None).map_err(ipc_err)?;
         let privileged = publisher::<PrivilegedState>(&node, prefix, "privileged", None).map_err(ipc_err)?;
+        let detections = publisher::<Detections>(&node, prefix, ::ec_runtime::messages::channel::DETECTIONS, None).map_err(ipc_err)?;
         let scene = subscriber::<SceneCommand>(&node, prefix, "scene", None).map_err(ipc_err)?;
         let bell = if doorbell_fd >= 0 { Some(Doorbell::from_fd(doorbell_fd).map_err(|e| PyOSError::new_err(format!("doorbell: {e}")))?) } else { None };
         let zero = JointCommand::default();
@@ -149,6 +151,7 @@ impl SidecarLoop {
             states,
             frames,
             privileged,
+            detections,
             scene,
             motion: None,
             timestep: addresses.get("timestep_us").map(|us| *us as f64 * 1e-6).unwrap_or(0.001),
@@ -232,6 +235,11 @@ impl SidecarLoop {
     /// Publishes the `PrivilegedState` Python filled at `address` (ctypes, Rust layout).
     fn send_privileged(&self, address: usize) -> PyResult<()> {
         send_from_address(&self.privileged, address, "privileged state")
+    }
+
+    /// Publishes the `Detections` Python filled at `address` (ctypes, Rust layout).
+    fn send_detections(&self, address: usize) -> PyResult<()> {
+        send_from_address(&self.detections, address, "detections")
     }
 
     /// Size of a `CameraFrame` in bytes (Python checks its mirror against it).

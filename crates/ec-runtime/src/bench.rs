@@ -159,7 +159,7 @@ pub fn run_loop(steps: u64, scene: &str, mut progress: impl FnMut(&str)) -> anyh
 
     progress("in-process Python baselines (raw MuJoCo, numpy impedance)");
     let output = Command::new(env::python())
-        .args(["-m", "ec_perception.bench", "--steps", &steps.to_string(), "--scene", scene, "--json"])
+        .args(["-m", "ec_perception.sim.bench", "--steps", &steps.to_string(), "--scene", scene, "--json"])
         .env("PYTHONPATH", env::perception_package_dir())
         .env("EC_ROOT", env::project_root())
         .output()
@@ -252,4 +252,126 @@ pub fn run_scenes(steps: u64, mut progress: impl FnMut(&str)) -> anyhow::Result<
         });
     }
     Ok(SceneBench { steps, empty_steps_per_s: empty_rate, empty_render_fps: empty_fps, scenes })
+}
+
+/// `ec bench vision`: what vision augmentation, the detector and a grasp trial cost.
+#[derive(Debug, Clone, Serialize)]
+pub struct VisionBench {
+    pub scene: String,
+    /// Raw RGB-D renders through the loop (a step with RENDER, nothing else), frames/s …
+    pub raw_render_fps: f64,
+    /// … and the labelled dataset images/s of `ec augment vision` measured in the same run
+    /// (moving along the funnel, labelling, PNG encoding, writing).
+    pub augmentation_images_per_s: f64,
+    pub augmentation_over_raw: f64,
+    pub augmentation_images: usize,
+    pub dataset_mb_per_1000_images: f64,
+    /// A detect request's extra cost over a plain render (ms per frame, through the loop).
+    pub detect_round_trip_ms: Option<f64>,
+    /// The sidecar's own inference time per frame (ms).
+    pub sidecar_inference_ms: Option<f64>,
+    /// Wall seconds per grasp trial (one worker).
+    pub grasp_trial_wall_s: Option<f64>,
+    /// Training images/s and inference ms/frame of each configuration (Python, same machine).
+    pub detector: serde_json::Value,
+}
+
+/// Measures vision augmentation from `demo` (`images` frames) against raw renders; with `model`,
+/// the detect round trip and `trials` grasp trials; and the detector configurations in Python.
+pub fn run_vision(
+    demo: &std::path::Path,
+    model: Option<&std::path::Path>,
+    images: usize,
+    trials: u32,
+    out: &std::path::Path,
+    progress: impl Fn(&str),
+) -> anyhow::Result<VisionBench> {
+    std::fs::create_dir_all(out)?;
+    let grasp_demo = crate::vision::load_grasp_demo(demo)?;
+    let session = SessionConfig { scene: grasp_demo.scene.clone(), seed: grasp_demo.seed, model: model.map(|m| m.to_path_buf()), ..SessionConfig::default() };
+    progress("raw renders");
+    let mut sim = SimSession::start(&session)?;
+    let hold = ec_control::ArmCommand { tau: sim.state().coriolis, gripper_width: 0.08, gripper_force: 20.0 };
+    sim.step_rendered(&hold)?; // the first render creates the GL context
+    let frames = 150;
+    let t = Instant::now();
+    for _ in 0..frames {
+        let frame = sim.step_rendered(&hold)?.context("the sidecar sent no camera frame")?;
+        std::hint::black_box(frame.rgb[0]);
+    }
+    let raw_fps = frames as f64 / t.elapsed().as_secs_f64();
+    let (detect_ms, inference_ms) = match model {
+        Some(_) => {
+            progress("detect requests");
+            sim.step_detect(&hold)?; // warm-up
+            let n = 40;
+            let mut inference_us = 0u64;
+            let t = Instant::now();
+            for _ in 0..n {
+                let (_, detections) = sim.step_detect(&hold)?;
+                let d = detections.context("the sidecar sent no detections")?;
+                anyhow::ensure!(d.status == crate::messages::detections_status::OK, "the sidecar could not detect (status {})", d.status);
+                inference_us += d.inference_us;
+            }
+            let per_detect = t.elapsed().as_secs_f64() / f64::from(n);
+            (Some(1000.0 * (per_detect - 1.0 / raw_fps)), Some(inference_us as f64 / 1000.0 / f64::from(n)))
+        }
+        None => (None, None),
+    };
+    sim.shutdown()?;
+
+    progress("vision augmentation");
+    let options = crate::vision::VisionOptions {
+        demo: demo.to_path_buf(),
+        out: out.join("bench-dataset.mcap"),
+        images,
+        seed: 0,
+        urdf: env::default_urdf(),
+        overwrite: true,
+        method: crate::vision::DatasetMethod::Augmented,
+        progress: false,
+    };
+    let dataset = crate::vision::build_dataset(&options)?;
+
+    let grasp_trial_wall_s = match model {
+        Some(m) if trials > 0 => {
+            progress("grasp trials");
+            let trial_options = crate::trials::TrialsOptions {
+                experiment: crate::trials::Experiment::Grasp,
+                policies: vec![m.to_path_buf()],
+                scenes: vec![grasp_demo.scene.clone()],
+                n: trials,
+                seed: 77,
+                workers: 1,
+                out: out.join("grasp-trials"),
+                record_every: 10,
+                time_limit_s: 120.0,
+                urdf: env::default_urdf(),
+                progress: false,
+            };
+            let _ = std::fs::remove_dir_all(&trial_options.out);
+            let report = crate::trials::run_trials(&trial_options)?;
+            Some(report.wall_s / f64::from(trials))
+        }
+        _ => None,
+    };
+
+    progress("detector configurations (Python)");
+    let mut command = env::perception_module("detector")?;
+    command.args(["bench", "--dataset"]).arg(&options.out).arg("--json");
+    let output = command.output().context("running python -m ec_perception.detector bench")?;
+    anyhow::ensure!(output.status.success(), "the detector benchmark failed: {}", String::from_utf8_lossy(&output.stderr).lines().last().unwrap_or(""));
+    let detector: serde_json::Value = serde_json::from_slice(&output.stdout).context("parsing the detector benchmark's JSON")?;
+    Ok(VisionBench {
+        scene: grasp_demo.scene,
+        raw_render_fps: raw_fps,
+        augmentation_images_per_s: dataset.images_per_s,
+        augmentation_over_raw: dataset.images_per_s / raw_fps,
+        augmentation_images: dataset.images,
+        dataset_mb_per_1000_images: dataset.mb_per_1000_images,
+        detect_round_trip_ms: detect_ms,
+        sidecar_inference_ms: inference_ms,
+        grasp_trial_wall_s,
+        detector,
+    })
 }

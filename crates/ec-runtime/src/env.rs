@@ -48,3 +48,20 @@ pub fn ensure_writable_dir(dir: &Path) -> std::io::Result<()> {
     let _ = std::fs::remove_file(&probe);
     Ok(())
 }
+
+/// `python -m ec_perception.<module> args…` in the venv, with the package on the path and
+/// torch's OpenMP told not to busy-wait (DESIGN §9: 6× slower beside a simulation otherwise).
+pub fn perception_module(module: &str) -> std::io::Result<std::process::Command> {
+    let python = python();
+    if !python.exists() {
+        return Err(std::io::Error::new(std::io::ErrorKind::NotFound, format!("Python not found at {}: {SETUP_HINT}", python.display())));
+    }
+    let mut command = std::process::Command::new(&python);
+    command
+        .args(["-m", &format!("ec_perception.{module}")])
+        .env("PYTHONPATH", perception_package_dir())
+        .env("EC_ROOT", project_root())
+        .env("OMP_WAIT_POLICY", "PASSIVE")
+        .env("PYTHONUNBUFFERED", "1");
+    Ok(command)
+}

@@ -6,7 +6,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 
 pub use crate::messages::service_name;
-use crate::messages::{channel, CameraFrame, JointCommand, PrivilegedState, RobotState, SceneCommand};
+use crate::messages::{channel, CameraFrame, Detections, JointCommand, PrivilegedState, RobotState, SceneCommand};
 
 pub type CommandPublisher = Publisher<ipc::Service, JointCommand, ()>;
 pub type StateSubscriber = Subscriber<ipc::Service, RobotState, ()>;
@@ -41,6 +41,8 @@ pub struct Ports {
     pub scene: Publisher<ipc::Service, SceneCommand, ()>,
     /// Simulator truth, kept apart from the robot state (see `PrivilegedState`).
     pub privileged: PrivilegedSubscriber,
+    /// The detector's answers to detect requests.
+    pub detections: Subscriber<ipc::Service, Detections, ()>,
     /// Wake-ups in both directions; the sidecar inherits it (`--doorbell-fd`).
     pub bell: Doorbell,
     // Declared last: ports must drop before their node.
@@ -97,6 +99,7 @@ impl Ports {
             frames: subscriber::<CameraFrame>(&node, prefix, channel::CAMERA, Some(2))?,
             scene: publisher::<SceneCommand>(&node, prefix, channel::SCENE, Some(8))?,
             privileged: subscriber::<PrivilegedState>(&node, prefix, channel::PRIVILEGED, Some(2))?,
+            detections: subscriber::<Detections>(&node, prefix, channel::DETECTIONS, Some(2))?,
             bell: Doorbell::create()?,
             _node: node,
         })
@@ -130,6 +133,15 @@ impl Ports {
     pub fn latest_privileged(&self) -> Result<Option<PrivilegedState>, IpcError> {
         let mut latest = None;
         while let Some(sample) = self.privileged.receive().map_err(iox("receive privileged"))? {
+            latest = Some(*sample);
+        }
+        Ok(latest)
+    }
+
+    /// The newest detections waiting, if any.
+    pub fn latest_detections(&self) -> Result<Option<Detections>, IpcError> {
+        let mut latest = None;
+        while let Some(sample) = self.detections.receive().map_err(iox("receive detections"))? {
             latest = Some(*sample);
         }
         Ok(latest)

@@ -29,7 +29,23 @@ pub mod command_flags {
     pub const RENDER: u32 = 1;
     /// Publish the simulator's privileged truth (`PrivilegedState`) before the state.
     pub const PRIVILEGED: u32 = 2;
+    /// The detect request (with `RENDER`): run the sidecar's detector on the frame it just
+    /// rendered and publish `Detections` before the state. The step waits for the detector
+    /// (lockstep), so results do not depend on CPU speed.
+    pub const DETECT: u32 = 4;
 }
+
+/// `Detections::status` values.
+pub mod detections_status {
+    pub const OK: u32 = 0;
+    /// The sidecar was started without a model (`--model`).
+    pub const NO_MODEL: u32 = 1;
+    /// The detector raised; the sidecar's log says why.
+    pub const FAILED: u32 = 2;
+}
+
+/// Most boxes one `Detections` carries (best score first).
+pub const MAX_DETECTIONS: usize = 8;
 
 /// `SceneCommand::kind` values.
 pub mod scene_kind {
@@ -51,6 +67,8 @@ pub mod channel {
     pub const PRIVILEGED: &str = "privileged";
     /// `SceneCommand`, runtime → sidecar.
     pub const SCENE: &str = "scene";
+    /// `Detections`, sidecar → runtime.
+    pub const DETECTIONS: &str = "detections";
 }
 
 /// The iceoryx2 service name of `channel` in the session named `prefix` (mirrored by
@@ -173,6 +191,29 @@ pub struct CameraFrame {
     pub depth: [f32; IMAGE_WIDTH * IMAGE_HEIGHT],
 }
 
+/// Sidecar → runtime, on a detect request: the detector's boxes on camera frame `frame_seq`.
+#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("ec::Detections")]
+pub struct Detections {
+    /// The camera frame the boxes were found on.
+    pub frame_seq: u64,
+    pub step: u64,
+    pub time: f64,
+    /// Number of valid entries (≤ [`MAX_DETECTIONS`]).
+    pub count: u32,
+    /// [`detections_status`].
+    pub status: u32,
+    /// Detector time for this frame (µs of wall clock; for benchmarks only).
+    pub inference_us: u64,
+    /// x1, y1, x2, y2 (px) per box.
+    pub boxes: [[f32; 4]; MAX_DETECTIONS],
+    pub scores: [f32; MAX_DETECTIONS],
+    /// The yaw head's (cos 2ψ, sin 2ψ) per box (ψ: finger axis in the image, modulo π).
+    pub yaw_cos2: [f32; MAX_DETECTIONS],
+    pub yaw_sin2: [f32; MAX_DETECTIONS],
+}
+
 /// Sidecar → runtime, on request: simulator truth. Only the scripted demonstrator and success
 /// evaluation read it; policies never see it (it is not part of [`RobotState`]).
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend, Serialize)]
@@ -267,6 +308,7 @@ pub fn layouts() -> Vec<MessageLayout> {
         layout!(CameraFrame, frame_seq, step, time, fx, fy, cx, cy, width, height, rgb, depth),
         layout!(SceneCommand, seq, kind, reserved, dx, dy, dyaw, duration),
         layout!(PrivilegedState, seq, step, time, joint_positions, travels, base_pose, grasp_pose, grasp_width, open_fraction, kind, finger_contacts),
+        layout!(Detections, frame_seq, step, time, count, status, inference_us, boxes, scores, yaw_cos2, yaw_sin2),
     ]
 }
 
@@ -337,7 +379,15 @@ pub fn constants() -> BTreeMap<&'static str, ConstantGroup> {
     use state_status as s;
     BTreeMap::from([
         ("command_kind", group("ec::JointCommand.kind", false, &[("STEP", k::STEP), ("PING", k::PING), ("RESET", k::RESET), ("SHUTDOWN", k::SHUTDOWN)])),
-        ("command_flags", group("ec::JointCommand.flags", true, &[("RENDER", f::RENDER), ("PRIVILEGED", f::PRIVILEGED)])),
+        ("command_flags", group("ec::JointCommand.flags", true, &[("RENDER", f::RENDER), ("PRIVILEGED", f::PRIVILEGED), ("DETECT", f::DETECT)])),
+        (
+            "detections_status",
+            group(
+                "ec::Detections.status",
+                false,
+                &[("OK", detections_status::OK), ("NO_MODEL", detections_status::NO_MODEL), ("FAILED", detections_status::FAILED)],
+            ),
+        ),
         ("scene_kind", group("ec::SceneCommand.kind", false, &[("MOVE_BASE", scene_kind::MOVE_BASE)])),
         ("mechanism_kind", group("ec::PrivilegedState.kind", false, &[("NONE", m::NONE), ("LOCK", m::LOCK), ("DRAWER", m::DRAWER)])),
         ("finger_contact", group("ec::PrivilegedState.finger_contacts", true, &[("LEFT", finger_contact::LEFT), ("RIGHT", finger_contact::RIGHT)])),
@@ -356,6 +406,7 @@ pub fn services(prefix: &str) -> Services {
         (channel::CAMERA, unsafe { <CameraFrame as ZeroCopySend>::type_name() }, SIDECAR_TO_RUNTIME),
         (channel::PRIVILEGED, unsafe { <PrivilegedState as ZeroCopySend>::type_name() }, SIDECAR_TO_RUNTIME),
         (channel::SCENE, unsafe { <SceneCommand as ZeroCopySend>::type_name() }, RUNTIME_TO_SIDECAR),
+        (channel::DETECTIONS, unsafe { <Detections as ZeroCopySend>::type_name() }, SIDECAR_TO_RUNTIME),
     ];
     Services {
         prefix: prefix.to_string(),
@@ -441,7 +492,7 @@ mod tests {
     fn services_are_named_under_the_prefix() {
         let services = services("ec/1-2");
         let names: Vec<_> = services.channels.iter().map(|c| c.service.as_str()).collect();
-        assert_eq!(names, ["ec/1-2/command", "ec/1-2/state", "ec/1-2/camera", "ec/1-2/privileged", "ec/1-2/scene"]);
+        assert_eq!(names, ["ec/1-2/command", "ec/1-2/state", "ec/1-2/camera", "ec/1-2/privileged", "ec/1-2/scene", "ec/1-2/detections"]);
         for c in &services.channels {
             let _: iceoryx2::prelude::ServiceName = c.service.as_str().try_into().expect("a valid iceoryx2 service name");
         }

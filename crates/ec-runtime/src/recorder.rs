@@ -309,20 +309,26 @@ impl Recorder {
         self.write(TOPIC_TF, time, &value)
     }
 
+    /// The camera's `foxglove.CameraCalibration`, once per recording (later calls do nothing).
+    pub fn calibration_once(&mut self, time: f64, frame_id: &str, k: &ec_control::Intrinsics) -> Result<(), RecordError> {
+        if self.calibration_written {
+            return Ok(());
+        }
+        self.calibration_written = true;
+        let value = json!({
+            "timestamp": stamp(time), "frame_id": frame_id, "width": k.width, "height": k.height,
+            "distortion_model": "plumb_bob", "D": [0.0, 0.0, 0.0, 0.0, 0.0],
+            "K": [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
+            "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            "P": [k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        });
+        self.write(TOPIC_CALIBRATION, time, &value)
+    }
+
     pub fn camera_frame(&mut self, frame: &CameraFrame, frame_id: &str) -> Result<(), RecordError> {
         let b64 = base64::engine::general_purpose::STANDARD;
         let (w, h) = (frame.width as usize, frame.height as usize);
-        if !self.calibration_written {
-            self.calibration_written = true;
-            let value = json!({
-                "timestamp": stamp(frame.time), "frame_id": frame_id, "width": w, "height": h,
-                "distortion_model": "plumb_bob", "D": [0.0, 0.0, 0.0, 0.0, 0.0],
-                "K": [frame.fx, 0.0, frame.cx, 0.0, frame.fy, frame.cy, 0.0, 0.0, 1.0],
-                "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                "P": [frame.fx, 0.0, frame.cx, 0.0, 0.0, frame.fy, frame.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
-            });
-            self.write(TOPIC_CALIBRATION, frame.time, &value)?;
-        }
+        self.calibration_once(frame.time, frame_id, &crate::images::intrinsics_of(frame))?;
         let rgb = json!({
             "timestamp": stamp(frame.time), "frame_id": frame_id, "width": w, "height": h,
             "encoding": "rgb8", "step": 3 * w, "data": b64.encode(&frame.rgb[..3 * w * h]),
@@ -362,6 +368,15 @@ impl Recorder {
     /// Any JSON message on a project topic registered with [`Recorder::add_topic`].
     pub fn json(&mut self, topic: &'static str, time: f64, value: &serde_json::Value) -> Result<(), RecordError> {
         self.write(topic, time, value)
+    }
+
+    /// Writes a metadata record `name` (e.g. a dataset's description, known only at the end).
+    pub fn metadata(&mut self, name: &str, values: &BTreeMap<String, String>) -> Result<(), RecordError> {
+        let path = self.path.clone();
+        let writer = self.writer()?;
+        writer
+            .write_metadata(&mcap::records::Metadata { name: name.into(), metadata: values.clone() })
+            .map_err(|e| RecordError::Write { path, message: e.to_string() })
     }
 
     /// Registers a further JSON topic with its schema.

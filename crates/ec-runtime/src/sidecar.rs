@@ -25,7 +25,7 @@ use nalgebra::Vector6;
 
 use crate::env;
 use crate::ipc::{FrameSample, IpcError, Ports};
-use crate::messages::{command_flags, command_kind, scene_kind, state_status, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF};
+use crate::messages::{command_flags, command_kind, scene_kind, state_status, Detections, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF};
 
 /// A stopped or idle sidecar that has not answered a command within this time is reported.
 pub const RESPONSE_TIMEOUT: Duration = Duration::from_millis(1000);
@@ -98,11 +98,13 @@ pub struct SessionConfig {
     pub seed: u64,
     pub urdf: PathBuf,
     pub stepping: Stepping,
+    /// Grasp detector the sidecar loads for detect requests (`ec train detector`'s file).
+    pub model: Option<PathBuf>,
 }
 
 impl Default for SessionConfig {
     fn default() -> Self {
-        Self { scene: "empty".into(), seed: 0, urdf: env::default_urdf(), stepping: Stepping::default() }
+        Self { scene: "empty".into(), seed: 0, urdf: env::default_urdf(), stepping: Stepping::default(), model: None }
     }
 }
 
@@ -232,7 +234,7 @@ impl SimSession {
         let mut command = Command::new(&python);
         ports.bell.inherit(&mut command);
         let mut child = command
-            .args(["-m", "ec_perception.sidecar", "--prefix", &prefix, "--scene", &config.scene])
+            .args(["-m", "ec_perception.sim.sidecar", "--prefix", &prefix, "--scene", &config.scene])
             .args(["--seed", &config.seed.to_string()])
             .args(["--doorbell-fd", &ports.bell.raw_fd().to_string()])
             .arg("--urdf")
@@ -240,6 +242,10 @@ impl SimSession {
             .args(["--parent-pid", &std::process::id().to_string()])
             .args(["--expect-iceoryx2", env::ICEORYX2_VERSION])
             .args(["--stepping", config.stepping.as_arg()])
+            .args(config.model.iter().flat_map(|m| [std::ffi::OsStr::new("--model"), m.as_os_str()]))
+            // torch's OpenMP busy-waits by default: beside the runtime on 2 cores that made it 6×
+            // slower (DESIGN §9).
+            .env("OMP_WAIT_POLICY", "PASSIVE")
             .env("PYTHONPATH", pythonpath)
             .env("PYTHONUNBUFFERED", "1")
             .env("EC_ROOT", env::project_root())
@@ -339,6 +345,13 @@ impl SimSession {
     pub fn step_rendered(&mut self, command: &ArmCommand) -> Result<Option<FrameSample>, SimError> {
         self.exchange(command_kind::STEP, command_flags::RENDER, command)?;
         Ok(self.ports.latest_frame()?)
+    }
+
+    /// One step that renders the wrist camera and runs the sidecar's detector on that frame (a
+    /// detect request); returns the frame and the detections.
+    pub fn step_detect(&mut self, command: &ArmCommand) -> Result<(Option<FrameSample>, Option<Detections>), SimError> {
+        self.exchange(command_kind::STEP, command_flags::RENDER | command_flags::DETECT, command)?;
+        Ok((self.ports.latest_frame()?, self.ports.latest_detections()?))
     }
 
     /// One step that also returns the simulator's truth (for the scripted demonstrator and success

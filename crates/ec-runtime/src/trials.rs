@@ -32,7 +32,7 @@ use crate::sidecar::{SessionConfig, SimError, SimSession};
 
 pub const TOPIC_TRUTH: &str = "/trial/truth";
 pub const TOPIC_STEP: &str = "/trial/step";
-const SCHEMA_TRUTH: &str = r#"{"title":"ec.PrivilegedState","description":"Simulator truth for the judge (never seen by the policy): mechanism joints (lock: lift, slide m; drawer: handle rad, drawer m), travels, finger contacts.","type":"object"}"#;
+pub(crate) const SCHEMA_TRUTH: &str = r#"{"title":"ec.PrivilegedState","description":"Simulator truth for the judge (never seen by the policy): mechanism joints (lock: lift, slide m; drawer: handle rad, drawer m), travels, finger contacts.","type":"object"}"#;
 const SCHEMA_STEP: &str = r#"{"title":"ec.PolicyPhase","description":"The policy step (index) or hold running from this time on.","type":"object","properties":{"timestamp":{"type":"object"},"phase":{"type":"string"},"step":{"type":"integer"}}}"#;
 
 /// Which part of Table I a run measures.
@@ -41,12 +41,16 @@ const SCHEMA_STEP: &str = r#"{"title":"ec.PolicyPhase","description":"The policy
 pub enum Experiment {
     /// Opening: the grasp is established by the privileged planner, the policy opens.
     Open,
+    /// Grasping: from the observation pose, the detector + PBVS grasp and lift the knob or
+    /// handle while the mechanism is moved during the approach.
+    Grasp,
 }
 
 impl Experiment {
     pub fn name(self) -> &'static str {
         match self {
             Experiment::Open => "open",
+            Experiment::Grasp => "grasp",
         }
     }
 }
@@ -54,6 +58,7 @@ impl Experiment {
 #[derive(Debug, Clone)]
 pub struct TrialsOptions {
     pub experiment: Experiment,
+    /// Policy files (open) or detector models (grasp).
     pub policies: Vec<PathBuf>,
     pub scenes: Vec<String>,
     pub n: u32,
@@ -108,6 +113,9 @@ pub struct TrialResult {
     pub recording: Option<String>,
     /// FNV-1a of the states the sidecar sent during the policy: equal digests, equal trials.
     pub state_digest: String,
+    /// Grasp trials: how the visual grasp went.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grasp: Option<crate::grasp_trial::GraspDetails>,
 }
 
 /// One cell of the table.
@@ -156,10 +164,18 @@ pub fn scene_seed(seed: u64, index: u32) -> u64 {
     1_000_000 + seed.wrapping_mul(10_007) + u64::from(index)
 }
 
-struct PolicyEntry {
-    path: PathBuf,
-    id: String,
-    policy: Policy,
+pub(crate) struct PolicyEntry {
+    pub path: PathBuf,
+    pub id: String,
+    /// `augmented` or `demonstration`: the row of the table.
+    pub method: String,
+    pub subject: Subject,
+}
+
+/// What a trial runs: an EC policy (open) or a grasp detector (grasp).
+pub(crate) enum Subject {
+    Policy(Policy),
+    Detector(crate::vision::ModelCard),
 }
 
 fn policy_id(path: &Path, text: &str) -> String {
@@ -170,10 +186,10 @@ fn policy_id(path: &Path, text: &str) -> String {
 }
 
 #[derive(Debug, Clone)]
-struct Job {
-    policy: usize,
-    scene: String,
-    index: u32,
+pub(crate) struct Job {
+    pub policy: usize,
+    pub scene: String,
+    pub index: u32,
 }
 
 /// Mechanism scene names available (spec files), for validating `--scene`.
@@ -202,7 +218,7 @@ fn check_scenes(scenes: &[String]) -> Result<(), TrialsError> {
     Ok(())
 }
 
-fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
+pub(crate) fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
     }
@@ -215,7 +231,7 @@ fn result_path(out: &Path, policy_id: &str, scene: &str, index: u32) -> PathBuf 
     out.join("results").join(policy_id).join(scene.replace(':', "_")).join(format!("trial-{index:03}.json"))
 }
 
-fn recording_path(out: &Path, policy_id: &str, scene: &str, index: u32) -> PathBuf {
+pub(crate) fn recording_path(out: &Path, policy_id: &str, scene: &str, index: u32) -> PathBuf {
     out.join("recordings").join(policy_id).join(scene.replace(':', "_")).join(format!("trial-{index:03}.mcap"))
 }
 
@@ -234,9 +250,19 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
     check_scenes(&options.scenes)?;
     let mut policies = Vec::new();
     for path in &options.policies {
-        let text = std::fs::read_to_string(path).with_context(|| format!("--policy: cannot read {}", path.display()))?;
-        let policy = Policy::parse(&text, &path.display().to_string())?;
-        policies.push(PolicyEntry { path: path.clone(), id: policy_id(path, &text), policy });
+        policies.push(match options.experiment {
+            Experiment::Open => {
+                let text = std::fs::read_to_string(path).with_context(|| format!("--policy: cannot read {}", path.display()))?;
+                let policy = Policy::parse(&text, &path.display().to_string())?;
+                PolicyEntry { path: path.clone(), id: policy_id(path, &text), method: policy.kind.name().into(), subject: Subject::Policy(policy) }
+            }
+            Experiment::Grasp => {
+                let bytes = std::fs::read(path).with_context(|| format!("--model: cannot read {}", path.display()))?;
+                let card = crate::vision::ModelCard::read_for(path)?;
+                let digest = String::from_utf8_lossy(&bytes).into_owned();
+                PolicyEntry { path: path.clone(), id: policy_id(path, &digest), method: card.method.clone(), subject: Subject::Detector(card) }
+            }
+        });
     }
     std::fs::create_dir_all(&options.out).map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;
     crate::env::ensure_writable_dir(&options.out).map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;
@@ -274,7 +300,10 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
                 }
                 let Some(job) = queue.lock().unwrap_or_else(|p| p.into_inner()).pop_front() else { return Ok(()) };
                 let entry = &policies[job.policy];
-                let result = run_trial(&options, &robot, entry, &job);
+                let result = match &entry.subject {
+                    Subject::Policy(policy) => run_trial(&options, &robot, entry, policy, &job),
+                    Subject::Detector(card) => crate::grasp_trial::run_grasp_trial(&options, &robot, entry, card, &job),
+                };
                 if tx.send((job, result)).is_err() {
                     return Ok(());
                 }
@@ -340,7 +369,7 @@ fn errored(options: &TrialsOptions, entry: &PolicyEntry, job: &Job, error: &anyh
     tracing::warn!("trial {} {} #{}: errored: {error:#}", entry.id, job.scene, job.index);
     TrialResult {
         experiment: options.experiment,
-        method: entry.policy.kind.name().into(),
+        method: entry.method.clone(),
         policy: entry.path.display().to_string(),
         scene: job.scene.clone(),
         index: job.index,
@@ -357,6 +386,7 @@ fn errored(options: &TrialsOptions, entry: &PolicyEntry, job: &Job, error: &anyh
         wall_time_s: 0.0,
         recording: None,
         state_digest: String::new(),
+        grasp: None,
     }
 }
 
@@ -366,7 +396,7 @@ fn cells(options: &TrialsOptions, policies: &[PolicyEntry], results: &BTreeMap<(
         for scene in &options.scenes {
             let mut cell = Cell {
                 experiment: options.experiment.name().into(),
-                method: entry.policy.kind.name().into(),
+                method: entry.method.clone(),
                 policy: entry.path.display().to_string(),
                 scene: scene.clone(),
                 n: 0,
@@ -495,7 +525,7 @@ fn judge(truth: &PrivilegedState, max_first: f64, peak_force: f64, execution: Op
     (false, Some(reason.into()))
 }
 
-fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, job: &Job) -> anyhow::Result<TrialResult> {
+fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, policy: &Policy, job: &Job) -> anyhow::Result<TrialResult> {
     let wall = Instant::now();
     let seed = scene_seed(options.seed, job.index);
     let session = SessionConfig { scene: job.scene.clone(), seed, urdf: options.urdf.clone(), ..SessionConfig::default() };
@@ -513,7 +543,7 @@ fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, 
             meta.insert("seed".into(), seed.to_string());
             meta.insert("kind".into(), format!("trial_{}", options.experiment.name()));
             meta.insert("policy".into(), entry.path.display().to_string());
-            meta.insert("method".into(), entry.policy.kind.name().into());
+            meta.insert("method".into(), entry.method.clone());
             let mut r = Recorder::create_with(path, &meta, RecordOptions { overwrite: true })?;
             r.add_topic(TOPIC_TRUTH, "ec.PrivilegedState", SCHEMA_TRUTH)?;
             r.add_topic(TOPIC_STEP, "ec.PolicyPhase", SCHEMA_STEP)?;
@@ -573,7 +603,7 @@ fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, 
             Interrupt(format!("recording failed: {e}"))
         })
     };
-    let outcome = ec_augment::execute(&mut hand, &entry.policy, 40.0, 0.3, &mut observe);
+    let outcome = ec_augment::execute(&mut hand, policy, 40.0, 0.3, &mut observe);
     let execution = match outcome {
         Ok(e) => Some(e),
         Err(RunError::Interrupted(_)) if timed_out => None,
@@ -601,7 +631,7 @@ fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, 
     let (success, reason) = judge(&truth, max_first, peak_force, execution.as_ref(), timed_out);
     Ok(TrialResult {
         experiment: options.experiment,
-        method: entry.policy.kind.name().into(),
+        method: entry.method.clone(),
         policy: entry.path.display().to_string(),
         scene: job.scene.clone(),
         index: job.index,
@@ -618,11 +648,12 @@ fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, 
         wall_time_s: wall.elapsed().as_secs_f64(),
         recording,
         state_digest: format!("{:016x}", digest.finish()),
+        grasp: None,
     })
 }
 
 /// Coriolis only: one tick of "do nothing" (the robot compensates gravity).
-fn sim_hold_torque(sim: &SimSession) -> ec_control::JointVector {
+pub(crate) fn sim_hold_torque(sim: &SimSession) -> ec_control::JointVector {
     sim.state().coriolis
 }
 

@@ -1,4 +1,5 @@
-"""Perception sidecar of the ec runtime: MuJoCo world, rendering, messages mirrored from Rust."""
+"""Perception sidecar of the ec runtime: the simulation (`sim`), the grasp detector (`detector`),
+the messages mirrored from Rust and the recovering MCAP reader."""
 
 from pathlib import Path
 

@@ -16,6 +16,11 @@ STEP, PING, RESET, SHUTDOWN = 0, 1, 2, 3
 # JointCommand.flags (Rust: command_flags)
 FLAG_RENDER = 1
 FLAG_PRIVILEGED = 2
+FLAG_DETECT = 4
+# Detections.status (Rust: detections_status)
+DETECTIONS_OK, DETECTIONS_NO_MODEL, DETECTIONS_FAILED = 0, 1, 2
+#: Most boxes one Detections carries (Rust: MAX_DETECTIONS).
+MAX_DETECTIONS = 8
 # SceneCommand.kind (Rust: scene_kind)
 SCENE_MOVE_BASE = 1
 # PrivilegedState.kind (Rust: mechanism_kind)
@@ -30,7 +35,12 @@ CONSTANT_GROUPS = {
     "command_kind": (
         "ec::JointCommand.kind", False, {"STEP": "STEP", "PING": "PING", "RESET": "RESET", "SHUTDOWN": "SHUTDOWN"}
     ),
-    "command_flags": ("ec::JointCommand.flags", True, {"RENDER": "FLAG_RENDER", "PRIVILEGED": "FLAG_PRIVILEGED"}),
+    "command_flags": ("ec::JointCommand.flags", True, {"RENDER": "FLAG_RENDER", "PRIVILEGED": "FLAG_PRIVILEGED", "DETECT": "FLAG_DETECT"}),
+    "detections_status": (
+        "ec::Detections.status",
+        False,
+        {"OK": "DETECTIONS_OK", "NO_MODEL": "DETECTIONS_NO_MODEL", "FAILED": "DETECTIONS_FAILED"},
+    ),
     "scene_kind": ("ec::SceneCommand.kind", False, {"MOVE_BASE": "SCENE_MOVE_BASE"}),
     "mechanism_kind": ("ec::PrivilegedState.kind", False, {"NONE": "MECH_NONE", "LOCK": "MECH_LOCK", "DRAWER": "MECH_DRAWER"}),
     "finger_contact": ("ec::PrivilegedState.finger_contacts", True, {"LEFT": "FINGER_LEFT", "RIGHT": "FINGER_RIGHT"}),
@@ -133,7 +143,26 @@ class PrivilegedState(ctypes.Structure):
         return "ec::PrivilegedState"
 
 
-MESSAGES = (JointCommand, RobotState, CameraFrame, SceneCommand, PrivilegedState)
+class Detections(ctypes.Structure):
+    _fields_ = [
+        ("frame_seq", ctypes.c_uint64),
+        ("step", ctypes.c_uint64),
+        ("time", ctypes.c_double),
+        ("count", ctypes.c_uint32),
+        ("status", ctypes.c_uint32),
+        ("inference_us", ctypes.c_uint64),
+        ("boxes", (ctypes.c_float * 4) * MAX_DETECTIONS),
+        ("scores", ctypes.c_float * MAX_DETECTIONS),
+        ("yaw_cos2", ctypes.c_float * MAX_DETECTIONS),
+        ("yaw_sin2", ctypes.c_float * MAX_DETECTIONS),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "ec::Detections"
+
+
+MESSAGES = (JointCommand, RobotState, CameraFrame, SceneCommand, PrivilegedState, Detections)
 
 #: RobotState fields the sidecar fills from MuJoCo's sensordata in one copy, in sensor order
 #: (``world.py`` adds the sensors in this order).
@@ -192,6 +221,7 @@ CHANNELS = {
     "camera": (CameraFrame, "sidecar->runtime"),
     "privileged": (PrivilegedState, "sidecar->runtime"),
     "scene": (SceneCommand, "runtime->sidecar"),
+    "detections": (Detections, "sidecar->runtime"),
 }
 
 #: The prefix :func:`contract` names services under when none is given (as Rust's).

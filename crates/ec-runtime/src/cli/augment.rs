@@ -5,6 +5,7 @@ use std::process::ExitCode;
 
 use clap::{Subcommand, ValueEnum};
 use ec_runtime::contact::{self, AugmentOptions};
+use ec_runtime::vision::{self, DatasetMethod, VisionOptions};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Method {
@@ -47,10 +48,93 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Vision augmentation: drive the wrist camera along a funnel around the demonstrated grasp
+    /// pose and write a labelled dataset (MCAP; docs/vision-dataset.md).
+    ///
+    /// Resets the demonstration's scene (the object stays where it was), moves to the recorded
+    /// approach start, then follows a spiral narrowing from ~0.45 m to a few cm above the grasp
+    /// pose with the yaw varied over the gripper's symmetric range, lateral offsets across the
+    /// image and a share of views with the target out of view, rendering a frame every 20 ms of
+    /// simulated time. Each label (box of a square of the demonstrated gripper width around the
+    /// grasp position, yaw, visible/out of view/occluded) comes from forward kinematics and the
+    /// intrinsics only. `--method demonstration` labels the demonstration's own approach frames
+    /// instead (the baseline dataset).
+    #[command(
+        after_help = "Examples:\n  ec augment vision --demo demo.mcap --out dataset.mcap\n  ec augment vision --demo demo.mcap --out dataset.mcap --images 500 --seed 3\n  ec augment vision --demo demo.mcap --method demonstration --out baseline-dataset.mcap\n  ec dataset show dataset.mcap --out sheet.png\n  ec train detector --dataset dataset.mcap --config fast --out aug.pt"
+    )]
+    Vision {
+        /// A demonstration recorded by `ec demo record`.
+        #[arg(long, value_name = "FILE.mcap")]
+        demo: PathBuf,
+        /// The dataset to write.
+        #[arg(long, value_name = "FILE.mcap")]
+        out: PathBuf,
+        /// Images to capture (the demonstration method: at most this many of its frames).
+        #[arg(long, default_value_t = 2500)]
+        images: usize,
+        #[arg(long, value_enum, default_value_t = Method::Augmented)]
+        method: Method,
+        /// Seed of the funnel's random choices (tilts, offsets, negatives).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Replace --out if it exists.
+        #[arg(long)]
+        force: bool,
+        /// Print the summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
-    let Command::Contact { demo, out, method, record, force, json } = command;
+    match command {
+        Command::Contact { demo, out, method, record, force, json } => run_contact(demo, out, method, record, force, json),
+        Command::Vision { demo, out, images, method, seed, force, json } => run_vision(demo, out, images, method, seed, force, json),
+    }
+}
+
+fn run_vision(demo: PathBuf, out: PathBuf, images: usize, method: Method, seed: u64, force: bool, json: bool) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(images > 0, "--images must be at least 1 (got 0)");
+    // With --force an existing dataset is replaced only when the new one is complete.
+    match std::fs::symlink_metadata(&out) {
+        Ok(meta) if meta.is_dir() => anyhow::bail!("--out: {} is a directory", out.display()),
+        Ok(_) if !force => anyhow::bail!("--out: {} exists; pass --force to replace it", out.display()),
+        _ => {}
+    }
+    check_writable("--out", &out)?;
+    let method = match method {
+        Method::Augmented => DatasetMethod::Augmented,
+        Method::Demonstration => DatasetMethod::Demonstration,
+    };
+    let options = VisionOptions { demo, out, images, seed, urdf: ec_runtime::env::default_urdf(), overwrite: force, method, progress: !json };
+    let summary = vision::build_dataset(&options)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        println!(
+            "{} dataset: {} images ({} positives, {} out of view, {} occluded) → {}",
+            summary.kind,
+            summary.images,
+            summary.positives,
+            summary.out_of_view,
+            summary.occluded,
+            summary.out.display()
+        );
+        println!(
+            "  {:.1} s wall ({:.0} images/s), {:.1} s simulated, {:.1} MB ({:.0} MB per 1000 images), largest wrist force {:.1} N",
+            summary.wall_s, summary.images_per_s, summary.sim_s, summary.megabytes, summary.mb_per_1000_images, summary.max_force_n
+        );
+        if let Some(b) = summary.grasp_below_surface_m {
+            println!("  grasp position {:.1} mm below the surface seen at the box centre", b * 1000.0);
+        }
+        if summary.interrupted {
+            println!("  interrupted: the dataset holds the frames captured until then");
+        }
+    }
+    Ok(if summary.interrupted { ExitCode::from(130) } else { ExitCode::SUCCESS })
+}
+
+fn run_contact(demo: PathBuf, out: PathBuf, method: Method, record: Option<PathBuf>, force: bool, json: bool) -> anyhow::Result<ExitCode> {
     super::prepare_output("--out", &out, force)?;
     if let Some(path) = &record {
         anyhow::ensure!(method == Method::Augmented, "--record: the demonstration method does not interact; nothing to record");

@@ -43,6 +43,27 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Vision: labelled images/s of `ec augment vision` beside raw render fps (same run), MB per
+    /// 1000 images, the detect round trip through the loop and a grasp trial's wall time (with
+    /// --model), and training images/s and inference ms per frame of both detector
+    /// configurations.
+    #[command(after_help = "Examples:\n  ec bench vision\n  ec bench vision --demo demo.mcap --model aug.pt --json")]
+    Vision {
+        /// A demonstration (default: one of lock 1 is recorded first).
+        #[arg(long, value_name = "FILE.mcap")]
+        demo: Option<std::path::PathBuf>,
+        /// A trained detector for the round-trip and grasp-trial numbers.
+        #[arg(long, value_name = "FILE.pt")]
+        model: Option<std::path::PathBuf>,
+        /// Dataset images to capture for the augmentation rate.
+        #[arg(long, default_value_t = 500)]
+        images: usize,
+        /// Grasp trials to time (with --model).
+        #[arg(long, default_value_t = 2)]
+        trials: u32,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
@@ -50,6 +71,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
         Command::Trials { policy, scene, trials, json } => bench_trials(policy, &scene, trials, json)?,
         Command::Loop { steps, scene, json } => bench_loop(steps, &scene, json)?,
         Command::Scene { steps, json } => bench_scene(steps, json)?,
+        Command::Vision { demo, model, images, trials, json } => bench_vision(demo, model, images, trials, json)?,
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -144,5 +166,39 @@ fn bench_trials(policy: Option<std::path::PathBuf>, scene: &str, trials: u32, js
     );
     println!("sidecar           restart {:.2} s, reset {:.4} s", result.sidecar_restart_s, result.sidecar_reset_s);
     println!("lock table        300 trials in {:.0} s projected with 2 workers (goal <= 600 s)", result.projected_lock_table_s);
+    Ok(())
+}
+
+fn bench_vision(demo: Option<std::path::PathBuf>, model: Option<std::path::PathBuf>, images: usize, trials: u32, json: bool) -> anyhow::Result<()> {
+    anyhow::ensure!(images > 0, "--images must be at least 1 (got 0)");
+    let dir = std::env::temp_dir().join(format!("ec-bench-vision-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let demo = match demo {
+        Some(d) => d,
+        None => {
+            progress("a demonstration of lock 1 (scene seed 0)");
+            let session = ec_runtime::sidecar::SessionConfig { scene: "lock1".into(), seed: 0, ..Default::default() };
+            let options = ec_runtime::demo::DemoOptions { session, out: dir.join("demo.mcap"), ..ec_runtime::demo::DemoOptions::default() };
+            ec_runtime::demo::record(&options)?.out
+        }
+    };
+    let result = ec_runtime::bench::run_vision(&demo, model.as_deref(), images, trials, &dir, progress)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    if json {
+        println!("{}", serde_json::to_string(&result)?);
+        return Ok(());
+    }
+    println!("raw renders        {:.1} frames/s (RGB-D 320x240 through the loop)", result.raw_render_fps);
+    println!(
+        "augmentation       {:.1} labelled images/s = {:.2} of raw (goal >= 0.8), {} images, {:.0} MB per 1000 images (goal <= 100)",
+        result.augmentation_images_per_s, result.augmentation_over_raw, result.augmentation_images, result.dataset_mb_per_1000_images
+    );
+    if let (Some(rt), Some(inf)) = (result.detect_round_trip_ms, result.sidecar_inference_ms) {
+        println!("detect request     +{rt:.1} ms per frame through the loop ({inf:.1} ms inference in the sidecar)");
+    }
+    if let Some(w) = result.grasp_trial_wall_s {
+        println!("grasp trial        {w:.1} s wall (one worker)");
+    }
+    println!("detector           {}", serde_json::to_string(&result.detector)?);
     Ok(())
 }

@@ -34,7 +34,7 @@ for name in ["mujoco", "iceoryx2", "numpy", "mcap", "opencv-python-headless", "t
     except PackageNotFoundError:
         out["packages"][name] = None
 try:
-    import ec_perception.world as w
+    import ec_perception.sim.world as w
     out["ec_perception"] = True
 except Exception as e:
     out["ec_perception"] = False

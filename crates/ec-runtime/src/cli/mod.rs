@@ -3,6 +3,7 @@
 mod augment;
 mod bench;
 mod demo;
+mod detector;
 mod doctor;
 mod kin;
 mod msg;
@@ -50,6 +51,12 @@ pub enum Commands {
     Policy(policy::Command),
     #[command(subcommand)]
     Trials(trials::Command),
+    #[command(subcommand)]
+    Train(detector::TrainCommand),
+    #[command(subcommand)]
+    Eval(detector::EvalCommand),
+    #[command(subcommand)]
+    Dataset(detector::DatasetCommand),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
@@ -64,6 +71,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Commands::Augment(cmd) => augment::run(cmd),
         Commands::Policy(cmd) => policy::run(cmd),
         Commands::Trials(cmd) => trials::run(cmd),
+        Commands::Train(cmd) => detector::train(cmd),
+        Commands::Eval(cmd) => detector::eval(cmd),
+        Commands::Dataset(cmd) => detector::dataset(cmd),
     }
 }
 

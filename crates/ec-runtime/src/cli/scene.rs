@@ -31,7 +31,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     let python = env::python();
     anyhow::ensure!(python.exists(), "Python not found at {}: {}", python.display(), env::SETUP_HINT);
     let output = Process::new(&python)
-        .args(["-m", "ec_perception.snapshot", "--scene", &scene, "--seed", &seed.to_string(), "--camera", &camera, "--out"])
+        .args(["-m", "ec_perception.sim.snapshot", "--scene", &scene, "--seed", &seed.to_string(), "--camera", &camera, "--out"])
         .arg(&out)
         .env("PYTHONPATH", env::perception_package_dir())
         .env("EC_ROOT", env::project_root())

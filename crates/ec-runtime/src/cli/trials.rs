@@ -7,10 +7,26 @@ use clap::{Args as ClapArgs, Subcommand};
 use ec_runtime::trials::{self, Experiment, TrialsOptions};
 
 #[derive(Debug, ClapArgs)]
-pub struct Common {
+pub struct OpenArgs {
     /// A policy file (`ec augment contact`); repeat for several methods.
     #[arg(long = "policy", value_name = "FILE.json", required = true)]
     policies: Vec<PathBuf>,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(Debug, ClapArgs)]
+pub struct GraspArgs {
+    /// A grasp detector (`ec train detector`, with its card <model>.json); repeat for several
+    /// methods (e.g. the augmented and the demonstration-only model).
+    #[arg(long = "model", value_name = "FILE.pt", required = true)]
+    models: Vec<PathBuf>,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(Debug, ClapArgs)]
+pub struct Common {
     /// Comma-separated scenes (mechanism names; `:clutter` appends distractors).
     #[arg(long, value_delimiter = ',', required = true)]
     scene: Vec<String>,
@@ -42,7 +58,17 @@ pub enum Command {
     #[command(
         after_help = "Examples:\n  ec trials open --policy aug.json --policy baseline.json --scene lock1,lock2,lock3 --n 50 --seed 0 --workers 2\n  ec trials open --policy drawer-aug.json --scene drawer1,drawer2 --n 10 --out runs/drawers --json\n\nOutput in --out: table.md (like the paper's Table I), table.csv, summary.json,\nresults/<policy>/<scene>/trial-NNN.json and recordings/<policy>/<scene>/trial-NNN.mcap.\nCtrl-C keeps every finished trial; rerun the same command to resume."
     )]
-    Open(Common),
+    Open(OpenArgs),
+    /// Grasping (Table I "Grasp"): from the observation pose, the detector (in the sidecar, in
+    /// lockstep) and PBVS grasp and lift the knob or handle while the mechanism is moved by a
+    /// seeded (dx, dy, dyaw) during the approach; nothing in view starts the search. Success:
+    /// both fingers on the knob/handle after the lift, a lock's knob lifted ≥ 5 mm. Failures:
+    /// nothing_detected, lost_target, collision, timeout, position_error, wrong_yaw,
+    /// not_grasped, not_lifted (judged from truth).
+    #[command(
+        after_help = "Examples:\n  ec trials grasp --model aug.pt --model baseline.pt --scene lock1,lock2,lock3 --n 50 --seed 0 --workers 2\n  ec trials grasp --model drawer-aug.pt --scene drawer1,drawer2 --n 10 --out runs/grasp-drawers --json\n\nSame outputs and resuming as `ec trials open`; each trial's MCAP has the camera images with the detections drawn (/camera/image, /camera/annotations)."
+    )]
+    Grasp(GraspArgs),
     /// A figure of trial recordings, one row each: mechanism joints (truth) and applied force
     /// over time with the policy's steps.
     #[command(
@@ -60,8 +86,9 @@ pub enum Command {
 }
 
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
-    let c = match command {
-        Command::Open(c) => c,
+    let (experiment, policies, c) = match command {
+        Command::Open(a) => (Experiment::Open, a.policies, a.common),
+        Command::Grasp(a) => (Experiment::Grasp, a.models, a.common),
         Command::Plot { recordings, labels, out } => {
             let trials: Vec<(String, PathBuf)> = recordings
                 .iter()
@@ -76,8 +103,8 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
         }
     };
     let options = TrialsOptions {
-        experiment: Experiment::Open,
-        policies: c.policies,
+        experiment,
+        policies,
         scenes: c.scene,
         n: u32::try_from(c.n).map_err(|_| anyhow::anyhow!("--n: {} is too large", c.n))?,
         seed: c.seed,
@@ -87,7 +114,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
         },
         out: c.out,
         record_every: c.record_every,
-        time_limit_s: 60.0,
+        time_limit_s: if experiment == Experiment::Grasp { 120.0 } else { 60.0 },
         urdf: ec_runtime::env::default_urdf(),
         progress: !c.json && std::io::IsTerminal::is_terminal(&std::io::stderr()),
     };

@@ -94,7 +94,7 @@ def python_loop_steps_per_s(world: World, steps: int) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m ec_perception.bench", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m ec_perception.sim.bench", description=__doc__)
     parser.add_argument("--steps", type=int, default=20000)
     parser.add_argument("--scene", default="empty")
     parser.add_argument("--json", action="store_true")

@@ -35,7 +35,7 @@ from typing import Any, get_origin, get_type_hints
 import mujoco
 import numpy as np
 
-from . import project_root
+from .. import project_root
 
 MAX_LOCK_CLEARANCE = 0.0015
 #: Slots, limits and catches are hard: MuJoCo's default soft constraints (20 ms time constant)

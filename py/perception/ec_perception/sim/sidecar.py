@@ -1,8 +1,11 @@
-"""The simulation sidecar: ``python -m ec_perception.sidecar --prefix P --scene NAME``.
+"""The simulation sidecar: ``python -m ec_perception.sim.sidecar --prefix P --scene NAME``.
 
 Started by the Rust runtime, which owns time: the world advances one control period (1 ms) only
 when a ``JointCommand`` arrives, and every command is answered by exactly one ``RobotState``
-(lockstep). A command with the RENDER flag also publishes a ``CameraFrame`` before the state.
+(lockstep). A command with the RENDER flag also publishes a ``CameraFrame`` before the state; with
+DETECT as well (a detect request), the detector loaded from ``--model`` runs on that very frame and
+``Detections`` go out before the state too, so the runtime waits for the detector (pixels never
+cross the process boundary twice).
 
 The sidecar leaves cleanly on a SHUTDOWN command, when its parent process goes away, or on SIGTERM.
 It ignores SIGINT: it shares the runtime's process group, so Ctrl-C in a terminal reaches it too,
@@ -29,9 +32,10 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from .messages import (  # noqa: E402
+from ..messages import (  # noqa: E402
     FINGER_LEFT,
     FINGER_RIGHT,
+    FLAG_DETECT,
     FLAG_PRIVILEGED,
     FLAG_RENDER,
     MECH_DRAWER,
@@ -45,9 +49,13 @@ from .messages import (  # noqa: E402
     STATUS_OK,
     STATUS_SIM_UNSTABLE,
     STEP,
+    DETECTIONS_FAILED,
+    DETECTIONS_NO_MODEL,
+    DETECTIONS_OK,
+    MAX_DETECTIONS,
 )
 
-log = logging.getLogger("ec_perception.sidecar")
+log = logging.getLogger("ec_perception.sim.sidecar")
 
 #: Poll this long for the next command before sleeping on the doorbell (DESIGN §9: spin briefly,
 #: then block): the round trip stays in the microseconds while the runtime is stepping, and on a
@@ -142,11 +150,13 @@ def _die_with_parent() -> None:
 
 
 class Sidecar:
-    def __init__(self, prefix: str, scene: str, seed: int, urdf: str | None, parent_pid: int, doorbell_fd: int = -1):
+    def __init__(
+        self, prefix: str, scene: str, seed: int, urdf: str | None, parent_pid: int, doorbell_fd: int = -1, model: str | None = None
+    ):
         import iceoryx2 as iox2
         import mujoco
 
-        from .messages import CameraFrame, JointCommand, PrivilegedState, RobotState, SceneCommand, service_names
+        from ..messages import CameraFrame, Detections, JointCommand, PrivilegedState, RobotState, SceneCommand, service_names
         from .world import CAMERA_NAME, CX, CY, FX, FY, IMAGE_HEIGHT, IMAGE_WIDTH, World
 
         self.mujoco = mujoco
@@ -191,6 +201,15 @@ class Sidecar:
         self.frame_rgb = np.frombuffer(self.frame.rgb, dtype=np.uint8).reshape(IMAGE_HEIGHT, IMAGE_WIDTH, 3)
         self.frame_depth = np.frombuffer(self.frame.depth, dtype=np.float32).reshape(IMAGE_HEIGHT, IMAGE_WIDTH)
         self.frame_seq = 0
+        self.detections = Detections()
+        self._publish_detections = None
+        # Loaded before "ready": a wrong or corrupt model file fails the start with its reason.
+        self.detector = None
+        if model:
+            from ..detector.infer import Detector
+
+            self.detector = Detector.load(model)
+            log.info("detector loaded: %s (config %s)", model, self.detector.config)
         self._init_privileged(m, PrivilegedState)
         self._init_base_motion(m)
         self.renderer = None
@@ -199,7 +218,7 @@ class Sidecar:
         self.step_count = 0
         self.unstable = False
         self._step1, self._step2 = mujoco.mj_step1, mujoco.mj_step2
-        self._message_types = (JointCommand, RobotState, CameraFrame, PrivilegedState, SceneCommand)
+        self._message_types = (JointCommand, RobotState, CameraFrame, PrivilegedState, SceneCommand, Detections)
         mujoco.mj_step1(m, d)
 
     # -- state -------------------------------------------------------------------------------------
@@ -313,6 +332,29 @@ class Sidecar:
         self.frame.time = self.world.data.time
         self._publish_frame(self.frame)
 
+    def _detect(self) -> None:
+        """Runs the detector on the frame just rendered and publishes its boxes (a detect request)."""
+        out = self.detections
+        out.frame_seq, out.step, out.time = self.frame.frame_seq, self.frame.step, self.frame.time
+        out.count, out.inference_us = 0, 0
+        if self.detector is None:
+            out.status = DETECTIONS_NO_MODEL
+        else:
+            start = time.perf_counter()
+            try:
+                found = self.detector.detect(self.frame_rgb, self.frame_depth)
+            except Exception:  # reported to the runtime; the simulation goes on
+                log.exception("detector failed on frame %d", out.frame_seq)
+                out.status = DETECTIONS_FAILED
+            else:
+                out.status = DETECTIONS_OK
+                out.count = min(len(found), MAX_DETECTIONS)
+                for i, d in enumerate(found[:MAX_DETECTIONS]):
+                    out.boxes[i][0], out.boxes[i][1], out.boxes[i][2], out.boxes[i][3] = d.box
+                    out.scores[i], out.yaw_cos2[i], out.yaw_sin2[i] = d.score, d.cos2, d.sin2
+            out.inference_us = int((time.perf_counter() - start) * 1e6)
+        self._publish_detections(out)
+
     def _apply(self) -> int:
         """Applies the command in ``self.cmd`` and advances one period; returns a status code.
 
@@ -407,6 +449,7 @@ class Sidecar:
         assert loop.frame_size == ctypes.sizeof(self.frame)
         self._publish_frame = lambda frame: loop.send_frame(ctypes.addressof(frame))
         self._publish_privileged = lambda p: loop.send_privileged(ctypes.addressof(p))
+        self._publish_detections = lambda d: loop.send_detections(ctypes.addressof(d))
         log.info("stepping natively (ec_runtime.SidecarLoop)")
         loop.send_state(0, STATUS_OK)
         while True:
@@ -418,6 +461,8 @@ class Sidecar:
                 if flags & FLAG_RENDER:
                     self._render(loop.step_count)
                     loop.frame_seq = self.frame_seq
+                    if flags & FLAG_DETECT:
+                        self._detect()
                 if flags & FLAG_PRIVILEGED:
                     self._fill_privileged(seq, loop.step_count)
                     self._publish_privileged(self.privileged)
@@ -440,7 +485,7 @@ class Sidecar:
 
     def run_python(self) -> int:
         iox2 = self._iox2
-        JointCommand, RobotState, CameraFrame, PrivilegedState, SceneCommand = self._message_types
+        JointCommand, RobotState, CameraFrame, PrivilegedState, SceneCommand, Detections = self._message_types
         iox2.set_log_level(iox2.LogLevel.Error)
         self.node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
 
@@ -453,6 +498,7 @@ class Sidecar:
         self._publish_frame = self.frames.send_copy
         self._publish_privileged = service("privileged", PrivilegedState).publisher_builder().create().send_copy
         self.scene_commands = service("scene", SceneCommand).subscriber_builder().create()
+        self._publish_detections = service("detections", Detections).publisher_builder().create().send_copy
         self._loan = getattr(self.states, "__loan_uninit")
         probe = self.states.loan_uninit()  # the wrapper's type checks, once
         del probe
@@ -502,6 +548,8 @@ class Sidecar:
                 status = apply()
                 if cmd.flags & render:
                     self._render(self.step_count)
+                    if cmd.flags & FLAG_DETECT:
+                        self._detect()
                 if cmd.flags & privileged:
                     self._fill_privileged(cmd.seq, self.step_count)
                     self._publish_privileged(self.privileged)
@@ -556,7 +604,7 @@ def main(argv: list[str] | None = None) -> int:
     # First of all: Ctrl-C in the terminal signals the whole process group, runtime and sidecar;
     # the runtime finishes its files, then ends the sidecar (SHUTDOWN, SIGTERM or its own exit).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    parser = argparse.ArgumentParser(prog="python -m ec_perception.sidecar", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m ec_perception.sim.sidecar", description=__doc__)
     parser.add_argument("--prefix", required=True, help="iceoryx2 service-name prefix of the session")
     parser.add_argument("--scene", default="empty")
     parser.add_argument("--seed", type=int, default=0)
@@ -571,6 +619,7 @@ def main(argv: list[str] | None = None) -> int:
         "--stepping", choices=["native", "python"], default="native",
         help="answer step commands in the native loop of ec_runtime (default) or in Python",
     )
+    parser.add_argument("--model", default=None, help="grasp detector file (ec train detector) for detect requests")
     args = parser.parse_args(argv)
     if args.expect_iceoryx2:
         from importlib.metadata import PackageNotFoundError, version
@@ -595,15 +644,18 @@ def main(argv: list[str] | None = None) -> int:
     from .world import UnknownSceneError
 
     try:
-        sidecar = Sidecar(args.prefix, args.scene, args.seed, args.urdf, args.parent_pid, args.doorbell_fd)
+        sidecar = Sidecar(args.prefix, args.scene, args.seed, args.urdf, args.parent_pid, args.doorbell_fd, args.model)
     except (UnknownSceneError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     log.info("ready: scene=%s seed=%d prefix=%s", args.scene, args.seed, args.prefix)
     try:
-        return sidecar.run(args.stepping)
+        code = sidecar.run(args.stepping)
     finally:
         sidecar.close()
+    # torch's interpreter teardown takes seconds; nothing is left to clean up.
+    sys.stderr.flush()
+    os._exit(code)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Pictures of a scene: ``python -m ec_perception.snapshot --scene lock2 --seed 3 --out lock2.png``.
+"""Pictures of a scene: ``python -m ec_perception.sim.snapshot --scene lock2 --seed 3 --out lock2.png``.
 
 ``--camera overview`` (default) looks at the mechanism (or the robot in ``empty``) from a fixed
 viewpoint; ``--camera wrist`` is the eye-in-hand camera with the robot in its ready pose.
@@ -49,7 +49,7 @@ def overview_camera(world: World) -> mujoco.MjvCamera:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m ec_perception.snapshot", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m ec_perception.sim.snapshot", description=__doc__)
     parser.add_argument("--scene", default="empty")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--camera", choices=["overview", "wrist"], default="overview")

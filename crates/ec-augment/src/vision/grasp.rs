@@ -1,0 +1,305 @@
+//! The visual grasp: look from where the arm is; if nothing is detected, rise and scan a region;
+//! servo (PBVS) to a pre-grasp pose above the estimate, refreshing it every `refresh_period`
+//! (the target may move); once the camera is within `min_range` of the target (or the target
+//! leaves the view on the way down), finish the descent on the last estimate; close and lift. A
+//! collision (a wrist force spike) ends it. Everything goes through [`ec_control::run`];
+//! "nothing detected" is an outcome, not an error.
+
+use ec_control::{
+    run, CloseGripper, Controller, EeCommand, EeState, Event, Eye, Hold, Interrupt, Look, Pbvs, PbvsGains, Plant, PoseMove, RunError, RunLimits, RunOutcome,
+};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+use super::estimate::{estimate_grasp, GraspEstimate};
+use super::grasp_types::{reasons, GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams};
+
+/// A failed phase ends the behaviour (an outcome); an error ends the program's run.
+enum Halt<E: std::error::Error + 'static> {
+    Failed(GraspPhase, &'static str),
+    Error(GraspError<E>),
+}
+
+impl<E: std::error::Error + 'static> From<RunError<E>> for Halt<E> {
+    fn from(e: RunError<E>) -> Self {
+        Halt::Error(GraspError::Run(e))
+    }
+}
+
+impl<E: std::error::Error + 'static> From<Interrupt> for Halt<E> {
+    fn from(i: Interrupt) -> Self {
+        Halt::Error(GraspError::Run(RunError::Interrupted(i)))
+    }
+}
+
+type Step<T, E> = Result<T, Halt<E>>;
+
+/// The pose `height` above `grasp`, against its approach axis.
+fn above(grasp: &Isometry3<f64>, height: f64) -> Isometry3<f64> {
+    Translation3::from(-(grasp.rotation * Vector3::z()) * height) * grasp
+}
+
+/// `rotation` turned the least way so that its z axis points down (the base −z).
+fn level(rotation: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+    let z = rotation * Vector3::z();
+    UnitQuaternion::rotation_between(&z, &-Vector3::z()).unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)) * rotation
+}
+
+/// The search's stops: a serpentine over the region, from the stop nearest `from` on, cyclic.
+fn stops(search: &SearchParams, from: &Vector3<f64>) -> Vec<Vector3<f64>> {
+    let ((x0, x1), (y0, y1)) = search.region;
+    let grid = |a: f64, b: f64| {
+        let n = ((b - a) / search.step).ceil().max(0.0) as usize + 1;
+        (0..n).map(move |i| if n > 1 { a + (b - a) * i as f64 / (n - 1) as f64 } else { a }).collect::<Vec<_>>()
+    };
+    let (xs, ys) = (grid(x0, x1), grid(y0, y1));
+    let mut all = Vec::new();
+    for (i, x) in xs.iter().enumerate() {
+        let mut row = ys.clone();
+        if i % 2 == 1 {
+            row.reverse();
+        }
+        all.extend(row.into_iter().map(|y| Vector3::new(*x, y, search.height)));
+    }
+    let nearest = (0..all.len()).min_by(|&a, &b| (all[a] - from).norm().total_cmp(&(all[b] - from).norm())).unwrap_or(0);
+    all.rotate_left(nearest);
+    all
+}
+
+struct Session<'a, P, O> {
+    plant: &'a mut P,
+    params: &'a GraspParams,
+    observer: &'a mut O,
+    start: f64,
+    phase: GraspPhase,
+    looks: usize,
+    estimates: usize,
+    searched: bool,
+    last: Option<Isometry3<f64>>,
+}
+
+impl<P, O> Session<'_, P, O>
+where
+    P: Plant<State = EeState, Command = EeCommand> + Eye,
+    O: GraspObserver<P>,
+{
+    fn now(&self) -> f64 {
+        self.plant.state().time - self.start
+    }
+
+    fn ticks(&self, seconds: f64) -> u64 {
+        RunLimits::seconds(seconds, self.plant.dt()).max_ticks
+    }
+
+    fn enter(&mut self, phase: GraspPhase) -> Step<(), P::Error> {
+        self.phase = phase;
+        Ok(self.observer.phase(self.plant, phase)?)
+    }
+
+    fn drive<C: Controller<EeState, EeCommand>>(&mut self, controller: &mut C, ticks: u64) -> Step<RunOutcome, P::Error> {
+        let (phase, observer) = (self.phase, &mut *self.observer);
+        Ok(run(&mut *self.plant, controller, RunLimits { max_ticks: ticks }, |p: &P, c: &EeCommand| observer.step(p, c, phase))?)
+    }
+
+    /// Counts a look, picks its estimate (nearest the previous one, else the best score) and
+    /// tells the observer.
+    fn consider(&mut self, look: &Look) -> Step<Option<GraspEstimate>, P::Error> {
+        self.looks += 1;
+        let p = self.params;
+        let candidates = look.detections.iter().filter(|d| d.score >= p.score_threshold).filter_map(|d| estimate_grasp(look, d, p.below_surface));
+        let chosen = match self.last {
+            Some(last) => candidates.min_by(|a, b| {
+                let d = |e: &GraspEstimate| (e.pose.translation.vector - last.translation.vector).norm();
+                d(a).total_cmp(&d(b))
+            }),
+            None => candidates.max_by(|a, b| a.score.total_cmp(&b.score)),
+        };
+        if let Some(e) = chosen {
+            self.estimates += 1;
+            self.last = Some(e.pose);
+        }
+        self.observer.look(self.plant, look, chosen.as_ref())?;
+        Ok(chosen)
+    }
+
+    /// Holds still, then looks.
+    fn observe(&mut self) -> Step<Option<GraspEstimate>, P::Error> {
+        let p = self.params;
+        let pose = self.plant.state().pose;
+        let mut hold = Hold::new(pose, p.observe_settle, p.open_width, p.close_force);
+        self.drive(&mut hold, self.ticks(p.observe_settle + 1.0))?;
+        self.plant.request_look(true);
+        let mut one = Hold::new(pose, f64::INFINITY, p.open_width, p.close_force);
+        self.drive(&mut one, 1)?;
+        match self.plant.take_look() {
+            Some(look) => self.consider(&look),
+            None => Ok(None),
+        }
+    }
+
+    fn move_to(&mut self, goal: Isometry3<f64>) -> Step<(), P::Error> {
+        let p = self.params;
+        let from = self.plant.state().pose;
+        let span = (goal.translation.vector - from.translation.vector).norm() / p.speed + from.rotation.angle_to(&goal.rotation) / 0.8;
+        let mut motion = PoseMove::new(goal, p.speed, p.open_width);
+        motion.gripper_force = p.close_force;
+        self.drive(&mut motion, self.ticks(2.0 * span + 3.0))?;
+        Ok(())
+    }
+
+    /// Rises and scans until a detection, the search's timeout (None) or the grasp's.
+    fn search(&mut self) -> Step<Option<GraspEstimate>, P::Error> {
+        let (p, s) = (self.params, self.params.search);
+        let t0 = self.now();
+        let hand = self.plant.state().pose;
+        let rotation = level(&hand.rotation);
+        let rise = Vector3::new(hand.translation.x, hand.translation.y, s.height);
+        for stop in std::iter::once(rise).chain(stops(&s, &rise).into_iter().cycle()) {
+            if self.now() >= p.timeout {
+                return Err(Halt::Failed(GraspPhase::Search, reasons::TIMEOUT));
+            }
+            if self.now() - t0 >= s.timeout {
+                return Ok(None);
+            }
+            self.move_to(Isometry3::from_parts(Translation3::from(stop), rotation))?;
+            if let Some(found) = self.observe()? {
+                return Ok(Some(found));
+            }
+        }
+        Ok(None)
+    }
+
+    /// PBVS to the pre-grasp pose, then down to the grasp; returns the grasp pose reached.
+    fn servo(&mut self, first: GraspEstimate) -> Step<Isometry3<f64>, P::Error> {
+        let p = self.params;
+        self.enter(GraspPhase::Approach)?;
+        let mut estimate = first.pose;
+        let approach = PbvsGains { reached_distance: p.pregrasp_tolerance.max(p.pbvs.reached_distance), ..p.pbvs };
+        let mut servo = Pbvs::new(above(&estimate, p.pregrasp_height), approach, p.open_width);
+        servo.gripper_force = p.close_force;
+        let chunk = ((p.refresh_period / self.plant.dt()).round() as u64).max(1);
+        let (mut refreshing, mut seen) = (true, self.now());
+        loop {
+            if self.now() >= p.timeout {
+                return Err(Halt::Failed(self.phase, reasons::TIMEOUT));
+            }
+            let descending = self.phase == GraspPhase::Descend;
+            let target = |e: &Isometry3<f64>| if descending { *e } else { above(e, p.pregrasp_height) };
+            let mut left = chunk;
+            let mut event = None;
+            if refreshing {
+                // The look renders on the next step, which the servo drives on.
+                self.plant.request_look(true);
+                let out = self.drive(&mut servo, 1)?;
+                left -= out.ticks;
+                if out.ticks == 0 {
+                    event = Some(out.event);
+                }
+                if let Some(look) = self.plant.take_look() {
+                    if let Some(e) = self.consider(&look)? {
+                        estimate = e.pose;
+                        seen = self.now();
+                        servo.set_target(target(&estimate));
+                        refreshing = (look.camera_pose.translation.vector - estimate.translation.vector).norm() >= p.min_range;
+                    }
+                }
+                if refreshing && self.now() - seen > p.lost_timeout {
+                    if !descending {
+                        return Err(Halt::Failed(self.phase, reasons::LOST_TARGET));
+                    }
+                    // Close above the target the camera's view is narrow and the target may
+                    // leave it: go on with the last estimate, as within `min_range`.
+                    refreshing = false;
+                }
+            }
+            if event.is_none() {
+                let out = self.drive(&mut servo, left)?;
+                event = (out.ticks < left || out.event != Event::Timeout).then_some(out.event);
+            }
+            let near = servo.error(&self.plant.state().pose).0 < p.pregrasp_tolerance;
+            match event {
+                Some(Event::ForceLimit) => return Err(Halt::Failed(self.phase, reasons::COLLISION)),
+                // The goal, not the estimate: of the two symmetric grasps it is the one the hand
+                // turned to (closing on the other would swing the hand half a turn).
+                Some(Event::Reached) if descending => return Ok(servo.goal().copied().unwrap_or(estimate)),
+                Some(Event::Reached) | None if !descending && (near || event.is_some()) => {
+                    self.enter(GraspPhase::Descend)?;
+                    servo.gains = p.pbvs;
+                    servo.set_target(estimate);
+                }
+                None => {}
+                Some(_) => return Err(Halt::Failed(self.phase, reasons::TIMEOUT)),
+            }
+        }
+    }
+
+    fn outcome(&self, failed: Option<(GraspPhase, &str)>) -> GraspOutcome {
+        let state = self.plant.state();
+        GraspOutcome {
+            reached: failed.is_none(),
+            phase_failed: failed.map(|f| f.0),
+            reason: failed.map(|f| f.1.to_string()),
+            looks: self.looks,
+            estimates: self.estimates,
+            searched: self.searched,
+            final_estimate: self.last,
+            final_pose: state.pose,
+            gripper_width: state.gripper_width,
+            duration: self.now(),
+        }
+    }
+
+    fn grasp(&mut self) -> Step<(), P::Error> {
+        let p = self.params;
+        self.enter(GraspPhase::Observe)?;
+        let mut found = self.observe()?;
+        if found.is_none() {
+            self.searched = true;
+            self.enter(GraspPhase::Search)?;
+            found = self.search()?;
+        }
+        let Some(first) = found else {
+            return Err(Halt::Failed(self.phase, reasons::NOTHING_DETECTED));
+        };
+        let pose = self.servo(first)?;
+        self.enter(GraspPhase::Close)?;
+        let mut close = CloseGripper::new(pose, p.open_width);
+        close.force = p.close_force;
+        let ticks = self.ticks(p.open_width / close.speed + close.squeeze + 1.0);
+        self.drive(&mut close, ticks)?;
+        // A look asked for on the servo's last step may have rendered since: nobody wants it.
+        let _ = self.plant.take_look();
+        self.enter(GraspPhase::Lift)?;
+        let hand = self.plant.state().pose;
+        let mut lift = PoseMove::new(Translation3::new(0.0, 0.0, p.lift_height) * hand, p.speed, 0.0);
+        lift.gripper_force = p.close_force;
+        self.drive(&mut lift, self.ticks(2.0 * p.lift_height / p.speed + 3.0))?;
+        Ok(())
+    }
+}
+
+/// Grasps what the detector finds; see the module docs.
+pub fn execute_grasp<P, O>(plant: &mut P, params: &GraspParams, observer: &mut O) -> Result<GraspOutcome, GraspError<P::Error>>
+where
+    P: Plant<State = EeState, Command = EeCommand> + Eye,
+    O: GraspObserver<P>,
+{
+    params.validate()?;
+    let start = plant.state().time;
+    let mut session = Session { plant, params, observer, start, phase: GraspPhase::Observe, looks: 0, estimates: 0, searched: false, last: None };
+    match session.grasp() {
+        Ok(()) => Ok(session.outcome(None)),
+        Err(Halt::Failed(phase, reason)) => {
+            if reason == reasons::COLLISION {
+                // Let the push relax where the hand is before handing back.
+                let pose = session.plant.state().pose;
+                let mut hold = Hold::new(pose, params.observe_settle, params.open_width, params.close_force);
+                let ticks = session.ticks(params.observe_settle + 1.0);
+                if let Err(Halt::Error(e)) = session.drive(&mut hold, ticks) {
+                    return Err(e);
+                }
+            }
+            Ok(session.outcome(Some((phase, reason))))
+        }
+        Err(Halt::Error(e)) => Err(e),
+    }
+}

@@ -1,0 +1,173 @@
+//! The visual grasp's parameters, phases, observer, outcome and errors ([`super::execute_grasp`]).
+
+use ec_control::{EeCommand, Interrupt, Look, PbvsGains, RunError};
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+
+use super::estimate::GraspEstimate;
+use super::{check, VisionError};
+
+/// The `reason` of a failed [`GraspOutcome`].
+pub mod reasons {
+    pub const NOTHING_DETECTED: &str = "nothing_detected";
+    pub const LOST_TARGET: &str = "lost_target";
+    pub const COLLISION: &str = "collision";
+    pub const TIMEOUT: &str = "timeout";
+}
+
+/// Where to scan when the first look finds nothing: a serpentine over `region` (base x range,
+/// y range) at TCP height `height` (base z), a look at each stop.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SearchParams {
+    pub height: f64,
+    pub region: ((f64, f64), (f64, f64)),
+    /// Spacing of the stops (m).
+    pub step: f64,
+    /// Simulated time the search may take (s).
+    pub timeout: f64,
+}
+
+impl Default for SearchParams {
+    /// A Panda's table-top workspace in front of it; from 0.5 m above a table the camera sees
+    /// about 0.55 × 0.4 m of it, so 0.15 m stops overlap by more than half a view.
+    fn default() -> Self {
+        Self { height: 0.5, region: ((0.3, 0.7), (-0.3, 0.3)), step: 0.15, timeout: 40.0 }
+    }
+}
+
+/// Parameters of [`super::execute_grasp`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GraspParams {
+    /// Held still before a look from rest (s).
+    pub observe_settle: f64,
+    /// Simulated time between estimates while servoing (s).
+    pub refresh_period: f64,
+    /// Camera-to-target distance (m) below which the estimate is no longer refreshed.
+    pub min_range: f64,
+    /// The pre-grasp pose lies this far above the estimate, against the approach (m) …
+    pub pregrasp_height: f64,
+    /// … and the descent starts once the TCP is this close to it (m).
+    pub pregrasp_tolerance: f64,
+    pub score_threshold: f64,
+    /// The grasp position below the surface seen at the box centre (the dataset's
+    /// `grasp_below_surface`, m).
+    pub below_surface: f64,
+    /// Approaching without a new estimate for this long (s) is a lost target (on the way down the
+    /// last estimate is kept).
+    pub lost_timeout: f64,
+    pub search: SearchParams,
+    pub pbvs: PbvsGains,
+    /// Finger opening during the approach, from which closing starts (m), and the grasp force (N).
+    pub open_width: f64,
+    pub close_force: f64,
+    pub lift_height: f64,
+    /// Speed of the search and lift moves (m/s).
+    pub speed: f64,
+    /// Simulated time the whole grasp may take (s).
+    pub timeout: f64,
+}
+
+impl Default for GraspParams {
+    /// 10 Hz refreshes follow a part moved at a few cm/s to within millimetres; the estimate is
+    /// frozen 15 cm from the target (the last ~7 cm of the TCP's descent with the Panda's camera),
+    /// above the funnel's bottom so the detector saw such views; 10 cm of pre-grasp height keeps
+    /// the fingers clear of the part while the yaw aligns.
+    fn default() -> Self {
+        Self {
+            observe_settle: 0.3,
+            refresh_period: 0.1,
+            min_range: 0.15,
+            pregrasp_height: 0.10,
+            pregrasp_tolerance: 0.01,
+            score_threshold: 0.5,
+            below_surface: 0.0,
+            lost_timeout: 1.0,
+            search: SearchParams::default(),
+            pbvs: PbvsGains::default(),
+            open_width: 0.08,
+            close_force: 40.0,
+            lift_height: 0.10,
+            speed: 0.15,
+            timeout: 90.0,
+        }
+    }
+}
+
+impl GraspParams {
+    pub(super) fn validate(&self) -> Result<(), VisionError> {
+        check(self.observe_settle >= 0.0, "observe_settle", self.observe_settle, "must not be negative")?;
+        check(self.refresh_period > 0.0, "refresh_period", self.refresh_period, "must be positive")?;
+        check(self.min_range >= 0.0, "min_range", self.min_range, "must not be negative")?;
+        check(self.pregrasp_height >= 0.0, "pregrasp_height", self.pregrasp_height, "must not be negative")?;
+        check(self.pregrasp_tolerance > 0.0, "pregrasp_tolerance", self.pregrasp_tolerance, "must be positive")?;
+        check(self.lost_timeout > 0.0, "lost_timeout", self.lost_timeout, "must be positive")?;
+        check(self.search.step > 0.0, "search.step", self.search.step, "must be positive")?;
+        let ((x0, x1), (y0, y1)) = self.search.region;
+        check(x0 <= x1 && y0 <= y1, "search.region", x1 - x0, "ranges must be (low, high)")?;
+        check(self.speed > 0.0, "speed", self.speed, "must be positive")?;
+        check(self.timeout > 0.0, "timeout", self.timeout, "must be positive")
+    }
+}
+
+/// What the grasp is doing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GraspPhase {
+    Observe,
+    Search,
+    Approach,
+    Descend,
+    Close,
+    Lift,
+}
+
+/// Told about every step, every phase and every look (with the estimate chosen from it); an
+/// [`Interrupt`] stops the grasp, as in the contact augmentation's observer.
+pub trait GraspObserver<P> {
+    fn step(&mut self, plant: &P, command: &EeCommand, phase: GraspPhase) -> Result<(), Interrupt>;
+    fn phase(&mut self, _plant: &P, _phase: GraspPhase) -> Result<(), Interrupt> {
+        Ok(())
+    }
+    fn look(&mut self, _plant: &P, _look: &Look, _estimate: Option<&GraspEstimate>) -> Result<(), Interrupt> {
+        Ok(())
+    }
+}
+
+/// No observer.
+impl<P> GraspObserver<P> for () {
+    fn step(&mut self, _: &P, _: &EeCommand, _: GraspPhase) -> Result<(), Interrupt> {
+        Ok(())
+    }
+}
+
+/// How the grasp went.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GraspOutcome {
+    /// Closed at the estimated grasp pose and lifted.
+    pub reached: bool,
+    pub phase_failed: Option<GraspPhase>,
+    /// One of [`reasons`].
+    pub reason: Option<String>,
+    /// Looks taken and the estimates they gave.
+    pub looks: usize,
+    pub estimates: usize,
+    pub searched: bool,
+    /// The estimate the grasp went to (the last one).
+    pub final_estimate: Option<Isometry3<f64>>,
+    /// TCP pose and finger opening at the end.
+    pub final_pose: Isometry3<f64>,
+    pub gripper_width: f64,
+    /// Simulated time taken (s).
+    pub duration: f64,
+}
+
+/// Why a grasp could not go on.
+#[derive(Debug, thiserror::Error)]
+pub enum GraspError<E: std::error::Error + 'static> {
+    #[error(transparent)]
+    Run(#[from] RunError<E>),
+    #[error(transparent)]
+    Params(#[from] VisionError),
+}

@@ -1,0 +1,355 @@
+//! The vision funnel and the visual grasp on pure-Rust doubles: a free hand under the impedance
+//! over a table, and a scripted eye that renders the depth of a flat-topped part and "detects"
+//! it by projecting the grasp square with the label code.
+
+use std::f64::consts::{FRAC_PI_2, PI};
+
+use ec_augment::vision::{
+    execute_grasp, funnel, interpolate, label, reasons, wrap_half_turn, FunnelParams, GraspError, GraspEstimate, GraspObserver, GraspParams, GraspPhase,
+    SearchParams, VisionError,
+};
+use ec_control::testing::Never;
+use ec_control::{Detection, EeCommand, EeState, Eye, ImpedanceGains, Interrupt, Intrinsics, Look, Plant, RunError};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+
+fn intrinsics() -> Intrinsics {
+    Intrinsics { fx: 308.0, fy: 308.0, cx: 160.0, cy: 120.0, width: 320, height: 240 }
+}
+
+/// The Panda's camera (assets/robots/panda/panda.urdf): optical frame in the TCP frame.
+fn camera_in_tcp() -> Isometry3<f64> {
+    let tcp = Isometry3::translation(0.0, 0.0, 0.1034);
+    let link = Isometry3::from_parts(Translation3::new(0.066, 0.0, 0.04), UnitQuaternion::from_euler_angles(0.0, -0.2164, 0.0));
+    tcp.inverse() * link * UnitQuaternion::from_euler_angles(0.0, 0.0, -FRAC_PI_2)
+}
+
+/// A grasp from above at `(x, y, z)` with the fingers turned by `yaw` about the vertical.
+fn grasp_at(x: f64, y: f64, z: f64, yaw: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI),
+    )
+}
+
+const WIDTH: f64 = 0.03; // the label square (the part between the fingers)
+const BELOW: f64 = 0.015; // the grasp position below the part's top
+const TABLE_BELOW: f64 = 0.01; // the table below the grasp position
+
+/// A hand under the impedance of `ImpedanceGains::default()` over a table, with a scripted eye.
+struct Rig {
+    state: EeState,
+    /// The grasp pose of the part at a time; None: nothing on the table.
+    part: Box<dyn Fn(f64) -> Option<Isometry3<f64>>>,
+    table: f64,
+    pending: Option<bool>,
+    look: Option<Look>,
+    /// The fingers closed on the part: it goes where the hand goes.
+    held: bool,
+}
+
+impl Rig {
+    fn new(start: Isometry3<f64>, table: f64, part: impl Fn(f64) -> Option<Isometry3<f64>> + 'static) -> Self {
+        let state = EeState { time: 0.0, pose: start, twist: Vector6::zeros(), applied: Vector6::zeros(), gripper_width: 0.08 };
+        Self { state, part: Box::new(part), table, pending: None, look: None, held: false }
+    }
+
+    fn render(&self, detect: bool) -> Look {
+        let k = intrinsics();
+        let camera = self.state.pose * camera_in_tcp();
+        let part = (self.part)(self.state.time);
+        let mut depth = vec![0.0f32; k.width * k.height];
+        for j in 0..k.height {
+            for i in 0..k.width {
+                let ray = camera.rotation * k.deproject(i as f64 + 0.5, j as f64 + 0.5, 1.0);
+                let hit = |z: f64| Some((z - camera.translation.z) / ray.z).filter(|t| *t > 0.0);
+                let on_top = part.and_then(|g| {
+                    let t = hit(g.translation.z + BELOW)?;
+                    let local = g.inverse() * (camera * Point3::from(k.deproject(i as f64 + 0.5, j as f64 + 0.5, t)));
+                    (local.x.abs() <= 0.02 && local.y.abs() <= 0.02).then_some(t)
+                });
+                if let Some(t) = on_top.or_else(|| hit(self.table)) {
+                    depth[j * k.width + i] = t as f32;
+                }
+            }
+        }
+        let detections = match part.filter(|_| detect) {
+            Some(g) => {
+                let l = label(&camera, &k, &g, WIDTH, Some(&depth));
+                l.bbox
+                    .filter(|_| l.visible)
+                    .map(|bbox| Detection { bbox, score: 0.9, cos2: (2.0 * l.yaw).cos(), sin2: (2.0 * l.yaw).sin() })
+                    .into_iter()
+                    .collect()
+            }
+            None => Vec::new(),
+        };
+        Look { time: self.state.time, camera_pose: camera, intrinsics: k, depth, detections }
+    }
+}
+
+impl Plant for Rig {
+    type State = EeState;
+    type Command = EeCommand;
+    type Error = Never;
+
+    fn state(&self) -> &EeState {
+        &self.state
+    }
+
+    fn step(&mut self, c: &EeCommand) -> Result<&EeState, Never> {
+        let g = ImpedanceGains::default();
+        let (kt, kr) = (g.translational_stiffness, g.rotational_stiffness);
+        let (dt_, dr) = (2.0 * (kt * g.nominal_mass).sqrt(), 2.0 * (kr * g.nominal_inertia).sqrt());
+        let dt = self.dt();
+        let s = &mut self.state;
+        let v = s.twist.fixed_rows::<3>(0).into_owned();
+        let w = s.twist.fixed_rows::<3>(3).into_owned();
+        let force = (c.setpoint.translation.vector - s.pose.translation.vector) * kt + (c.twist.fixed_rows::<3>(0) - v) * dt_;
+        let torque = (c.setpoint.rotation * s.pose.rotation.inverse()).scaled_axis() * kr + (c.twist.fixed_rows::<3>(3) - w) * dr;
+        // The table pushes the fingertips back (20 kN/m).
+        let contact = Vector3::new(0.0, 0.0, 2.0e4 * (self.table - s.pose.translation.z).max(0.0));
+        let v = v + (force + contact) / g.nominal_mass * dt;
+        let w = w + torque / g.nominal_inertia * dt;
+        s.pose.translation.vector += v * dt;
+        s.pose.rotation = UnitQuaternion::from_scaled_axis(w * dt) * s.pose.rotation;
+        s.twist.fixed_rows_mut::<3>(0).copy_from(&v);
+        s.twist.fixed_rows_mut::<3>(3).copy_from(&w);
+        s.applied.fixed_rows_mut::<3>(0).copy_from(&-contact);
+        s.time += dt;
+        // The fingers stop on the part when it is between them.
+        let between = (self.part)(s.time).is_some_and(|p| (p.translation.vector - s.pose.translation.vector).norm() < 0.01);
+        self.held = (self.held || between) && c.gripper_width < WIDTH;
+        s.gripper_width = if self.held || (between && c.gripper_width < WIDTH) { WIDTH } else { c.gripper_width };
+        if let Some(detect) = self.pending.take() {
+            self.look = Some(self.render(detect));
+        }
+        Ok(&self.state)
+    }
+
+    fn dt(&self) -> f64 {
+        0.001
+    }
+}
+
+impl Eye for Rig {
+    fn request_look(&mut self, detect: bool) {
+        self.pending = Some(detect);
+    }
+
+    fn take_look(&mut self) -> Option<Look> {
+        self.look.take()
+    }
+}
+
+#[derive(Default)]
+struct Record {
+    phases: Vec<GraspPhase>,
+    looks: usize,
+    estimates: Vec<GraspEstimate>,
+    interrupt_in: Option<GraspPhase>,
+}
+
+impl GraspObserver<Rig> for Record {
+    fn step(&mut self, _: &Rig, _: &EeCommand, phase: GraspPhase) -> Result<(), Interrupt> {
+        match self.interrupt_in {
+            Some(p) if p == phase => Err(Interrupt("asked to stop".into())),
+            _ => Ok(()),
+        }
+    }
+    fn phase(&mut self, _: &Rig, phase: GraspPhase) -> Result<(), Interrupt> {
+        self.phases.push(phase);
+        Ok(())
+    }
+    fn look(&mut self, _: &Rig, _: &Look, estimate: Option<&GraspEstimate>) -> Result<(), Interrupt> {
+        self.looks += 1;
+        self.estimates.extend(estimate.copied());
+        Ok(())
+    }
+}
+
+fn params() -> GraspParams {
+    GraspParams { below_surface: BELOW, ..GraspParams::default() }
+}
+
+/// Position (m) and finger-axis (rad, modulo π) error of `pose` to `truth`.
+fn grasp_error(pose: &Isometry3<f64>, truth: &Isometry3<f64>) -> (f64, f64) {
+    let angle = (pose.rotation * Vector3::y()).angle(&(truth.rotation * Vector3::y()));
+    ((pose.translation.vector - truth.translation.vector).norm(), wrap_half_turn(angle).abs())
+}
+
+#[test]
+fn grasps_a_static_target() {
+    let part = grasp_at(0.5, 0.05, 0.10, 0.4);
+    let mut rig = Rig::new(grasp_at(0.45, 0.0, 0.40, 0.0), 0.10 - TABLE_BELOW, move |_| Some(part));
+    let mut record = Record::default();
+    let outcome = execute_grasp(&mut rig, &params(), &mut record).unwrap();
+    assert!(outcome.reached, "{outcome:?}");
+    assert!(!outcome.searched && outcome.reason.is_none());
+    use GraspPhase::*;
+    assert_eq!(record.phases, vec![Observe, Approach, Descend, Close, Lift]);
+    assert_eq!(outcome.estimates, record.estimates.len());
+    assert!(outcome.estimates > 10 && record.looks == outcome.looks);
+    let (dp, da) = grasp_error(&outcome.final_estimate.unwrap(), &part);
+    assert!(dp < 0.002 && da < 2f64.to_radians(), "estimate off by {dp} m, {da} rad");
+    // Closed on the part and lifted it.
+    assert!((outcome.gripper_width - WIDTH).abs() < 1e-9);
+    let lifted = Translation3::new(0.0, 0.0, params().lift_height) * part;
+    let (dp, da) = grasp_error(&outcome.final_pose, &lifted);
+    assert!(dp < 0.005 && da < 0.05, "ended {dp} m, {da} rad from the lifted grasp");
+}
+
+#[test]
+fn follows_a_target_that_moves_during_the_approach() {
+    // 3 cm/s along y for 4 s, then still.
+    let moving = |t: f64| Some(grasp_at(0.5, 0.0 + 0.03 * t.min(4.0), 0.10, -0.3));
+    let mut rig = Rig::new(grasp_at(0.45, 0.0, 0.40, 0.0), 0.10 - TABLE_BELOW, moving);
+    let outcome = execute_grasp(&mut rig, &params(), &mut ()).unwrap();
+    assert!(outcome.reached, "{outcome:?}");
+    let end = moving(100.0).unwrap();
+    let (dp, da) = grasp_error(&outcome.final_estimate.unwrap(), &end);
+    assert!(dp < 0.002 && da < 2f64.to_radians(), "estimate off by {dp} m, {da} rad");
+    assert!((outcome.gripper_width - WIDTH).abs() < 1e-9, "did not close on the part: {}", outcome.gripper_width);
+}
+
+#[test]
+fn searches_and_finds_a_target_outside_the_first_view() {
+    let part = grasp_at(0.6, 0.28, 0.10, 1.2);
+    let mut rig = Rig::new(grasp_at(0.4, -0.2, 0.30, 0.0), 0.10 - TABLE_BELOW, move |_| Some(part));
+    assert!(rig.render(true).detections.is_empty(), "the part must start out of view");
+    let mut record = Record::default();
+    let outcome = execute_grasp(&mut rig, &params(), &mut record).unwrap();
+    assert!(outcome.reached && outcome.searched, "{outcome:?}");
+    assert_eq!(record.phases[..2], [GraspPhase::Observe, GraspPhase::Search]);
+    let (dp, da) = grasp_error(&outcome.final_estimate.unwrap(), &part);
+    assert!(dp < 0.002 && da < 2f64.to_radians(), "estimate off by {dp} m, {da} rad");
+}
+
+#[test]
+fn reports_nothing_detected_when_there_is_nothing() {
+    let mut rig = Rig::new(grasp_at(0.45, 0.0, 0.40, 0.0), 0.09, |_| None);
+    let p = GraspParams { search: SearchParams { timeout: 12.0, ..SearchParams::default() }, ..params() };
+    let outcome = execute_grasp(&mut rig, &p, &mut ()).unwrap();
+    assert!(!outcome.reached && outcome.searched);
+    assert_eq!(outcome.reason.as_deref(), Some(reasons::NOTHING_DETECTED));
+    assert_eq!(outcome.phase_failed, Some(GraspPhase::Search));
+    assert_eq!(outcome.estimates, 0);
+    assert!(outcome.looks >= 3 && outcome.final_estimate.is_none());
+    assert!(outcome.duration >= 12.0 && outcome.duration < 20.0, "took {}", outcome.duration);
+}
+
+#[test]
+fn a_collision_on_the_way_down_stops_the_grasp() {
+    let part = grasp_at(0.5, 0.05, 0.10, 0.4);
+    let mut rig = Rig::new(grasp_at(0.45, 0.0, 0.40, 0.0), 0.10 - TABLE_BELOW, move |_| Some(part));
+    // Believing the grasp 4 cm below the top puts the target under the table.
+    let outcome = execute_grasp(&mut rig, &GraspParams { below_surface: 0.04, ..params() }, &mut ()).unwrap();
+    assert!(!outcome.reached);
+    assert_eq!(outcome.reason.as_deref(), Some(reasons::COLLISION));
+    assert_eq!(outcome.phase_failed, Some(GraspPhase::Descend));
+    assert!(rig.state().pose.translation.z > 0.10 - TABLE_BELOW - 0.003, "pushed into the table");
+    assert!(rig.state().gripper_width > 0.07, "must not close after a collision");
+}
+
+#[test]
+fn an_interrupt_stops_the_grasp_as_an_error() {
+    let part = grasp_at(0.5, 0.05, 0.10, 0.4);
+    let mut rig = Rig::new(grasp_at(0.45, 0.0, 0.40, 0.0), 0.09, move |_| Some(part));
+    let mut record = Record { interrupt_in: Some(GraspPhase::Approach), ..Record::default() };
+    let result = execute_grasp(&mut rig, &params(), &mut record);
+    assert!(matches!(result, Err(GraspError::Run(RunError::Interrupted(_)))), "{result:?}");
+    let bad = GraspParams { refresh_period: 0.0, ..params() };
+    assert!(matches!(execute_grasp(&mut rig, &bad, &mut ()), Err(GraspError::Params(VisionError::Invalid { name: "refresh_period", .. }))));
+}
+
+// ---- the funnel ----
+
+fn demo_grasp() -> Isometry3<f64> {
+    grasp_at(0.5, 0.1, 0.12, 0.5)
+}
+
+#[test]
+fn refuses_zero_images() {
+    let err = funnel(&demo_grasp(), &camera_in_tcp(), &intrinsics(), &FunnelParams { images: 0, ..FunnelParams::default() }).unwrap_err();
+    assert_eq!(err, VisionError::NoImages);
+    assert!(err.to_string().contains("at least one image"), "{err}");
+}
+
+#[test]
+fn the_funnel_is_followable_and_stays_above_the_grasp() {
+    let params = FunnelParams::default();
+    let points = funnel(&demo_grasp(), &camera_in_tcp(), &intrinsics(), &params).unwrap();
+    assert_eq!(points.len(), params.images);
+    let g = demo_grasp();
+    let approach = g.rotation * Vector3::z();
+    let (mut v_max, mut w_max) = (0.0f64, 0.0f64);
+    for w in points.windows(2) {
+        let dt = w[1].time - w[0].time;
+        assert!(dt >= params.capture_period - 1e-9 && ((dt / params.capture_period).round() * params.capture_period - dt).abs() < 1e-9);
+        v_max = v_max.max((w[1].tcp.translation.vector - w[0].tcp.translation.vector).norm() / dt);
+        w_max = w_max.max(w[0].tcp.rotation.angle_to(&w[1].tcp.rotation) / dt);
+    }
+    assert!(v_max <= params.max_speed + 1e-9 && w_max <= params.max_angular_speed + 1e-9, "{v_max} m/s, {w_max} rad/s");
+    // At the Panda's camera the design pace needs no slowing down: one frame per capture period.
+    assert!((points[1].time - params.capture_period).abs() < 1e-12, "frame interval {}", points[1].time);
+    for (i, p) in points.iter().enumerate() {
+        let height = (g.translation.vector - p.tcp.translation.vector).dot(&approach);
+        assert!(height >= params.bottom - 1e-9, "frame {i} at {height} m");
+        let tilt = (p.tcp.rotation * Vector3::z()).angle(&approach);
+        assert!(tilt <= params.max_tilt + 1e-9, "frame {i} tilted {tilt}");
+        let yaw = (g.rotation.inverse() * p.tcp.rotation).euler_angles().2;
+        assert!(yaw.abs() <= FRAC_PI_2 + params.max_tilt, "frame {i} yawed {yaw}");
+    }
+    let first = (g.translation.vector - points[0].tcp.translation.vector).dot(&approach);
+    let last = (g.translation.vector - points.last().unwrap().tcp.translation.vector).dot(&approach);
+    assert!((first - params.top).abs() < 1e-9 && (last - params.bottom).abs() < 1e-9);
+    // Interpolation between frames for the arm to follow.
+    let mid = interpolate(&points, 0.5 * (points[10].time + points[11].time)).unwrap();
+    assert!((mid.translation.vector - points[10].tcp.translation.vector.lerp(&points[11].tcp.translation.vector, 0.5)).norm() < 1e-12);
+}
+
+#[test]
+fn the_funnel_covers_the_image_and_the_yaw_range_with_the_asked_negatives() {
+    let k = intrinsics();
+    for seed in 0..5 {
+        let params = FunnelParams { seed, ..FunnelParams::default() };
+        let points = funnel(&demo_grasp(), &camera_in_tcp(), &k, &params).unwrap();
+        assert!((points[1].time - params.capture_period).abs() < 1e-12, "seed {seed}: frame interval {}", points[1].time);
+        let mut cells = [[0usize; 4]; 4];
+        let mut yaws = [0usize; 6];
+        let (mut negatives, mut positives) = (0usize, 0usize);
+        for p in &points {
+            let l = label(&(p.tcp * camera_in_tcp()), &k, &demo_grasp(), params.target_width, None);
+            let centre_in = l.center.is_some_and(|[u, v]| k.contains(u, v));
+            assert_eq!(p.negative, !centre_in, "the flag says whether the grasp position is out of the image");
+            negatives += usize::from(p.negative);
+            if l.visible {
+                positives += 1;
+                let [u, v] = l.center.unwrap();
+                cells[(v / 60.0) as usize][(u / 80.0) as usize] += 1;
+                yaws[(((l.yaw + FRAC_PI_2) / PI * 6.0) as usize).min(5)] += 1;
+            }
+        }
+        let share = negatives as f64 / points.len() as f64;
+        assert!((share - params.negative_share).abs() < 0.005, "seed {seed}: negative share {share}");
+        assert!(positives as f64 > 0.75 * points.len() as f64, "seed {seed}: {positives} positives");
+        // Every part of the image, corners included (fewer there: the square needs room).
+        assert!(cells.iter().flatten().all(|&c| c as f64 > 0.01 * positives as f64), "seed {seed}: image cells {cells:?}");
+        assert!(yaws.iter().all(|&c| c as f64 > 0.08 * positives as f64), "seed {seed}: yaw bins {yaws:?}");
+    }
+}
+
+#[test]
+fn the_same_seed_gives_the_same_funnel() {
+    let small = FunnelParams { images: 300, ..FunnelParams::default() };
+    let a = funnel(&demo_grasp(), &camera_in_tcp(), &intrinsics(), &small).unwrap();
+    let b = funnel(&demo_grasp(), &camera_in_tcp(), &intrinsics(), &small).unwrap();
+    assert_eq!(a, b);
+    let c = funnel(&demo_grasp(), &camera_in_tcp(), &intrinsics(), &FunnelParams { seed: 7, ..small }).unwrap();
+    assert_ne!(a, c);
+    // Few images over a long design path: the frames spread out in time, speeds still bounded.
+    assert!(a[1].time > small.capture_period);
+    for w in a.windows(2) {
+        let dt = w[1].time - w[0].time;
+        assert!((w[1].tcp.translation.vector - w[0].tcp.translation.vector).norm() / dt <= small.max_speed + 1e-9);
+    }
+}

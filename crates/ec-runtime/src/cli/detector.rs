@@ -1,0 +1,152 @@
+//! `ec train detector`, `ec eval detector`, `ec dataset export|show`: the grasp detector's
+//! commands, run by `python -m ec_perception.detector` in the venv (the detector lives beside the
+//! simulation, in py/perception).
+
+use std::ffi::OsString;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Subcommand, ValueEnum};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Config {
+    /// A small plain backbone for CPU (one stride-16 map, 128 channels; DESIGN §6).
+    Fast,
+    /// The paper's ResNet-50-FPN (trained from scratch here: no pretrained weights).
+    R50fpn,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Input {
+    Rgb,
+    /// Colour plus depth as a fourth channel (a shape cue).
+    Rgbd,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Photometric {
+    None,
+    /// Hue, saturation, grayscale, blur, brightness/contrast.
+    Colour,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum TrainCommand {
+    /// Train the grasp detector (Faster R-CNN with a yaw head) from scratch on a dataset.
+    ///
+    /// Holds out ~10 % of the frames (contiguous blocks: neighbouring funnel frames are
+    /// near-duplicates), shows the losses as it goes, checkpoints to --out at least every 2
+    /// minutes (Ctrl-C leaves a usable model), and saves the loss curves as <out>.losses.png.
+    #[command(
+        after_help = "Examples:\n  ec train detector --dataset dataset.mcap --config fast --out aug.pt\n  ec train detector --dataset dataset.mcap --config fast --out aug.pt --minutes 10\n  ec train detector --dataset baseline-dataset.mcap --config fast --out baseline.pt --minutes 10\n  ec eval detector --model aug.pt --dataset other.mcap --json"
+    )]
+    Detector {
+        #[arg(long, value_name = "FILE.mcap")]
+        dataset: PathBuf,
+        #[arg(long, value_enum, default_value_t = Config::Fast)]
+        config: Config,
+        #[arg(long, value_name = "FILE.pt")]
+        out: PathBuf,
+        /// Training time budget (wall clock); the learning-rate schedule spans it.
+        #[arg(long, default_value_t = 10.0)]
+        minutes: f64,
+        /// Stop after this many iterations (tests, quick checks).
+        #[arg(long)]
+        iterations: Option<u64>,
+        #[arg(long, value_enum, default_value_t = Input::Rgb)]
+        input: Input,
+        #[arg(long, value_enum, default_value_t = Photometric::Colour)]
+        photometric: Photometric,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum EvalCommand {
+    /// Evaluate a detector on a dataset: recall at IoU ≥ 0.5 of the top box, false positives on
+    /// negatives, centre error (px), yaw error (°), inference ms per frame.
+    #[command(
+        after_help = "Examples:\n  ec eval detector --model aug.pt --dataset lock2-dataset.mcap\n  ec eval detector --model aug.pt --dataset lock2-dataset.mcap --json"
+    )]
+    Detector {
+        #[arg(long, value_name = "FILE.pt")]
+        model: PathBuf,
+        #[arg(long, value_name = "FILE.mcap")]
+        dataset: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum DatasetCommand {
+    /// Export a dataset as COCO JSON + PNGs (yaw as an extra annotation field).
+    #[command(after_help = "Examples:\n  ec dataset export dataset.mcap --coco coco/")]
+    Export {
+        dataset: PathBuf,
+        #[arg(long, value_name = "DIR")]
+        coco: PathBuf,
+    },
+    /// A contact sheet of labelled frames (boxes and yaw drawn) as PNG.
+    #[command(after_help = "Examples:\n  ec dataset show dataset.mcap --out sheet.png")]
+    Show {
+        dataset: PathBuf,
+        #[arg(long, value_name = "FILE.png")]
+        out: PathBuf,
+    },
+}
+
+fn name<T: ValueEnum>(value: T) -> String {
+    value.to_possible_value().map(|v| v.get_name().to_string()).unwrap_or_default()
+}
+
+pub fn train(command: TrainCommand) -> anyhow::Result<ExitCode> {
+    let TrainCommand::Detector { dataset, config, out, minutes, iterations, input, photometric, seed } = command;
+    anyhow::ensure!(minutes > 0.0 && minutes.is_finite(), "--minutes must be positive (got {minutes})");
+    let mut args: Vec<OsString> =
+        vec!["train".into(), "--dataset".into(), dataset.clone().into(), "--config".into(), name(config).into(), "--out".into(), out.clone().into()];
+    args.extend(["--minutes".into(), minutes.to_string().into(), "--input".into(), name(input).into(), "--photometric".into(), name(photometric).into()]);
+    args.extend(["--seed".into(), seed.to_string().into()]);
+    if let Some(n) = iterations {
+        args.extend(["--iterations".into(), n.to_string().into()]);
+    }
+    let code = detector(args)?;
+    if code == ExitCode::SUCCESS || out.exists() {
+        // Also after Ctrl-C: the checkpoint is a usable model and gets its card.
+        let card = ec_runtime::vision::ModelCard::write_for(&out, &dataset, name(config).as_str())?;
+        eprintln!("model card: {}", card.display());
+    }
+    Ok(code)
+}
+
+pub fn eval(command: EvalCommand) -> anyhow::Result<ExitCode> {
+    let EvalCommand::Detector { model, dataset, json } = command;
+    let mut args: Vec<OsString> = vec!["eval".into(), "--model".into(), model.into(), "--dataset".into(), dataset.into()];
+    if json {
+        args.push("--json".into());
+    }
+    detector(args)
+}
+
+pub fn dataset(command: DatasetCommand) -> anyhow::Result<ExitCode> {
+    let args: Vec<OsString> = match command {
+        DatasetCommand::Export { dataset, coco } => vec!["export".into(), dataset.into(), "--coco".into(), coco.into()],
+        DatasetCommand::Show { dataset, out } => vec!["show".into(), dataset.into(), "--out".into(), out.into()],
+    };
+    detector(args)
+}
+
+/// Runs the Python side in the foreground (its progress bar and messages go straight to the
+/// terminal); its exit status is ours. Ctrl-C reaches it too: training saves a checkpoint first.
+fn detector(args: Vec<OsString>) -> anyhow::Result<ExitCode> {
+    let mut command = ec_runtime::env::perception_module("detector")?;
+    let status = command.args(&args).status().context("starting python -m ec_perception.detector")?;
+    Ok(match status.code() {
+        Some(0) => ExitCode::SUCCESS,
+        Some(code) => ExitCode::from(code.clamp(1, 255) as u8),
+        // Killed by a signal: 128 + signal, as a shell reports it.
+        None => ExitCode::from(130),
+    })
+}

@@ -1,0 +1,216 @@
+"""``python -m ec_perception.detector train|eval|export|show``: the detector's command line.
+
+The Rust ``ec`` binary wraps these (``ec train detector``, ``ec eval detector``, ``ec dataset
+export|show``) by spawning this module, so the arguments are a contract. A user's mistake (a
+missing or wrong file, a bad value) prints one line ``error: …`` on stderr and exits 2, never a
+traceback; Ctrl-C (or SIGTERM) during training keeps the model so far and exits 130 (143). torch is imported only
+after the arguments are checked, so a mistyped command answers at once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from pathlib import Path
+from typing import NoReturn
+
+from .errors import DatasetError, ModelFileError
+
+EXIT_USAGE = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one line (``error: …``), as the ``ec`` wrapper expects."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"error: {message} (see --help)", file=sys.stderr)
+        raise SystemExit(EXIT_USAGE)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return v
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a whole number") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
+    return v
+
+
+def _unit_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {text}")
+    return v
+
+
+def parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="python -m ec_perception.detector",
+        description="The grasp detector (Faster R-CNN with a yaw head, trained from scratch): train, evaluate, export and show datasets.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n"
+        "  python -m ec_perception.detector train --dataset runs/vision/knob.mcap --config fast --out runs/models/knob.pt --minutes 10\n"
+        "  python -m ec_perception.detector eval --model runs/models/knob.pt --dataset runs/vision/knob-test.mcap\n"
+        "  python -m ec_perception.detector export runs/vision/knob.mcap --coco runs/coco/knob\n"
+        "  python -m ec_perception.detector show runs/vision/knob.mcap --out knob-sheet.png",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="train|eval|export|show")
+    raw = argparse.RawDescriptionHelpFormatter
+
+    t = sub.add_parser(
+        "train",
+        help="train a detector on a dataset MCAP and write the model file",
+        formatter_class=raw,
+        description="Trains from scratch on CPU for a wall-clock budget (AdamW, warm-up, cosine over the budget), holds out ~10%% of the\n"
+        "frames in contiguous blocks and stores their metrics in the model. Writes the model at least every 2 minutes and on\n"
+        "Ctrl-C, and the loss curves as <out stem>.losses.png.",
+        epilog="examples:\n"
+        "  python -m ec_perception.detector train --dataset runs/vision/knob.mcap --config fast --out runs/models/knob.pt\n"
+        "  python -m ec_perception.detector train --dataset D.mcap --config fast --out M.pt --input rgbd --photometric none --minutes 20\n"
+        "  python -m ec_perception.detector train --dataset D.mcap --config r50fpn --out M.pt --iterations 3   # a smoke test",
+    )
+    t.add_argument("--dataset", required=True, metavar="D", help="dataset MCAP written by `ec augment vision`")
+    t.add_argument("--config", required=True, choices=("fast", "r50fpn"), help="fast: the small CPU network; r50fpn: the paper's ResNet-50-FPN")
+    t.add_argument("--out", required=True, metavar="M", help="model file to write (e.g. runs/models/knob.pt)")
+    t.add_argument("--minutes", type=_positive_float, default=10.0, help="wall-clock training budget (default 10)")
+    t.add_argument("--iterations", type=_positive_int, default=None, metavar="N", help="stop after N iterations if that comes before the budget")
+    t.add_argument("--input", choices=("rgb", "rgbd"), default="rgb", help="rgb, or rgbd with depth as a 4th channel (default rgb)")
+    t.add_argument("--photometric", choices=("none", "colour"), default="colour", help="colour augmentation on or off (default colour)")
+    t.add_argument("--seed", type=int, default=0, help="seed of the split, the augmentation and the initialisation (default 0)")
+    t.add_argument("--batch", type=_positive_int, default=8, help="images per iteration (default 8)")
+    t.add_argument("--lr", type=_positive_float, default=2e-3, help="peak AdamW learning rate (default 2e-3)")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    e = sub.add_parser(
+        "eval",
+        help="evaluate a model file on a dataset MCAP",
+        formatter_class=raw,
+        description="Runs the model on every frame: recall at IoU >= 0.5 of the top box on positives, false positives on negatives,\n"
+        "centre and yaw errors of matched top boxes, inference time per frame.",
+        epilog="examples:\n"
+        "  python -m ec_perception.detector eval --model runs/models/knob.pt --dataset runs/vision/knob-test.mcap\n"
+        "  python -m ec_perception.detector eval --model M.pt --dataset D.mcap --json > metrics.json",
+    )
+    e.add_argument("--model", required=True, metavar="M", help="model file written by train")
+    e.add_argument("--dataset", required=True, metavar="D", help="dataset MCAP")
+    e.add_argument("--json", action="store_true", help="print the metrics as JSON instead of a table")
+    e.add_argument("--score-threshold", type=_unit_float, default=0.5, help="a top box counts from this score on (default 0.5)")
+
+    x = sub.add_parser(
+        "export",
+        help="export a dataset MCAP as COCO (annotations.json + PNGs)",
+        formatter_class=raw,
+        description="Writes DIR/annotations.json (category 'grasp'; each annotation also has 'yaw' in radians and 'visible'),\n"
+        "DIR/images/*.png (colour) and DIR/depth/*.png (16-bit millimetres). Negatives are images without annotations.",
+        epilog="example:\n  python -m ec_perception.detector export runs/vision/knob.mcap --coco runs/coco/knob",
+    )
+    x.add_argument("dataset", metavar="D", help="dataset MCAP")
+    x.add_argument("--coco", required=True, metavar="DIR", help="folder to write")
+
+    s = sub.add_parser(
+        "show",
+        help="draw a contact sheet of a dataset's labelled frames",
+        formatter_class=raw,
+        description="A grid of frames spread evenly over the dataset with the boxes, the yaw (a line through the centre) and the\nnegatives (red border, reason) drawn.",
+        epilog="example:\n  python -m ec_perception.detector show runs/vision/knob.mcap --out knob-sheet.png",
+    )
+    s.add_argument("dataset", metavar="D", help="dataset MCAP")
+    s.add_argument("--out", required=True, metavar="PNG", help="image to write")
+    s.add_argument("--columns", type=_positive_int, default=8, help="default 8")
+    s.add_argument("--rows", type=_positive_int, default=4, help="default 4")
+    s.add_argument("--seed", type=int, default=0, help="which frame of each slice (default 0)")
+    return p
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.command == "train":
+        from .train import train
+
+        meta = train(
+            args.dataset,
+            args.config,
+            args.out,
+            minutes=args.minutes,
+            input=args.input,
+            photometric=args.photometric,
+            batch=args.batch,
+            seed=args.seed,
+            lr=args.lr,
+            iterations=args.iterations,
+            progress=not args.quiet,
+        )
+        t, h = meta["training"], meta["heldout"]
+        line = f"wrote {args.out}: {t['iterations']} iterations in {t['minutes']:.1f} min"
+        if h and h.get("recall") is not None:
+            line += f"; held-out recall {h['recall']:.1%}"
+            if h.get("false_positive_rate") is not None:
+                line += f", false positives {h['false_positive_rate']:.1%}"
+            if h.get("yaw_error_deg_median") is not None:
+                line += f", median yaw error {h['yaw_error_deg_median']:.1f} deg"
+        print(line)
+    elif args.command == "eval":
+        from .evaluate import evaluate, format_table
+
+        result = evaluate(args.model, args.dataset, args.score_threshold)
+        print(json.dumps(result, indent=2) if args.json else format_table(result))
+    elif args.command == "export":
+        from .dataset import export_coco, load_dataset
+
+        ds = load_dataset(args.dataset)
+        path = export_coco(ds, args.coco)
+        print(f"wrote {path}: {len(ds)} images, {ds.positives} annotations")
+    elif args.command == "show":
+        from .dataset import contact_sheet, load_dataset
+
+        path = contact_sheet(load_dataset(args.dataset), args.out, args.columns, args.rows, args.seed)
+        print(f"wrote {path}")
+    return 0
+
+
+def _terminate(signum: int, frame: object) -> None:
+    """SIGTERM ends training like Ctrl-C: the model so far is written (exit 143, not 130)."""
+    _received.append(signum)
+    raise KeyboardInterrupt
+
+
+_received: list[int] = []
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    signal.signal(signal.SIGTERM, _terminate)
+    for path in (getattr(args, k, None) for k in ("dataset", "model")):
+        if path is not None and not Path(path).exists():  # answered before torch's seconds of import
+            print(f"error: {path}: no such file", file=sys.stderr)
+            return EXIT_USAGE
+    try:
+        return _run(args)
+    except (DatasetError, ModelFileError) as e:
+        print(f"error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as e:  # e.g. an output folder that cannot be written
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"error: {where}{e.strerror or e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        return 128 + (_received[-1] if _received else signal.SIGINT)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

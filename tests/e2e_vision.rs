@@ -1,0 +1,178 @@
+//! Vision augmentation, the detector in the loop and the grasp trials through the real loop (Rust
+//! runtime + Python MuJoCo sidecar + torch), as a user runs them with `ec`. CI trains only a tiny
+//! model here; the real training is `ec train detector`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use ec_runtime::recording;
+
+fn ec(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_ec")).args(args).output().expect("ec runs")
+}
+
+fn ok(out: Output) -> Output {
+    assert!(out.status.success(), "ec failed: {}\n{}", String::from_utf8_lossy(&out.stderr), String::from_utf8_lossy(&out.stdout));
+    out
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("not JSON ({e}): {}", String::from_utf8_lossy(&out.stdout)))
+}
+
+/// Non-zero exit, no panic, the last stderr line an `error:` naming every needle.
+fn assert_clear_error(out: &Output, needles: &[&str]) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "expected failure; stderr: {stderr}");
+    assert!(!stderr.contains("panicked") && !stderr.contains("Traceback"), "panic or traceback: {stderr}");
+    let last = stderr.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+    assert!(last.starts_with("error: "), "{stderr}");
+    for needle in needles {
+        assert!(last.contains(needle), "'{needle}' missing from: {stderr}");
+    }
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ec-vision-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+struct Fixture {
+    demo: PathBuf,
+    dataset: PathBuf,
+    summary: serde_json::Value,
+}
+
+/// One demonstration of lock 1 and a small augmented dataset from it, shared by the tests.
+fn fixture() -> &'static Fixture {
+    static FIXTURE: OnceLock<Fixture> = OnceLock::new();
+    FIXTURE.get_or_init(|| {
+        let d = dir("fixture");
+        let demo = d.join("lock1-demo.mcap");
+        ok(ec(&["demo", "record", "--scene", "lock1", "--seed", "0", "--out", s(&demo)]));
+        let dataset = d.join("dataset.mcap");
+        let out = ok(ec(&["augment", "vision", "--demo", s(&demo), "--out", s(&dataset), "--images", "120", "--json"]));
+        Fixture { demo, dataset, summary: json(&out) }
+    })
+}
+
+fn count(rec: &recording::Recording, topic: &str) -> usize {
+    rec.messages.iter().filter(|m| m.topic() == topic).count()
+}
+
+#[test]
+fn the_funnel_labels_every_frame_from_kinematics_and_touches_nothing() {
+    let f = fixture();
+    let summary = &f.summary;
+    assert_eq!(summary["images"], 120, "{summary}");
+    let positives = summary["positives"].as_u64().unwrap();
+    assert!((60..=118).contains(&positives), "positives and negatives both present: {summary}");
+    // Never touches anything: the wrist force stays at noise level (contact would read tens of N).
+    assert!(summary["max_force_n"].as_f64().unwrap() < 5.0, "{summary}");
+    assert!(summary["mb_per_1000_images"].as_f64().unwrap() <= 100.0, "{summary}");
+    let below = summary["grasp_below_surface_m"].as_f64().unwrap();
+    assert!((0.0..0.03).contains(&below), "the knob's grasp lies a little below its top: {below}");
+
+    let rec = recording::read(&f.dataset).unwrap();
+    for topic in ["/camera/image", "/camera/depth", "/camera/annotations", "/camera/pose", "/dataset/label"] {
+        assert_eq!(count(&rec, topic), 120, "{topic}");
+    }
+    let meta = &rec.metadata["dataset"];
+    assert_eq!(meta["format"], "ec-vision-dataset/1");
+    assert_eq!(meta["kind"], "augmented");
+    assert_eq!(meta["images"], "120");
+    // Labels: visible boxes lie inside the image and are as big as the knob can look.
+    let mut sizes = Vec::new();
+    for m in rec.messages.iter().filter(|m| m.topic() == "/dataset/label") {
+        let l = m.json().unwrap();
+        if l["visible"] == true {
+            let b: Vec<f64> = serde_json::from_value(l["box"].clone()).unwrap();
+            assert!(b[0] >= 0.0 && b[1] >= 0.0 && b[2] <= 320.0 && b[3] <= 240.0, "{l}");
+            sizes.push(b[2] - b[0]);
+            let yaw = l["yaw"].as_f64().unwrap();
+            assert!(yaw > -std::f64::consts::FRAC_PI_2 - 1e-9 && yaw <= std::f64::consts::FRAC_PI_2 + 1e-9);
+        }
+    }
+    let (min, max) = sizes.iter().fold((f64::MAX, 0.0f64), |(a, b), &x| (a.min(x), b.max(x)));
+    assert!(min < 30.0 && max > 60.0, "far and near views: box widths {min:.0}–{max:.0} px");
+}
+
+#[test]
+fn the_baseline_dataset_is_the_demonstrations_own_frames() {
+    let f = fixture();
+    let d = dir("baseline");
+    let out = d.join("baseline.mcap");
+    let summary = json(&ok(ec(&["augment", "vision", "--demo", s(&f.demo), "--method", "demonstration", "--out", s(&out), "--json"])));
+    assert_eq!(summary["kind"], "demonstration");
+    let images = summary["images"].as_u64().unwrap();
+    assert!((10..=60).contains(&images), "{summary}");
+    assert!(summary["positives"].as_u64().unwrap() > 0, "{summary}");
+    let rec = recording::read(&out).unwrap();
+    assert_eq!(rec.metadata["dataset"]["kind"], "demonstration");
+}
+
+#[test]
+fn the_detector_answers_detect_requests_in_the_loop_and_trials_record_them() {
+    let f = fixture();
+    let d = dir("grasp");
+    let model = d.join("tiny.pt");
+    ok(ec(&["train", "detector", "--dataset", s(&f.dataset), "--config", "fast", "--out", s(&model), "--iterations", "2", "--minutes", "1"]));
+    let card: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("tiny.pt.json")).unwrap()).unwrap();
+    assert_eq!(card["method"], "augmented");
+    assert_eq!(card["config"], "fast");
+    let trials = d.join("trials");
+    let report = json(&ok(ec(&["trials", "grasp", "--model", s(&model), "--scene", "lock1", "--n", "1", "--workers", "1", "--out", s(&trials), "--json"])));
+    let cell = &report["cells"][0];
+    assert_eq!(cell["experiment"], "grasp");
+    assert_eq!(cell["errored"], 0, "{report}");
+    assert_eq!(cell["n"], 1, "{report}");
+    // The trial looked (detect requests answered by the sidecar's model) and recorded each look.
+    let result_dir = trials.join("results");
+    let result_file = walk(&result_dir).into_iter().find(|p| p.extension().is_some_and(|e| e == "json")).expect("a result");
+    let result: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(result_file).unwrap()).unwrap();
+    let looks = result["grasp"]["looks"].as_u64().unwrap();
+    assert!(looks >= 1, "{result}");
+    assert_eq!(result["grasp"]["detector_failures"], 0, "{result}");
+    let rec = recording::read(Path::new(result["recording"].as_str().unwrap())).unwrap();
+    let images = count(&rec, "/camera/image");
+    assert!(images >= 1 && images == count(&rec, "/camera/annotations"), "one annotation per image: {images}");
+}
+
+fn walk(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = entry.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn bad_input_gets_one_clear_line() {
+    let d = dir("bad");
+    let out = d.join("x.mcap");
+    assert_clear_error(&ec(&["augment", "vision", "--demo", "nowhere.mcap", "--out", s(&out), "--images", "0"]), &["--images", "0"]);
+    // A recording without a grasp: `ec run` records no markers.
+    let run = d.join("run.mcap");
+    ok(ec(&["run", "--scene", "empty", "--duration", "0.05", "--record", s(&run)]));
+    assert_clear_error(&ec(&["augment", "vision", "--demo", s(&run), "--out", s(&out)]), &["grasp_closed"]);
+    assert!(!out.exists(), "nothing written");
+    // A model without its card.
+    let model = d.join("m.pt");
+    std::fs::write(&model, b"not a model").unwrap();
+    assert_clear_error(&ec(&["trials", "grasp", "--model", s(&model), "--scene", "lock1", "--n", "1", "--out", s(&d.join("t"))]), &["model card"]);
+}
