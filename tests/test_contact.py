@@ -34,7 +34,9 @@ def test_augment_contact_and_run_trials_return_what_the_cli_prints(lock_demo, tm
     report = ec_runtime.run_trials([str(policy)], ["lock3"], n=1, seed=4, out=str(tmp_path / "trials"), record_every=0)
     cli = subprocess.run(
         [str(EC), "trials", "open", "--policy", str(policy), "--scene", "lock3", "--n", "1", "--seed", "4", "--out", str(tmp_path / "trials"), "--record-every", "0", "--json"],
-        check=True, capture_output=True, text=True,
+        check=True,
+        capture_output=True,
+        text=True,
     )
     resumed = json.loads(cli.stdout)
     assert set(resumed) == set(report)

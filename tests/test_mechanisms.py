@@ -138,7 +138,9 @@ def test_the_cli_reports_a_bad_spec_in_one_line(tmp_path, ec_binary):
     (tmp_path / "mylock.toml").write_text(SPECS["lock1"].read_text().replace('name = "lock1"', 'name = "mylock"').replace("clearance = 0.0012", "clearance = -0.001"))
     out = subprocess.run(
         [str(EC), "scene", "render", "--scene", "mylock", "--out", str(tmp_path / "x.png")],
-        capture_output=True, text=True, env={**__import__("os").environ, "EC_MECHANISMS_DIR": str(tmp_path)},
+        capture_output=True,
+        text=True,
+        env={**__import__("os").environ, "EC_MECHANISMS_DIR": str(tmp_path)},
     )
     assert out.returncode != 0
     lines = [l for l in out.stderr.splitlines() if l.strip()]

@@ -151,9 +151,7 @@ def test_drift_would_be_caught(monkeypatch, corrupt, field):
         (lambda m: (setattr(m, "RESET", 3), setattr(m, "SHUTDOWN", 2)), "command_kind.RESET"),
         # A status the mirror does not know.
         (
-            lambda m: m.CONSTANT_GROUPS.__setitem__(
-                "state_status", (*m.CONSTANT_GROUPS["state_status"][:2], {"OK": "STATUS_OK", "SIM_UNSTABLE": "STATUS_SIM_UNSTABLE"})
-            ),
+            lambda m: m.CONSTANT_GROUPS.__setitem__("state_status", (*m.CONSTANT_GROUPS["state_status"][:2], {"OK": "STATUS_OK", "SIM_UNSTABLE": "STATUS_SIM_UNSTABLE"})),
             "state_status.BAD_COMMAND",
         ),
         # A group that Rust does not have.

@@ -111,8 +111,7 @@ def test_foreign_and_missing_files(tmp_path):
 
 def test_the_partial_file_of_a_killed_recording_is_recovered(tmp_path):
     out = tmp_path / "killed.mcap"
-    proc = subprocess.Popen([str(EC), "run", "--duration", "120", "--render-every", "0", "--record", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen([str(EC), "run", "--duration", "120", "--render-every", "0", "--record", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.time() + 60
         partial = []

@@ -121,12 +121,7 @@ def test_the_sidecar_leaves_when_the_runtime_is_killed():
 def test_ctrl_c_in_run_session_finishes_the_recording_then_raises(tmp_path):
     path = tmp_path / "interrupted.mcap"
     script = (
-        "import ec_runtime\n"
-        "try:\n"
-        f"    ec_runtime.run_session(duration=300, record={str(path)!r}, render_every=0)\n"
-        "    print('finished')\n"
-        "except KeyboardInterrupt:\n"
-        "    print('KeyboardInterrupt')\n"
+        f"import ec_runtime\ntry:\n    ec_runtime.run_session(duration=300, record={str(path)!r}, render_every=0)\n    print('finished')\nexcept KeyboardInterrupt:\n    print('KeyboardInterrupt')\n"
     )
     proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -155,7 +150,10 @@ def test_ctrl_c_in_a_terminal_reaches_the_sidecar_too_and_the_recording_is_finis
     path = tmp_path / "group.mcap"
     proc = subprocess.Popen(
         [str(EC), "run", "--duration", "300", "--render-every", "0", "--record", str(path)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
     )
     try:
         deadline = time.time() + 60

@@ -353,3 +353,33 @@ fn the_same_seed_gives_the_same_funnel() {
         assert!((w[1].tcp.translation.vector - w[0].tcp.translation.vector).norm() / dt <= small.max_speed + 1e-9);
     }
 }
+
+/// Records how far the hand ever turned from where it started.
+#[derive(Default)]
+struct Turn {
+    start: Option<UnitQuaternion<f64>>,
+    max: f64,
+}
+
+impl GraspObserver<Rig> for Turn {
+    fn step(&mut self, rig: &Rig, _: &EeCommand, _: GraspPhase) -> Result<(), Interrupt> {
+        let r = rig.state().pose.rotation;
+        let start = *self.start.get_or_insert(r);
+        self.max = self.max.max(start.angle_to(&r));
+        Ok(())
+    }
+}
+
+#[test]
+fn the_hand_closes_on_the_nearer_of_the_two_symmetric_grasps() {
+    // The detector's estimate is the far one of the two symmetric grasps (yaw 2.6 rad, the hand
+    // at 0): servoing and closing must both use the near one (−0.54 rad), never half a turn.
+    let part = grasp_at(0.5, 0.0, 0.10, 2.6);
+    let mut rig = Rig::new(grasp_at(0.45, 0.0, 0.40, 0.0), 0.10 - TABLE_BELOW, move |_| Some(part));
+    let mut turn = Turn::default();
+    let outcome = execute_grasp(&mut rig, &params(), &mut turn).unwrap();
+    assert!(outcome.reached, "{outcome:?}");
+    assert!(turn.max < FRAC_PI_2, "the hand turned {:.2} rad", turn.max);
+    let (_, da) = grasp_error(&outcome.final_pose, &part);
+    assert!(da < 0.05, "finger axis {da} rad off");
+}

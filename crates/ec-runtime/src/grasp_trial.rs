@@ -34,9 +34,12 @@ pub const MOVE_RANGE: [f64; 3] = [0.04, 0.04, 0.35];
 pub const MOVE_DURATION_S: f64 = 3.0;
 /// A grasp counts as lifted when the knob rose this much along its lift joint (m).
 pub const LIFTED_M: f64 = 0.005;
-/// Beyond these the judge names the error (m, rad).
+/// A grasp farther than these from the true grasp pose fails (m, rad): about half the depth of a
+/// knob or handle bar.
 pub const POSITION_TOLERANCE_M: f64 = 0.012;
-pub const YAW_TOLERANCE_RAD: f64 = 0.26;
+/// 20°: the opening policy's adaptive controller turns a direction estimate 30° off onto the
+/// mechanism's (measured in issue 6), so a grasp this far off still opens.
+pub const YAW_TOLERANCE_RAD: f64 = 0.35;
 /// The lift after closing (m): short, so a lock's knob stays in its vertical slot.
 pub const LIFT_M: f64 = 0.02;
 
@@ -204,13 +207,11 @@ impl<'m, 'r> GraspObserver<Hand<'m, 'r>> for Watch<'_> {
     }
 }
 
-/// The judge: success is the knob or handle between both fingers after the lift, and for a lock
-/// the knob lifted; otherwise the first reason that applies.
+/// The judge: success is the knob or handle between both fingers after the lift (a lock's knob
+/// lifted) with the grasp where the demonstration grasped: within [`POSITION_TOLERANCE_M`] and
+/// [`YAW_TOLERANCE_RAD`] of the true grasp pose when the gripper started closing, since the opening
+/// policy's directions live in the grasp frame. Otherwise the first reason that applies.
 fn judge(outcome: &GraspOutcome, truth: &PrivilegedState, lifted: f64, details: &GraspDetails, timed_out: bool) -> (bool, Option<String>) {
-    let needs_lift = truth.kind == mechanism_kind::LOCK;
-    if outcome.reason.is_none() && truth.grasped() && (!needs_lift || lifted >= LIFTED_M) {
-        return (true, None);
-    }
     if timed_out {
         return (false, Some("timeout".into()));
     }
@@ -218,10 +219,12 @@ fn judge(outcome: &GraspOutcome, truth: &PrivilegedState, lifted: f64, details: 
         return (false, Some(reason.clone()));
     }
     let reason = match (details.position_error_m, details.yaw_error_deg) {
+        (None, _) | (_, None) => "not_grasped",
         (Some(p), _) if p > POSITION_TOLERANCE_M => "position_error",
         (_, Some(y)) if y > YAW_TOLERANCE_RAD.to_degrees() => "wrong_yaw",
         _ if !truth.grasped() => "not_grasped",
-        _ => "not_lifted",
+        _ if truth.kind == mechanism_kind::LOCK && lifted < LIFTED_M => "not_lifted",
+        _ => return (true, None),
     };
     (false, Some(reason.into()))
 }

@@ -3,6 +3,7 @@ the messages mirrored from Rust and the recovering MCAP reader."""
 
 from pathlib import Path
 
+
 #: Repository root (``py/perception/ec_perception/__init__.py`` → three levels up), unless the
 #: package was installed elsewhere; ``EC_ROOT`` overrides.
 def project_root() -> Path:

@@ -32,9 +32,7 @@ STATUS_OK, STATUS_SIM_UNSTABLE, STATUS_BAD_COMMAND = 0, 1, 2
 
 #: Rust constant group → (message field, bits?, {Rust name: name of the constant in this module}).
 CONSTANT_GROUPS = {
-    "command_kind": (
-        "ec::JointCommand.kind", False, {"STEP": "STEP", "PING": "PING", "RESET": "RESET", "SHUTDOWN": "SHUTDOWN"}
-    ),
+    "command_kind": ("ec::JointCommand.kind", False, {"STEP": "STEP", "PING": "PING", "RESET": "RESET", "SHUTDOWN": "SHUTDOWN"}),
     "command_flags": ("ec::JointCommand.flags", True, {"RENDER": "FLAG_RENDER", "PRIVILEGED": "FLAG_PRIVILEGED", "DETECT": "FLAG_DETECT"}),
     "detections_status": (
         "ec::Detections.status",
@@ -208,10 +206,7 @@ def constants() -> dict[str, dict]:
     import sys
 
     module = sys.modules[__name__]
-    return {
-        group: {"field": field, "bits": bits, "values": {rust: getattr(module, ours) for rust, ours in names.items()}}
-        for group, (field, bits, names) in sorted(CONSTANT_GROUPS.items())
-    }
+    return {group: {"field": field, "bits": bits, "values": {rust: getattr(module, ours) for rust, ours in names.items()}} for group, (field, bits, names) in sorted(CONSTANT_GROUPS.items())}
 
 
 #: Channel of a session → (message type, direction); its service is ``<prefix>/<channel>``.
@@ -237,10 +232,7 @@ def services(prefix: str) -> dict:
     names = service_names(prefix)
     return {
         "prefix": prefix,
-        "channels": [
-            {"channel": channel, "service": names[channel], "type_name": cls.type_name(), "direction": direction}
-            for channel, (cls, direction) in CHANNELS.items()
-        ],
+        "channels": [{"channel": channel, "service": names[channel], "type_name": cls.type_name(), "direction": direction} for channel, (cls, direction) in CHANNELS.items()],
     }
 
 

@@ -83,10 +83,32 @@ pub enum Command {
         #[arg(long, value_name = "FILE.png")]
         out: PathBuf,
     },
+    /// A strip of wrist-camera frames from grasp-trial recordings, one row each, with the
+    /// detections drawn.
+    #[command(
+        after_help = "Example:\n  ec trials strip runs/grasp/recordings/aug-*/lock1/trial-000.mcap runs/grasp/recordings/baseline-*/lock1/trial-000.mcap --label augmented --label baseline --out docs/images/grasp_trials.png"
+    )]
+    Strip {
+        #[arg(required = true)]
+        recordings: Vec<PathBuf>,
+        #[arg(long = "label")]
+        labels: Vec<String>,
+        #[arg(long, value_name = "FILE.png")]
+        out: PathBuf,
+    },
 }
 
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     let (experiment, policies, c) = match command {
+        Command::Strip { recordings, labels, out } => {
+            let mut command = ec_runtime::env::perception_module("detector")?;
+            command.arg("strip").args(&recordings);
+            for l in &labels {
+                command.args(["--label", l]);
+            }
+            let status = command.arg("--out").arg(&out).status()?;
+            return Ok(if status.success() { ExitCode::SUCCESS } else { ExitCode::from(status.code().unwrap_or(1).clamp(1, 255) as u8) });
+        }
         Command::Open(a) => (Experiment::Open, a.policies, a.common),
         Command::Grasp(a) => (Experiment::Grasp, a.models, a.common),
         Command::Plot { recordings, labels, out } => {

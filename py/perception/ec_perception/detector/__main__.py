@@ -91,7 +91,9 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--minutes", type=_positive_float, default=10.0, help="wall-clock training budget (default 10)")
     t.add_argument("--iterations", type=_positive_int, default=None, metavar="N", help="stop after N iterations if that comes before the budget")
     t.add_argument("--input", choices=("rgb", "rgbd"), default="rgb", help="rgb, or rgbd with depth as a 4th channel (default rgb)")
-    t.add_argument("--photometric", choices=("none", "colour"), default="colour", help="colour augmentation on or off (default colour)")
+    t.add_argument(
+        "--photometric", choices=("none", "colour"), default="none", help="colour: hue, saturation, grayscale, brightness/contrast, blur (slows the yaw head's learning a lot); default none"
+    )
     t.add_argument("--seed", type=int, default=0, help="seed of the split, the augmentation and the initialisation (default 0)")
     t.add_argument("--batch", type=_positive_int, default=8, help="images per iteration (default 8)")
     t.add_argument("--lr", type=_positive_float, default=2e-3, help="peak AdamW learning rate (default 2e-3)")
@@ -135,6 +137,27 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--columns", type=_positive_int, default=8, help="default 8")
     s.add_argument("--rows", type=_positive_int, default=4, help="default 4")
     s.add_argument("--seed", type=int, default=0, help="which frame of each slice (default 0)")
+
+    st = sub.add_parser(
+        "strip",
+        help="a strip of wrist-camera frames from grasp-trial recordings with the detections drawn",
+        formatter_class=raw,
+        epilog="example:\n  python -m ec_perception.detector strip a.mcap b.mcap --label augmented --label baseline --out strip.png",
+    )
+    st.add_argument("recordings", nargs="+", metavar="MCAP", help="grasp-trial recordings")
+    st.add_argument("--label", action="append", default=[], help="one per recording")
+    st.add_argument("--out", required=True, metavar="PNG", help="image to write")
+
+    b = sub.add_parser(
+        "bench",
+        help="training images/s and inference ms per frame of both configurations",
+        formatter_class=raw,
+        description="Measured in one run on frames of the dataset (batch 8, 2 threads); ec bench vision calls this.",
+        epilog="example:\n  python -m ec_perception.detector bench --dataset runs/vision/knob.mcap --json",
+    )
+    b.add_argument("--dataset", required=True, metavar="D", help="dataset MCAP")
+    b.add_argument("--steps", type=_positive_int, default=3, help="timed training steps per configuration (default 3)")
+    b.add_argument("--json", action="store_true", help="print one JSON object")
     return p
 
 
@@ -175,6 +198,15 @@ def _run(args: argparse.Namespace) -> int:
         ds = load_dataset(args.dataset)
         path = export_coco(ds, args.coco)
         print(f"wrote {path}: {len(ds)} images, {ds.positives} annotations")
+    elif args.command == "strip":
+        from .strip import trial_strip
+
+        print(f"wrote {trial_strip(args.recordings, args.label, args.out)}")
+    elif args.command == "bench":
+        from .bench import measure
+
+        result = measure(args.dataset, steps=args.steps)
+        print(json.dumps(result) if args.json else json.dumps(result, indent=2))
     elif args.command == "show":
         from .dataset import contact_sheet, load_dataset
 

@@ -6,6 +6,12 @@ direction (cos ψ, sin ψ) in image u, v: an h-flip negates u, so ψ → π − 
 grayscale, brightness/contrast, Gaussian blur, on the colour image only — depth is geometry.
 ``photometric="none"`` switches it off, because which of the two transfers across knob
 appearances is something to measure, not to assume.
+
+Measured (fast config, 250 iterations, synthetic squares whose yaw shows only as a bar inside
+them): without photometric jitter, or with brightness/contrast/blur alone, the held-out median yaw
+error was 1.3–1.4°; with the hue/saturation/grayscale part the yaw head had learnt nothing (49°,
+chance) after 250 or 480 iterations, while detection was unaffected (recall 100 %). Hence ``none``
+is the training default and ``colour`` an experiment to run explicitly.
 """
 
 from __future__ import annotations
@@ -67,7 +73,7 @@ def colour_jitter(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return out
 
 
-def augment(s: Sample, rng: np.random.Generator, photometric: str = "colour", flips: bool = True) -> Sample:
+def augment(s: Sample, rng: np.random.Generator, photometric: str = "none", flips: bool = True) -> Sample:
     """A randomly flipped (p = 0.5 each way) and, for ``colour``, photometrically jittered copy;
     arrays come back contiguous (torch needs positive strides)."""
     if photometric not in PHOTOMETRIC:

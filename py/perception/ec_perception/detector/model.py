@@ -2,7 +2,8 @@
 
 Two configurations, both trained from scratch (no pretrained weights can be downloaded here):
 
-- ``fast``: the small plain backbone measured in DESIGN §6 (one stride-16 map, ~25 ms on 2 cores);
+- ``fast``: the small plain backbone measured in DESIGN §6 (one stride-16 map, 25–40 ms per frame on
+  2 cores);
 - ``r50fpn``: the paper's ResNet-50-FPN, several times slower per image.
 
 Both run at the camera's native 320×240 (``min_size``/``max_size``): torchvision's defaults would

@@ -179,7 +179,7 @@ def train(
     out: os.PathLike | str,
     minutes: float = 10.0,
     input: str = "rgb",
-    photometric: str = "colour",
+    photometric: str = "none",
     batch: int = 8,
     seed: int = 0,
     lr: float = 2e-3,

@@ -381,36 +381,62 @@ def build_lock(spec: mujoco.MjSpec, s: LockSpec, pos, yaw: float) -> Built:
     # sits two joints below the base: a carriage that lifts, and the slider that slides on it.
     carriage = base.add_body(name=f"{n}_carriage", pos=[0.0, 0.0, z0])
     carriage.add_joint(
-        name=f"{n}_lift", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1], range=[0.0, sl.lift + sl.overshoot],
-        stiffness=sp.lift_stiffness, springref=0.0, damping=sp.damping, frictionloss=sp.frictionloss,
-        solref_limit=STIFF_SOLREF, solimp_limit=STIFF_SOLIMP,
+        name=f"{n}_lift",
+        type=mujoco.mjtJoint.mjJNT_SLIDE,
+        axis=[0, 0, 1],
+        range=[0.0, sl.lift + sl.overshoot],
+        stiffness=sp.lift_stiffness,
+        springref=0.0,
+        damping=sp.damping,
+        frictionloss=sp.frictionloss,
+        solref_limit=STIFF_SOLREF,
+        solimp_limit=STIFF_SOLIMP,
     )
-    carriage.add_geom(name=f"{n}_carriage_mass", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.002, 0, 0], mass=0.005,
-                      contype=0, conaffinity=0, group=3)
+    carriage.add_geom(name=f"{n}_carriage_mass", type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.002, 0, 0], mass=0.005, contype=0, conaffinity=0, group=3)
     slider = carriage.add_body(name=f"{n}_slider")
     slider.add_joint(
-        name=f"{n}_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0], range=[0.0, sl.travel],
-        stiffness=sp.slide_stiffness, springref=0.0, damping=sp.damping, frictionloss=sp.frictionloss,
-        solref_limit=STIFF_SOLREF, solimp_limit=STIFF_SOLIMP,
+        name=f"{n}_slide",
+        type=mujoco.mjtJoint.mjJNT_SLIDE,
+        axis=[1, 0, 0],
+        range=[0.0, sl.travel],
+        stiffness=sp.slide_stiffness,
+        springref=0.0,
+        damping=sp.damping,
+        frictionloss=sp.frictionloss,
+        solref_limit=STIFF_SOLREF,
+        solimp_limit=STIFF_SOLIMP,
     )
     pin_half = tp / 2 + 0.006
     slider.add_geom(
-        name=f"{n}_pin", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[r, pin_half, 0], quat=_axis_quat("y"),
-        rgba=k.stem_color, friction=[sl.friction, 0.005, 0.0001], mass=0.01, solref=STIFF_SOLREF, solimp=STIFF_SOLIMP,
+        name=f"{n}_pin",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[r, pin_half, 0],
+        quat=_axis_quat("y"),
+        rgba=k.stem_color,
+        friction=[sl.friction, 0.005, 0.0001],
+        mass=0.01,
+        solref=STIFF_SOLREF,
+        solimp=STIFF_SOLIMP,
     )
     stem_t = 0.008
     y_stem = -(tp / 2 + 0.006 + stem_t / 2)
     knob_z = top - z0 + k.clearance_above_plate  # knob centre, slider frame
-    _box(slider, f"{n}_stem", [-stem_t / 2, y_stem - stem_t / 2, -r], [stem_t / 2, y_stem + stem_t / 2, knob_z - k.height / 2],
-         k.stem_color, mass=0.01, contype=0, conaffinity=0)
+    _box(slider, f"{n}_stem", [-stem_t / 2, y_stem - stem_t / 2, -r], [stem_t / 2, y_stem + stem_t / 2, knob_z - k.height / 2], k.stem_color, mass=0.01, contype=0, conaffinity=0)
     knob_geom = _knob_geom(slider, f"{n}_knob", k, [0.0, y_stem, knob_z])
     knob_geom.mass = k.mass
     # Grasp frame = the TCP's frame when grasping: z (approach) down, y (finger closing) along the
     # slide, so the fingers push the knob along the channel.
     slider.add_body(name=f"{n}_grasp", pos=[0.0, y_stem, knob_z], quat=_quat_from_columns([0, 1, 0], [1, 0, 0], [0, 0, -1]))
     return Built(
-        name=n, kind="lock", base_body=f"{n}_base", joints=[f"{n}_lift", f"{n}_slide"], travels=[sl.lift, sl.travel],
-        grasp_body=f"{n}_grasp", grasp_width=k.width, grasp_geoms=[f"{n}_knob"], open_fraction=0.9,
+        name=n,
+        kind="lock",
+        base_body=f"{n}_base",
+        joints=[f"{n}_lift", f"{n}_slide"],
+        travels=[sl.lift, sl.travel],
+        grasp_body=f"{n}_grasp",
+        grasp_width=k.width,
+        grasp_geoms=[f"{n}_knob"],
+        open_fraction=0.9,
     )
 
 
@@ -444,8 +470,14 @@ def build_drawer(spec: mujoco.MjSpec, s: DrawerSpec, pos, yaw: float) -> Built:
     # Drawer: front plate (x ∈ [−t, 0]) and a box body behind it.
     drawer = base.add_body(name=f"{n}_drawer_body", pos=[0, 0, 0])
     drawer.add_joint(
-        name=f"{n}_drawer", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[-1, 0, 0], range=[0.0, d.travel],
-        damping=d.damping, frictionloss=d.frictionloss, solref_limit=STIFF_SOLREF, solimp_limit=STIFF_SOLIMP,
+        name=f"{n}_drawer",
+        type=mujoco.mjtJoint.mjJNT_SLIDE,
+        axis=[-1, 0, 0],
+        range=[0.0, d.travel],
+        damping=d.damping,
+        frictionloss=d.frictionloss,
+        solref_limit=STIFF_SOLREF,
+        solimp_limit=STIFF_SOLIMP,
     )
     t = d.front_thickness
     dc = dict(rgba=d.color, mass=0.3)
@@ -458,14 +490,39 @@ def build_drawer(spec: mujoco.MjSpec, s: DrawerSpec, pos, yaw: float) -> Built:
     # Handle: hub through the front, bar in front of it; latch behind the front on the hub.
     handle = drawer.add_body(name=f"{n}_handle_body", pos=[-t - hd.standoff, 0, zc], quat=_rot_x(hd.rest_angle))
     handle.add_joint(
-        name=f"{n}_handle", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[-1, 0, 0], range=[0.0, hd.max_angle],
-        stiffness=hd.stiffness, springref=0.0, damping=hd.damping, solref_limit=STIFF_SOLREF, solimp_limit=STIFF_SOLIMP,
+        name=f"{n}_handle",
+        type=mujoco.mjtJoint.mjJNT_HINGE,
+        axis=[-1, 0, 0],
+        range=[0.0, hd.max_angle],
+        stiffness=hd.stiffness,
+        springref=0.0,
+        damping=hd.damping,
+        solref_limit=STIFF_SOLREF,
+        solimp_limit=STIFF_SOLIMP,
     )
     hc = dict(rgba=hd.color)
-    handle.add_geom(name=f"{n}_hub", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.012, (hd.standoff + t + 0.02) / 2, 0],
-                    pos=[(hd.standoff + t + 0.02) / 2 - 0.005, 0, 0], quat=_axis_quat("x"), mass=0.05, contype=0, conaffinity=0, **hc)
-    handle.add_geom(name=f"{n}_bar", type=mujoco.mjtGeom.mjGEOM_BOX, size=[hd.thickness / 2, hd.length / 2, hd.thickness / 2],
-                    friction=[hd.friction, 0.02, 0.001], condim=4, mass=0.05, solref=GRASP_SOLREF, solimp=GRASP_SOLIMP, **hc)
+    handle.add_geom(
+        name=f"{n}_hub",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[0.012, (hd.standoff + t + 0.02) / 2, 0],
+        pos=[(hd.standoff + t + 0.02) / 2 - 0.005, 0, 0],
+        quat=_axis_quat("x"),
+        mass=0.05,
+        contype=0,
+        conaffinity=0,
+        **hc,
+    )
+    handle.add_geom(
+        name=f"{n}_bar",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[hd.thickness / 2, hd.length / 2, hd.thickness / 2],
+        friction=[hd.friction, 0.02, 0.001],
+        condim=4,
+        mass=0.05,
+        solref=GRASP_SOLREF,
+        solimp=GRASP_SOLIMP,
+        **hc,
+    )
     # Grasp frame = the TCP's frame when grasping: z (approach) into the cabinet, y (finger
     # closing direction) across the bar.
     handle.add_body(name=f"{n}_grasp", pos=[0, 0, 0], quat=_quat_from_columns([0, 1, 0], [0, 0, 1], [1, 0, 0]))
@@ -475,8 +532,16 @@ def build_drawer(spec: mujoco.MjSpec, s: DrawerSpec, pos, yaw: float) -> Built:
     # keeper's half-width is solved so that the tongue clears its inner corner at release_angle.
     latch_lo, latch_len, latch_w = 0.02, 0.08, 0.012
     latch_x = hd.standoff + t + 0.012  # tongue centre behind the front plate, handle frame
-    handle.add_geom(name=f"{n}_latch", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.004, latch_w / 2, latch_len / 2],
-                    pos=[latch_x, 0, latch_lo + latch_len / 2], mass=0.02, rgba=[0.3, 0.3, 0.3, 1], solref=STIFF_SOLREF, solimp=STIFF_SOLIMP)
+    handle.add_geom(
+        name=f"{n}_latch",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.004, latch_w / 2, latch_len / 2],
+        pos=[latch_x, 0, latch_lo + latch_len / 2],
+        mass=0.02,
+        rgba=[0.3, 0.3, 0.3, 1],
+        solref=STIFF_SOLREF,
+        solimp=STIFF_SOLIMP,
+    )
     k_lo = 0.03
     k_hi = latch_lo + latch_len + 0.01
     keeper_half = _keeper_half_width(hd.release_angle, k_lo, latch_w / 2)
@@ -484,11 +549,26 @@ def build_drawer(spec: mujoco.MjSpec, s: DrawerSpec, pos, yaw: float) -> Built:
         raise SpecError(f"{s.name}: handle.release_angle: {hd.release_angle} rad needs a keeper wider than the latch reaches")
     # Keeper x ∈ [0.001, 0.004]: 4 mm of play before the tongue (x ≥ 0.008) meets it.
     centre = np.array([0.0025, 0.0, zc]) + _rot_x_matrix(hd.rest_angle) @ np.array([0.0, 0.0, (k_lo + k_hi) / 2])
-    base.add_geom(name=f"{n}_keeper", type=mujoco.mjtGeom.mjGEOM_BOX, pos=centre, quat=_rot_x(hd.rest_angle),
-                  size=[0.0015, keeper_half, (k_hi - k_lo) / 2], rgba=[0.3, 0.3, 0.3, 1], solref=STIFF_SOLREF, solimp=STIFF_SOLIMP)
+    base.add_geom(
+        name=f"{n}_keeper",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        pos=centre,
+        quat=_rot_x(hd.rest_angle),
+        size=[0.0015, keeper_half, (k_hi - k_lo) / 2],
+        rgba=[0.3, 0.3, 0.3, 1],
+        solref=STIFF_SOLREF,
+        solimp=STIFF_SOLIMP,
+    )
     return Built(
-        name=n, kind="drawer", base_body=f"{n}_base", joints=[f"{n}_handle", f"{n}_drawer"], travels=[hd.release_angle, d.travel],
-        grasp_body=f"{n}_grasp", grasp_width=hd.thickness, grasp_geoms=[f"{n}_bar"], open_fraction=0.8,
+        name=n,
+        kind="drawer",
+        base_body=f"{n}_base",
+        joints=[f"{n}_handle", f"{n}_drawer"],
+        travels=[hd.release_angle, d.travel],
+        grasp_body=f"{n}_grasp",
+        grasp_width=hd.thickness,
+        grasp_geoms=[f"{n}_bar"],
+        open_fraction=0.8,
     )
 
 

@@ -78,8 +78,13 @@ def _add_table(spec: mujoco.MjSpec, rng: np.random.Generator | None) -> None:
         table_rgba = [*rng.uniform(0.25, 0.9, 3), 1.0]
         floor_rgba = [*rng.uniform(0.1, 0.6, 3), 1.0]
         spec.add_texture(
-            name="table_tex", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=int(rng.integers(1, 3)),
-            rgb1=rng.uniform(0.3, 0.9, 3), rgb2=rng.uniform(0.2, 0.8, 3), width=256, height=256,
+            name="table_tex",
+            type=mujoco.mjtTexture.mjTEXTURE_2D,
+            builtin=int(rng.integers(1, 3)),
+            rgb1=rng.uniform(0.3, 0.9, 3),
+            rgb2=rng.uniform(0.2, 0.8, 3),
+            width=256,
+            height=256,
         )
         mat = spec.add_material(name="table_mat", texrepeat=[float(rng.uniform(2, 8))] * 2)
         mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "table_tex"
@@ -91,8 +96,12 @@ def _add_table(spec: mujoco.MjSpec, rng: np.random.Generator | None) -> None:
         spec.visual.headlight.ambient = [float(rng.uniform(0.05, 0.3))] * 3
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], pos=[0, 0, -0.75], rgba=floor_rgba)
     table = spec.worldbody.add_geom(
-        name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.8, 0.8, 0.02], pos=[0.45, 0, -0.02],
-        rgba=table_rgba if table_material is None else [1, 1, 1, 1], friction=[0.8, 0.005, 0.0001],
+        name="table",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.8, 0.8, 0.02],
+        pos=[0.45, 0, -0.02],
+        rgba=table_rgba if table_material is None else [1, 1, 1, 1],
+        friction=[0.8, 0.005, 0.0001],
     )
     if table_material:
         table.material = table_material

@@ -150,9 +150,7 @@ def _die_with_parent() -> None:
 
 
 class Sidecar:
-    def __init__(
-        self, prefix: str, scene: str, seed: int, urdf: str | None, parent_pid: int, doorbell_fd: int = -1, model: str | None = None
-    ):
+    def __init__(self, prefix: str, scene: str, seed: int, urdf: str | None, parent_pid: int, doorbell_fd: int = -1, model: str | None = None):
         import iceoryx2 as iox2
         import mujoco
 
@@ -611,12 +609,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--urdf", default=None)
     parser.add_argument("--parent-pid", type=int, default=os.getppid())
     parser.add_argument(
-        "--doorbell-fd", type=int, default=-1,
+        "--doorbell-fd",
+        type=int,
+        default=-1,
         help="inherited fd of the runtime's wake-up page (without it: poll and sleep)",
     )
     parser.add_argument("--expect-iceoryx2", default=None, help="iceoryx2 version the runtime was built with")
     parser.add_argument(
-        "--stepping", choices=["native", "python"], default="native",
+        "--stepping",
+        choices=["native", "python"],
+        default="native",
         help="answer step commands in the native loop of ec_runtime (default) or in Python",
     )
     parser.add_argument("--model", default=None, help="grasp detector file (ec train detector) for detect requests")
@@ -630,8 +632,7 @@ def main(argv: list[str] | None = None) -> int:
             have = None
         if have != args.expect_iceoryx2:
             print(
-                f"error: iceoryx2 version mismatch: the runtime uses {args.expect_iceoryx2}, the Python "
-                f"environment has {have or 'none'} (fix: pip install iceoryx2=={args.expect_iceoryx2})",
+                f"error: iceoryx2 version mismatch: the runtime uses {args.expect_iceoryx2}, the Python environment has {have or 'none'} (fix: pip install iceoryx2=={args.expect_iceoryx2})",
                 file=sys.stderr,
             )
             return 3

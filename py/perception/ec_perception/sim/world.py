@@ -134,15 +134,15 @@ def build_scene(scene: str = "empty", seed: int = 0, urdf: Path | None = None) -
         spec.add_sensor(name=f"dq_{name}", type=joint.mjSENS_JOINTVEL, objtype=obj_joint, objname=name)
     for name in ARM_JOINTS:
         spec.add_sensor(
-            name=f"tau_{name}", type=joint.mjSENS_ACTUATORFRC, objtype=mujoco.mjtObj.mjOBJ_ACTUATOR,
+            name=f"tau_{name}",
+            type=joint.mjSENS_ACTUATORFRC,
+            objtype=mujoco.mjtObj.mjOBJ_ACTUATOR,
             objname=f"motor_{name}",
         )
     site = mujoco.mjtObj.mjOBJ_SITE
     spec.add_sensor(name="ft_force", type=joint.mjSENS_FORCE, objtype=site, objname="ft_site")
     spec.add_sensor(name="ft_torque", type=joint.mjSENS_TORQUE, objtype=site, objname="ft_site")
-    spec.add_sensor(
-        name="gripper_width", type=joint.mjSENS_TENDONPOS, objtype=mujoco.mjtObj.mjOBJ_TENDON, objname="gripper_width"
-    )
+    spec.add_sensor(name="gripper_width", type=joint.mjSENS_TENDONPOS, objtype=mujoco.mjtObj.mjOBJ_TENDON, objname="gripper_width")
     fovy = math.degrees(2 * math.atan(IMAGE_HEIGHT / 2 / FY))
     # MuJoCo cameras look along −z with y up; the optical frame looks along +z with y down.
     spec.body("panda_camera_optical_frame").add_camera(name=CAMERA_NAME, quat=[0, 1, 0, 0], fovy=fovy)

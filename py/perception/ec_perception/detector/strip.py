@@ -1,0 +1,61 @@
+"""A strip of wrist-camera frames from grasp-trial recordings with the detections drawn (one row
+per recording, frames spread evenly over its looks), for the README."""
+
+from __future__ import annotations
+
+import base64
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..recording import read_recording
+
+
+def _frames(path: Path) -> list[tuple[float, np.ndarray, dict]]:
+    rec = read_recording(path, ["/camera/image", "/camera/annotations"])
+    images = {m.log_time: m for m in rec.messages if m.topic == "/camera/image"}
+    notes = {m.log_time: m for m in rec.messages if m.topic == "/camera/annotations"}
+    out = []
+    for t in sorted(images):
+        data = base64.b64decode(images[t].json()["data"])
+        bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+        out.append((t * 1e-9, bgr, notes[t].json() if t in notes else {}))
+    return out
+
+
+def _draw(bgr: np.ndarray, annotations: dict) -> np.ndarray:
+    img = bgr.copy()
+    for p in annotations.get("points", []):
+        pts = np.array([[q["x"], q["y"]] for q in p["points"]], np.int32)
+        c = p.get("outline_color", {"r": 1, "g": 0, "b": 0})
+        cv2.polylines(img, [pts], True, (int(255 * c["b"]), int(255 * c["g"]), int(255 * c["r"])), 2)
+    for t in annotations.get("texts", []):
+        pos = (int(t["position"]["x"]), max(10, int(t["position"]["y"])))
+        cv2.putText(img, t["text"], pos, cv2.FONT_HERSHEY_SIMPLEX, 0.35, (255, 255, 255), 1, cv2.LINE_AA)
+    return img
+
+
+def trial_strip(recordings: list[str], labels: list[str], out: str, columns: int = 6) -> Path:
+    rows = []
+    for i, path in enumerate(recordings):
+        frames = _frames(Path(path))
+        if not frames:
+            raise ValueError(f"{path}: no camera images (record the trial with --record-every > 0)")
+        picks = np.linspace(0, len(frames) - 1, columns).round().astype(int)
+        tiles = []
+        for k in picks:
+            t, bgr, notes = frames[k]
+            tile = _draw(bgr, notes)
+            cv2.putText(tile, f"t = {t:.1f} s", (4, tile.shape[0] - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+            tiles.append(tile)
+        row = np.hstack(tiles)
+        label = labels[i] if i < len(labels) else Path(path).name
+        band = np.full((22, row.shape[1], 3), 30, np.uint8)
+        cv2.putText(band, label, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+        rows.append(np.vstack([band, row]))
+    width = max(r.shape[1] for r in rows)
+    rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0))) for r in rows]
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(out, np.vstack(rows))
+    return Path(out)
