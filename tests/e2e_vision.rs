@@ -169,7 +169,7 @@ fn bad_input_gets_one_clear_line() {
     // A recording without a grasp: `ec run` records no markers.
     let run = d.join("run.mcap");
     ok(ec(&["run", "--scene", "empty", "--duration", "0.05", "--record", s(&run)]));
-    assert_clear_error(&ec(&["augment", "vision", "--demo", s(&run), "--out", s(&out)]), &["grasp_closed"]);
+    assert_clear_error(&ec(&["augment", "vision", "--demo", s(&run), "--out", s(&out)]), &["run.mcap", "marker", "ec demo record"]);
     assert!(!out.exists(), "nothing written");
     // A model without its card.
     let model = d.join("m.pt");
