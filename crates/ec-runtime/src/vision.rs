@@ -172,8 +172,20 @@ struct DatasetWriter {
 }
 
 impl DatasetWriter {
-    fn create(path: &Path, session_meta: &BTreeMap<String, String>, overwrite: bool, time: f64, intrinsics: &Intrinsics) -> anyhow::Result<Self> {
+    /// `meta` is written at once as well as at the end (the last record wins): a dataset cut
+    /// short by Ctrl-C is finished by the recorder with what it holds and still loads.
+    fn create(
+        path: &Path,
+        session_meta: &BTreeMap<String, String>,
+        meta: &BTreeMap<String, String>,
+        overwrite: bool,
+        time: f64,
+        intrinsics: &Intrinsics,
+    ) -> anyhow::Result<Self> {
         let mut recorder = Recorder::create_with(path, session_meta, RecordOptions { overwrite })?;
+        let mut provisional = meta.clone();
+        provisional.insert("interrupted".into(), "true".into());
+        recorder.metadata("dataset", &provisional)?;
         images::add_image_topics(&mut recorder)?;
         recorder.add_topic(TOPIC_LABEL, "ec.GraspLabel", SCHEMA_LABEL)?;
         recorder.calibration_once(time, CAMERA_FRAME, intrinsics)?;
@@ -241,9 +253,7 @@ fn finish_dataset(writer: DatasetWriter, mut meta: BTreeMap<String, String>, bel
     meta.insert("images".into(), counts.images.to_string());
     meta.insert("positives".into(), counts.positives.to_string());
     meta.insert("grasp_below_surface".into(), below.map(|b| format!("{b:.5}")).unwrap_or_else(|| "null".into()));
-    if interrupted {
-        meta.insert("interrupted".into(), "true".into());
-    }
+    meta.insert("interrupted".into(), interrupted.to_string());
     recorder.metadata("dataset", &meta)?;
     let path = recorder.finish()?;
     Ok((path, counts))
@@ -336,9 +346,10 @@ fn augmented_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &RobotFra
     let points = funnel(&demo.grasp_pose, &camera_in_tcp, &intrinsics, &params)?;
     let mut meta = dataset_meta(demo, DatasetMethod::Augmented, options.seed, &intrinsics);
     meta.insert("occlusion_margin".into(), format!("{margin:.4}"));
+    meta.insert("grasp_below_surface".into(), demo_below.map(|b| format!("{b:.5}")).unwrap_or_else(|| "null".into()));
     let mut session_meta = BTreeMap::from([("scene".to_string(), demo.scene.clone()), ("seed".to_string(), demo.seed.to_string())]);
     session_meta.insert("kind".into(), "vision_dataset".into());
-    let mut writer = DatasetWriter::create(&options.out, &session_meta, options.overwrite, first.time, &intrinsics)?;
+    let mut writer = DatasetWriter::create(&options.out, &session_meta, &meta, options.overwrite, first.time, &intrinsics)?;
 
     let mut to_start = PoseMove::new(points[0].tcp, 0.25, open);
     run(&mut hand, &mut to_start, RunLimits::seconds(30.0, 0.001), |_, _| interrupted()).context("moving to the funnel's start")?;
@@ -541,12 +552,14 @@ fn demonstration_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &Robo
     let below = demo_surface_offset(demo, &frames);
     let margin = occlusion_margin(below);
     let mut meta = dataset_meta(demo, DatasetMethod::Demonstration, options.seed, &intrinsics);
+    meta.insert("occlusion_margin".into(), format!("{margin:.4}"));
+    meta.insert("grasp_below_surface".into(), below.map(|b| format!("{b:.5}")).unwrap_or_else(|| "null".into()));
     let session_meta = BTreeMap::from([
         ("scene".to_string(), demo.scene.clone()),
         ("seed".to_string(), demo.seed.to_string()),
         ("kind".to_string(), "vision_dataset".to_string()),
     ]);
-    let mut writer = DatasetWriter::create(&options.out, &session_meta, options.overwrite, frames[0].time, &intrinsics)?;
+    let mut writer = DatasetWriter::create(&options.out, &session_meta, &meta, options.overwrite, frames[0].time, &intrinsics)?;
     let bar = progress_bar(options.progress, frames.len().min(options.images), "demonstration frames");
     let (width, height) = (intrinsics.width as u32, intrinsics.height as u32);
     for (index, frame) in frames.into_iter().take(options.images).enumerate() {
@@ -556,7 +569,6 @@ fn demonstration_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &Robo
         bar.inc(1);
     }
     bar.finish_and_clear();
-    meta.insert("occlusion_margin".into(), format!("{margin:.4}"));
     let (path, counts) = finish_dataset(writer, meta, below, false)?;
     summary(path, DatasetMethod::Demonstration, counts, wall, 0.0, 0.0, below, false)
 }
