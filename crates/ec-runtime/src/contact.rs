@@ -97,7 +97,8 @@ pub fn load_demo(path: &Path) -> anyhow::Result<ContactDemo> {
     })
 }
 
-fn joint_state_at(path: &Path, time: f64) -> anyhow::Result<JointVector> {
+/// The joint configuration of the first `/robot/state` at or after `time` in a recording.
+pub fn joint_state_at(path: &Path, time: f64) -> anyhow::Result<JointVector> {
     let reader = crate::recording::Reader::open(path)?;
     for message in reader {
         let message = message?;

@@ -75,19 +75,8 @@ pub fn load_grasp_demo(path: &Path) -> anyhow::Result<GraspDemo> {
     // The gripper starts closing where its width starts to fall from the approach opening.
     let open_width = samples.iter().filter(|s| s.time <= closed).map(|s| s.gripper_width).fold(0.0, f64::max);
     let before_close = samples.iter().rev().filter(|s| s.time <= closed).find(|s| s.gripper_width >= open_width - 1e-3).unwrap_or(closed_sample);
-    let approach_q = file.markers.get(MARKER_APPROACH_START).and_then(|&t| joint_state_at(path, t));
+    let approach_q = file.markers.get(MARKER_APPROACH_START).and_then(|&t| crate::contact::joint_state_at(path, t).ok());
     Ok(GraspDemo { path: path.into(), scene, seed, approach_q, open_width, grasp_pose: before_close.pose, grasp_width: closed_sample.gripper_width, file })
-}
-
-fn joint_state_at(path: &Path, time: f64) -> Option<JointVector> {
-    let reader = crate::recording::Reader::open(path).ok()?;
-    for message in reader.map_while(Result::ok) {
-        if message.topic() == TOPIC_STATE && message.time_s() >= time - 1e-9 {
-            let q = q_of(&message.json().ok()?)?;
-            return Some(q);
-        }
-    }
-    None
 }
 
 fn q_of(v: &Value) -> Option<JointVector> {
