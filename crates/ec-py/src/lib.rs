@@ -224,6 +224,7 @@ fn run_trials(
         out,
         record_every,
         time_limit_s: 60.0,
+        grasp_params: None,
         urdf: ::ec_runtime::env::default_urdf(),
         progress: false,
     };
@@ -235,6 +236,67 @@ fn run_trials(
 /// The message contract (the Rust definitions), the same object as `ec msg layout --json`:
 /// `{"messages", "constants", "services", "sensor_block"}`, services named under `prefix`
 /// (default `"{prefix}"`).
+/// One frame's grasp estimate as the grasp loop computes it from one detection (no fusion over
+/// looks): the box centre deprojected with the median depth, the grasp `below_surface` deeper
+/// along the ray, and the yaw from the depth geometry around it where that is believable and a
+/// `prior_offset` (the model card's `yaw_prior.offset`) is given, else the yaw head's.
+/// `depth`: float32 little-endian bytes, row-major, metres along the optical axis; `intrinsics`:
+/// (fx, fy, cx, cy, width, height); `camera_pose`: (x, y, z, qw, qx, qy, qz) of the optical frame
+/// in the base frame. Returns a dict: `yaw` and `head_yaw` (camera frame, rad, modulo π, as the
+/// labels), `position` (base frame), `believable`, `edge_yaw`, `ratio`, `edge_cells`; None where
+/// the box has no depth.
+#[pyfunction]
+#[pyo3(signature = (depth, intrinsics, camera_pose, bbox, cos2, sin2, below_surface, grasp_width, prior_offset=None))]
+#[allow(clippy::too_many_arguments)]
+fn grasp_estimate(
+    py: Python<'_>,
+    depth: &[u8],
+    intrinsics: (f64, f64, f64, f64, usize, usize),
+    camera_pose: [f64; 7],
+    bbox: [f64; 4],
+    cos2: f64,
+    sin2: f64,
+    below_surface: f64,
+    grasp_width: f64,
+    prior_offset: Option<f64>,
+) -> PyResult<Py<PyAny>> {
+    use ec_augment::vision::{estimate_grasp_with_yaw, image_yaw, YawParams, YawPrior};
+    let (fx, fy, cx, cy, width, height) = intrinsics;
+    if depth.len() != 4 * width * height {
+        return Err(PyValueError::new_err(format!("depth: expected {} bytes (float32 × {width} × {height}), got {}", 4 * width * height, depth.len())));
+    }
+    if !(grasp_width.is_finite() && grasp_width > 0.0) {
+        return Err(PyValueError::new_err(format!("grasp_width must be positive, got {grasp_width}")));
+    }
+    let depth: Vec<f32> = depth.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+    let [x, y, z, qw, qx, qy, qz] = camera_pose;
+    let rotation = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz));
+    let camera = nalgebra::Isometry3::from_parts(nalgebra::Translation3::new(x, y, z), rotation);
+    let look = ec_control::Look {
+        time: 0.0,
+        camera_pose: camera,
+        intrinsics: ec_control::Intrinsics { fx, fy, cx, cy, width, height },
+        depth,
+        detections: Vec::new(),
+    };
+    let detection = ec_control::Detection { bbox, score: 1.0, cos2, sin2 };
+    let prior = prior_offset.map(|offset| YawPrior { offset, spread: 0.0, frames: 0, agreement: 0.0 });
+    let params = YawParams { prior, grasp_width, ..YawParams::default() };
+    let Some((estimate, measured)) = estimate_grasp_with_yaw(&look, &detection, below_surface, &params) else { return Ok(py.None()) };
+    let finger = estimate.pose.rotation * nalgebra::Vector3::y();
+    let t = estimate.pose.translation.vector;
+    let result = serde_json::json!({
+        "yaw": image_yaw(&camera, &finger),
+        "head_yaw": detection.yaw(),
+        "position": [t.x, t.y, t.z],
+        "believable": measured.is_some_and(|m| m.believable),
+        "edge_yaw": measured.map(|m| m.edge_yaw),
+        "ratio": measured.map(|m| m.ratio),
+        "edge_cells": measured.map(|m| m.edge_cells),
+    });
+    to_python_json(py, &result)
+}
+
 #[pyfunction]
 #[pyo3(signature = (prefix=None))]
 fn message_layouts(py: Python<'_>, prefix: Option<&str>) -> PyResult<Py<PyAny>> {
@@ -249,6 +311,7 @@ fn ec_runtime_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(message_layouts, m)?)?;
     m.add_function(wrap_pyfunction!(augment_contact, m)?)?;
     m.add_function(wrap_pyfunction!(run_trials, m)?)?;
+    m.add_function(wrap_pyfunction!(grasp_estimate, m)?)?;
     m.add("EcError", m.py().get_type::<EcError>())?;
     m.add("PolicyError", m.py().get_type::<PolicyError>())?;
     m.add("DemonstrationError", m.py().get_type::<DemonstrationError>())?;

@@ -346,6 +346,7 @@ pub fn run_vision(
                 out: out.join("grasp-trials"),
                 record_every: 10,
                 time_limit_s: 120.0,
+                grasp_params: None,
                 urdf: env::default_urdf(),
                 progress: false,
             };

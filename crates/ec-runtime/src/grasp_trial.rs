@@ -5,6 +5,7 @@
 
 use std::collections::BTreeMap;
 use std::hash::Hasher;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
@@ -64,6 +65,16 @@ pub struct GraspDetails {
     pub lifted_m: f64,
     pub detector_failures: u64,
     pub mean_inference_ms: f64,
+    /// Looks with a believable depth-geometry yaw, jumps rejected, looks without a believable yaw.
+    #[serde(default)]
+    pub yaw_believable: usize,
+    #[serde(default)]
+    pub yaw_jumps_rejected: usize,
+    #[serde(default)]
+    pub yaw_unverified: usize,
+    /// The parameters the grasp ran with.
+    #[serde(default)]
+    pub params: Option<GraspParams>,
 }
 
 /// The observation pose's joints: IK for [`OBSERVATION_TCP`] from the robot's ready pose.
@@ -229,7 +240,61 @@ fn judge(outcome: &GraspOutcome, truth: &PrivilegedState, lifted: f64, details: 
     (false, Some(reason.into()))
 }
 
-pub(crate) fn run_grasp_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, card: &ModelCard, job: &Job) -> anyhow::Result<TrialResult> {
+/// A grasp-parameter file that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum GraspParamsError {
+    #[error("--grasp-params: cannot read {path}: {message}")]
+    Read { path: PathBuf, message: String },
+    #[error("--grasp-params: {path}: {message} (fields: those of `GraspParams`, e.g. {{\"min_range\": 0.12, \"yaw\": {{\"source\": \"head\"}}}})")]
+    Invalid { path: PathBuf, message: String },
+}
+
+/// JSON objects merged: `patch`'s fields replace `base`'s, recursively.
+fn merge(base: &mut serde_json::Value, patch: &serde_json::Value) {
+    match (base, patch) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(p)) => {
+            for (k, v) in p {
+                match b.get_mut(k) {
+                    Some(slot) if slot.is_object() && v.is_object() => merge(slot, v),
+                    _ => {
+                        b.insert(k.clone(), v.clone());
+                    }
+                }
+            }
+        }
+        (b, p) => *b = p.clone(),
+    }
+}
+
+/// The grasp trial's parameters: the defaults with a short lift, the fields of `file` (if any)
+/// over them, then what the model card knows of the demonstration (the grasp's depth below the
+/// visible surface, the gripper width, the learned yaw prior).
+pub fn grasp_params(file: Option<&Path>, card: &ModelCard) -> Result<GraspParams, GraspParamsError> {
+    let mut params = GraspParams { lift_height: LIFT_M, ..GraspParams::default() };
+    if let Some(path) = file {
+        let text = std::fs::read_to_string(path).map_err(|e| GraspParamsError::Read { path: path.into(), message: e.to_string() })?;
+        let invalid = |message: String| GraspParamsError::Invalid { path: path.into(), message };
+        let patch: serde_json::Value = serde_json::from_str(&text).map_err(|e| invalid(e.to_string()))?;
+        let mut value = serde_json::to_value(params).map_err(|e| invalid(e.to_string()))?;
+        merge(&mut value, &patch);
+        params = serde_json::from_value(value).map_err(|e| invalid(e.to_string()))?;
+    }
+    params.below_surface = card.grasp_below_surface;
+    params.yaw.prior = card.yaw_prior;
+    if card.grasp_width > 0.0 {
+        params.yaw.grasp_width = card.grasp_width;
+    }
+    params.validate().map_err(|e| GraspParamsError::Invalid { path: file.map(Path::to_path_buf).unwrap_or_default(), message: e.to_string() })?;
+    Ok(params)
+}
+
+pub(crate) fn run_grasp_trial(
+    options: &TrialsOptions,
+    robot: &RobotFrames,
+    entry: &PolicyEntry,
+    params: &GraspParams,
+    job: &Job,
+) -> anyhow::Result<TrialResult> {
     let wall = Instant::now();
     let seed = scene_seed(options.seed, job.index);
     let session = SessionConfig { scene: job.scene.clone(), seed, urdf: options.urdf.clone(), model: Some(entry.path.clone()), ..SessionConfig::default() };
@@ -271,7 +336,6 @@ pub(crate) fn run_grasp_trial(options: &TrialsOptions, robot: &RobotFrames, entr
     let seeing = SeeingSim::new(sim, robot);
     let mut hand = ArmEndEffector::new(seeing, &robot.model, robot.end_effector(), ImpedanceGains::default());
     hand.set_posture(q_obs);
-    let params = GraspParams { below_surface: card.grasp_below_surface, lift_height: LIFT_M, ..GraspParams::default() };
     let mut watch = Watch {
         robot,
         recorder,
@@ -287,7 +351,7 @@ pub(crate) fn run_grasp_trial(options: &TrialsOptions, robot: &RobotFrames, entr
         record_error: None,
         last_truth_step: u64::MAX,
     };
-    let outcome = execute_grasp(&mut hand, &params, &mut watch);
+    let outcome = execute_grasp(&mut hand, params, &mut watch);
     let outcome = match outcome {
         Ok(o) => o,
         Err(ec_augment::vision::GraspError::Run(ec_control::RunError::Interrupted(_))) if watch.timed_out => GraspOutcome {
@@ -297,6 +361,9 @@ pub(crate) fn run_grasp_trial(options: &TrialsOptions, robot: &RobotFrames, entr
             looks: 0,
             estimates: 0,
             searched: false,
+            yaw_believable: 0,
+            yaw_jumps_rejected: 0,
+            yaw_unverified: 0,
             final_estimate: None,
             final_pose: hand.state().pose,
             gripper_width: hand.state().gripper_width,
@@ -347,6 +414,10 @@ pub(crate) fn run_grasp_trial(options: &TrialsOptions, robot: &RobotFrames, entr
         lifted_m: lifted,
         detector_failures: looks_failed,
         mean_inference_ms: if detect_requests > 0 { inference_us as f64 / detect_requests as f64 / 1000.0 } else { 0.0 },
+        yaw_believable: outcome.yaw_believable,
+        yaw_jumps_rejected: outcome.yaw_jumps_rejected,
+        yaw_unverified: outcome.yaw_unverified,
+        params: Some(*params),
     };
     let (success, reason) = judge(&outcome, &truth, lifted, &details, watch.timed_out);
     Ok(TrialResult {

@@ -71,6 +71,8 @@ pub struct TrialsOptions {
     pub time_limit_s: f64,
     pub urdf: PathBuf,
     pub progress: bool,
+    /// Grasp trials: a JSON file of `GraspParams` fields that replace the defaults (the rest stay).
+    pub grasp_params: Option<PathBuf>,
 }
 
 /// Why a trial runner cannot start.
@@ -175,7 +177,7 @@ pub(crate) struct PolicyEntry {
 /// What a trial runs: an EC policy (open) or a grasp detector (grasp).
 pub(crate) enum Subject {
     Policy(Policy),
-    Detector(crate::vision::ModelCard),
+    Detector(ec_augment::vision::GraspParams),
 }
 
 fn policy_id(path: &Path, text: &str) -> String {
@@ -259,8 +261,10 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
             Experiment::Grasp => {
                 let bytes = std::fs::read(path).with_context(|| format!("--model: cannot read {}", path.display()))?;
                 let card = crate::vision::ModelCard::read_for(path)?;
-                let digest = String::from_utf8_lossy(&bytes).into_owned();
-                PolicyEntry { path: path.clone(), id: policy_id(path, &digest), method: card.method.clone(), subject: Subject::Detector(card) }
+                let params = crate::grasp_trial::grasp_params(options.grasp_params.as_deref(), &card)?;
+                // The loop's parameters are part of what is trialled: other parameters, other results.
+                let digest = format!("{}{}", String::from_utf8_lossy(&bytes), serde_json::to_string(&params)?);
+                PolicyEntry { path: path.clone(), id: policy_id(path, &digest), method: card.method.clone(), subject: Subject::Detector(params) }
             }
         });
     }
@@ -302,7 +306,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
                 let entry = &policies[job.policy];
                 let result = match &entry.subject {
                     Subject::Policy(policy) => run_trial(&options, &robot, entry, policy, &job),
-                    Subject::Detector(card) => crate::grasp_trial::run_grasp_trial(&options, &robot, entry, card, &job),
+                    Subject::Detector(params) => crate::grasp_trial::run_grasp_trial(&options, &robot, entry, params, &job),
                 };
                 if tx.send((job, result)).is_err() {
                     return Ok(());
@@ -690,6 +694,7 @@ pub fn bench(policy: &Path, scene: &str, trials: u32, out: &Path, progress: impl
         out: out.join(dir),
         record_every: 10,
         time_limit_s: 60.0,
+        grasp_params: None,
         urdf: urdf.clone(),
         progress: false,
     };

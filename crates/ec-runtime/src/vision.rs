@@ -15,7 +15,10 @@ use std::time::Instant;
 
 use anyhow::Context;
 use base64::Engine;
-use ec_augment::vision::{funnel, label, label_with_margin, surface_offset, FunnelParams, GraspLabel, LabelReason, Timestamp, OCCLUSION_MARGIN};
+use ec_augment::vision::{
+    depth_yaw, finger_yaw, funnel, label, label_with_margin, surface_offset, DepthYawParams, FunnelParams, GraspLabel, LabelReason, Timestamp, YawPrior,
+    OCCLUSION_MARGIN,
+};
 use ec_control::{run, ArmEndEffector, Eye, FollowSetpoint, Hold, ImpedanceGains, Intrinsics, JointMove, JointVector, Look, Plant, PoseMove, RunLimits};
 use nalgebra::{Isometry3, Vector6};
 use serde::Serialize;
@@ -248,6 +251,35 @@ fn finish_dataset(writer: DatasetWriter, mut meta: BTreeMap<String, String>, bel
     Ok((path, counts))
 }
 
+/// Pairs (dominant edge yaw, demonstrated finger yaw) from the labelled frames, for the
+/// [`YawPrior`] the grasp's depth geometry needs: where the fingers sit relative to the part's
+/// edges is learned from the demonstration, not assumed.
+#[derive(Default)]
+struct PriorSamples {
+    pairs: Vec<(f64, f64)>,
+    tried: usize,
+}
+
+impl PriorSamples {
+    fn add(&mut self, look: &Look, label: &GraspLabel, demo: &GraspDemo) {
+        if !label.visible {
+            return;
+        }
+        self.tried += 1;
+        let grasp = nalgebra::Point3::from(demo.grasp_pose.translation.vector);
+        if let Some(m) = depth_yaw(look, &grasp, demo.grasp_width, &DepthYawParams::default()).filter(|m| m.believable) {
+            self.pairs.push((m.edge_yaw, finger_yaw(&(demo.grasp_pose.rotation * nalgebra::Vector3::y()))));
+        }
+    }
+
+    /// Into the dataset's description: `yaw_prior` (JSON, or null) and how many frames it used.
+    fn describe(&self, meta: &mut BTreeMap<String, String>) {
+        let prior = YawPrior::learn(&self.pairs);
+        meta.insert("yaw_prior".into(), prior.map(|p| json!(p).to_string()).unwrap_or_else(|| "null".into()));
+        meta.insert("yaw_prior_tried".into(), self.tried.to_string());
+    }
+}
+
 fn median(values: &mut [f64]) -> Option<f64> {
     if values.is_empty() {
         return None;
@@ -344,6 +376,7 @@ fn augmented_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &RobotFra
     run(&mut hand, &mut to_start, RunLimits::seconds(30.0, 0.001), |_, _| interrupted()).context("moving to the funnel's start")?;
     let bar = progress_bar(options.progress, points.len(), "funnel");
     let mut offsets = Vec::new();
+    let mut priors = PriorSamples::default();
     let mut max_force: f64 = 0.0;
     let mut previous = points[0].tcp;
     let mut previous_time = points[0].time;
@@ -385,6 +418,7 @@ fn augmented_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &RobotFra
                 offsets.push(offset);
             }
         }
+        priors.add(&look, &label, demo);
         writer.send(Job {
             index,
             time: look.time,
@@ -401,6 +435,7 @@ fn augmented_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &RobotFra
     let sim_s = hand.state().time - t0;
     hand.into_inner().into_sim().shutdown()?;
     let below = demo_below.or_else(|| median(&mut offsets));
+    priors.describe(&mut meta);
     let (path, counts) = finish_dataset(writer, meta, below, stopped)?;
     summary(path, DatasetMethod::Augmented, counts, wall, sim_s, max_force, below, stopped)
 }
@@ -551,13 +586,16 @@ fn demonstration_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &Robo
     let mut writer = DatasetWriter::create(&options.out, &session_meta, &meta, options.overwrite, frames[0].time, &intrinsics)?;
     let bar = progress_bar(options.progress, frames.len().min(options.images), "demonstration frames");
     let (width, height) = (intrinsics.width as u32, intrinsics.height as u32);
+    let mut priors = PriorSamples::default();
     for (index, frame) in frames.into_iter().take(options.images).enumerate() {
         let look = frame.look;
         let label = label_with_margin(&look.camera_pose, &intrinsics, &demo.grasp_pose, demo.grasp_width, Some(&look.depth), margin);
+        priors.add(&look, &label, demo);
         writer.send(Job { index, time: frame.time, width, height, rgb: frame.rgb, depth: look.depth, label, camera_pose: look.camera_pose })?;
         bar.inc(1);
     }
     bar.finish_and_clear();
+    priors.describe(&mut meta);
     let (path, counts) = finish_dataset(writer, meta, below, false)?;
     summary(path, DatasetMethod::Demonstration, counts, wall, 0.0, 0.0, below, false)
 }
@@ -576,6 +614,11 @@ pub struct ModelCard {
     pub grasp_width: f64,
     /// How far the grasp position lies below the surface seen at the box centre (m).
     pub grasp_below_surface: f64,
+    /// Where the finger axis lies relative to the part's dominant edges, learned on the
+    /// dataset's labelled frames (absent for datasets made before it existed, or where no frame's
+    /// depth geometry was believable: the grasp then takes the yaw head's yaw).
+    #[serde(default)]
+    pub yaw_prior: Option<YawPrior>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -613,6 +656,7 @@ impl ModelCard {
             scene: get("scene")?,
             grasp_width: number("grasp_width")?,
             grasp_below_surface: number("grasp_below_surface")?,
+            yaw_prior: meta.get("yaw_prior").and_then(|p| serde_json::from_str(p).ok()),
         };
         let path = Self::path_for(model);
         std::fs::write(&path, serde_json::to_string_pretty(&card)? + "\n").with_context(|| format!("writing {}", path.display()))?;

@@ -100,6 +100,14 @@ pub fn estimate_grasp(look: &Look, detection: &Detection, below_surface: f64) ->
     Some(GraspEstimate { pose, score: detection.score })
 }
 
+/// `pose` (approach straight down) with its finger axis (y) turned to `yaw` about the base z.
+pub fn with_finger_yaw(pose: &Isometry3<f64>, yaw: f64) -> Isometry3<f64> {
+    let finger = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
+    let approach = -Vector3::z();
+    let basis = Rotation3::from_basis_unchecked(&[finger.cross(&approach), finger, approach]);
+    Isometry3::from_parts(pose.translation, UnitQuaternion::from_rotation_matrix(&basis))
+}
+
 /// For the demonstration's own frames: how far (m) the labelled grasp position lies below the
 /// surface the camera sees at the label's box centre, measured as [`estimate_grasp`] measures it
 /// (None for a label that is not visible or a box without depth).

@@ -6,12 +6,15 @@
 //! "nothing detected" is an outcome, not an error.
 
 use ec_control::{
-    run, CloseGripper, Controller, EeCommand, EeState, Event, Eye, Hold, Interrupt, Look, Pbvs, PbvsGains, Plant, PoseMove, RunError, RunLimits, RunOutcome,
+    run, CloseGripper, Controller, Detection, EeCommand, EeState, Event, Eye, Hold, Interrupt, Look, Pbvs, PbvsGains, Plant, PoseMove, RunError, RunLimits,
+    RunOutcome,
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use super::estimate::{estimate_grasp, GraspEstimate};
-use super::grasp_types::{reasons, GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams};
+use super::depth_yaw::{depth_yaw, DepthYaw};
+use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
+use super::grasp_types::{reasons, GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams, YawSource};
+use super::label::wrap_half_turn;
 
 /// A failed phase ends the behaviour (an outcome); an error ends the program's run.
 enum Halt<E: std::error::Error + 'static> {
@@ -75,6 +78,44 @@ struct Session<'a, P, O> {
     estimates: usize,
     searched: bool,
     last: Option<Isometry3<f64>>,
+    yaw: YawFusion,
+}
+
+/// The grasp yaw fused over the approach in the base frame (finger axis yaw modulo π).
+#[derive(Debug, Default)]
+struct YawFusion {
+    fused: Option<f64>,
+    /// A believable yaw that jumped from the fused one, waiting for the next look to agree.
+    pending: Option<f64>,
+    believable: usize,
+    rejected: usize,
+    unverified: usize,
+}
+
+impl YawFusion {
+    /// Takes a believable measurement; returns the fused yaw.
+    fn add(&mut self, yaw: f64, gate: f64, weight: f64) -> f64 {
+        self.believable += 1;
+        let fused = match self.fused {
+            None => yaw,
+            Some(f) => {
+                let d = wrap_half_turn(yaw - f);
+                if d.abs() <= gate {
+                    self.pending = None;
+                    wrap_half_turn(f + weight * d)
+                } else if self.pending.is_some_and(|p| wrap_half_turn(yaw - p).abs() <= gate) {
+                    self.pending = None;
+                    yaw
+                } else {
+                    self.pending = Some(yaw);
+                    self.rejected += 1;
+                    f
+                }
+            }
+        };
+        self.fused = Some(fused);
+        fused
+    }
 }
 
 impl<P, O> Session<'_, P, O>
@@ -113,12 +154,31 @@ where
             }),
             None => candidates.max_by(|a, b| a.score.total_cmp(&b.score)),
         };
+        let chosen = chosen.map(|e| self.with_fused_yaw(look, e));
         if let Some(e) = chosen {
             self.estimates += 1;
             self.last = Some(e.pose);
         }
         self.observer.look(self.plant, look, chosen.as_ref())?;
         Ok(chosen)
+    }
+
+    /// The estimate with the yaw fused so far from the depth geometry (the head's yaw where the
+    /// geometry is off or has not been believable yet).
+    fn with_fused_yaw(&mut self, look: &Look, estimate: GraspEstimate) -> GraspEstimate {
+        let y = &self.params.yaw;
+        let Some(prior) = y.prior.filter(|_| y.source == YawSource::Geometry) else { return estimate };
+        let fused = match measure_yaw(look, &estimate, y).filter(|m| m.believable) {
+            Some(m) => Some(self.yaw.add(prior.finger_yaw(m.edge_yaw), y.jump_gate, y.fuse_weight)),
+            None => {
+                self.yaw.unverified += 1;
+                self.yaw.fused
+            }
+        };
+        match fused {
+            Some(yaw) => GraspEstimate { pose: with_finger_yaw(&estimate.pose, yaw), ..estimate },
+            None => estimate,
+        }
     }
 
     /// Holds still, then looks.
@@ -241,6 +301,9 @@ where
             looks: self.looks,
             estimates: self.estimates,
             searched: self.searched,
+            yaw_believable: self.yaw.believable,
+            yaw_jumps_rejected: self.yaw.rejected,
+            yaw_unverified: self.yaw.unverified,
             final_estimate: self.last,
             final_pose: state.pose,
             gripper_width: state.gripper_width,
@@ -277,6 +340,24 @@ where
     }
 }
 
+/// The depth geometry's dominant edge direction around `estimate` on `look`, if any.
+fn measure_yaw(look: &Look, estimate: &GraspEstimate, params: &YawParams) -> Option<DepthYaw> {
+    let centre = nalgebra::Point3::from(estimate.pose.translation.vector);
+    depth_yaw(look, &centre, params.grasp_width, &params.depth)
+}
+
+/// One look's grasp estimate from `detection`, its yaw from the depth geometry where that is
+/// believable and `params` has a prior (else the yaw head's), without fusion over looks; and the
+/// geometry's measurement. For evaluations of single frames.
+pub fn estimate_grasp_with_yaw(look: &Look, detection: &Detection, below_surface: f64, params: &YawParams) -> Option<(GraspEstimate, Option<DepthYaw>)> {
+    let estimate = estimate_grasp(look, detection, below_surface)?;
+    let measured = measure_yaw(look, &estimate, params);
+    match (measured.filter(|m| m.believable), params.prior.filter(|_| params.source == YawSource::Geometry)) {
+        (Some(m), Some(prior)) => Some((GraspEstimate { pose: with_finger_yaw(&estimate.pose, prior.finger_yaw(m.edge_yaw)), ..estimate }, Some(m))),
+        _ => Some((estimate, measured)),
+    }
+}
+
 /// Grasps what the detector finds; see the module docs.
 pub fn execute_grasp<P, O>(plant: &mut P, params: &GraspParams, observer: &mut O) -> Result<GraspOutcome, GraspError<P::Error>>
 where
@@ -285,7 +366,8 @@ where
 {
     params.validate()?;
     let start = plant.state().time;
-    let mut session = Session { plant, params, observer, start, phase: GraspPhase::Observe, looks: 0, estimates: 0, searched: false, last: None };
+    let mut session =
+        Session { plant, params, observer, start, phase: GraspPhase::Observe, looks: 0, estimates: 0, searched: false, last: None, yaw: YawFusion::default() };
     match session.grasp() {
         Ok(()) => Ok(session.outcome(None)),
         Err(Halt::Failed(phase, reason)) => {

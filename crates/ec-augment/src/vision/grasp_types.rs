@@ -4,6 +4,7 @@ use ec_control::{EeCommand, Interrupt, Look, PbvsGains, RunError};
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
+use super::depth_yaw::{DepthYawParams, YawPrior};
 use super::estimate::GraspEstimate;
 use super::{check, VisionError};
 
@@ -33,6 +34,42 @@ impl Default for SearchParams {
     /// about 0.55 × 0.4 m of it, so 0.15 m stops overlap by more than half a view.
     fn default() -> Self {
         Self { height: 0.5, region: ((0.3, 0.7), (-0.3, 0.3)), step: 0.15, timeout: 40.0 }
+    }
+}
+
+/// Where the grasp's yaw comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum YawSource {
+    /// The depth geometry around the detection ([`super::depth_yaw`]) with the learned
+    /// [`YawPrior`]; a look whose geometry is not believable keeps the yaw fused so far (the
+    /// detector's yaw head only until a first believable look).
+    Geometry,
+    /// The detector's yaw head on every look.
+    Head,
+}
+
+/// How the grasp's yaw is estimated and fused over the approach.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct YawParams {
+    pub source: YawSource,
+    /// From the model card (learned on its dataset's labels); [`YawSource::Geometry`] without a
+    /// prior falls back to the head.
+    pub prior: Option<YawPrior>,
+    /// The demonstrated gripper width (m): the scale of the geometry's window.
+    pub grasp_width: f64,
+    pub depth: DepthYawParams,
+    /// A believable yaw this far (rad) from the fused one is taken only when the next look
+    /// agrees with it (a part turned by the hook moves a few degrees between looks).
+    pub jump_gate: f64,
+    /// Weight of a new believable yaw in the fused one (base frame).
+    pub fuse_weight: f64,
+}
+
+impl Default for YawParams {
+    fn default() -> Self {
+        Self { source: YawSource::Geometry, prior: None, grasp_width: 0.03, depth: DepthYawParams::default(), jump_gate: 0.35, fuse_weight: 0.5 }
     }
 }
 
@@ -67,6 +104,7 @@ pub struct GraspParams {
     pub speed: f64,
     /// Simulated time the whole grasp may take (s).
     pub timeout: f64,
+    pub yaw: YawParams,
 }
 
 impl Default for GraspParams {
@@ -91,12 +129,13 @@ impl Default for GraspParams {
             lift_height: 0.10,
             speed: 0.15,
             timeout: 90.0,
+            yaw: YawParams::default(),
         }
     }
 }
 
 impl GraspParams {
-    pub(super) fn validate(&self) -> Result<(), VisionError> {
+    pub fn validate(&self) -> Result<(), VisionError> {
         check(self.observe_settle >= 0.0, "observe_settle", self.observe_settle, "must not be negative")?;
         check(self.refresh_period > 0.0, "refresh_period", self.refresh_period, "must be positive")?;
         check(self.min_range >= 0.0, "min_range", self.min_range, "must not be negative")?;
@@ -107,6 +146,11 @@ impl GraspParams {
         let ((x0, x1), (y0, y1)) = self.search.region;
         check(x0 <= x1 && y0 <= y1, "search.region", x1 - x0, "ranges must be (low, high)")?;
         check(self.speed > 0.0, "speed", self.speed, "must be positive")?;
+        check(self.yaw.grasp_width > 0.0, "yaw.grasp_width", self.yaw.grasp_width, "must be positive")?;
+        check(self.yaw.depth.window_factor >= 1.0, "yaw.depth.window_factor", self.yaw.depth.window_factor, "must be at least 1")?;
+        check(self.yaw.depth.min_cell > 0.0, "yaw.depth.min_cell", self.yaw.depth.min_cell, "must be positive")?;
+        check(self.yaw.jump_gate > 0.0, "yaw.jump_gate", self.yaw.jump_gate, "must be positive")?;
+        check((0.0..=1.0).contains(&self.yaw.fuse_weight) && self.yaw.fuse_weight > 0.0, "yaw.fuse_weight", self.yaw.fuse_weight, "must be in (0, 1]")?;
         check(self.timeout > 0.0, "timeout", self.timeout, "must be positive")
     }
 }
@@ -154,6 +198,11 @@ pub struct GraspOutcome {
     pub looks: usize,
     pub estimates: usize,
     pub searched: bool,
+    /// Looks whose depth geometry gave a believable yaw, those whose yaw jumped from the fused
+    /// one without the next look agreeing, and those with an estimate but no believable yaw.
+    pub yaw_believable: usize,
+    pub yaw_jumps_rejected: usize,
+    pub yaw_unverified: usize,
     /// The estimate the grasp went to (the last one).
     pub final_estimate: Option<Isometry3<f64>>,
     /// TCP pose and finger opening at the end.

@@ -3,16 +3,18 @@
 //! from a detection and depth ([`estimate_grasp`]) and the grasp behaviour that looks, searches,
 //! servos and grasps ([`execute_grasp`]). Pure logic: the runtime renders, detects and records.
 
+mod depth_yaw;
 mod estimate;
 mod funnel;
 mod grasp;
 mod grasp_types;
 mod label;
 
-pub use estimate::{estimate_grasp, surface_offset, GraspEstimate};
+pub use depth_yaw::{depth_yaw, finger_yaw, image_yaw, DepthYaw, DepthYawParams, YawPrior};
+pub use estimate::{estimate_grasp, surface_offset, with_finger_yaw, GraspEstimate};
 pub use funnel::{funnel, interpolate, FunnelParams, FunnelPoint};
-pub use grasp::execute_grasp;
-pub use grasp_types::{reasons, GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams};
+pub use grasp::{estimate_grasp_with_yaw, execute_grasp};
+pub use grasp_types::{reasons, GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams, YawSource};
 pub use label::{label, label_with_margin, wrap_half_turn, GraspLabel, LabelReason, Timestamp, OCCLUSION_MARGIN};
 
 /// Parameters a vision function cannot work with.

@@ -54,7 +54,7 @@ pub enum TrainCommand {
         /// Stop after this many iterations (tests, quick checks).
         #[arg(long)]
         iterations: Option<u64>,
-        #[arg(long, value_enum, default_value_t = Input::Rgb)]
+        #[arg(long, value_enum, default_value_t = Input::Rgbd)]
         input: Input,
         #[arg(long, value_enum, default_value_t = Photometric::Colour)]
         photometric: Photometric,

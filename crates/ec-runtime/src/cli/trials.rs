@@ -21,6 +21,10 @@ pub struct GraspArgs {
     /// methods (e.g. the augmented and the demonstration-only model).
     #[arg(long = "model", value_name = "FILE.pt", required = true)]
     models: Vec<PathBuf>,
+    /// A JSON file of grasp-loop parameters (`GraspParams` fields) replacing the defaults, e.g.
+    /// {"min_range": 0.12, "yaw": {"source": "head", "jump_gate": 0.5}}; recorded in each result.
+    #[arg(long, value_name = "FILE.json")]
+    grasp_params: Option<PathBuf>,
     #[command(flatten)]
     common: Common,
 }
@@ -66,7 +70,7 @@ pub enum Command {
     /// nothing_detected, lost_target, collision, timeout, position_error, wrong_yaw,
     /// not_grasped, not_lifted (judged from truth).
     #[command(
-        after_help = "Examples:\n  ec trials grasp --model aug.pt --model baseline.pt --scene lock1,lock2,lock3 --n 50 --seed 0 --workers 2\n  ec trials grasp --model drawer-aug.pt --scene drawer1,drawer2 --n 10 --out runs/grasp-drawers --json\n\nSame outputs and resuming as `ec trials open`; each trial's MCAP has the camera images with the detections drawn (/camera/image, /camera/annotations)."
+        after_help = "Examples:\n  ec trials grasp --model aug.pt --model baseline.pt --scene lock1,lock2,lock3 --n 50 --seed 0 --workers 2\n  ec trials grasp --model drawer-aug.pt --scene drawer1,drawer2 --n 10 --out runs/grasp-drawers --json\n  echo '{\"yaw\": {\"source\": \"head\"}}' > head.json; ec trials grasp --model aug.pt --grasp-params head.json --scene lock2 --n 10\n\nSame outputs and resuming as `ec trials open`; each trial's MCAP has the camera images with the detections drawn (/camera/image, /camera/annotations)."
     )]
     Grasp(GraspArgs),
     /// A figure of trial recordings, one row each: mechanism joints (truth) and applied force
@@ -99,6 +103,7 @@ pub enum Command {
 }
 
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
+    let mut grasp_params = None;
     let (experiment, policies, c) = match command {
         Command::Strip { recordings, labels, out } => {
             let mut command = ec_runtime::env::perception_module("detector")?;
@@ -110,7 +115,10 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
             return Ok(if status.success() { ExitCode::SUCCESS } else { ExitCode::from(status.code().unwrap_or(1).clamp(1, 255) as u8) });
         }
         Command::Open(a) => (Experiment::Open, a.policies, a.common),
-        Command::Grasp(a) => (Experiment::Grasp, a.models, a.common),
+        Command::Grasp(a) => {
+            grasp_params = a.grasp_params;
+            (Experiment::Grasp, a.models, a.common)
+        }
         Command::Plot { recordings, labels, out } => {
             let trials: Vec<(String, PathBuf)> = recordings
                 .iter()
@@ -139,6 +147,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
         time_limit_s: if experiment == Experiment::Grasp { 120.0 } else { 60.0 },
         urdf: ec_runtime::env::default_urdf(),
         progress: !c.json && std::io::IsTerminal::is_terminal(&std::io::stderr()),
+        grasp_params,
     };
     let report = trials::run_trials(&options)?;
     if c.json {

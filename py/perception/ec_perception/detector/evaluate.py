@@ -5,6 +5,13 @@ label (IoU ≥ 0.5) with a score at or above the threshold (recall); on a negati
 above the threshold is a false positive ("nothing detected" is the right answer there and triggers
 the search). Centre error is measured against the label's ``center`` — the projected grasp
 position the robot deprojects — and yaw error modulo 180° (the gripper's symmetry).
+
+Two yaws are scored: the yaw head's (``yaw_error_deg_*``) and the grasp loop's estimate
+(``estimate_yaw_error_deg_*``): the depth geometry around the box with the model card's learned
+prior where it is believable, else the head — computed by the runtime's own code
+(``ec_runtime.grasp_estimate``), so the evaluation measures what the robot would use. Both are also
+given per band of camera distance (5 cm, 0.10–0.50 m; the label's depth), where a funnel that ties
+yaw to height or a model that remembers its path shows.
 """
 
 from __future__ import annotations
@@ -18,8 +25,14 @@ from typing import Any
 
 import numpy as np
 
+import json
+from pathlib import Path
+
 from .dataset import Frame, load_dataset
 from .infer import Detector
+
+#: Camera-distance bands (m) of the per-band report.
+BANDS = tuple(round(0.10 + 0.05 * i, 2) for i in range(9))
 
 KEYS = (
     "frames",
@@ -34,6 +47,10 @@ KEYS = (
     "center_error_px_p90",
     "yaw_error_deg_median",
     "yaw_error_deg_p90",
+    "estimate_yaw_error_deg_median",
+    "estimate_yaw_error_deg_p90",
+    "estimate_yaw_believable",
+    "bands",
     "inference_ms_median",
     "inference_ms_mean",
 )
@@ -59,12 +76,72 @@ def _percentile(values: list[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
 
-def evaluate_frames(detector: Detector, frames: Iterable[Frame], score_threshold: float = 0.5) -> dict[str, Any]:
+class LoopYaw:
+    """The grasp loop's yaw for one detection on one frame (see the module docs); ``None`` where
+    ``ec_runtime`` or the frame's camera pose is missing."""
+
+    def __init__(self, card: dict[str, Any] | None, intrinsics: tuple[float, float, float, float, int, int]):
+        prior = (card or {}).get("yaw_prior") or {}
+        self.offset = prior.get("offset")
+        self.below = float((card or {}).get("grasp_below_surface") or 0.0)
+        self.width = float((card or {}).get("grasp_width") or 0.0)
+        self.intrinsics = intrinsics
+        try:
+            import ec_runtime
+
+            self._estimate = ec_runtime.grasp_estimate
+        except ImportError:
+            self._estimate = None
+
+    @property
+    def available(self) -> bool:
+        return self._estimate is not None and self.width > 0
+
+    def __call__(self, frame: Frame, depth: np.ndarray, box: tuple[float, ...], yaw: float) -> dict[str, Any] | None:
+        pose = frame_camera_pose(frame)
+        if not self.available or pose is None:
+            return None
+        return self._estimate(
+            np.ascontiguousarray(depth, dtype="<f4").tobytes(),
+            self.intrinsics,
+            pose,
+            list(box),
+            math.cos(2 * yaw),
+            math.sin(2 * yaw),
+            self.below,
+            self.width,
+            self.offset,
+        )
+
+
+def frame_camera_pose(frame: Frame) -> list[float] | None:
+    """(x, y, z, qw, qx, qy, qz) of the frame's camera in the base frame (``foxglove.PoseInFrame``)."""
+    pose = (frame.pose or {}).get("pose")
+    if not pose:
+        return None
+    p, q = pose["position"], pose["orientation"]
+    return [p["x"], p["y"], p["z"], q["w"], q["x"], q["y"], q["z"]]
+
+
+def _band(depth: float | None) -> float | None:
+    if depth is None:
+        return None
+    for lo in reversed(BANDS):
+        if depth >= lo:
+            return lo if depth < lo + 0.05 else None
+    return None
+
+
+def evaluate_frames(
+    detector: Detector, frames: Iterable[Frame], score_threshold: float = 0.5, loop_yaw: LoopYaw | None = None
+) -> dict[str, Any]:
     """The metrics of :data:`KEYS` over ``frames`` (JSON-serialisable; ``None`` where undefined,
     e.g. no positives)."""
-    positives = negatives = matched = false_positives = 0
+    positives = negatives = matched = false_positives = believable = 0
     center_errors: list[float] = []
     yaw_errors: list[float] = []
+    estimate_errors: list[float] = []
+    bands: dict[float, dict[str, Any]] = {b: {"positives": 0, "matched": 0, "head": [], "estimate": []} for b in BANDS}
     times_ms: list[float] = []
     for f in frames:
         rgb, depth = f.rgb, f.depth
@@ -74,16 +151,41 @@ def evaluate_frames(detector: Detector, frames: Iterable[Frame], score_threshold
         top = found[0] if found and found[0].score >= score_threshold else None
         if f.visible and f.box is not None:
             positives += 1
+            band = bands.get(_band(f.label.get("depth")))
+            if band is not None:
+                band["positives"] += 1
             if top is not None and iou(top.box, f.box) >= 0.5:
                 matched += 1
                 u, v = f.label.get("center") or ((f.box[0] + f.box[2]) / 2, (f.box[1] + f.box[3]) / 2)
                 cu, cv = top.center
                 center_errors.append(math.hypot(cu - u, cv - v))
+                if band is not None:
+                    band["matched"] += 1
                 if f.yaw is not None:
                     yaw_errors.append(yaw_error_deg(top.yaw, f.yaw))
+                    if band is not None:
+                        band["head"].append(yaw_errors[-1])
+                    estimate = loop_yaw(f, depth, top.box, top.yaw) if loop_yaw is not None else None
+                    if estimate is not None:
+                        believable += bool(estimate["believable"])
+                        estimate_errors.append(yaw_error_deg(estimate["yaw"], f.yaw))
+                        if band is not None:
+                            band["estimate"].append(estimate_errors[-1])
         else:
             negatives += 1
             false_positives += top is not None
+    band_rows = [
+        {
+            "distance_m": [lo, round(lo + 0.05, 2)],
+            "positives": b["positives"],
+            "recall": b["matched"] / b["positives"] if b["positives"] else None,
+            "yaw_error_deg_median": _percentile(b["head"], 50),
+            "yaw_error_deg_p90": _percentile(b["head"], 90),
+            "estimate_yaw_error_deg_median": _percentile(b["estimate"], 50),
+            "estimate_yaw_error_deg_p90": _percentile(b["estimate"], 90),
+        }
+        for lo, b in bands.items()
+    ]
     return {
         "frames": positives + negatives,
         "positives": positives,
@@ -97,16 +199,31 @@ def evaluate_frames(detector: Detector, frames: Iterable[Frame], score_threshold
         "center_error_px_p90": _percentile(center_errors, 90),
         "yaw_error_deg_median": _percentile(yaw_errors, 50),
         "yaw_error_deg_p90": _percentile(yaw_errors, 90),
+        "estimate_yaw_error_deg_median": _percentile(estimate_errors, 50),
+        "estimate_yaw_error_deg_p90": _percentile(estimate_errors, 90),
+        "estimate_yaw_believable": believable / len(estimate_errors) if estimate_errors else None,
+        "bands": band_rows,
         "inference_ms_median": statistics.median(times_ms) if times_ms else None,
         "inference_ms_mean": statistics.fmean(times_ms) if times_ms else None,
     }
+
+
+def read_card(model_path: os.PathLike | str) -> dict[str, Any] | None:
+    """The model card ``<model>.json`` written by ``ec train detector`` (None if absent)."""
+    path = Path(f"{model_path}.json")
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
 
 
 def evaluate(model_path: os.PathLike | str, dataset_path: os.PathLike | str, score_threshold: float = 0.5) -> dict[str, Any]:
     """Runs the model file on every frame of the dataset MCAP; see :func:`evaluate_frames`."""
     detector = Detector.load(model_path)
     dataset = load_dataset(dataset_path)
-    result = evaluate_frames(detector, dataset.frames, score_threshold)
+    m = dataset.metadata
+    intrinsics = (float(m["fx"]), float(m["fy"]), float(m["cx"]), float(m["cy"]), dataset.width, dataset.height)
+    result = evaluate_frames(detector, dataset.frames, score_threshold, LoopYaw(read_card(model_path), intrinsics))
     result.update(model=str(model_path), dataset=str(dataset_path), config=detector.config, input=detector.input)
     return result
 
@@ -124,11 +241,25 @@ def format_table(result: dict[str, Any]) -> str:
         ("recall @ IoU 0.5 (top box)", f"{num(result['recall'], '.1%')} ({result['matched']}/{result['positives']})"),
         ("false positives (negatives)", f"{num(result['false_positive_rate'], '.1%')} ({result['false_positives']}/{result['negatives']})"),
         ("centre error px (median, p90)", f"{num(result['center_error_px_median'], '.1f')}, {num(result['center_error_px_p90'], '.1f')}"),
-        ("yaw error deg (median, p90)", f"{num(result['yaw_error_deg_median'], '.1f')}, {num(result['yaw_error_deg_p90'], '.1f')}"),
+        ("yaw head error deg (median, p90)", f"{num(result['yaw_error_deg_median'], '.1f')}, {num(result['yaw_error_deg_p90'], '.1f')}"),
+        (
+            "loop yaw error deg (median, p90)",
+            f"{num(result['estimate_yaw_error_deg_median'], '.1f')}, {num(result['estimate_yaw_error_deg_p90'], '.1f')}"
+            f" (geometry believable on {num(result['estimate_yaw_believable'], '.0%')})",
+        ),
         ("inference ms (median, mean)", f"{num(result['inference_ms_median'], '.1f')}, {num(result['inference_ms_mean'], '.1f')}"),
     ]
     width = max(len(k) for k, _ in rows)
-    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+    lines = [f"{k:<{width}}  {v}" for k, v in rows]
+    lines.append("by camera distance (m): positives, recall, yaw head / loop median and p90 (deg)")
+    for b in result.get("bands", []):
+        if b["positives"]:
+            lines.append(
+                f"  {b['distance_m'][0]:.2f}-{b['distance_m'][1]:.2f}  {b['positives']:4d}  {num(b['recall'], '6.1%')}"
+                f"  {num(b['yaw_error_deg_median'], '5.1f')} {num(b['yaw_error_deg_p90'], '5.1f')}"
+                f" / {num(b['estimate_yaw_error_deg_median'], '5.1f')} {num(b['estimate_yaw_error_deg_p90'], '5.1f')}"
+            )
+    return "\n".join(lines)
 
 
-__all__ = ["KEYS", "evaluate", "evaluate_frames", "format_table", "iou", "yaw_error_deg"]
+__all__ = ["BANDS", "KEYS", "LoopYaw", "evaluate", "evaluate_frames", "format_table", "frame_camera_pose", "iou", "read_card", "yaw_error_deg"]
