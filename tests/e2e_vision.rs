@@ -104,6 +104,32 @@ fn the_funnel_labels_every_frame_from_kinematics_and_touches_nothing() {
     assert!(min < 30.0 && max > 60.0, "far and near views: box widths {min:.0}–{max:.0} px");
 }
 
+fn yaw_prior(rec: &recording::Recording) -> serde_json::Value {
+    serde_json::from_str(&rec.metadata["dataset"]["yaw_prior"]).expect("the dataset has a yaw prior")
+}
+
+#[test]
+fn the_depth_geometry_reads_the_yaw_on_rendered_frames_and_its_prior_transfers_across_locks() {
+    // On every labelled frame the dataset compares the dominant edge direction of the part
+    // around the grasp (depth only) with the finger axis from kinematics: on lock 1 they agree.
+    let f = fixture();
+    let prior = yaw_prior(&recording::read(&f.dataset).unwrap());
+    let tried: f64 = recording::read(&f.dataset).unwrap().metadata["dataset"]["yaw_prior_tried"].parse().unwrap();
+    let frames = prior["frames"].as_f64().unwrap();
+    assert!(frames >= 0.8 * tried, "believable on most labelled frames: {prior} of {tried}");
+    assert!(prior["agreement"].as_f64().unwrap() >= 0.9, "within 10° of the learned offset: {prior}");
+    // Lock 3 (brass, a ball knob with no axis) in clutter, another placement: the same offset.
+    let d = dir("transfer");
+    let demo = d.join("lock3-demo.mcap");
+    ok(ec(&["demo", "record", "--scene", "lock3:clutter", "--seed", "5", "--out", s(&demo)]));
+    let dataset = d.join("lock3.mcap");
+    ok(ec(&["augment", "vision", "--demo", s(&demo), "--out", s(&dataset), "--images", "80", "--seed", "9", "--json"]));
+    let other = yaw_prior(&recording::read(&dataset).unwrap());
+    let gap = (other["offset"].as_f64().unwrap() - prior["offset"].as_f64().unwrap()).abs().to_degrees();
+    assert!(gap.min(180.0 - gap) < 5.0, "lock 1's finger-to-edge offset holds on lock 3: {prior} vs {other}");
+    assert!(other["agreement"].as_f64().unwrap() >= 0.9, "{other}");
+}
+
 #[test]
 fn the_baseline_dataset_is_the_demonstrations_own_frames() {
     let f = fixture();
@@ -126,6 +152,7 @@ fn the_detector_answers_detect_requests_in_the_loop_and_trials_record_them() {
     ok(ec(&["train", "detector", "--dataset", s(&f.dataset), "--config", "fast", "--out", s(&model), "--iterations", "2", "--minutes", "1"]));
     let card: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("tiny.pt.json")).unwrap()).unwrap();
     assert_eq!(card["method"], "augmented");
+    assert!(card["yaw_prior"]["offset"].is_f64(), "the card carries the dataset's yaw prior: {card}");
     assert_eq!(card["config"], "fast");
     let trials = d.join("trials");
     let report = json(&ok(ec(&["trials", "grasp", "--model", s(&model), "--scene", "lock1", "--n", "1", "--workers", "1", "--out", s(&trials), "--json"])));
@@ -140,6 +167,7 @@ fn the_detector_answers_detect_requests_in_the_loop_and_trials_record_them() {
     let looks = result["grasp"]["looks"].as_u64().unwrap();
     assert!(looks >= 1, "{result}");
     assert_eq!(result["grasp"]["detector_failures"], 0, "{result}");
+    assert_eq!(result["grasp"]["params"]["yaw"]["prior"], card["yaw_prior"], "the result records the loop's parameters: {result}");
     let rec = recording::read(Path::new(result["recording"].as_str().unwrap())).unwrap();
     let images = count(&rec, "/camera/image");
     assert!(images >= 1 && images == count(&rec, "/camera/annotations"), "one annotation per image: {images}");
@@ -175,4 +203,17 @@ fn bad_input_gets_one_clear_line() {
     let model = d.join("m.pt");
     std::fs::write(&model, b"not a model").unwrap();
     assert_clear_error(&ec(&["trials", "grasp", "--model", s(&model), "--scene", "lock1", "--n", "1", "--out", s(&d.join("t"))]), &["model card"]);
+    // Grasp parameters: a misspelt field, a value the loop cannot work with, a missing file.
+    let card = r#"{"model": "m.pt", "config": "fast", "method": "augmented", "dataset": "d.mcap", "scene": "lock1", "grasp_width": 0.03, "grasp_below_surface": 0.01}"#;
+    std::fs::write(d.join("m.pt.json"), card).unwrap();
+    let trial =
+        |params: &Path| ec(&["trials", "grasp", "--model", s(&model), "--grasp-params", s(params), "--scene", "lock1", "--n", "1", "--out", s(&d.join("t"))]);
+    let typo = d.join("typo.json");
+    std::fs::write(&typo, r#"{"yaw": {"jump_gat": 0.5}}"#).unwrap();
+    assert_clear_error(&trial(&typo), &["--grasp-params", "typo.json", "jump_gat"]);
+    let negative = d.join("negative.json");
+    std::fs::write(&negative, r#"{"refresh_period": -1}"#).unwrap();
+    assert_clear_error(&trial(&negative), &["--grasp-params", "refresh_period", "-1"]);
+    assert_clear_error(&trial(&d.join("none.json")), &["--grasp-params", "none.json"]);
+    assert!(!d.join("t").join("results").exists(), "no trial ran");
 }

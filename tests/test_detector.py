@@ -21,7 +21,7 @@ from mcap.writer import Writer
 from torchvision.ops import MultiScaleRoIAlign
 
 from conftest import ROOT
-from ec_perception.detector.augment import Sample, augment, hflip, vflip
+from ec_perception.detector.augment import Sample, augment, hflip, rotate, scene_jitter, vflip
 from ec_perception.detector.dataset import DatasetError, contact_sheet, export_coco, load_dataset, wrap_yaw
 from ec_perception.detector.evaluate import KEYS, evaluate, format_table, iou, yaw_error_deg
 from ec_perception.detector.infer import Detection, Detector, ModelFileError
@@ -274,6 +274,48 @@ def test_flips_move_the_box_and_keep_the_yaw_consistent_with_the_pixels(dataset_
     assert yaw_error_deg(yaw, s.yaw) < 6, (math.degrees(yaw), math.degrees(s.yaw))
     assert -math.pi / 2 < s.yaw <= math.pi / 2
     assert s.depth[round((s.box[1] + s.box[3]) / 2), round((s.box[0] + s.box[2]) / 2)] == pytest.approx(0.4)
+
+
+@pytest.mark.parametrize("angle", [0.4, -1.1, 2.6, math.pi / 2])
+def test_rotation_turns_the_yaw_and_the_box_with_the_pixels(dataset_path, angle):
+    # A camera roll about the optical axis: the finger axis seen in the image turns by the same angle.
+    frames = load_dataset(dataset_path).frames
+    f = frames[6]
+    corners = np.asarray(f.label["corners"], float)
+    s = Sample(f.rgb, f.depth, f.box, f.yaw, corners)
+    r = rotate(s, angle, (160.0, 120.0))
+    assert r.box is not None
+    box, yaw = _pixel_geometry(np.ascontiguousarray(r.rgb))
+    assert iou(box, r.box) > 0.85, (box, r.box)
+    assert yaw_error_deg(yaw, r.yaw) < 6, (math.degrees(yaw), math.degrees(r.yaw))
+    assert yaw_error_deg(r.yaw, s.yaw + angle) < 1e-6
+    assert r.depth[round((r.box[1] + r.box[3]) / 2), round((r.box[0] + r.box[2]) / 2)] == pytest.approx(0.4)
+    # A square turned out of the image is a negative, as the labels define.
+    far = frames[9]
+    out = rotate(Sample(far.rgb, far.depth, far.box, far.yaw, np.asarray(far.label["corners"], float)), math.pi, (20.0, 20.0))
+    assert out.box is None and out.yaw is None
+
+
+def test_scene_jitter_paints_around_the_box_and_is_seeded():
+    # A uniform frame: whatever is pasted, erased or blended must stay off the labelled box.
+    rgb = np.full((H, W, 3), (90, 120, 150), np.uint8)
+    depth = np.full((H, W), 0.5, np.float32)
+    box = (140.0, 100.0, 180.0, 140.0)
+    s = Sample(rgb, depth, box, 0.3)
+    changed = 0
+    for seed in range(20):
+        a = scene_jitter(s, np.random.default_rng(seed))
+        b = scene_jitter(s, np.random.default_rng(seed))
+        assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.depth, b.depth)
+        assert a.box == s.box and a.yaw == s.yaw
+        inside = a.rgb[100:140, 140:180].reshape(-1, 3)
+        assert (inside == inside[0]).all(), f"seed {seed}: the box was painted over"
+        d = a.depth[100:140, 140:180]
+        assert ((np.abs(d - 0.5) < 0.01) | (d == 0)).all(), f"seed {seed}: the box's depth was changed"
+        outside = a.depth[a.depth > 0]
+        assert (np.abs(outside - 0.5) < 0.01).all(), f"seed {seed}: pasted blobs are flat: only noise in depth"
+        changed += int(not np.array_equal(a.rgb, s.rgb))
+    assert changed >= 15
 
 
 def test_augment_is_seeded_and_photometric_can_be_off(dataset_path):

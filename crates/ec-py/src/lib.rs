@@ -239,14 +239,15 @@ fn run_trials(
 /// One frame's grasp estimate as the grasp loop computes it from one detection (no fusion over
 /// looks): the box centre deprojected with the median depth, the grasp `below_surface` deeper
 /// along the ray, and the yaw from the depth geometry around it where that is believable and a
-/// `prior_offset` (the model card's `yaw_prior.offset`) is given, else the yaw head's.
+/// `prior_offset` (the model card's `yaw_prior.offset`) is given, else the yaw head's; with
+/// `below_top` (the card's `knob_prior.below_top`) the position moves onto the knob's top first.
 /// `depth`: float32 little-endian bytes, row-major, metres along the optical axis; `intrinsics`:
 /// (fx, fy, cx, cy, width, height); `camera_pose`: (x, y, z, qw, qx, qy, qz) of the optical frame
 /// in the base frame. Returns a dict: `yaw` and `head_yaw` (camera frame, rad, modulo π, as the
 /// labels), `position` (base frame), `believable`, `edge_yaw`, `ratio`, `edge_cells`; None where
 /// the box has no depth.
 #[pyfunction]
-#[pyo3(signature = (depth, intrinsics, camera_pose, bbox, cos2, sin2, below_surface, grasp_width, prior_offset=None))]
+#[pyo3(signature = (depth, intrinsics, camera_pose, bbox, cos2, sin2, below_surface, grasp_width, prior_offset=None, below_top=None))]
 #[allow(clippy::too_many_arguments)]
 fn grasp_estimate(
     py: Python<'_>,
@@ -259,8 +260,9 @@ fn grasp_estimate(
     below_surface: f64,
     grasp_width: f64,
     prior_offset: Option<f64>,
+    below_top: Option<f64>,
 ) -> PyResult<Py<PyAny>> {
-    use ec_augment::vision::{estimate_grasp_with_yaw, image_yaw, YawParams, YawPrior};
+    use ec_augment::vision::{estimate_grasp_with_yaw, image_yaw, GraspParams, KnobPrior, YawParams, YawPrior};
     let (fx, fy, cx, cy, width, height) = intrinsics;
     if depth.len() != 4 * width * height {
         return Err(PyValueError::new_err(format!("depth: expected {} bytes (float32 × {width} × {height}), got {}", 4 * width * height, depth.len())));
@@ -281,8 +283,9 @@ fn grasp_estimate(
     };
     let detection = ec_control::Detection { bbox, score: 1.0, cos2, sin2 };
     let prior = prior_offset.map(|offset| YawPrior { offset, spread: 0.0, frames: 0, agreement: 0.0 });
-    let params = YawParams { prior, grasp_width, ..YawParams::default() };
-    let Some((estimate, measured)) = estimate_grasp_with_yaw(&look, &detection, below_surface, &params) else { return Ok(py.None()) };
+    let knob_prior = below_top.map(|below_top| KnobPrior { below_top, frames: 0, centroid_error: 0.0 });
+    let params = GraspParams { below_surface, knob_prior, yaw: YawParams { prior, grasp_width, ..YawParams::default() }, ..GraspParams::default() };
+    let Some((estimate, measured)) = estimate_grasp_with_yaw(&look, &detection, &params) else { return Ok(py.None()) };
     let finger = estimate.pose.rotation * nalgebra::Vector3::y();
     let t = estimate.pose.translation.vector;
     let result = serde_json::json!({

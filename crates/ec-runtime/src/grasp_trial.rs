@@ -281,6 +281,7 @@ pub fn grasp_params(file: Option<&Path>, card: &ModelCard) -> Result<GraspParams
     }
     params.below_surface = card.grasp_below_surface;
     params.yaw.prior = card.yaw_prior;
+    params.knob_prior = card.knob_prior;
     if card.grasp_width > 0.0 {
         params.yaw.grasp_width = card.grasp_width;
     }

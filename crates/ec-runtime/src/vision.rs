@@ -16,8 +16,8 @@ use std::time::Instant;
 use anyhow::Context;
 use base64::Engine;
 use ec_augment::vision::{
-    depth_yaw, finger_yaw, funnel, label, label_with_margin, surface_offset, DepthYawParams, FunnelParams, GraspLabel, LabelReason, Timestamp, YawPrior,
-    OCCLUSION_MARGIN,
+    depth_yaw, finger_yaw, funnel, knob_top, label, label_with_margin, surface_offset, DepthYawParams, FunnelParams, GraspLabel, KnobPrior, LabelReason,
+    Timestamp, YawPrior, OCCLUSION_MARGIN,
 };
 use ec_control::{run, ArmEndEffector, Eye, FollowSetpoint, Hold, ImpedanceGains, Intrinsics, JointMove, JointVector, Look, Plant, PoseMove, RunLimits};
 use nalgebra::{Isometry3, Vector6};
@@ -257,6 +257,7 @@ fn finish_dataset(writer: DatasetWriter, mut meta: BTreeMap<String, String>, bel
 #[derive(Default)]
 struct PriorSamples {
     pairs: Vec<(f64, f64)>,
+    knobs: Vec<(nalgebra::Point3<f64>, nalgebra::Point3<f64>)>,
     tried: usize,
 }
 
@@ -267,6 +268,9 @@ impl PriorSamples {
         }
         self.tried += 1;
         let grasp = nalgebra::Point3::from(demo.grasp_pose.translation.vector);
+        if let Some(k) = knob_top(look, &grasp, demo.grasp_width, &DepthYawParams::default()) {
+            self.knobs.push((k.top, grasp));
+        }
         if let Some(m) = depth_yaw(look, &grasp, demo.grasp_width, &DepthYawParams::default()).filter(|m| m.believable) {
             self.pairs.push((m.edge_yaw, finger_yaw(&(demo.grasp_pose.rotation * nalgebra::Vector3::y()))));
         }
@@ -277,6 +281,8 @@ impl PriorSamples {
         let prior = YawPrior::learn(&self.pairs);
         meta.insert("yaw_prior".into(), prior.map(|p| json!(p).to_string()).unwrap_or_else(|| "null".into()));
         meta.insert("yaw_prior_tried".into(), self.tried.to_string());
+        let knob = KnobPrior::learn(&self.knobs);
+        meta.insert("knob_prior".into(), knob.map(|p| json!(p).to_string()).unwrap_or_else(|| "null".into()));
     }
 }
 
@@ -619,6 +625,9 @@ pub struct ModelCard {
     /// depth geometry was believable: the grasp then takes the yaw head's yaw).
     #[serde(default)]
     pub yaw_prior: Option<YawPrior>,
+    /// How far the grasp lies below the knob's top, learned likewise (absent: no refinement).
+    #[serde(default)]
+    pub knob_prior: Option<KnobPrior>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -657,6 +666,7 @@ impl ModelCard {
             grasp_width: number("grasp_width")?,
             grasp_below_surface: number("grasp_below_surface")?,
             yaw_prior: meta.get("yaw_prior").and_then(|p| serde_json::from_str(p).ok()),
+            knob_prior: meta.get("knob_prior").and_then(|p| serde_json::from_str(p).ok()),
         };
         let path = Self::path_for(model);
         std::fs::write(&path, serde_json::to_string_pretty(&card)? + "\n").with_context(|| format!("writing {}", path.display()))?;

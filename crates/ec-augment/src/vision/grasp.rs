@@ -11,7 +11,7 @@ use ec_control::{
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use super::depth_yaw::{depth_yaw, DepthYaw};
+use super::depth_yaw::{depth_yaw, knob_top, DepthYaw};
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
 use super::grasp_types::{reasons, GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams, YawSource};
 use super::label::wrap_half_turn;
@@ -81,40 +81,63 @@ struct Session<'a, P, O> {
     yaw: YawFusion,
 }
 
-/// The grasp yaw fused over the approach in the base frame (finger axis yaw modulo π).
+/// The grasp yaw fused over the approach in the base frame (finger axis yaw modulo π), with the
+/// evidence behind it: each believable look adds its edge ratio, and all evidence fades by a
+/// factor per look. A look far (beyond the jump gate) from the fused yaw starts or feeds a rival;
+/// the rival takes over only once its evidence exceeds the fused yaw's. A part turned by a hook
+/// moves a few degrees between looks; a yaw flipped by 90° comes from views with little of the
+/// part in them (a close view cut by the image's edge, the knob hiding the plate), whose ratios
+/// are low, while the views before them saw the whole part.
 #[derive(Debug, Default)]
 struct YawFusion {
-    fused: Option<f64>,
-    /// A believable yaw that jumped from the fused one, waiting for the next look to agree.
-    pending: Option<f64>,
+    fused: Option<(f64, f64)>,
+    rival: Option<(f64, f64)>,
     believable: usize,
     rejected: usize,
     unverified: usize,
 }
 
 impl YawFusion {
-    /// Takes a believable measurement; returns the fused yaw.
-    fn add(&mut self, yaw: f64, gate: f64, weight: f64) -> f64 {
+    /// Takes a believable measurement `yaw` with edge ratio `ratio`; returns the fused yaw.
+    fn add(&mut self, yaw: f64, ratio: f64, params: &YawParams) -> f64 {
         self.believable += 1;
-        let fused = match self.fused {
-            None => yaw,
-            Some(f) => {
+        let fade = |h: &mut Option<(f64, f64)>| {
+            if let Some((_, e)) = h.as_mut() {
+                *e *= params.evidence_fade;
+            }
+        };
+        fade(&mut self.fused);
+        fade(&mut self.rival);
+        let (fused, evidence) = match self.fused {
+            None => (yaw, ratio),
+            Some((f, e)) => {
                 let d = wrap_half_turn(yaw - f);
-                if d.abs() <= gate {
-                    self.pending = None;
-                    wrap_half_turn(f + weight * d)
-                } else if self.pending.is_some_and(|p| wrap_half_turn(yaw - p).abs() <= gate) {
-                    self.pending = None;
-                    yaw
+                if d.abs() <= params.jump_gate {
+                    (wrap_half_turn(f + params.fuse_weight * d), e + ratio)
                 } else {
-                    self.pending = Some(yaw);
                     self.rejected += 1;
-                    f
+                    let rival = match self.rival {
+                        Some((r, re)) if wrap_half_turn(yaw - r).abs() <= params.jump_gate => {
+                            (wrap_half_turn(r + params.fuse_weight * wrap_half_turn(yaw - r)), re + ratio)
+                        }
+                        _ => (yaw, ratio),
+                    };
+                    if rival.1 > e {
+                        self.rival = None;
+                        rival
+                    } else {
+                        self.rival = Some(rival);
+                        (f, e)
+                    }
                 }
             }
         };
-        self.fused = Some(fused);
+        self.fused = Some((fused, evidence));
         fused
+    }
+
+    fn yaw(&self) -> Option<f64> {
+        self.fused.map(|(y, _)| y)
     }
 }
 
@@ -146,7 +169,12 @@ where
     fn consider(&mut self, look: &Look) -> Step<Option<GraspEstimate>, P::Error> {
         self.looks += 1;
         let p = self.params;
-        let candidates = look.detections.iter().filter(|d| d.score >= p.score_threshold).filter_map(|d| estimate_grasp(look, d, p.below_surface));
+        let candidates = look
+            .detections
+            .iter()
+            .filter(|d| d.score >= p.score_threshold)
+            .filter_map(|d| estimate_grasp(look, d, p.below_surface))
+            .map(|e| refine(look, e, p));
         let chosen = match self.last {
             Some(last) => candidates.min_by(|a, b| {
                 let d = |e: &GraspEstimate| (e.pose.translation.vector - last.translation.vector).norm();
@@ -169,10 +197,10 @@ where
         let y = &self.params.yaw;
         let Some(prior) = y.prior.filter(|_| y.source == YawSource::Geometry) else { return estimate };
         let fused = match measure_yaw(look, &estimate, y).filter(|m| m.believable) {
-            Some(m) => Some(self.yaw.add(prior.finger_yaw(m.edge_yaw), y.jump_gate, y.fuse_weight)),
+            Some(m) => Some(self.yaw.add(prior.finger_yaw(m.edge_yaw), m.ratio, y)),
             None => {
                 self.yaw.unverified += 1;
-                self.yaw.fused
+                self.yaw.yaw()
             }
         };
         match fused {
@@ -346,11 +374,27 @@ fn measure_yaw(look: &Look, estimate: &GraspEstimate, params: &YawParams) -> Opt
     depth_yaw(look, &centre, params.grasp_width, &params.depth)
 }
 
-/// One look's grasp estimate from `detection`, its yaw from the depth geometry where that is
-/// believable and `params` has a prior (else the yaw head's), without fusion over looks; and the
-/// geometry's measurement. For evaluations of single frames.
-pub fn estimate_grasp_with_yaw(look: &Look, detection: &Detection, below_surface: f64, params: &YawParams) -> Option<(GraspEstimate, Option<DepthYaw>)> {
-    let estimate = estimate_grasp(look, detection, below_surface)?;
+/// `estimate` moved onto the top of the part it lies on, the knob prior's depth below it (as is
+/// without a knob prior, with `refine_position` off, or where the depth shows no part).
+pub fn refine(look: &Look, estimate: GraspEstimate, params: &GraspParams) -> GraspEstimate {
+    let Some(prior) = params.knob_prior.filter(|_| params.refine_position) else { return estimate };
+    let near = nalgebra::Point3::from(estimate.pose.translation.vector);
+    match knob_top(look, &near, params.yaw.grasp_width, &params.yaw.depth) {
+        Some(k) => {
+            let position = Translation3::new(k.top.x, k.top.y, k.top.z - prior.below_top);
+            GraspEstimate { pose: Isometry3::from_parts(position, estimate.pose.rotation), ..estimate }
+        }
+        None => estimate,
+    }
+}
+
+/// One look's grasp estimate from `detection` as the grasp loop makes it, without fusion over
+/// looks: refined onto the knob's top ([`refine`]), its yaw from the depth geometry where that is
+/// believable and `params` has a yaw prior (else the yaw head's); and the geometry's measurement.
+/// For evaluations of single frames.
+pub fn estimate_grasp_with_yaw(look: &Look, detection: &Detection, params: &GraspParams) -> Option<(GraspEstimate, Option<DepthYaw>)> {
+    let estimate = refine(look, estimate_grasp(look, detection, params.below_surface)?, params);
+    let params = &params.yaw;
     let measured = measure_yaw(look, &estimate, params);
     match (measured.filter(|m| m.believable), params.prior.filter(|_| params.source == YawSource::Geometry)) {
         (Some(m), Some(prior)) => Some((GraspEstimate { pose: with_finger_yaw(&estimate.pose, prior.finger_yaw(m.edge_yaw)), ..estimate }, Some(m))),
@@ -383,5 +427,52 @@ where
             Ok(session.outcome(Some((phase, reason))))
         }
         Err(Halt::Error(e)) => Err(e),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn deg(d: f64) -> f64 {
+        d.to_radians()
+    }
+
+    #[test]
+    fn fusion_follows_a_part_the_hook_turns() {
+        let (mut fusion, params) = (YawFusion::default(), YawParams::default());
+        let mut yaw = 0.0;
+        for i in 0..30 {
+            yaw = fusion.add(deg(2.0 * i as f64), 5.0, &params);
+        }
+        assert!((yaw - deg(58.0)).abs() < deg(3.0), "fused {:.1}°", yaw.to_degrees());
+        assert_eq!(fusion.rejected, 0);
+    }
+
+    #[test]
+    fn a_run_of_weak_flipped_looks_does_not_turn_the_grasp() {
+        let (mut fusion, params) = (YawFusion::default(), YawParams::default());
+        for _ in 0..20 {
+            fusion.add(deg(10.0), 5.0, &params);
+        }
+        // Close views cut by the image: 90° off, edge ratios just above the gate.
+        for _ in 0..8 {
+            fusion.add(deg(-80.0), 1.8, &params);
+        }
+        assert!((fusion.yaw().unwrap() - deg(10.0)).abs() < 1e-9);
+        assert_eq!(fusion.rejected, 8);
+    }
+
+    #[test]
+    fn strong_agreeing_looks_win_over_a_faded_estimate() {
+        let (mut fusion, params) = (YawFusion::default(), YawParams::default());
+        for _ in 0..3 {
+            fusion.add(deg(10.0), 1.5, &params);
+        }
+        let mut yaw = 0.0;
+        for _ in 0..4 {
+            yaw = fusion.add(deg(-70.0), 6.0, &params);
+        }
+        assert!(wrap_half_turn(yaw - deg(-70.0)).abs() < deg(1.0), "fused {:.1}°", yaw.to_degrees());
     }
 }

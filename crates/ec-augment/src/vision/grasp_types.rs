@@ -4,7 +4,7 @@ use ec_control::{EeCommand, Interrupt, Look, PbvsGains, RunError};
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
-use super::depth_yaw::{DepthYawParams, YawPrior};
+use super::depth_yaw::{DepthYawParams, KnobPrior, YawPrior};
 use super::estimate::GraspEstimate;
 use super::{check, VisionError};
 
@@ -30,10 +30,12 @@ pub struct SearchParams {
 }
 
 impl Default for SearchParams {
-    /// A Panda's table-top workspace in front of it; from 0.5 m above a table the camera sees
-    /// about 0.55 × 0.4 m of it, so 0.15 m stops overlap by more than half a view.
+    /// A Panda's table-top workspace in front of it. From a TCP 0.35 m above the table the camera
+    /// sees about 0.43 × 0.32 m of it, so 0.15 m stops overlap; a detector trained on one knob
+    /// finds other knobs far more often from there than from 0.5 m (lock 3's ball: ~50 % of the
+    /// views at 0.35–0.40 m of camera distance against none beyond 0.4 m).
     fn default() -> Self {
-        Self { height: 0.5, region: ((0.3, 0.7), (-0.3, 0.3)), step: 0.15, timeout: 40.0 }
+        Self { height: 0.35, region: ((0.3, 0.7), (-0.3, 0.3)), step: 0.15, timeout: 40.0 }
     }
 }
 
@@ -60,16 +62,27 @@ pub struct YawParams {
     /// The demonstrated gripper width (m): the scale of the geometry's window.
     pub grasp_width: f64,
     pub depth: DepthYawParams,
-    /// A believable yaw this far (rad) from the fused one is taken only when the next look
-    /// agrees with it (a part turned by the hook moves a few degrees between looks).
+    /// A believable yaw within this (rad) of the fused one refines it; one farther feeds a
+    /// rival yaw, which takes over once its evidence (the sum of its looks' edge ratios) exceeds
+    /// the fused yaw's.
     pub jump_gate: f64,
     /// Weight of a new believable yaw in the fused one (base frame).
     pub fuse_weight: f64,
+    /// Evidence fades by this factor with every believable look.
+    pub evidence_fade: f64,
 }
 
 impl Default for YawParams {
     fn default() -> Self {
-        Self { source: YawSource::Geometry, prior: None, grasp_width: 0.03, depth: DepthYawParams::default(), jump_gate: 0.35, fuse_weight: 0.5 }
+        Self {
+            source: YawSource::Geometry,
+            prior: None,
+            grasp_width: 0.03,
+            depth: DepthYawParams::default(),
+            jump_gate: 0.35,
+            fuse_weight: 0.5,
+            evidence_fade: 0.9,
+        }
     }
 }
 
@@ -105,6 +118,11 @@ pub struct GraspParams {
     /// Simulated time the whole grasp may take (s).
     pub timeout: f64,
     pub yaw: YawParams,
+    /// From the model card: where the grasp lies below the knob's top. With it (and
+    /// `refine_position`), each estimate moves onto the top of the part the detection lies on
+    /// ([`super::knob_top`]): a detector may fire beside a knob it has never seen.
+    pub knob_prior: Option<KnobPrior>,
+    pub refine_position: bool,
 }
 
 impl Default for GraspParams {
@@ -130,6 +148,8 @@ impl Default for GraspParams {
             speed: 0.15,
             timeout: 90.0,
             yaw: YawParams::default(),
+            knob_prior: None,
+            refine_position: true,
         }
     }
 }
@@ -151,6 +171,7 @@ impl GraspParams {
         check(self.yaw.depth.min_cell > 0.0, "yaw.depth.min_cell", self.yaw.depth.min_cell, "must be positive")?;
         check(self.yaw.jump_gate > 0.0, "yaw.jump_gate", self.yaw.jump_gate, "must be positive")?;
         check((0.0..=1.0).contains(&self.yaw.fuse_weight) && self.yaw.fuse_weight > 0.0, "yaw.fuse_weight", self.yaw.fuse_weight, "must be in (0, 1]")?;
+        check((0.0..1.0).contains(&self.yaw.evidence_fade), "yaw.evidence_fade", self.yaw.evidence_fade, "must be in [0, 1)")?;
         check(self.timeout > 0.0, "timeout", self.timeout, "must be positive")
     }
 }

@@ -10,10 +10,10 @@ mod grasp;
 mod grasp_types;
 mod label;
 
-pub use depth_yaw::{depth_yaw, finger_yaw, image_yaw, DepthYaw, DepthYawParams, YawPrior};
+pub use depth_yaw::{depth_yaw, finger_yaw, image_yaw, knob_top, DepthYaw, DepthYawParams, KnobPrior, KnobTop, YawPrior};
 pub use estimate::{estimate_grasp, surface_offset, with_finger_yaw, GraspEstimate};
 pub use funnel::{funnel, interpolate, FunnelParams, FunnelPoint};
-pub use grasp::{estimate_grasp_with_yaw, execute_grasp};
+pub use grasp::{estimate_grasp_with_yaw, execute_grasp, refine};
 pub use grasp_types::{reasons, GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams, YawSource};
 pub use label::{label, label_with_margin, wrap_half_turn, GraspLabel, LabelReason, Timestamp, OCCLUSION_MARGIN};
 

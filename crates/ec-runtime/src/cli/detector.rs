@@ -29,6 +29,9 @@ pub enum Photometric {
     None,
     /// Hue, saturation, grayscale, blur, brightness/contrast.
     Colour,
+    /// Colour, plus channel shuffles, pasted raised blobs (distractors in colour and depth),
+    /// erasing, background blends outside the box and depth noise.
+    Scene,
 }
 
 #[derive(Debug, Subcommand)]
@@ -58,6 +61,10 @@ pub enum TrainCommand {
         input: Input,
         #[arg(long, value_enum, default_value_t = Photometric::Colour)]
         photometric: Photometric,
+        /// In-plane rotation about the principal point (a roll of the camera; the label's yaw and
+        /// box turn with it): every yaw at every distance, whatever the funnel's path.
+        #[arg(long, default_value_t = false, action = clap::ArgAction::Set, value_name = "BOOL")]
+        rotate: bool,
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
@@ -103,12 +110,15 @@ fn name<T: ValueEnum>(value: T) -> String {
 }
 
 pub fn train(command: TrainCommand) -> anyhow::Result<ExitCode> {
-    let TrainCommand::Detector { dataset, config, out, minutes, iterations, input, photometric, seed } = command;
+    let TrainCommand::Detector { dataset, config, out, minutes, iterations, input, photometric, rotate, seed } = command;
     anyhow::ensure!(minutes > 0.0 && minutes.is_finite(), "--minutes must be positive (got {minutes})");
     let mut args: Vec<OsString> =
         vec!["train".into(), "--dataset".into(), dataset.clone().into(), "--config".into(), name(config).into(), "--out".into(), out.clone().into()];
     args.extend(["--minutes".into(), minutes.to_string().into(), "--input".into(), name(input).into(), "--photometric".into(), name(photometric).into()]);
     args.extend(["--seed".into(), seed.to_string().into()]);
+    if rotate {
+        args.push("--rotate".into());
+    }
     if let Some(n) = iterations {
         args.extend(["--iterations".into(), n.to_string().into()]);
     }

@@ -92,8 +92,13 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--iterations", type=_positive_int, default=None, metavar="N", help="stop after N iterations if that comes before the budget")
     t.add_argument("--input", choices=("rgb", "rgbd"), default="rgb", help="rgb, or rgbd with depth as a 4th channel (default rgb)")
     t.add_argument(
-        "--photometric", choices=("none", "colour"), default="none", help="colour: hue, saturation, grayscale, brightness/contrast, blur (slows the yaw head's learning a lot); default none"
+        "--photometric",
+        choices=("none", "colour", "scene"),
+        default="none",
+        help="colour: hue, saturation, grayscale, brightness/contrast, blur (slows the yaw head's learning a lot); scene: colour plus "
+        "channel shuffles, pasted raised blobs, erasing, background blends and depth noise; default none",
     )
+    t.add_argument("--rotate", action="store_true", help="in-plane rotation about the principal point (a camera roll; the yaw turns with it)")
     t.add_argument("--seed", type=int, default=0, help="seed of the split, the augmentation and the initialisation (default 0)")
     t.add_argument("--batch", type=_positive_int, default=8, help="images per iteration (default 8)")
     t.add_argument("--lr", type=_positive_float, default=2e-3, help="peak AdamW learning rate (default 2e-3)")
@@ -172,6 +177,7 @@ def _run(args: argparse.Namespace) -> int:
             minutes=args.minutes,
             input=args.input,
             photometric=args.photometric,
+            rotation=args.rotate,
             batch=args.batch,
             seed=args.seed,
             lr=args.lr,

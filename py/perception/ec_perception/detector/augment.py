@@ -12,6 +12,19 @@ them): without photometric jitter, or with brightness/contrast/blur alone, the h
 error was 1.3–1.4°; with the hue/saturation/grayscale part the yaw head had learnt nothing (49°,
 chance) after 250 or 480 iterations, while detection was unaffected (recall 100 %). Hence ``none``
 is the training default and ``colour`` an experiment to run explicitly.
+
+``scene`` adds to ``colour`` what a new mechanism and a cluttered table bring: RGB channel
+shuffles and colour dropout (the model must not need the demonstrated knob's colour), pasted
+flat distractor-like blobs of random colours, random erasing outside the box, a blended random
+background outside a margin around the box, and depth noise and dropout. The robot stays in the demonstration's own scene, as a real one would: all of it is
+image-level.
+
+In-plane rotation (``rotate``): turning colour and depth about the principal point is a roll of the
+camera about its optical axis, exact for any tilt when fx = fy (the wrist camera's): the finger
+axis in the camera frame turns by the same angle, ψ → ψ + θ, and the label square's projected
+corners turn with the image, so the box is re-derived from them. A box whose corner leaves the
+image becomes a negative, as the labels define. Every yaw then appears at every camera distance,
+whatever the funnel's path.
 """
 
 from __future__ import annotations
@@ -24,7 +37,7 @@ import numpy as np
 
 from .dataset import wrap_yaw
 
-PHOTOMETRIC = ("none", "colour")
+PHOTOMETRIC = ("none", "colour", "scene")
 
 
 @dataclass
@@ -33,20 +46,98 @@ class Sample:
     depth: np.ndarray  # H×W float32 m
     box: tuple[float, float, float, float] | None  # x1, y1, x2, y2 px; None for a negative
     yaw: float | None  # rad, (−π/2, π/2]
+    corners: np.ndarray | None = None  # 4×2 px: the label square's projected corners (unclipped)
 
 
 def hflip(s: Sample) -> Sample:
     w = s.rgb.shape[1]
     box = None if s.box is None else (w - s.box[2], s.box[1], w - s.box[0], s.box[3])
     yaw = None if s.yaw is None else wrap_yaw(math.pi - s.yaw)
-    return Sample(s.rgb[:, ::-1], s.depth[:, ::-1], box, yaw)
+    corners = None if s.corners is None else np.stack([w - s.corners[:, 0], s.corners[:, 1]], axis=1)
+    return Sample(s.rgb[:, ::-1], s.depth[:, ::-1], box, yaw, corners)
 
 
 def vflip(s: Sample) -> Sample:
     h = s.rgb.shape[0]
     box = None if s.box is None else (s.box[0], h - s.box[3], s.box[2], h - s.box[1])
     yaw = None if s.yaw is None else wrap_yaw(-s.yaw)
-    return Sample(s.rgb[::-1], s.depth[::-1], box, yaw)
+    corners = None if s.corners is None else np.stack([s.corners[:, 0], h - s.corners[:, 1]], axis=1)
+    return Sample(s.rgb[::-1], s.depth[::-1], box, yaw, corners)
+
+
+def rotate(s: Sample, angle: float, principal: tuple[float, float]) -> Sample:
+    """The camera rolled about its optical axis so that the image turns by ``angle`` (rad, image
+    u toward v) about ``principal``: exact for a pinhole with fx = fy (module docs)."""
+    h, w = s.depth.shape
+    m = cv2.getRotationMatrix2D(principal, -math.degrees(angle), 1.0)
+    rgb = cv2.warpAffine(np.ascontiguousarray(s.rgb), m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
+    depth = cv2.warpAffine(np.ascontiguousarray(s.depth), m, (w, h), flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+    if s.box is None:
+        return Sample(rgb, depth, None, None, None)
+    corners = s.corners if s.corners is not None else np.array([[s.box[0], s.box[1]], [s.box[2], s.box[1]], [s.box[2], s.box[3]], [s.box[0], s.box[3]]], float)
+    turned = corners @ m[:, :2].T + m[:, 2]
+    inside = (turned[:, 0] >= 0).all() and (turned[:, 1] >= 0).all() and (turned[:, 0] <= w).all() and (turned[:, 1] <= h).all()
+    if not inside:
+        return Sample(rgb, depth, None, None, None)
+    box = (float(turned[:, 0].min()), float(turned[:, 1].min()), float(turned[:, 0].max()), float(turned[:, 1].max()))
+    yaw = None if s.yaw is None else wrap_yaw(s.yaw + angle)
+    return Sample(rgb, depth, box, yaw, turned)
+
+
+def scene_jitter(s: Sample, rng: np.random.Generator) -> Sample:
+    """The ``scene`` part (module docs): channels, pasted blobs, erasing, background, depth noise."""
+    rgb = np.array(s.rgb, dtype=np.uint8, copy=True)
+    depth = np.array(s.depth, dtype=np.float32, copy=True)
+    h, w = depth.shape
+    if rng.random() < 0.3:
+        rgb = rgb[..., rng.permutation(3)]
+    if rng.random() < 0.15:
+        rgb[:] = rgb.mean(axis=2, keepdims=True).astype(np.uint8)
+    box = s.box
+    keep = np.zeros((h, w), bool)
+    if box is not None:
+        bw, bh = box[2] - box[0], box[3] - box[1]
+        x0, y0 = int(max(0, box[0] - bw)), int(max(0, box[1] - bh))
+        x1, y1 = int(min(w, box[2] + bw + 1)), int(min(h, box[3] + bh + 1))
+        keep[y0:y1, x0:x1] = True
+    # Distractor-like blobs: a coloured ellipse or box painted flat on what is there, off the box.
+    # Flat: a knob stands out in depth, whatever its colour; raising the blobs as well taught the
+    # model that a raised blob of a new colour is not a knob (lock 3's black ball: recall 0 %).
+    for _ in range(int(rng.integers(0, 4))):
+        size = rng.uniform(8, 45, 2)
+        cx, cy = rng.uniform(0, w), rng.uniform(0, h)
+        mask = np.zeros((h, w), np.uint8)
+        if rng.random() < 0.5:
+            cv2.ellipse(mask, (int(cx), int(cy)), (int(size[0] / 2), int(size[1] / 2)), float(rng.uniform(0, 180)), 0, 360, 1, -1)
+        else:
+            pts = cv2.boxPoints(((cx, cy), (float(size[0]), float(size[1])), float(rng.uniform(0, 180)))).astype(np.int32)
+            cv2.fillConvexPoly(mask, pts, 1)
+        m = mask.astype(bool) & ~keep
+        if not m.any():
+            continue
+        rgb[m] = rng.integers(0, 256, 3, dtype=np.uint8)
+    # Random erasing outside the margin around the box.
+    if rng.random() < 0.3:
+        ew, eh = int(rng.uniform(10, 60)), int(rng.uniform(10, 60))
+        ex, ey = int(rng.uniform(0, w - ew)), int(rng.uniform(0, h - eh))
+        region = np.zeros((h, w), bool)
+        region[ey : ey + eh, ex : ex + ew] = True
+        region &= ~keep
+        rgb[region] = rng.integers(0, 256, (int(region.sum()), 3), dtype=np.uint8)
+    # Another background outside the margin: a random smooth colour field blended in.
+    if box is not None and rng.random() < 0.3:
+        field = cv2.resize(rng.integers(0, 256, (4, 4, 3), dtype=np.uint8), (w, h), interpolation=cv2.INTER_CUBIC)
+        alpha = rng.uniform(0.3, 0.8)
+        out = ~keep
+        rgb[out] = (alpha * field[out] + (1 - alpha) * rgb[out]).astype(np.uint8)
+    # Depth noise and dropout.
+    if rng.random() < 0.5:
+        valid = depth > 0
+        depth[valid] += rng.normal(0.0, rng.uniform(0.0005, 0.002), int(valid.sum())).astype(np.float32)
+        drop = rng.random((h, w)) < rng.uniform(0.0, 0.02)
+        depth[drop] = 0.0
+    return Sample(rgb, depth, s.box, s.yaw, s.corners)
+
 
 
 def colour_jitter(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -73,17 +164,25 @@ def colour_jitter(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return out
 
 
-def augment(s: Sample, rng: np.random.Generator, photometric: str = "none", flips: bool = True) -> Sample:
-    """A randomly flipped (p = 0.5 each way) and, for ``colour``, photometrically jittered copy;
-    arrays come back contiguous (torch needs positive strides)."""
+def augment(
+    s: Sample, rng: np.random.Generator, photometric: str = "none", flips: bool = True, rotation: bool = False, principal: tuple[float, float] | None = None
+) -> Sample:
+    """A randomly flipped (p = 0.5 each way), with ``rotation`` rolled (p = 0.7, uniform angle)
+    about ``principal`` (default the image centre), and for ``colour``/``scene`` photometrically
+    jittered copy; arrays come back contiguous (torch needs positive strides)."""
     if photometric not in PHOTOMETRIC:
         raise ValueError(f"unknown photometric augmentation '{photometric}' (expected one of {', '.join(PHOTOMETRIC)})")
     if flips and rng.random() < 0.5:
         s = hflip(s)
     if flips and rng.random() < 0.5:
         s = vflip(s)
-    rgb = colour_jitter(s.rgb, rng) if photometric == "colour" else s.rgb
-    return Sample(np.ascontiguousarray(rgb), np.ascontiguousarray(s.depth), s.box, s.yaw)
+    if rotation and rng.random() < 0.7:
+        h, w = s.depth.shape
+        s = rotate(s, float(rng.uniform(-math.pi, math.pi)), principal or (w / 2.0, h / 2.0))
+    if photometric == "scene":
+        s = scene_jitter(s, rng)
+    rgb = colour_jitter(s.rgb, rng) if photometric in ("colour", "scene") else s.rgb
+    return Sample(np.ascontiguousarray(rgb), np.ascontiguousarray(s.depth), s.box, s.yaw, s.corners)
 
 
-__all__ = ["PHOTOMETRIC", "Sample", "augment", "colour_jitter", "hflip", "vflip"]
+__all__ = ["PHOTOMETRIC", "Sample", "augment", "colour_jitter", "hflip", "rotate", "scene_jitter", "vflip"]

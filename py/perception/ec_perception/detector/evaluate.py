@@ -50,9 +50,13 @@ KEYS = (
     "estimate_yaw_error_deg_median",
     "estimate_yaw_error_deg_p90",
     "estimate_yaw_believable",
+    "localised",
+    "estimate_position_error_mm_median",
+    "estimate_position_error_mm_p90",
     "bands",
     "inference_ms_median",
     "inference_ms_mean",
+    "estimate_ms_median",
 )
 
 
@@ -83,6 +87,7 @@ class LoopYaw:
     def __init__(self, card: dict[str, Any] | None, intrinsics: tuple[float, float, float, float, int, int]):
         prior = (card or {}).get("yaw_prior") or {}
         self.offset = prior.get("offset")
+        self.below_top = ((card or {}).get("knob_prior") or {}).get("below_top")
         self.below = float((card or {}).get("grasp_below_surface") or 0.0)
         self.width = float((card or {}).get("grasp_width") or 0.0)
         self.intrinsics = intrinsics
@@ -111,6 +116,7 @@ class LoopYaw:
             self.below,
             self.width,
             self.offset,
+            self.below_top,
         )
 
 
@@ -121,6 +127,30 @@ def frame_camera_pose(frame: Frame) -> list[float] | None:
         return None
     p, q = pose["position"], pose["orientation"]
     return [p["x"], p["y"], p["z"], q["w"], q["x"], q["y"], q["z"]]
+
+
+def label_position(frame: Frame, intrinsics: tuple[float, float, float, float, int, int]) -> np.ndarray | None:
+    """The labelled grasp position in the base frame: the label's centre pixel at its depth, through
+    the camera pose."""
+    pose, centre, depth = frame_camera_pose(frame), frame.label.get("center"), frame.label.get("depth")
+    if pose is None or centre is None or depth is None:
+        return None
+    fx, fy, cx, cy = intrinsics[:4]
+    p = np.array([(centre[0] - cx) / fx * depth, (centre[1] - cy) / fy * depth, depth])
+    w, x, y, z = pose[3:]
+    r = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    return r @ p + np.array(pose[:3])
+
+
+#: An estimate this close (m) to the labelled grasp position counts as localised: the grasp
+#: judge's position tolerance.
+LOCALISED_M = 0.012
 
 
 def _band(depth: float | None) -> float | None:
@@ -141,8 +171,11 @@ def evaluate_frames(
     center_errors: list[float] = []
     yaw_errors: list[float] = []
     estimate_errors: list[float] = []
-    bands: dict[float, dict[str, Any]] = {b: {"positives": 0, "matched": 0, "head": [], "estimate": []} for b in BANDS}
+    bands: dict[float, dict[str, Any]] = {b: {"positives": 0, "matched": 0, "localised": 0, "head": [], "estimate": []} for b in BANDS}
+    localised = 0
+    position_errors: list[float] = []
     times_ms: list[float] = []
+    estimate_ms: list[float] = []
     for f in frames:
         rgb, depth = f.rgb, f.depth
         start = time.perf_counter()
@@ -154,6 +187,17 @@ def evaluate_frames(
             band = bands.get(_band(f.label.get("depth")))
             if band is not None:
                 band["positives"] += 1
+            # Where the loop would grasp, whatever the box's overlap with the label.
+            truth = label_position(f, loop_yaw.intrinsics) if loop_yaw is not None and loop_yaw.available else None
+            if top is not None and truth is not None:
+                placed = loop_yaw(f, depth, top.box, top.yaw)
+                if placed is not None:
+                    error = float(np.linalg.norm(np.asarray(placed["position"]) - truth))
+                    position_errors.append(error * 1e3)
+                    if error <= LOCALISED_M:
+                        localised += 1
+                        if band is not None:
+                            band["localised"] += 1
             if top is not None and iou(top.box, f.box) >= 0.5:
                 matched += 1
                 u, v = f.label.get("center") or ((f.box[0] + f.box[2]) / 2, (f.box[1] + f.box[3]) / 2)
@@ -165,7 +209,10 @@ def evaluate_frames(
                     yaw_errors.append(yaw_error_deg(top.yaw, f.yaw))
                     if band is not None:
                         band["head"].append(yaw_errors[-1])
+                    start = time.perf_counter()
                     estimate = loop_yaw(f, depth, top.box, top.yaw) if loop_yaw is not None else None
+                    if estimate is not None:
+                        estimate_ms.append((time.perf_counter() - start) * 1e3)
                     if estimate is not None:
                         believable += bool(estimate["believable"])
                         estimate_errors.append(yaw_error_deg(estimate["yaw"], f.yaw))
@@ -179,6 +226,7 @@ def evaluate_frames(
             "distance_m": [lo, round(lo + 0.05, 2)],
             "positives": b["positives"],
             "recall": b["matched"] / b["positives"] if b["positives"] else None,
+            "localised": b["localised"] / b["positives"] if b["positives"] else None,
             "yaw_error_deg_median": _percentile(b["head"], 50),
             "yaw_error_deg_p90": _percentile(b["head"], 90),
             "estimate_yaw_error_deg_median": _percentile(b["estimate"], 50),
@@ -202,9 +250,13 @@ def evaluate_frames(
         "estimate_yaw_error_deg_median": _percentile(estimate_errors, 50),
         "estimate_yaw_error_deg_p90": _percentile(estimate_errors, 90),
         "estimate_yaw_believable": believable / len(estimate_errors) if estimate_errors else None,
+        "localised": localised / positives if positives and loop_yaw is not None and loop_yaw.available else None,
+        "estimate_position_error_mm_median": _percentile(position_errors, 50),
+        "estimate_position_error_mm_p90": _percentile(position_errors, 90),
         "bands": band_rows,
         "inference_ms_median": statistics.median(times_ms) if times_ms else None,
         "inference_ms_mean": statistics.fmean(times_ms) if times_ms else None,
+        "estimate_ms_median": statistics.median(estimate_ms) if estimate_ms else None,
     }
 
 
@@ -248,18 +300,24 @@ def format_table(result: dict[str, Any]) -> str:
             f" (geometry believable on {num(result['estimate_yaw_believable'], '.0%')})",
         ),
         ("inference ms (median, mean)", f"{num(result['inference_ms_median'], '.1f')}, {num(result['inference_ms_mean'], '.1f')}"),
+        ("grasp estimate ms (median)", num(result.get("estimate_ms_median"), ".1f")),
+        (
+            "localised (loop within 12 mm)",
+            f"{num(result.get('localised'), '.1%')}; position error mm (median, p90) "
+            f"{num(result.get('estimate_position_error_mm_median'), '.1f')}, {num(result.get('estimate_position_error_mm_p90'), '.1f')}",
+        ),
     ]
     width = max(len(k) for k, _ in rows)
     lines = [f"{k:<{width}}  {v}" for k, v in rows]
-    lines.append("by camera distance (m): positives, recall, yaw head / loop median and p90 (deg)")
+    lines.append("by camera distance (m): positives, recall, localised, yaw head / loop median and p90 (deg)")
     for b in result.get("bands", []):
         if b["positives"]:
             lines.append(
-                f"  {b['distance_m'][0]:.2f}-{b['distance_m'][1]:.2f}  {b['positives']:4d}  {num(b['recall'], '6.1%')}"
+                f"  {b['distance_m'][0]:.2f}-{b['distance_m'][1]:.2f}  {b['positives']:4d}  {num(b['recall'], '6.1%')}  {num(b['localised'], '6.1%')}"
                 f"  {num(b['yaw_error_deg_median'], '5.1f')} {num(b['yaw_error_deg_p90'], '5.1f')}"
                 f" / {num(b['estimate_yaw_error_deg_median'], '5.1f')} {num(b['estimate_yaw_error_deg_p90'], '5.1f')}"
             )
     return "\n".join(lines)
 
 
-__all__ = ["BANDS", "KEYS", "LoopYaw", "evaluate", "evaluate_frames", "format_table", "frame_camera_pose", "iou", "read_card", "yaw_error_deg"]
+__all__ = ["BANDS", "KEYS", "LoopYaw", "evaluate", "evaluate_frames", "format_table", "frame_camera_pose", "iou", "label_position", "read_card", "yaw_error_deg"]

@@ -60,7 +60,8 @@ def _degenerate(frame: Frame) -> bool:
 
 def _sample(frame: Frame) -> Sample:
     box = _box(frame)
-    return Sample(frame.rgb, frame.depth, box, frame.yaw if box is not None else None)
+    corners = frame.label.get("corners") if box is not None else None
+    return Sample(frame.rgb, frame.depth, box, frame.yaw if box is not None else None, None if corners is None else np.asarray(corners, float))
 
 
 def _target(s: Sample) -> dict[str, torch.Tensor]:
@@ -180,6 +181,7 @@ def train(
     minutes: float = 10.0,
     input: str = "rgb",
     photometric: str = "none",
+    rotation: bool = False,
     batch: int = 8,
     seed: int = 0,
     lr: float = 2e-3,
@@ -212,6 +214,10 @@ def train(
     if not usable:
         raise DatasetError(f"{ds.path}: no usable training frames ({len(train_idx)} outside the held-out split, all with boxes under 1 px)")
 
+    m = ds.metadata
+    principal = (float(m.get("cx", IMAGE_SIZE[1] / 2)), float(m.get("cy", IMAGE_SIZE[0] / 2)))
+    if rotation and abs(float(m.get("fx", 1.0)) - float(m.get("fy", 1.0))) > 1e-6 * float(m.get("fx", 1.0)):
+        raise DatasetError(f"{ds.path}: in-plane rotation is a camera roll only for fx = fy (fx {m.get('fx')}, fy {m.get('fy')}); train without it")
     model = build_model(config, input).train()
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay)
@@ -220,6 +226,7 @@ def train(
         "config": config,
         "input": input,
         "photometric": photometric,
+        "rotation": rotation,
         "batch": batch,
         "seed": seed,
         "lr": lr,
@@ -265,7 +272,7 @@ def train(
             while len(samples) < batch:
                 if not order:
                     order = rng.permutation(usable).tolist()
-                samples.append(augment(_sample(ds.frames[order.pop()]), rng, photometric))
+                samples.append(augment(_sample(ds.frames[order.pop()]), rng, photometric, rotation=rotation, principal=principal))
             images = [to_input(s.rgb, s.depth, input) for s in samples]
             losses = model(images, [_target(s) for s in samples])
             total = sum(losses.values())
