@@ -153,6 +153,8 @@ fn the_detector_answers_detect_requests_in_the_loop_and_trials_record_them() {
     let card: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("tiny.pt.json")).unwrap()).unwrap();
     assert_eq!(card["method"], "augmented");
     assert!(card["yaw_prior"]["offset"].is_f64(), "the card carries the dataset's yaw prior: {card}");
+    let below_top = card["knob_prior"]["below_top"].as_f64().unwrap_or(f64::NAN);
+    assert!((0.005..0.02).contains(&below_top), "lock 1's grasp lies about half its 25 mm knob below the top: {card}");
     assert_eq!(card["config"], "fast");
     let trials = d.join("trials");
     let report = json(&ok(ec(&["trials", "grasp", "--model", s(&model), "--scene", "lock1", "--n", "1", "--workers", "1", "--out", s(&trials), "--json"])));

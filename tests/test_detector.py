@@ -21,9 +21,9 @@ from mcap.writer import Writer
 from torchvision.ops import MultiScaleRoIAlign
 
 from conftest import ROOT
-from ec_perception.detector.augment import Sample, augment, hflip, rotate, scene_jitter, vflip
+from ec_perception.detector.augment import Sample, augment, hflip, recolour_part, rotate, scene_jitter, vflip
 from ec_perception.detector.dataset import DatasetError, contact_sheet, export_coco, load_dataset, wrap_yaw
-from ec_perception.detector.evaluate import KEYS, evaluate, format_table, iou, yaw_error_deg
+from ec_perception.detector.evaluate import KEYS, RolledFrame, evaluate, format_table, frame_camera_pose, iou, yaw_error_deg
 from ec_perception.detector.infer import Detection, Detector, ModelFileError
 from ec_perception.detector.model import build_model, to_input
 from ec_perception.detector.roi_align import SparseRoIAlign
@@ -294,6 +294,44 @@ def test_rotation_turns_the_yaw_and_the_box_with_the_pixels(dataset_path, angle)
     far = frames[9]
     out = rotate(Sample(far.rgb, far.depth, far.box, far.yaw, np.asarray(far.label["corners"], float)), math.pi, (20.0, 20.0))
     assert out.box is None and out.yaw is None
+
+
+def test_a_rolled_evaluation_frame_turns_its_pixels_label_and_camera_together(dataset_path):
+    f = load_dataset(dataset_path).frames[5]
+    angle = math.radians(35)
+    r = RolledFrame(f, angle, (160.0, 120.0))
+    box, yaw = _pixel_geometry(np.ascontiguousarray(r.rgb))
+    assert r.visible and iou(box, r.box) > 0.85 and yaw_error_deg(yaw, r.label["yaw"]) < 6
+    # The camera turned by −35° about its optical axis: a camera-frame direction d is seen rolled.
+    def rotation(pose):
+        w, x, y, z = pose[3:]
+        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    before, after = rotation(frame_camera_pose(f)), rotation(frame_camera_pose(r))
+    d = np.array([math.cos(f.yaw), math.sin(f.yaw), 0.0])
+    seen = after.T @ before @ d
+    assert yaw_error_deg(math.atan2(seen[1], seen[0]), r.label["yaw"]) < 1e-6
+    u, v = f.label["center"]
+    ru, rv = r.label["center"]
+    assert math.hypot(ru - 160, rv - 120) == pytest.approx(math.hypot(u - 160, v - 120))
+
+
+def test_the_part_in_the_box_gets_another_colour_and_the_far_table_keeps_its_own(dataset_path):
+    f = load_dataset(dataset_path).frames[3]
+    s = Sample(f.rgb, f.depth, f.box, f.yaw)
+    row, col = square_pixel(3)
+    x1, y1, x2, y2 = f.box
+    colours = set()
+    for seed in range(8):
+        a = recolour_part(s, np.random.default_rng(seed))
+        assert np.array_equal(a.rgb, recolour_part(s, np.random.default_rng(seed)).rgb)
+        colours.add(tuple(int(c) // 16 for c in a.rgb[row, col]))
+        assert np.array_equal(a.depth, s.depth) and a.box == s.box and a.yaw == s.yaw
+        # Far from the box (beyond the 4-box window) nothing changes.
+        w = x2 - x1
+        far = np.ones(s.rgb.shape[:2], bool)
+        far[max(0, int(y1 - 3 * w)) : int(y2 + 3 * w), max(0, int(x1 - 3 * w)) : int(x2 + 3 * w)] = False
+        assert np.array_equal(a.rgb[far], s.rgb[far])
+    assert len(colours) >= 6, colours
 
 
 def test_scene_jitter_paints_around_the_box_and_is_seeded():

@@ -29,8 +29,11 @@ pub enum Photometric {
     None,
     /// Hue, saturation, grayscale, blur, brightness/contrast.
     Colour,
-    /// Colour, plus channel shuffles, pasted raised blobs (distractors in colour and depth),
-    /// erasing, background blends outside the box and depth noise.
+    /// Colour, plus a random colour (dark ones included) for the part nearest the camera in the
+    /// box: the demonstrated knob's colour is not another knob's.
+    Knob,
+    /// Colour, plus channel shuffles, pasted flat blobs of random colours, erasing, background
+    /// blends outside the box and depth noise.
     Scene,
 }
 
@@ -59,7 +62,8 @@ pub enum TrainCommand {
         iterations: Option<u64>,
         #[arg(long, value_enum, default_value_t = Input::Rgbd)]
         input: Input,
-        #[arg(long, value_enum, default_value_t = Photometric::Colour)]
+        /// Appearance augmentation. `knob` (the default) measured best on locks it never saw.
+        #[arg(long, value_enum, default_value_t = Photometric::Knob)]
         photometric: Photometric,
         /// In-plane rotation about the principal point (a roll of the camera; the label's yaw and
         /// box turn with it): every yaw at every distance, whatever the funnel's path.
@@ -75,13 +79,17 @@ pub enum EvalCommand {
     /// Evaluate a detector on a dataset: recall at IoU ≥ 0.5 of the top box, false positives on
     /// negatives, centre error (px), yaw error (°), inference ms per frame.
     #[command(
-        after_help = "Examples:\n  ec eval detector --model aug.pt --dataset lock2-dataset.mcap\n  ec eval detector --model aug.pt --dataset lock2-dataset.mcap --json"
+        after_help = "Examples:\n  ec eval detector --model aug.pt --dataset lock2-dataset.mcap\n  ec eval detector --model aug.pt --dataset lock2-dataset.mcap --json\n  ec eval detector --model aug.pt --dataset lock2-dataset.mcap --rotate 40   # a rolled copy: the yaw must follow"
     )]
     Detector {
         #[arg(long, value_name = "FILE.pt")]
         model: PathBuf,
         #[arg(long, value_name = "FILE.mcap")]
         dataset: PathBuf,
+        /// Evaluate on a copy of the set rolled about the optical axis by this many degrees (the
+        /// yaw must follow; a model that remembers the funnel's path does not).
+        #[arg(long, value_name = "DEG", allow_negative_numbers = true)]
+        rotate: Option<f64>,
         #[arg(long)]
         json: bool,
     },
@@ -132,8 +140,12 @@ pub fn train(command: TrainCommand) -> anyhow::Result<ExitCode> {
 }
 
 pub fn eval(command: EvalCommand) -> anyhow::Result<ExitCode> {
-    let EvalCommand::Detector { model, dataset, json } = command;
+    let EvalCommand::Detector { model, dataset, rotate, json } = command;
     let mut args: Vec<OsString> = vec!["eval".into(), "--model".into(), model.into(), "--dataset".into(), dataset.into()];
+    if let Some(deg) = rotate {
+        anyhow::ensure!(deg.is_finite(), "--rotate must be a finite angle in degrees (got {deg})");
+        args.extend(["--rotate".into(), deg.to_string().into()]);
+    }
     if json {
         args.push("--json".into());
     }

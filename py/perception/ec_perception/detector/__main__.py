@@ -93,9 +93,9 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--input", choices=("rgb", "rgbd"), default="rgb", help="rgb, or rgbd with depth as a 4th channel (default rgb)")
     t.add_argument(
         "--photometric",
-        choices=("none", "colour", "scene"),
+        choices=("none", "colour", "knob", "scene"),
         default="none",
-        help="colour: hue, saturation, grayscale, brightness/contrast, blur (slows the yaw head's learning a lot); scene: colour plus "
+        help="colour: hue, saturation, grayscale, brightness/contrast, blur (slows the yaw head's learning a lot); knob: colour plus a random colour for the part in the box; scene: colour plus "
         "channel shuffles, pasted raised blobs, erasing, background blends and depth noise; default none",
     )
     t.add_argument("--rotate", action="store_true", help="in-plane rotation about the principal point (a camera roll; the yaw turns with it)")
@@ -118,6 +118,7 @@ def parser() -> argparse.ArgumentParser:
     e.add_argument("--dataset", required=True, metavar="D", help="dataset MCAP")
     e.add_argument("--json", action="store_true", help="print the metrics as JSON instead of a table")
     e.add_argument("--score-threshold", type=_unit_float, default=0.5, help="a top box counts from this score on (default 0.5)")
+    e.add_argument("--rotate", type=float, default=None, metavar="DEG", help="evaluate on a copy of the set rolled about the optical axis by DEG")
 
     x = sub.add_parser(
         "export",
@@ -196,7 +197,7 @@ def _run(args: argparse.Namespace) -> int:
     elif args.command == "eval":
         from .evaluate import evaluate, format_table
 
-        result = evaluate(args.model, args.dataset, args.score_threshold)
+        result = evaluate(args.model, args.dataset, args.score_threshold, args.rotate)
         print(json.dumps(result, indent=2) if args.json else format_table(result))
     elif args.command == "export":
         from .dataset import export_coco, load_dataset

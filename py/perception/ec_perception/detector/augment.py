@@ -19,6 +19,13 @@ flat distractor-like blobs of random colours, random erasing outside the box, a 
 background outside a margin around the box, and depth noise and dropout. The robot stays in the demonstration's own scene, as a real one would: all of it is
 image-level.
 
+``knob`` adds to ``colour`` a new colour for the part in the box: the pixels nearest the camera
+inside the box (within 1.5 cm of the nearest depth there: the knob's top, not the housing under
+it) are repainted with a random colour — dark ones included — keeping their shading, and half the
+time the part around it (what rises above the table in a window four boxes wide) gets another.
+Lock 1's knob is red on grey; lock 3's is black on brass, which no hue, saturation or brightness
+change of red on grey reaches.
+
 In-plane rotation (``rotate``): turning colour and depth about the principal point is a roll of the
 camera about its optical axis, exact for any tilt when fx = fy (the wrist camera's): the finger
 axis in the camera frame turns by the same angle, ψ → ψ + θ, and the label square's projected
@@ -37,7 +44,7 @@ import numpy as np
 
 from .dataset import wrap_yaw
 
-PHOTOMETRIC = ("none", "colour", "scene")
+PHOTOMETRIC = ("none", "colour", "knob", "scene")
 
 
 @dataclass
@@ -82,6 +89,55 @@ def rotate(s: Sample, angle: float, principal: tuple[float, float]) -> Sample:
     box = (float(turned[:, 0].min()), float(turned[:, 1].min()), float(turned[:, 0].max()), float(turned[:, 1].max()))
     yaw = None if s.yaw is None else wrap_yaw(s.yaw + angle)
     return Sample(rgb, depth, box, yaw, turned)
+
+
+def recolour_part(s: Sample, rng: np.random.Generator) -> Sample:
+    """The ``knob`` part (module docs): the nearest surface in the box repainted, shading kept."""
+    if s.box is None:
+        return s
+    h, w = s.depth.shape
+    x1, y1 = int(max(0, math.floor(s.box[0]))), int(max(0, math.floor(s.box[1])))
+    x2, y2 = int(min(w, math.ceil(s.box[2]))), int(min(h, math.ceil(s.box[3])))
+    d = s.depth[y1:y2, x1:x2]
+    valid = d > 0
+    if x2 <= x1 or y2 <= y1 or not valid.any():
+        return s
+    near = float(np.percentile(d[valid], 5))
+    mask = valid & (d < near + 0.015)
+    rgb = np.array(s.rgb, dtype=np.uint8, copy=True)
+    patch = rgb[y1:y2, x1:x2].astype(np.float32)
+    grey = patch.mean(axis=2)
+    shade = grey[mask] / max(float(grey[mask].mean()), 1.0)
+    colour = rng.uniform(0, 40, 3) if rng.random() < 0.3 else rng.uniform(0, 255, 3)
+    patch[mask] = np.clip(shade[:, None] * colour[None, :], 0, 255)
+    rgb[y1:y2, x1:x2] = patch.astype(np.uint8)
+    if rng.random() < 0.5:
+        # The part under it (housing, plate): what rises above the table in a window 4 boxes
+        # wide, the knob excluded, gets a colour of its own.
+        bw, bh = x2 - x1, y2 - y1
+        wx1, wy1, wx2, wy2 = max(0, x1 - 2 * bw), max(0, y1 - 2 * bh), min(w, x2 + 2 * bw), min(h, y2 + 2 * bh)
+        dw = s.depth[wy1:wy2, wx1:wx2]
+        if (dw > 0).sum() > 10:
+            # The table as a plane in the image (depth is affine in u, v for a plane): fitted,
+            # then refitted on what lies at or beyond it.
+            vv, uu = np.nonzero(dw > 0)
+            z = dw[vv, uu].astype(np.float64)
+            a = np.stack([uu, vv, np.ones_like(uu)], axis=1).astype(np.float64)
+            keep = np.ones(len(z), bool)
+            for _ in range(3):
+                coef = np.linalg.lstsq(a[keep], z[keep], rcond=None)[0]
+                keep = z - a @ coef > -0.004
+            table = np.zeros_like(dw, dtype=np.float64)
+            table[vv, uu] = a @ coef
+            part = (dw > 0) & (dw < table - 0.008)
+            part[y1 - wy1 : y2 - wy1, x1 - wx1 : x2 - wx1] &= ~mask
+            region = rgb[wy1:wy2, wx1:wx2].astype(np.float32)
+            g = region.mean(axis=2)
+            if part.any():
+                tone = g[part] / max(float(g[part].mean()), 1.0)
+                region[part] = np.clip(tone[:, None] * rng.uniform(20, 255, 3)[None, :], 0, 255)
+                rgb[wy1:wy2, wx1:wx2] = region.astype(np.uint8)
+    return Sample(rgb, s.depth, s.box, s.yaw, s.corners)
 
 
 def scene_jitter(s: Sample, rng: np.random.Generator) -> Sample:
@@ -181,8 +237,10 @@ def augment(
         s = rotate(s, float(rng.uniform(-math.pi, math.pi)), principal or (w / 2.0, h / 2.0))
     if photometric == "scene":
         s = scene_jitter(s, rng)
-    rgb = colour_jitter(s.rgb, rng) if photometric in ("colour", "scene") else s.rgb
+    if photometric == "knob" and rng.random() < 0.5:
+        s = recolour_part(s, rng)
+    rgb = colour_jitter(s.rgb, rng) if photometric in ("colour", "knob", "scene") else s.rgb
     return Sample(np.ascontiguousarray(rgb), np.ascontiguousarray(s.depth), s.box, s.yaw, s.corners)
 
 
-__all__ = ["PHOTOMETRIC", "Sample", "augment", "colour_jitter", "hflip", "rotate", "scene_jitter", "vflip"]
+__all__ = ["PHOTOMETRIC", "Sample", "augment", "colour_jitter", "hflip", "recolour_part", "rotate", "scene_jitter", "vflip"]

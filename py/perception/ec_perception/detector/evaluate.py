@@ -28,6 +28,7 @@ import numpy as np
 import json
 from pathlib import Path
 
+from .augment import Sample, rotate
 from .dataset import Frame, load_dataset
 from .infer import Detector
 
@@ -269,14 +270,51 @@ def read_card(model_path: os.PathLike | str) -> dict[str, Any] | None:
         return None
 
 
-def evaluate(model_path: os.PathLike | str, dataset_path: os.PathLike | str, score_threshold: float = 0.5) -> dict[str, Any]:
-    """Runs the model file on every frame of the dataset MCAP; see :func:`evaluate_frames`."""
+class RolledFrame:
+    """A frame as a camera rolled about its optical axis would have seen it: colour and depth
+    turned by ``angle`` about the principal point, the label's box (from its corners), yaw and
+    centre turned with them, and the camera pose rolled by −angle (exact for fx = fy; see
+    ``augment.rotate``). A model that reads the yaw follows the roll; one that remembers the funnel's
+    path does not. A label turned out of the image becomes a negative."""
+
+    def __init__(self, frame: Frame, angle: float, principal: tuple[float, float]):
+        corners = frame.label.get("corners") if frame.visible else None
+        s = rotate(Sample(frame.rgb, frame.depth, frame.box, frame.yaw, None if not corners else np.asarray(corners, float)), angle, principal)
+        self.rgb, self.depth, self.box, self.yaw = s.rgb, s.depth, s.box, s.yaw
+        self.visible = s.box is not None
+        label = dict(frame.label)
+        if frame.visible and s.box is not None and label.get("center") is not None:
+            c, sn = math.cos(angle), math.sin(angle)
+            du, dv = label["center"][0] - principal[0], label["center"][1] - principal[1]
+            label["center"] = [principal[0] + c * du - sn * dv, principal[1] + sn * du + c * dv]
+        label.update(visible=self.visible, yaw=self.yaw)
+        self.label = label
+        self.pose = _rolled_pose(frame.pose, angle)
+
+
+def _rolled_pose(pose: dict[str, Any] | None, angle: float) -> dict[str, Any] | None:
+    """``foxglove.PoseInFrame`` with its orientation turned by −angle about its own z axis."""
+    if not pose or "pose" not in pose:
+        return pose
+    q = pose["pose"]["orientation"]
+    w, x, y, z = q["w"], q["x"], q["y"], q["z"]
+    hw, hz = math.cos(-angle / 2), math.sin(-angle / 2)  # (w, 0, 0, z) of Rz(−angle)
+    rolled = {"w": w * hw - z * hz, "x": x * hw + y * hz, "y": y * hw - x * hz, "z": z * hw + w * hz}
+    return {**pose, "pose": {**pose["pose"], "orientation": rolled}}
+
+
+def evaluate(model_path: os.PathLike | str, dataset_path: os.PathLike | str, score_threshold: float = 0.5, rotate_deg: float | None = None) -> dict[str, Any]:
+    """Runs the model file on every frame of the dataset MCAP (each rolled by ``rotate_deg``, if
+    given, see :class:`RolledFrame`); see :func:`evaluate_frames`."""
     detector = Detector.load(model_path)
     dataset = load_dataset(dataset_path)
     m = dataset.metadata
     intrinsics = (float(m["fx"]), float(m["fy"]), float(m["cx"]), float(m["cy"]), dataset.width, dataset.height)
-    result = evaluate_frames(detector, dataset.frames, score_threshold, LoopYaw(read_card(model_path), intrinsics))
-    result.update(model=str(model_path), dataset=str(dataset_path), config=detector.config, input=detector.input)
+    frames: Iterable[Any] = dataset.frames
+    if rotate_deg is not None:
+        frames = (RolledFrame(f, math.radians(rotate_deg), (intrinsics[2], intrinsics[3])) for f in dataset.frames)
+    result = evaluate_frames(detector, frames, score_threshold, LoopYaw(read_card(model_path), intrinsics))
+    result.update(model=str(model_path), dataset=str(dataset_path), config=detector.config, input=detector.input, rotate_deg=rotate_deg)
     return result
 
 
@@ -320,4 +358,4 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["BANDS", "KEYS", "LoopYaw", "evaluate", "evaluate_frames", "format_table", "frame_camera_pose", "iou", "label_position", "read_card", "yaw_error_deg"]
+__all__ = ["BANDS", "KEYS", "LoopYaw", "RolledFrame", "evaluate", "evaluate_frames", "format_table", "frame_camera_pose", "iou", "label_position", "read_card", "yaw_error_deg"]
