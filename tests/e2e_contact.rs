@@ -340,7 +340,9 @@ fn ctrl_c_keeps_finished_trials_and_a_killed_sidecar_is_errored_not_failed() {
     let mut killed = false;
     while !killed && start.elapsed().as_secs() < 60 {
         if let Some(sidecar) = children(child.id()).first() {
-            std::thread::sleep(std::time::Duration::from_millis(1500));
+            // Soon: an opening trial takes well under a second of wall time on a quiet machine,
+            // so a later kill can miss it (the runner has moved on to the next sidecar).
+            std::thread::sleep(std::time::Duration::from_millis(200));
             unsafe { libc::kill(*sidecar as i32, libc::SIGKILL) };
             killed = true;
         }
