@@ -582,7 +582,8 @@ def test_ctrl_c_during_training_leaves_a_usable_model(dataset_path, tmp_path):
     out = tmp_path / "interrupted.pt"
     env = dict(os.environ, PYTHONPATH=str(ROOT / "py" / "perception"))
     cmd = [sys.executable, "-m", "ec_perception.detector", "train", "--dataset", str(dataset_path), "--config", "fast", "--out", str(out), "--minutes", "5", "--batch", "2"]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    # stdout is not read: to /dev/null, so a full pipe cannot block the trainer.
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
     err = bytearray()
 
     def read() -> None:
@@ -591,11 +592,16 @@ def test_ctrl_c_during_training_leaves_a_usable_model(dataset_path, tmp_path):
 
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
-    deadline = time.monotonic() + 60
-    while b"loss" not in err and p.poll() is None and time.monotonic() < deadline:  # the first iteration is done
-        time.sleep(0.2)
-    p.send_signal(signal.SIGINT)
-    assert p.wait(timeout=60) == 130
+    try:
+        deadline = time.monotonic() + 60
+        while b"loss" not in err and p.poll() is None and time.monotonic() < deadline:  # the first iteration is done
+            time.sleep(0.2)
+        p.send_signal(signal.SIGINT)
+        assert p.wait(timeout=60) == 130, err.decode(errors="replace")[-2000:]
+    finally:
+        if p.poll() is None:  # a trainer left running would slow every later test
+            p.kill()
+            p.wait()
     reader.join(timeout=5)
     assert b"interrupted after" in err and str(out).encode() in err
     det = Detector.load(out)
