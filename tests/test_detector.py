@@ -583,7 +583,9 @@ def test_ctrl_c_during_training_leaves_a_usable_model(dataset_path, tmp_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT / "py" / "perception"))
     cmd = [sys.executable, "-m", "ec_perception.detector", "train", "--dataset", str(dataset_path), "--config", "fast", "--out", str(out), "--minutes", "5", "--batch", "2"]
     # stdout is not read: to /dev/null, so a full pipe cannot block the trainer.
-    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    # SIGINT back to its default in the child: a test run started in the background (`./test.sh &`)
+    # inherits it ignored, and Python then never raises KeyboardInterrupt.
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     err = bytearray()
 
     def read() -> None:

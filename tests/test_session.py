@@ -19,6 +19,10 @@ import ec_runtime
 from conftest import EC
 
 
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
 def read_mcap(path: Path):
     """Through the project's reader (recovers cut-off files, checks CRCs); same data as make_reader."""
     rec = read_recording(path)
@@ -123,7 +127,9 @@ def test_ctrl_c_in_run_session_finishes_the_recording_then_raises(tmp_path):
     script = (
         f"import ec_runtime\ntry:\n    ec_runtime.run_session(duration=300, record={str(path)!r}, render_every=0)\n    print('finished')\nexcept KeyboardInterrupt:\n    print('KeyboardInterrupt')\n"
     )
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # SIGINT back to its default in the child: a test run started in the background (`./test.sh &`)
+    # inherits it ignored, and Python then never raises KeyboardInterrupt.
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
     try:
         deadline = time.time() + 60
         while not any(p.stat().st_size > 300_000 for p in tmp_path.glob("interrupted.mcap.*.partial")):
