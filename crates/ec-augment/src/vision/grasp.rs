@@ -11,9 +11,10 @@ use ec_control::{
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use super::depth_yaw::{depth_yaw, knob_top, DepthYaw};
+use super::depth_yaw::{depth_yaw, DepthYaw};
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
 use super::grasp_types::{reasons, GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams, YawSource};
+use super::knob::knob_top;
 use super::label::wrap_half_turn;
 
 /// A failed phase ends the behaviour (an outcome); an error ends the program's run.

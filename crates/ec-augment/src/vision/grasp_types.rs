@@ -4,8 +4,9 @@ use ec_control::{EeCommand, Interrupt, Look, PbvsGains, RunError};
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
-use super::depth_yaw::{DepthYawParams, KnobPrior, YawPrior};
+use super::depth_yaw::{DepthYawParams, YawPrior};
 use super::estimate::GraspEstimate;
+use super::knob::KnobPrior;
 use super::{check, VisionError};
 
 /// The `reason` of a failed [`GraspOutcome`].
