@@ -23,7 +23,7 @@ from torchvision.ops import MultiScaleRoIAlign
 from conftest import ROOT
 from ec_perception.detector.augment import Sample, augment, hflip, recolour_part, rotate, scene_jitter, vflip
 from ec_perception.detector.dataset import DatasetError, contact_sheet, export_coco, load_dataset, wrap_yaw
-from ec_perception.detector.evaluate import KEYS, RolledFrame, evaluate, format_table, frame_camera_pose, iou, yaw_error_deg
+from ec_perception.detector.evaluate import KEYS, RolledFrame, evaluate, format_table, frame_camera_pose, iou, rotation_matrix, yaw_error_deg
 from ec_perception.detector.infer import Detection, Detector, ModelFileError
 from ec_perception.detector.model import build_model, to_input
 from ec_perception.detector.roi_align import SparseRoIAlign
@@ -303,10 +303,7 @@ def test_a_rolled_evaluation_frame_turns_its_pixels_label_and_camera_together(da
     box, yaw = _pixel_geometry(np.ascontiguousarray(r.rgb))
     assert r.visible and iou(box, r.box) > 0.85 and yaw_error_deg(yaw, r.label["yaw"]) < 6
     # The camera turned by −35° about its optical axis: a camera-frame direction d is seen rolled.
-    def rotation(pose):
-        w, x, y, z = pose[3:]
-        return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-    before, after = rotation(frame_camera_pose(f)), rotation(frame_camera_pose(r))
+    before, after = rotation_matrix(frame_camera_pose(f)), rotation_matrix(frame_camera_pose(r))
     d = np.array([math.cos(f.yaw), math.sin(f.yaw), 0.0])
     seen = after.T @ before @ d
     assert yaw_error_deg(math.atan2(seen[1], seen[0]), r.label["yaw"]) < 1e-6

@@ -138,15 +138,19 @@ def label_position(frame: Frame, intrinsics: tuple[float, float, float, float, i
         return None
     fx, fy, cx, cy = intrinsics[:4]
     p = np.array([(centre[0] - cx) / fx * depth, (centre[1] - cy) / fy * depth, depth])
+    return rotation_matrix(pose) @ p + np.array(pose[:3])
+
+
+def rotation_matrix(pose: list[float]) -> np.ndarray:
+    """The 3×3 rotation of a pose (x, y, z, qw, qx, qy, qz) (unit quaternion)."""
     w, x, y, z = pose[3:]
-    r = np.array(
+    return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
             [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )
-    return r @ p + np.array(pose[:3])
 
 
 #: An estimate this close (m) to the labelled grasp position counts as localised: the grasp
@@ -188,17 +192,22 @@ def evaluate_frames(
             band = bands.get(_band(f.label.get("depth")))
             if band is not None:
                 band["positives"] += 1
-            # Where the loop would grasp, whatever the box's overlap with the label.
-            truth = label_position(f, loop_yaw.intrinsics) if loop_yaw is not None and loop_yaw.available else None
-            if top is not None and truth is not None:
-                placed = loop_yaw(f, depth, top.box, top.yaw)
-                if placed is not None:
-                    error = float(np.linalg.norm(np.asarray(placed["position"]) - truth))
-                    position_errors.append(error * 1e3)
-                    if error <= LOCALISED_M:
-                        localised += 1
-                        if band is not None:
-                            band["localised"] += 1
+            # The loop's estimate from the top box, once: scored for position whatever the box's
+            # overlap with the label, for yaw where it matches.
+            estimate = None
+            if top is not None and loop_yaw is not None:
+                start = time.perf_counter()
+                estimate = loop_yaw(f, depth, top.box, top.yaw)
+                if estimate is not None:
+                    estimate_ms.append((time.perf_counter() - start) * 1e3)
+            truth = label_position(f, loop_yaw.intrinsics) if estimate is not None else None
+            if truth is not None:
+                error = float(np.linalg.norm(np.asarray(estimate["position"]) - truth))
+                position_errors.append(error * 1e3)
+                if error <= LOCALISED_M:
+                    localised += 1
+                    if band is not None:
+                        band["localised"] += 1
             if top is not None and iou(top.box, f.box) >= 0.5:
                 matched += 1
                 u, v = f.label.get("center") or ((f.box[0] + f.box[2]) / 2, (f.box[1] + f.box[3]) / 2)
@@ -210,10 +219,6 @@ def evaluate_frames(
                     yaw_errors.append(yaw_error_deg(top.yaw, f.yaw))
                     if band is not None:
                         band["head"].append(yaw_errors[-1])
-                    start = time.perf_counter()
-                    estimate = loop_yaw(f, depth, top.box, top.yaw) if loop_yaw is not None else None
-                    if estimate is not None:
-                        estimate_ms.append((time.perf_counter() - start) * 1e3)
                     if estimate is not None:
                         believable += bool(estimate["believable"])
                         estimate_errors.append(yaw_error_deg(estimate["yaw"], f.yaw))
@@ -358,4 +363,4 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["BANDS", "KEYS", "LoopYaw", "RolledFrame", "evaluate", "evaluate_frames", "format_table", "frame_camera_pose", "iou", "label_position", "read_card", "yaw_error_deg"]
+__all__ = ["BANDS", "KEYS", "LoopYaw", "RolledFrame", "evaluate", "evaluate_frames", "format_table", "frame_camera_pose", "iou", "label_position", "read_card", "rotation_matrix", "yaw_error_deg"]
