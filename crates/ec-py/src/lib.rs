@@ -233,9 +233,6 @@ fn run_trials(
     to_python_json(py, &report)
 }
 
-/// The message contract (the Rust definitions), the same object as `ec msg layout --json`:
-/// `{"messages", "constants", "services", "sensor_block"}`, services named under `prefix`
-/// (default `"{prefix}"`).
 /// One frame's grasp estimate as the grasp loop computes it from one detection (no fusion over
 /// looks): the box centre deprojected with the median depth, the grasp `below_surface` deeper
 /// along the ray, and the yaw from the depth geometry around it where that is believable and a
@@ -300,6 +297,9 @@ fn grasp_estimate(
     to_python_json(py, &result)
 }
 
+/// The message contract (the Rust definitions), the same object as `ec msg layout --json`:
+/// `{"messages", "constants", "services", "sensor_block"}`, services named under `prefix`
+/// (default `"{prefix}"`).
 #[pyfunction]
 #[pyo3(signature = (prefix=None))]
 fn message_layouts(py: Python<'_>, prefix: Option<&str>) -> PyResult<Py<PyAny>> {

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use ec_augment::vision::{execute_grasp, GraspEstimate, GraspObserver, GraspOutcome, GraspParams, GraspPhase};
+use ec_augment::vision::{execute_grasp, finger_yaw, wrap_half_turn, GraspEstimate, GraspObserver, GraspOutcome, GraspParams, GraspPhase};
 use ec_control::events::LowPass;
 use ec_control::{run, ArmEndEffector, EeCommand, EventThresholds, ImpedanceGains, Interrupt, JointMove, Look, Plant, RunLimits};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
@@ -99,12 +99,8 @@ pub fn observation_q(robot: &RobotFrames) -> anyhow::Result<ec_control::JointVec
 
 /// The yaw between two grasp frames' finger axes (y) on the table plane, modulo π (rad, ≥ 0).
 fn finger_yaw_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> f64 {
-    let yaw = |p: &Isometry3<f64>| {
-        let y = p.rotation * Vector3::y();
-        y.y.atan2(y.x)
-    };
-    let d = (yaw(a) - yaw(b)).rem_euclid(std::f64::consts::PI);
-    d.min(std::f64::consts::PI - d)
+    let yaw = |p: &Isometry3<f64>| finger_yaw(&(p.rotation * Vector3::y()));
+    wrap_half_turn(yaw(a) - yaw(b)).abs()
 }
 
 fn pose_of(values: &[f64; 7]) -> Isometry3<f64> {

@@ -94,18 +94,20 @@ pub fn estimate_grasp(look: &Look, detection: &Detection, below_surface: f64) ->
     }
     let finger = finger.try_normalize(1e-9)?;
     let finger = if (rotation.inverse() * finger).dot(&in_image) < 0.0 { -finger } else { finger };
-    let approach = -up;
-    let basis = Rotation3::from_basis_unchecked(&[finger.cross(&approach), finger, approach]);
-    let pose = Isometry3::from_parts(Translation3::from(position.coords), UnitQuaternion::from_rotation_matrix(&basis));
+    let pose = Isometry3::from_parts(Translation3::from(position.coords), grasp_rotation(&finger));
     Some(GraspEstimate { pose, score: detection.score })
+}
+
+/// The grasp frame's rotation for a finger axis `finger` (unit, horizontal): z (approach)
+/// straight down, y along the fingers.
+fn grasp_rotation(finger: &Vector3<f64>) -> UnitQuaternion<f64> {
+    let approach = -Vector3::z();
+    UnitQuaternion::from_rotation_matrix(&Rotation3::from_basis_unchecked(&[finger.cross(&approach), *finger, approach]))
 }
 
 /// `pose` (approach straight down) with its finger axis (y) turned to `yaw` about the base z.
 pub fn with_finger_yaw(pose: &Isometry3<f64>, yaw: f64) -> Isometry3<f64> {
-    let finger = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
-    let approach = -Vector3::z();
-    let basis = Rotation3::from_basis_unchecked(&[finger.cross(&approach), finger, approach]);
-    Isometry3::from_parts(pose.translation, UnitQuaternion::from_rotation_matrix(&basis))
+    Isometry3::from_parts(pose.translation, grasp_rotation(&Vector3::new(yaw.cos(), yaw.sin(), 0.0)))
 }
 
 /// For the demonstration's own frames: how far (m) the labelled grasp position lies below the

@@ -13,7 +13,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use super::depth_yaw::{depth_yaw, DepthYaw};
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
-use super::grasp_types::{reasons, GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams, YawSource};
+use super::grasp_types::{reasons, GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams};
 use super::knob::knob_top;
 use super::label::wrap_half_turn;
 
@@ -196,7 +196,7 @@ where
     /// geometry is off or has not been believable yet).
     fn with_fused_yaw(&mut self, look: &Look, estimate: GraspEstimate) -> GraspEstimate {
         let y = &self.params.yaw;
-        let Some(prior) = y.prior.filter(|_| y.source == YawSource::Geometry) else { return estimate };
+        let Some(prior) = y.geometry_prior() else { return estimate };
         let fused = match measure_yaw(look, &estimate, y).filter(|m| m.believable) {
             Some(m) => Some(self.yaw.add(prior.finger_yaw(m.edge_yaw), m.ratio, y)),
             None => {
@@ -397,7 +397,7 @@ pub fn estimate_grasp_with_yaw(look: &Look, detection: &Detection, params: &Gras
     let estimate = refine(look, estimate_grasp(look, detection, params.below_surface)?, params);
     let params = &params.yaw;
     let measured = measure_yaw(look, &estimate, params);
-    match (measured.filter(|m| m.believable), params.prior.filter(|_| params.source == YawSource::Geometry)) {
+    match (measured.filter(|m| m.believable), params.geometry_prior()) {
         (Some(m), Some(prior)) => Some((GraspEstimate { pose: with_finger_yaw(&estimate.pose, prior.finger_yaw(m.edge_yaw)), ..estimate }, Some(m))),
         _ => Some((estimate, measured)),
     }

@@ -73,6 +73,13 @@ pub struct YawParams {
     pub evidence_fade: f64,
 }
 
+impl YawParams {
+    /// The prior the geometry's yaw needs, when the geometry is the source and one was learned.
+    pub fn geometry_prior(&self) -> Option<YawPrior> {
+        self.prior.filter(|_| self.source == YawSource::Geometry)
+    }
+}
+
 impl Default for YawParams {
     fn default() -> Self {
         Self {
