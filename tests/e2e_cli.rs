@@ -269,7 +269,7 @@ fn sigint_and_sigterm_finish_the_recording_then_exit_130_and_143() {
         assert!(partials(&dir).is_empty(), "{:?}", partials(&dir));
         let bytes = std::fs::read(&out).unwrap();
         assert!(mcap::Summary::read(&bytes).unwrap().is_some());
-        let rec = ec_runtime::recording::read(&out).unwrap();
+        let rec = ec_rig::recording::read(&out).unwrap();
         assert!(rec.report.complete && rec.messages.len() > 500, "{:?}", rec.report);
         assert_eq!(rec.metadata["ec.recording"]["ended"], format!("interrupted by {name}"));
     }
@@ -292,7 +292,7 @@ fn kill_9_leaves_a_partial_file_that_the_readers_recover() {
     let partial = partials(&dir);
     assert_eq!(partial.len(), 1);
     assert!(partial[0].file_name().unwrap().to_string_lossy().starts_with(&format!("killed.mcap.{pid}-")), "{partial:?}");
-    let rec = ec_runtime::recording::read(&partial[0]).unwrap();
+    let rec = ec_rig::recording::read(&partial[0]).unwrap();
     assert!(!rec.report.complete && rec.report.cut_off.is_some());
     let states: Vec<_> = rec.messages.iter().filter(|m| m.topic() == "/robot/state").collect();
     assert!(states.len() > 200, "{:?}", rec.report);
@@ -338,7 +338,7 @@ fn recording_onto_an_existing_file_needs_force() {
     assert_clear_error(&ec(&["demo", "record", "--scene", "lock1", "--out", p]), &["--out", "reach.mcap exists", "--force"]);
     let forced = ec(&["run", "--duration", "0.2", "--record", p, "--force"]);
     assert!(forced.status.success(), "{}", String::from_utf8_lossy(&forced.stderr));
-    let rec = ec_runtime::recording::read(&path).unwrap();
+    let rec = ec_rig::recording::read(&path).unwrap();
     assert_eq!(rec.messages.iter().filter(|m| m.topic() == "/robot/state").count(), 200);
     assert!(partials(&dir).is_empty());
 }

@@ -408,7 +408,7 @@ fn notch_impacts_in_a_recorded_demonstration_do_not_fire_the_force_limit() {
     use ec_control::events::{EventMonitor, MonitorInput};
     use ec_control::{Event, EventThresholds};
     let f = fixture();
-    let demo = ec_runtime::demo_file::read(&f.lock_demo).unwrap();
+    let demo = ec_rig::demo_file::read(&f.lock_demo).unwrap();
     let opening = demo.opening();
     let mut monitor = EventMonitor::new(EventThresholds::default());
     let mut raw_peak: f64 = 0.0;
@@ -433,12 +433,12 @@ fn notch_impacts_in_a_recorded_demonstration_do_not_fire_the_force_limit() {
 
 #[test]
 fn a_demonstration_without_motion_has_no_segments_and_is_refused() {
-    use ec_runtime::demo::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED, MARKER_OPENING_DONE, TOPIC_MARKER};
-    use ec_runtime::messages::RobotState;
-    use ec_runtime::recorder::Recorder;
+    use ec_rig::demo_file::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED, MARKER_OPENING_DONE, TOPIC_MARKER};
+    use ec_rig::messages::RobotState;
+    use ec_rig::recorder::Recorder;
     let d = dir("still");
     let path = d.join("still.mcap");
-    let robot = ec_runtime::frames::RobotFrames::load(&ec_runtime::env::default_urdf()).unwrap();
+    let robot = ec_rig::frames::RobotFrames::load(&ec_rig::env::default_urdf()).unwrap();
     let meta = [("scene".to_string(), "lock1".to_string()), ("seed".to_string(), "0".to_string())].into_iter().collect();
     let mut rec = Recorder::create(&path, &meta).unwrap();
     rec.add_topic(TOPIC_MARKER, "ec.Marker", r#"{"type":"object"}"#).unwrap();

@@ -5,8 +5,8 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use ec_control::{ArmCommand, Plant};
-use ec_runtime::session::{self, RunOptions, Target};
-use ec_runtime::sidecar::{SessionConfig, SimError, SimSession, Stepping};
+use ec_rig::session::{self, RunOptions, Target};
+use ec_rig::sidecar::{SessionConfig, SimError, SimSession, Stepping};
 
 /// Several tests measure time (detection within 1 s, a contended machine): they run one at a time.
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -181,7 +181,7 @@ fn torque_limits_and_non_finite_commands_are_handled_by_the_robot() {
     assert!((tau[0] - 87.0).abs() < 1e-9 && (tau[4] - 12.0).abs() < 1e-9, "{tau:?}");
     let nan = ArmCommand { tau: ec_control::JointVector::from([f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]), ..ArmCommand::default() };
     sim.step(&nan).unwrap();
-    assert_eq!(sim.raw_state().status, ec_runtime::messages::state_status::BAD_COMMAND);
+    assert_eq!(sim.raw_state().status, ec_rig::messages::state_status::BAD_COMMAND);
     assert!(sim.raw_state().tau_measured.iter().all(|t| *t == 0.0));
 }
 
@@ -192,7 +192,7 @@ fn wrist_sensor_reads_the_hand_weight_and_compensation_removes_it() {
     for _ in 0..10 {
         sim.step(&ArmCommand::default()).unwrap();
     }
-    let model = ec_control::RobotModel::from_urdf_file(ec_runtime::env::default_urdf(), "panda_hand_tcp").unwrap();
+    let model = ec_control::RobotModel::from_urdf_file(ec_rig::env::default_urdf(), "panda_hand_tcp").unwrap();
     let (frame, load) = ec_control::ToolLoad::from_model(&model, "panda_ft_sensor").unwrap();
     let state = *sim.state();
     let raw = state.wrench_sensor;

@@ -6,7 +6,7 @@ use std::sync::Mutex;
 
 use ec_augment::segment::angle_between;
 use ec_runtime::demo::{self, DemoOptions, Probe};
-use ec_runtime::sidecar::SessionConfig;
+use ec_rig::sidecar::SessionConfig;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -34,7 +34,7 @@ const MAX_SLIP: f64 = 0.002;
 /// Every mechanism spec (`assets/mechanisms/*.toml`, or `EC_MECHANISMS_DIR`), so that a new
 /// variant is covered by the grasp tests without editing them.
 fn mechanisms() -> Vec<String> {
-    let dir = std::env::var_os("EC_MECHANISMS_DIR").map(PathBuf::from).unwrap_or_else(|| ec_runtime::env::project_root().join("assets/mechanisms"));
+    let dir = std::env::var_os("EC_MECHANISMS_DIR").map(PathBuf::from).unwrap_or_else(|| ec_rig::env::project_root().join("assets/mechanisms"));
     let mut names: Vec<String> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
         .filter_map(|e| {
@@ -124,7 +124,7 @@ fn the_scripted_demonstrator_opens_every_lock_and_drawer_with_a_grasp_that_holds
         assert!(summary.opened && summary.grasped, "{name}: {summary:?}");
         // Low contact forces, as a person who knows the mechanism opens it.
         assert!(summary.p95_applied_force_n < 5.0, "{name}: {summary:?}");
-        let file = ec_runtime::demo_file::read(&summary.out).unwrap();
+        let file = ec_rig::demo_file::read(&summary.out).unwrap();
         assert!(file.markers.contains_key("grasp_closed") && file.markers.contains_key("opening_done"));
 
         // The demonstration holds only what a real robot records: no simulator truth.
@@ -140,7 +140,7 @@ fn the_scripted_demonstrator_opens_every_lock_and_drawer_with_a_grasp_that_holds
         assert_eq!(summary.truth, demo::truth_path(&summary.out));
         assert!(summary.truth.to_string_lossy().ends_with(&format!("{name}-{seed}.truth.mcap")));
         let (truth, _) = mcap_messages(&summary.truth);
-        assert!(truth.iter().all(|(t, ..)| t == demo::TOPIC_PRIVILEGED || t == demo::TOPIC_MARKER), "{name}");
+        assert!(truth.iter().all(|(t, ..)| t == demo::TOPIC_PRIVILEGED || t == ec_rig::demo_file::TOPIC_MARKER), "{name}");
         let truth: BTreeMap<u64, &serde_json::Value> = truth.iter().filter(|(t, ..)| t == demo::TOPIC_PRIVILEGED).map(|(_, time, v)| (*time, v)).collect();
         assert!(truth.len() > 100, "{name}: {} privileged states", truth.len());
 
@@ -200,7 +200,7 @@ fn two_demonstrators_give_the_same_segments_and_different_forces() {
             ..DemoOptions::default()
         };
         let summary = demo::record(&options).unwrap();
-        let file = ec_runtime::demo_file::read(&summary.out).unwrap();
+        let file = ec_rig::demo_file::read(&summary.out).unwrap();
         let segments = ec_augment::segment(&file.opening(), &Default::default()).unwrap();
         runs.push((file, segments));
     }
@@ -212,7 +212,7 @@ fn two_demonstrators_give_the_same_segments_and_different_forces() {
         assert!(angle < 10.0, "directions differ by {angle:.1}°: {sa:?} vs {sb:?}");
     }
     // The force profiles differ: compare the applied force over the first 3 s of each opening.
-    let profile = |file: &ec_runtime::demo_file::DemoFile| -> Vec<nalgebra::Vector3<f64>> {
+    let profile = |file: &ec_rig::demo_file::DemoFile| -> Vec<nalgebra::Vector3<f64>> {
         file.opening().samples.iter().step_by(10).take(300).map(|s| -s.wrench.fixed_rows::<3>(0)).collect()
     };
     let (pa, pb) = (profile(&runs[0].0), profile(&runs[1].0));
@@ -223,7 +223,7 @@ fn two_demonstrators_give_the_same_segments_and_different_forces() {
 #[test]
 fn the_runtime_can_move_a_mechanism_during_an_approach() {
     use ec_control::{ArmCommand, Plant};
-    use ec_runtime::sidecar::{SimSession, Stepping};
+    use ec_rig::sidecar::{SimSession, Stepping};
     let _guard = serial();
     let mut finals = Vec::new();
     for stepping in [Stepping::Native, Stepping::Python] {

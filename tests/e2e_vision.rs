@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::OnceLock;
 
-use ec_runtime::recording;
+use ec_rig::recording;
 
 fn ec(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_ec")).args(args).output().expect("ec runs")

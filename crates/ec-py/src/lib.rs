@@ -11,8 +11,8 @@ mod sidecar_loop;
 
 use std::path::PathBuf;
 
-use ::ec_runtime::session::{self, RunOptions, Target};
-use ::ec_runtime::sidecar::SessionConfig;
+use ::ec_rig::session::{self, RunOptions, Target};
+use ::ec_rig::sidecar::SessionConfig;
 use ec_control::{JointVector, RobotModel as Model};
 use pyo3::exceptions::{PyFileExistsError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -46,7 +46,7 @@ impl RobotModel {
     #[new]
     #[pyo3(signature = (urdf=None, arm_tip="panda_hand_tcp"))]
     fn new(urdf: Option<PathBuf>, arm_tip: &str) -> PyResult<Self> {
-        let path = urdf.unwrap_or_else(::ec_runtime::env::default_urdf);
+        let path = urdf.unwrap_or_else(::ec_rig::env::default_urdf);
         Ok(Self { model: Model::from_urdf_file(&path, arm_tip).map_err(value_error)? })
     }
 
@@ -82,7 +82,7 @@ impl RobotModel {
 
 /// Runs `work` on its own thread while this one waits without the GIL and lets Python's signal
 /// handlers run every 50 ms. On KeyboardInterrupt (or any exception a handler raises) it sets
-/// `ec_runtime::interrupt`'s flag, waits for `work` to notice and return (a recording is finished
+/// `ec_rig::interrupt`'s flag, waits for `work` to notice and return (a recording is finished
 /// at its next write), clears the flag and raises the exception. For every long call.
 fn interruptible<T: Send>(py: Python<'_>, work: impl FnOnce() -> T + Send) -> PyResult<T> {
     let (done_tx, done_rx) = std::sync::mpsc::channel();
@@ -101,9 +101,9 @@ fn interruptible<T: Send>(py: Python<'_>, work: impl FnOnce() -> T + Send) -> Py
                 }
             }
             if let Err(signal_error) = py.check_signals() {
-                ::ec_runtime::interrupt::request(::ec_runtime::interrupt::SIGINT);
+                ::ec_rig::interrupt::request(::ec_rig::interrupt::SIGINT);
                 let _ = py.detach(|| done_rx.lock().expect("one waiter").recv());
-                ::ec_runtime::interrupt::clear();
+                ::ec_rig::interrupt::clear();
                 return Err(signal_error);
             }
         }
@@ -164,9 +164,9 @@ fn runtime_error(e: &anyhow::Error) -> PyErr {
     let message = format!("{e:#}");
     if e.chain().any(|c| c.is::<ec_augment::PolicyError>()) {
         PolicyError::new_err(message)
-    } else if e.chain().any(|c| c.is::<::ec_runtime::contact::ContactDemoError>() || c.is::<::ec_runtime::demo_file::DemoFileError>()) {
+    } else if e.chain().any(|c| c.is::<::ec_runtime::contact::ContactDemoError>() || c.is::<::ec_rig::demo_file::DemoFileError>()) {
         DemonstrationError::new_err(message)
-    } else if e.chain().any(|c| c.is::<::ec_runtime::sidecar::SimError>()) {
+    } else if e.chain().any(|c| c.is::<::ec_rig::sidecar::SimError>()) {
         SidecarError::new_err(message)
     } else if e.chain().any(|c| c.is::<::ec_runtime::trials::TrialsError>()) {
         PyValueError::new_err(message)
@@ -188,7 +188,7 @@ fn augment_contact(py: Python<'_>, demo: PathBuf, out: PathBuf, method: &str, re
             }
         }
     }
-    let options = ::ec_runtime::contact::AugmentOptions { demo, out, record, overwrite, params: Default::default(), urdf: ::ec_runtime::env::default_urdf() };
+    let options = ::ec_runtime::contact::AugmentOptions { demo, out, record, overwrite, params: Default::default(), urdf: ::ec_rig::env::default_urdf() };
     let outcome = match method {
         "augmented" => interruptible(py, || ::ec_runtime::contact::augment(&options))?,
         "demonstration" => ::ec_runtime::contact::demonstration_policy(&options),
@@ -225,7 +225,7 @@ fn run_trials(
         record_every,
         time_limit_s: 60.0,
         grasp_params: None,
-        urdf: ::ec_runtime::env::default_urdf(),
+        urdf: ::ec_rig::env::default_urdf(),
         progress: false,
     };
     let outcome = interruptible(py, || ::ec_runtime::trials::run_trials(&options))?;
@@ -303,7 +303,7 @@ fn grasp_estimate(
 #[pyfunction]
 #[pyo3(signature = (prefix=None))]
 fn message_layouts(py: Python<'_>, prefix: Option<&str>) -> PyResult<Py<PyAny>> {
-    to_python_json(py, &::ec_runtime::messages::contract(prefix))
+    to_python_json(py, &::ec_rig::messages::contract(prefix))
 }
 
 #[pymodule(name = "ec_runtime")]
@@ -320,6 +320,6 @@ fn ec_runtime_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("DemonstrationError", m.py().get_type::<DemonstrationError>())?;
     m.add("SidecarError", m.py().get_type::<SidecarError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
-    m.add("ICEORYX2_VERSION", ::ec_runtime::env::ICEORYX2_VERSION)?;
+    m.add("ICEORYX2_VERSION", ::ec_rig::env::ICEORYX2_VERSION)?;
     Ok(())
 }

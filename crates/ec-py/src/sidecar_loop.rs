@@ -7,8 +7,8 @@
 use std::ffi::{c_void, CString};
 use std::time::{Duration, Instant};
 
-use ::ec_runtime::ipc::{publisher, subscriber, Doorbell, Side};
-use ::ec_runtime::messages::{
+use ::ec_rig::ipc::{publisher, subscriber, Doorbell, Side};
+use ::ec_rig::messages::{
     command_flags, command_kind, scene_kind, state_status, CameraFrame, Detections, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF,
 };
 use iceoryx2::port::publisher::Publisher;
@@ -136,12 +136,12 @@ impl SidecarLoop {
         set_log_level(LogLevel::Error);
         let iox = |what: &'static str| move |e: &dyn std::fmt::Debug| PyRuntimeError::new_err(format!("iceoryx2 {what}: {e:?}"));
         let node = NodeBuilder::new().create::<ipc::Service>().map_err(|e| iox("node")(&e))?;
-        let ipc_err = |e: ::ec_runtime::ipc::IpcError| PyRuntimeError::new_err(e.to_string());
+        let ipc_err = |e: ::ec_rig::ipc::IpcError| PyRuntimeError::new_err(e.to_string());
         let commands = subscriber::<JointCommand>(&node, prefix, "command", None).map_err(ipc_err)?;
         let states = publisher::<RobotState>(&node, prefix, "state", None).map_err(ipc_err)?;
         let frames = publisher::<CameraFrame>(&node, prefix, "camera", None).map_err(ipc_err)?;
         let privileged = publisher::<PrivilegedState>(&node, prefix, "privileged", None).map_err(ipc_err)?;
-        let detections = publisher::<Detections>(&node, prefix, ::ec_runtime::messages::channel::DETECTIONS, None).map_err(ipc_err)?;
+        let detections = publisher::<Detections>(&node, prefix, ::ec_rig::messages::channel::DETECTIONS, None).map_err(ipc_err)?;
         let scene = subscriber::<SceneCommand>(&node, prefix, "scene", None).map_err(ipc_err)?;
         let bell = if doorbell_fd >= 0 { Some(Doorbell::from_fd(doorbell_fd).map_err(|e| PyOSError::new_err(format!("doorbell: {e}")))?) } else { None };
         let zero = JointCommand::default();

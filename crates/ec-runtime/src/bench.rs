@@ -8,9 +8,10 @@ use anyhow::Context;
 use ec_control::{ImpedanceGains, Plant, ReachController, RobotModel};
 use serde::Serialize;
 
-use crate::env;
-use crate::session::{Target, TCP_FRAME};
-use crate::sidecar::{SessionConfig, SimSession, Stepping};
+use ec_rig::env;
+use ec_rig::frames::TCP_FRAME;
+use ec_rig::session::Target;
+use ec_rig::sidecar::{SessionConfig, SimSession, Stepping};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct LoopBench {
@@ -310,7 +311,7 @@ pub fn run_vision(
             for _ in 0..n {
                 let (_, detections) = sim.step_detect(&hold)?;
                 let d = detections.context("the sidecar sent no detections")?;
-                anyhow::ensure!(d.status == crate::messages::detections_status::OK, "the sidecar could not detect (status {})", d.status);
+                anyhow::ensure!(d.status == ec_rig::messages::detections_status::OK, "the sidecar could not detect (status {})", d.status);
                 inference_us += d.inference_us;
             }
             let per_detect = t.elapsed().as_secs_f64() / f64::from(n);

@@ -17,11 +17,11 @@ use nalgebra::Isometry3;
 use serde::Serialize;
 use serde_json::json;
 
-use crate::demo::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED};
-use crate::demo_file::{self, DemoFile};
-use crate::frames::RobotFrames;
-use crate::recorder::{RecordOptions, Recorder, TOPIC_STATE};
-use crate::sidecar::{SessionConfig, SimSession};
+use ec_rig::demo_file::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED};
+use ec_rig::demo_file::{self, DemoFile};
+use ec_rig::frames::RobotFrames;
+use ec_rig::recorder::{RecordOptions, Recorder, TOPIC_STATE};
+use ec_rig::sidecar::{SessionConfig, SimSession};
 
 pub const TOPIC_PHASE: &str = "/augment/phase";
 pub const TOPIC_HYPOTHESIS: &str = "/augment/hypothesis";
@@ -99,7 +99,7 @@ pub fn load_demo(path: &Path) -> anyhow::Result<ContactDemo> {
 
 /// The joint configuration of the first `/robot/state` at or after `time` in a recording.
 pub fn joint_state_at(path: &Path, time: f64) -> anyhow::Result<JointVector> {
-    let reader = crate::recording::Reader::open(path)?;
+    let reader = ec_rig::recording::Reader::open(path)?;
     for message in reader {
         let message = message?;
         if message.topic() != TOPIC_STATE || message.time_s() < time - 1e-9 {
@@ -218,12 +218,12 @@ pub fn augment(options: &AugmentOptions) -> anyhow::Result<AugmentSummary> {
     let mut last_phase: Option<Phase> = None;
     let mut failure: Option<String> = None;
     let mut observe = |p: &ArmEndEffector<SimSession>, _c: &EeCommand, phase: &Phase| -> Result<(), Interrupt> {
-        if crate::interrupt::requested() {
+        if ec_rig::interrupt::requested() {
             return Err(Interrupt("interrupted".into()));
         }
         let Some(rec) = recorder.as_mut() else { return Ok(()) };
         let raw = p.inner().raw_state();
-        let result = (|| -> Result<(), crate::recorder::RecordError> {
+        let result = (|| -> Result<(), ec_rig::recorder::RecordError> {
             if last_phase.as_ref() != Some(phase) {
                 rec.json(TOPIC_PHASE, raw.time, &phase_json(phase, raw.time))?;
                 last_phase = Some(phase.clone());
@@ -258,7 +258,7 @@ pub fn augment(options: &AugmentOptions) -> anyhow::Result<AugmentSummary> {
 }
 
 fn phase_json(phase: &Phase, time: f64) -> serde_json::Value {
-    let stamp = crate::recorder::stamp(time);
+    let stamp = ec_rig::recorder::stamp(time);
     match phase {
         Phase::Test { segment, hypothesis, direction } => {
             json!({"timestamp": stamp, "phase": "test", "segment": segment, "hypothesis": hypothesis, "direction": direction})

@@ -24,18 +24,15 @@ use serde_json::json;
 
 pub use ec_augment::demonstrator::{Probe, PROBE_SLIDE_FORCE, SIDE_PUSH_FORCE};
 
-use crate::frames::RobotFrames;
-use crate::ipc::FrameSample;
-use crate::messages::{mechanism_kind, PrivilegedState};
-use crate::recorder::Recorder;
-use crate::sidecar::{SessionConfig, SimError, SimSession};
+use ec_rig::demo_file::TOPIC_MARKER;
+use ec_rig::frames::RobotFrames;
+use ec_rig::ipc::FrameSample;
+use ec_rig::messages::{mechanism_kind, PrivilegedState};
+use ec_rig::recorder::Recorder;
+use ec_rig::sidecar::{SessionConfig, SimError, SimSession};
 
-pub const TOPIC_MARKER: &str = "/demo/marker";
 pub const TOPIC_PRIVILEGED: &str = "/privileged/mechanism";
 /// The markers' names ([`Marker::name`]).
-pub const MARKER_APPROACH_START: &str = "approach_start";
-pub const MARKER_GRASP_CLOSED: &str = "grasp_closed";
-pub const MARKER_OPENING_DONE: &str = "opening_done";
 
 const SCHEMA_MARKER: &str = r#"{"title":"ec.Marker","description":"An event of a demonstration: approach_start, grasp_closed, opening_done.","type":"object","properties":{"timestamp":{"type":"object"},"name":{"type":"string"},"time":{"type":"number"}}}"#;
 const SCHEMA_PRIVILEGED: &str = r#"{"title":"ec.PrivilegedState","description":"Simulator truth (never used by policies): mechanism joints, travels, base and true grasp poses, finger contacts.","type":"object"}"#;
@@ -224,7 +221,7 @@ struct Watch<'r> {
     /// |applied force| of every recorded tick of the opening (for the summary's percentile).
     forces: Vec<f64>,
     /// A recording failed (the loop was interrupted with its message).
-    error: Option<crate::recorder::RecordError>,
+    error: Option<ec_rig::recorder::RecordError>,
 }
 
 impl<'r> Watch<'r> {
@@ -245,7 +242,7 @@ impl<'r> Watch<'r> {
         }
     }
 
-    fn fail(&mut self, e: crate::recorder::RecordError) -> Interrupt {
+    fn fail(&mut self, e: ec_rig::recorder::RecordError) -> Interrupt {
         let message = format!("recording failed: {e}");
         self.error = Some(e);
         Interrupt(message)
@@ -298,7 +295,7 @@ impl<'m> Observer<Hand<'m, DemoSim>> for Watch<'_> {
 
     fn marker(&mut self, hand: &Hand<'m, DemoSim>, marker: Marker) -> Result<(), Interrupt> {
         let t = hand.inner().sim.state().time;
-        let stamp = crate::recorder::stamp(t);
+        let stamp = ec_rig::recorder::stamp(t);
         let value = json!({"timestamp": stamp, "name": marker.name(), "time": t});
         let written = [self.recorder.as_mut(), self.truth_recorder.as_mut()].into_iter().flatten().try_for_each(|r| r.json(TOPIC_MARKER, t, &value));
         written.map_err(|e| self.fail(e))?;
@@ -477,6 +474,7 @@ pub fn establish_grasp(session: &SessionConfig, robot: &RobotFrames, seed: u64) 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ec_rig::demo_file::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED, MARKER_OPENING_DONE};
 
     #[test]
     fn marker_names_are_the_demonstrators() {

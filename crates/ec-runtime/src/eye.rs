@@ -2,12 +2,12 @@
 //! renders (and detects) on the next step, and the camera pose comes from forward kinematics at
 //! that step's state, as on a real robot.
 
-use ec_control::{ArmCommand, ArmState, Detection, Eye, Intrinsics, Look, Plant};
+use ec_control::{ArmCommand, ArmState, Detection, Eye, Look, Plant};
 
-use crate::frames::RobotFrames;
-use crate::ipc::FrameSample;
-use crate::messages::{detections_status, CameraFrame, Detections};
-use crate::sidecar::{SimError, SimSession};
+use ec_rig::frames::RobotFrames;
+use ec_rig::ipc::FrameSample;
+use ec_rig::messages::{detections_status, CameraFrame, Detections};
+use ec_rig::sidecar::{SimError, SimSession};
 
 /// A [`SimSession`] with eyes: the plant every vision behaviour drives (through
 /// [`ec_control::ArmEndEffector`]).
@@ -57,7 +57,7 @@ impl<'r> SeeingSim<'r> {
 
     fn make_look(&mut self, frame: &CameraFrame, detections: Option<&Detections>) -> Look {
         let state = self.sim.state();
-        let intrinsics = Intrinsics { fx: frame.fx, fy: frame.fy, cx: frame.cx, cy: frame.cy, width: frame.width as usize, height: frame.height as usize };
+        let intrinsics = frame.intrinsics();
         let n = intrinsics.width * intrinsics.height;
         let mut found = Vec::new();
         if let Some(d) = detections {

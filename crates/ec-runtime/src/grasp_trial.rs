@@ -18,12 +18,12 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 
 use crate::eye::SeeingSim;
-use crate::frames::{RobotFrames, CAMERA_FRAME};
-use crate::images::{self, BoxAnnotation};
-use crate::messages::{mechanism_kind, PrivilegedState};
-use crate::recorder::{RecordOptions, Recorder};
-use crate::session::Fnv;
-use crate::sidecar::{SessionConfig, SimSession};
+use ec_rig::frames::{RobotFrames, CAMERA_FRAME};
+use ec_rig::images::{self, BoxAnnotation};
+use ec_rig::messages::{mechanism_kind, PrivilegedState};
+use ec_rig::recorder::{RecordOptions, Recorder};
+use ec_rig::session::Fnv;
+use ec_rig::sidecar::{SessionConfig, SimSession};
 use crate::trials::{recording_path, scene_seed, Job, PolicyEntry, TrialResult, TrialsOptions, TOPIC_STEP, TOPIC_TRUTH};
 use crate::vision::ModelCard;
 
@@ -128,7 +128,7 @@ struct Watch<'a> {
 type Hand<'m, 'r> = ArmEndEffector<'m, SeeingSim<'r>>;
 
 impl Watch<'_> {
-    fn record(&mut self, f: impl FnOnce(&mut Recorder) -> Result<(), crate::recorder::RecordError>) -> Result<(), Interrupt> {
+    fn record(&mut self, f: impl FnOnce(&mut Recorder) -> Result<(), ec_rig::recorder::RecordError>) -> Result<(), Interrupt> {
         let Some(rec) = self.recorder.as_mut() else { return Ok(()) };
         f(rec).map_err(|e| {
             self.record_error = Some(e.to_string());
@@ -139,7 +139,7 @@ impl Watch<'_> {
 
 impl<'m, 'r> GraspObserver<Hand<'m, 'r>> for Watch<'_> {
     fn step(&mut self, plant: &Hand<'m, 'r>, _command: &EeCommand, _phase: GraspPhase) -> Result<(), Interrupt> {
-        if crate::interrupt::requested() {
+        if ec_rig::interrupt::requested() {
             return Err(Interrupt("interrupted".into()));
         }
         let sim = plant.inner().sim();
@@ -179,7 +179,7 @@ impl<'m, 'r> GraspObserver<Hand<'m, 'r>> for Watch<'_> {
             }
         }
         let name = serde_json::to_value(phase).unwrap_or_default();
-        self.record(|rec| rec.json(TOPIC_STEP, time, &json!({"timestamp": crate::recorder::stamp(time), "phase": name})))
+        self.record(|rec| rec.json(TOPIC_STEP, time, &json!({"timestamp": ec_rig::recorder::stamp(time), "phase": name})))
     }
 
     fn look(&mut self, plant: &Hand<'m, 'r>, look: &Look, estimate: Option<&GraspEstimate>) -> Result<(), Interrupt> {
@@ -197,13 +197,13 @@ impl<'m, 'r> GraspObserver<Hand<'m, 'r>> for Watch<'_> {
         let time = look.time;
         let estimate_json = estimate.map(|e| {
             let (t, q) = (e.pose.translation.vector, e.pose.rotation.quaternion());
-            json!({"timestamp": crate::recorder::stamp(time), "score": e.score, "position": [t.x, t.y, t.z], "orientation": [q.w, q.i, q.j, q.k]})
+            json!({"timestamp": ec_rig::recorder::stamp(time), "score": e.score, "position": [t.x, t.y, t.z], "orientation": [q.w, q.i, q.j, q.k]})
         });
         self.record(|rec| {
             let (w, h) = (frame.width, frame.height);
             let rgb = images::png_rgb(w, h, &frame.rgb[..(w * h * 3) as usize])
-                .map_err(|e| crate::recorder::RecordError::Write { path: rec.path().into(), message: e.to_string() })?;
-            rec.calibration_once(time, CAMERA_FRAME, &images::intrinsics_of(frame))?;
+                .map_err(|e| ec_rig::recorder::RecordError::Write { path: rec.path().into(), message: e.to_string() })?;
+            rec.calibration_once(time, CAMERA_FRAME, &frame.intrinsics())?;
             rec.json(images::TOPIC_IMAGE, time, &images::compressed_image(time, CAMERA_FRAME, "png", &rgb))?;
             rec.json(images::TOPIC_ANNOTATIONS, time, &images::annotations(time, &boxes))?;
             if let Some(e) = &estimate_json {
@@ -370,7 +370,7 @@ pub(crate) fn run_grasp_trial(
             if let Some(e) = watch.record_error.take() {
                 anyhow::bail!("recording failed: {e}");
             }
-            anyhow::bail!(crate::interrupt::Interrupted(crate::interrupt::signal().unwrap_or(crate::interrupt::SIGINT)));
+            anyhow::bail!(ec_rig::interrupt::Interrupted(ec_rig::interrupt::signal().unwrap_or(ec_rig::interrupt::SIGINT)));
         }
         Err(ec_augment::vision::GraspError::Run(ec_control::RunError::Plant(e))) => {
             return Err(anyhow::Error::new(e).context("the sidecar failed during the trial"))

@@ -2,7 +2,7 @@
 //!
 //! Exit status: 0 success; 1 an error (one line on stderr); 2 bad arguments (one line);
 //! 130 / 143 interrupted by SIGINT / SIGTERM (open recordings are finished first, see
-//! `ec_runtime::interrupt`); 141 stdout closed early (`ec … | head`), quietly.
+//! `ec_rig::interrupt`); 141 stdout closed early (`ec … | head`), quietly.
 
 mod cli;
 
@@ -10,7 +10,7 @@ use std::io::Write;
 use std::process::ExitCode;
 
 use clap::Parser;
-use ec_runtime::interrupt;
+use ec_rig::interrupt;
 
 /// The panic `println!` raises when stdout is a closed pipe.
 fn is_broken_pipe(message: &str) -> bool {

@@ -7,7 +7,7 @@ use anyhow::Context;
 use ec_augment::Segment;
 use plotters::prelude::*;
 
-use crate::demo_file::DemoFile;
+use ec_rig::demo_file::DemoFile;
 
 const DEFAULT_FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
 
@@ -85,7 +85,7 @@ struct TrialSeries {
 
 fn read_trial(label: &str, path: &Path) -> anyhow::Result<TrialSeries> {
     use nalgebra::{Quaternion, UnitQuaternion, Vector3};
-    let recording = crate::recording::read(path)?;
+    let recording = ec_rig::recording::read(path)?;
     let mut joints = Vec::new();
     let mut raw_forces = Vec::new();
     let mut steps = Vec::new();
@@ -98,7 +98,7 @@ fn read_trial(label: &str, path: &Path) -> anyhow::Result<TrialSeries> {
                 let v = m.json()?;
                 let jp: Vec<f64> = serde_json::from_value(v["joint_positions"].clone()).unwrap_or_default();
                 let bp: Vec<f64> = serde_json::from_value(v["base_pose"].clone()).unwrap_or_default();
-                lock = v["kind"].as_u64() == Some(u64::from(crate::messages::mechanism_kind::LOCK));
+                lock = v["kind"].as_u64() == Some(u64::from(ec_rig::messages::mechanism_kind::LOCK));
                 if bp.len() == 7 && base.is_none() {
                     base = Some(UnitQuaternion::from_quaternion(Quaternion::new(bp[3], bp[4], bp[5], bp[6])));
                 }
@@ -106,7 +106,7 @@ fn read_trial(label: &str, path: &Path) -> anyhow::Result<TrialSeries> {
                     joints.push((t, [jp[0], jp[1]]));
                 }
             }
-            crate::recorder::TOPIC_WRENCH => {
+            ec_rig::recorder::TOPIC_WRENCH => {
                 let v = m.json()?;
                 let e: Vec<f64> = serde_json::from_value(v["external"].clone()).unwrap_or_default();
                 if e.len() >= 3 {

@@ -24,11 +24,11 @@ use ec_control::{ArmEndEffector, EeCommand, Event, EventThresholds, ImpedanceGai
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-use crate::frames::RobotFrames;
-use crate::messages::{mechanism_kind, PrivilegedState};
-use crate::recorder::{RecordOptions, Recorder};
-use crate::session::Fnv;
-use crate::sidecar::{SessionConfig, SimError, SimSession};
+use ec_rig::frames::RobotFrames;
+use ec_rig::messages::{mechanism_kind, PrivilegedState};
+use ec_rig::recorder::{RecordOptions, Recorder};
+use ec_rig::session::Fnv;
+use ec_rig::sidecar::{SessionConfig, SimError, SimSession};
 
 pub const TOPIC_TRUTH: &str = "/trial/truth";
 pub const TOPIC_STEP: &str = "/trial/step";
@@ -196,7 +196,7 @@ pub(crate) struct Job {
 
 /// Mechanism scene names available (spec files), for validating `--scene`.
 pub fn available_mechanisms() -> Vec<String> {
-    let dir = std::env::var_os("EC_MECHANISMS_DIR").map(PathBuf::from).unwrap_or_else(|| crate::env::project_root().join("assets").join("mechanisms"));
+    let dir = std::env::var_os("EC_MECHANISMS_DIR").map(PathBuf::from).unwrap_or_else(|| ec_rig::env::project_root().join("assets").join("mechanisms"));
     let mut names: Vec<String> = std::fs::read_dir(&dir)
         .map(|entries| {
             entries
@@ -269,7 +269,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
         });
     }
     std::fs::create_dir_all(&options.out).map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;
-    crate::env::ensure_writable_dir(&options.out).map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;
+    ec_rig::env::ensure_writable_dir(&options.out).map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;
 
     // What is done already (resume), what is left.
     let mut results: BTreeMap<(usize, String, u32), TrialResult> = BTreeMap::new();
@@ -289,7 +289,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
     }
     let skipped = results.len() as u32;
     let total = jobs.len();
-    let _defer = crate::interrupt::defer();
+    let _defer = ec_rig::interrupt::defer();
     let policies = Arc::new(policies);
     let queue = Arc::new(Mutex::new(jobs));
     let (tx, rx) = mpsc::channel::<(Job, anyhow::Result<TrialResult>)>();
@@ -299,7 +299,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
         handles.push(std::thread::spawn(move || -> anyhow::Result<()> {
             let robot = RobotFrames::load(&options.urdf)?;
             loop {
-                if crate::interrupt::requested() {
+                if ec_rig::interrupt::requested() {
                     return Ok(());
                 }
                 let Some(job) = queue.lock().unwrap_or_else(|p| p.into_inner()).pop_front() else { return Ok(()) };
@@ -323,7 +323,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
         let result = match result {
             Ok(r) => r,
             // A trial cut short by Ctrl-C is not done (it reruns on resume), whatever it failed with.
-            Err(e) if e.downcast_ref::<crate::interrupt::Interrupted>().is_some() || crate::interrupt::requested() => {
+            Err(e) if e.downcast_ref::<ec_rig::interrupt::Interrupted>().is_some() || ec_rig::interrupt::requested() => {
                 interrupted = true;
                 continue;
             }
@@ -348,7 +348,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
-    interrupted |= crate::interrupt::requested();
+    interrupted |= ec_rig::interrupt::requested();
     let cells = cells(options, &policies, &results);
     write_tables(&options.out, &cells, options.n)?;
     let report = TrialsReport { cells, wall_s: wall.elapsed().as_secs_f64(), ran, skipped, interrupted, out: options.out.clone() };
@@ -566,7 +566,7 @@ fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, 
     let mut timed_out = false;
     let mut record_error: Option<String> = None;
     let mut observe = |p: &ArmEndEffector<SimSession>, _c: &EeCommand, phase: &Phase| -> Result<(), Interrupt> {
-        if crate::interrupt::requested() {
+        if ec_rig::interrupt::requested() {
             return Err(Interrupt("interrupted".into()));
         }
         let sim = p.inner();
@@ -583,13 +583,13 @@ fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, 
             max_first = max_first.max(t.joint_positions[0]);
         }
         let Some(rec) = recorder.as_mut() else { return Ok(()) };
-        let result = (|| -> Result<(), crate::recorder::RecordError> {
+        let result = (|| -> Result<(), ec_rig::recorder::RecordError> {
             if last_phase.as_ref() != Some(phase) {
                 let (name, step) = match phase {
                     Phase::Step { index } => ("step", Some(*index)),
                     _ => ("hold", None),
                 };
-                let stamp = crate::recorder::stamp(raw.time);
+                let stamp = ec_rig::recorder::stamp(raw.time);
                 rec.json(TOPIC_STEP, raw.time, &json!({"timestamp": stamp, "phase": name, "step": step}))?;
                 last_phase = Some(phase.clone());
             }
@@ -615,7 +615,7 @@ fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, 
             if let Some(e) = record_error {
                 anyhow::bail!("recording failed: {e}");
             }
-            anyhow::bail!(crate::interrupt::Interrupted(crate::interrupt::signal().unwrap_or(crate::interrupt::SIGINT)));
+            anyhow::bail!(ec_rig::interrupt::Interrupted(ec_rig::interrupt::signal().unwrap_or(ec_rig::interrupt::SIGINT)));
         }
         Err(RunError::Plant(e)) => return Err(anyhow::Error::new(e).context("the sidecar failed during the trial")),
         Err(e) => return Err(e.into()),
@@ -683,7 +683,7 @@ pub struct TrialsBench {
 
 /// Measures trials of `policy` on `scene`: `trials` with one worker, then with two.
 pub fn bench(policy: &Path, scene: &str, trials: u32, out: &Path, progress: impl Fn(&str)) -> anyhow::Result<TrialsBench> {
-    let urdf = crate::env::default_urdf();
+    let urdf = ec_rig::env::default_urdf();
     let options = |workers: usize, dir: &str| TrialsOptions {
         experiment: Experiment::Open,
         policies: vec![policy.to_path_buf()],

@@ -24,13 +24,13 @@ use nalgebra::{Isometry3, Vector6};
 use serde::Serialize;
 use serde_json::{json, Value};
 
-use crate::demo::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED};
-use crate::demo_file::{self, DemoFile};
+use ec_rig::demo_file::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED};
+use ec_rig::demo_file::{self, DemoFile};
 use crate::eye::SeeingSim;
-use crate::frames::{RobotFrames, BASE_FRAME, CAMERA_FRAME};
-use crate::images::{self, BoxAnnotation, DEPTH_SCALE};
-use crate::recorder::{RecordOptions, Recorder, TOPIC_CALIBRATION, TOPIC_DEPTH, TOPIC_RGB, TOPIC_STATE};
-use crate::sidecar::{SessionConfig, SimSession};
+use ec_rig::frames::{RobotFrames, BASE_FRAME, CAMERA_FRAME};
+use ec_rig::images::{self, BoxAnnotation, DEPTH_SCALE};
+use ec_rig::recorder::{RecordOptions, Recorder, TOPIC_CALIBRATION, TOPIC_DEPTH, TOPIC_RGB, TOPIC_STATE};
+use ec_rig::sidecar::{SessionConfig, SimSession};
 
 pub const TOPIC_LABEL: &str = "/dataset/label";
 pub const DATASET_FORMAT: &str = "ec-vision-dataset/1";
@@ -336,7 +336,7 @@ pub fn build_dataset(options: &VisionOptions) -> anyhow::Result<DatasetSummary> 
         return Err(VisionDatasetError::NoImages.into());
     }
     if let Some(dir) = options.out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        crate::env::ensure_writable_dir(dir).with_context(|| format!("cannot write the dataset into {}", dir.display()))?;
+        ec_rig::env::ensure_writable_dir(dir).with_context(|| format!("cannot write the dataset into {}", dir.display()))?;
     }
     let demo = load_grasp_demo(&options.demo)?;
     let robot = RobotFrames::load(&options.urdf)?;
@@ -409,7 +409,7 @@ fn augmented_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &RobotFra
         })();
         let look = match leg_result {
             Ok(look) => look,
-            Err(_) if crate::interrupt::requested() => {
+            Err(_) if ec_rig::interrupt::requested() => {
                 stopped = true;
                 break;
             }
@@ -479,7 +479,7 @@ fn summary(
 }
 
 fn interrupted() -> Result<(), ec_control::Interrupt> {
-    if crate::interrupt::requested() {
+    if ec_rig::interrupt::requested() {
         Err(ec_control::Interrupt("interrupted".into()))
     } else {
         Ok(())
@@ -505,7 +505,7 @@ struct DemoFrame {
 /// The demonstration's camera frames (`/camera/wrist/*`), each with the camera pose from the
 /// joint state of the same tick.
 fn demo_frames(demo: &GraspDemo, robot: &RobotFrames) -> anyhow::Result<(Vec<DemoFrame>, Intrinsics)> {
-    let reader = crate::recording::Reader::open(&demo.path)?;
+    let reader = ec_rig::recording::Reader::open(&demo.path)?;
     let b64 = base64::engine::general_purpose::STANDARD;
     let mut states: Vec<(f64, JointVector, f64)> = Vec::new();
     let mut rgb: BTreeMap<u64, Vec<u8>> = BTreeMap::new();
@@ -650,7 +650,7 @@ impl ModelCard {
     /// Writes the card of `model`, trained on `dataset` with `config`.
     pub fn write_for(model: &Path, dataset: &Path, config: &str) -> anyhow::Result<PathBuf> {
         // The dataset's description is written last, after the frames.
-        let mut reader = crate::recording::Reader::open(dataset)?;
+        let mut reader = ec_rig::recording::Reader::open(dataset)?;
         for message in reader.by_ref() {
             message?;
         }

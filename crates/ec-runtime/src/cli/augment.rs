@@ -106,7 +106,7 @@ fn run_vision(demo: PathBuf, out: PathBuf, images: usize, method: Method, seed: 
         Method::Augmented => DatasetMethod::Augmented,
         Method::Demonstration => DatasetMethod::Demonstration,
     };
-    let options = VisionOptions { demo, out, images, seed, urdf: ec_runtime::env::default_urdf(), overwrite: force, method, progress: !json };
+    let options = VisionOptions { demo, out, images, seed, urdf: ec_rig::env::default_urdf(), overwrite: force, method, progress: !json };
     let summary = vision::build_dataset(&options)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -141,7 +141,7 @@ fn run_contact(demo: PathBuf, out: PathBuf, method: Method, record: Option<PathB
         super::prepare_output("--record", path, force)?;
     }
     check_writable("--out", &out)?;
-    let options = AugmentOptions { demo, out, record, overwrite: force, params: Default::default(), urdf: ec_runtime::env::default_urdf() };
+    let options = AugmentOptions { demo, out, record, overwrite: force, params: Default::default(), urdf: ec_rig::env::default_urdf() };
     let summary = match method {
         Method::Augmented => contact::augment(&options)?,
         Method::Demonstration => contact::demonstration_policy(&options)?,
@@ -173,5 +173,5 @@ fn check_writable(option: &str, path: &std::path::Path) -> anyhow::Result<()> {
     if !dir.is_dir() {
         anyhow::bail!("{option}: directory {} does not exist", dir.display());
     }
-    ec_runtime::env::ensure_writable_dir(&dir).map_err(|e| anyhow::anyhow!("{option}: cannot write to {}: {e}", dir.display()))
+    ec_rig::env::ensure_writable_dir(&dir).map_err(|e| anyhow::anyhow!("{option}: cannot write to {}: {e}", dir.display()))
 }

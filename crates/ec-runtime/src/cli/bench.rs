@@ -143,7 +143,7 @@ fn bench_trials(policy: Option<std::path::PathBuf>, scene: &str, trials: u32, js
                 record: None,
                 overwrite: true,
                 params: Default::default(),
-                urdf: ec_runtime::env::default_urdf(),
+                urdf: ec_rig::env::default_urdf(),
             };
             ec_runtime::contact::augment(&augment)?;
             out
@@ -177,7 +177,7 @@ fn bench_vision(demo: Option<std::path::PathBuf>, model: Option<std::path::PathB
         Some(d) => d,
         None => {
             progress("a demonstration of lock 1 (scene seed 0)");
-            let session = ec_runtime::sidecar::SessionConfig { scene: "lock1".into(), seed: 0, ..Default::default() };
+            let session = ec_rig::sidecar::SessionConfig { scene: "lock1".into(), seed: 0, ..Default::default() };
             let options = ec_runtime::demo::DemoOptions { session, out: dir.join("demo.mcap"), ..ec_runtime::demo::DemoOptions::default() };
             ec_runtime::demo::record(&options)?.out
         }

@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::Subcommand;
 use ec_runtime::demo::{self, DemoOptions};
-use ec_runtime::sidecar::SessionConfig;
+use ec_rig::sidecar::SessionConfig;
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
@@ -84,7 +84,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
             }
         }
         Command::Segments { file, json } => {
-            let demo = ec_runtime::demo_file::read(&file)?;
+            let demo = ec_rig::demo_file::read(&file)?;
             let segments =
                 ec_augment::segment(&demo.opening(), &ec_augment::SegmentationParams::default()).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
             if json {
@@ -103,7 +103,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
             }
         }
         Command::Plot { file, out } => {
-            let demo = ec_runtime::demo_file::read(&file)?;
+            let demo = ec_rig::demo_file::read(&file)?;
             let segments =
                 ec_augment::segment(&demo.opening(), &ec_augment::SegmentationParams::default()).map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
             let title = format!("demonstrated force, {}", file.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());

@@ -163,7 +163,7 @@ pub fn dataset(command: DatasetCommand) -> anyhow::Result<ExitCode> {
 /// Runs the Python side in the foreground (its progress bar and messages go straight to the
 /// terminal); its exit status is ours. Ctrl-C reaches it too: training saves a checkpoint first.
 fn detector(args: Vec<OsString>) -> anyhow::Result<ExitCode> {
-    let mut command = ec_runtime::env::perception_module("detector")?;
+    let mut command = ec_rig::env::perception_module("detector")?;
     let status = command.args(&args).status().context("starting python -m ec_perception.detector")?;
     Ok(match status.code() {
         Some(0) => ExitCode::SUCCESS,

@@ -3,7 +3,7 @@
 use std::process::{Command, ExitCode};
 
 use ec_control::RobotModel;
-use ec_runtime::env;
+use ec_rig::env;
 
 #[derive(Debug, clap::Args)]
 #[command(after_help = "Example:\n  ec doctor        # exit status 0 when everything is in order")]

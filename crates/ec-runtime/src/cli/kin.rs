@@ -5,7 +5,7 @@ use std::process::ExitCode;
 
 use clap::Subcommand;
 use ec_control::RobotModel;
-use ec_runtime::env;
+use ec_rig::env;
 use serde_json::json;
 
 #[derive(Debug, Subcommand)]

@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use ec_runtime::session::{self, RunOptions, Target};
-use ec_runtime::sidecar::SessionConfig;
+use ec_rig::session::{self, RunOptions, Target};
+use ec_rig::sidecar::SessionConfig;
 
 #[derive(Debug, clap::Args)]
 #[command(

@@ -5,7 +5,7 @@ use std::process::{Command as Process, ExitCode};
 
 use anyhow::Context;
 use clap::Subcommand;
-use ec_runtime::env;
+use ec_rig::env;
 
 #[derive(Debug, Subcommand)]
 pub enum Command {

@@ -106,7 +106,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     let mut grasp_params = None;
     let (experiment, policies, c) = match command {
         Command::Strip { recordings, labels, out } => {
-            let mut command = ec_runtime::env::perception_module("detector")?;
+            let mut command = ec_rig::env::perception_module("detector")?;
             command.arg("strip").args(&recordings);
             for l in &labels {
                 command.args(["--label", l]);
@@ -145,7 +145,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
         out: c.out,
         record_every: c.record_every,
         time_limit_s: if experiment == Experiment::Grasp { 120.0 } else { 60.0 },
-        urdf: ec_runtime::env::default_urdf(),
+        urdf: ec_rig::env::default_urdf(),
         progress: !c.json && std::io::IsTerminal::is_terminal(&std::io::stderr()),
         grasp_params,
     };
@@ -158,7 +158,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     }
     if report.interrupted {
         eprintln!("interrupted: the finished trials and the table are in {}; rerun to resume", report.out.display());
-        return Ok(ExitCode::from(ec_runtime::interrupt::exit_code().unwrap_or(130)));
+        return Ok(ExitCode::from(ec_rig::interrupt::exit_code().unwrap_or(130)));
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -328,7 +328,7 @@ impl Recorder {
     pub fn camera_frame(&mut self, frame: &CameraFrame, frame_id: &str) -> Result<(), RecordError> {
         let b64 = base64::engine::general_purpose::STANDARD;
         let (w, h) = (frame.width as usize, frame.height as usize);
-        self.calibration_once(frame.time, frame_id, &crate::images::intrinsics_of(frame))?;
+        self.calibration_once(frame.time, frame_id, &frame.intrinsics())?;
         let rgb = json!({
             "timestamp": stamp(frame.time), "frame_id": frame_id, "width": w, "height": h,
             "encoding": "rgb8", "step": 3 * w, "data": b64.encode(&frame.rgb[..3 * w * h]),

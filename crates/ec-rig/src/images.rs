@@ -9,11 +9,6 @@ use serde_json::{json, Value};
 
 use crate::recorder::{stamp, RecordError, Recorder};
 
-/// The pinhole intrinsics a frame was rendered with.
-pub fn intrinsics_of(frame: &crate::messages::CameraFrame) -> ec_control::Intrinsics {
-    ec_control::Intrinsics { fx: frame.fx, fy: frame.fy, cx: frame.cx, cy: frame.cy, width: frame.width as usize, height: frame.height as usize }
-}
-
 /// Metres per unit of the 16-bit depth PNG.
 pub const DEPTH_SCALE: f64 = 0.001;
 

@@ -15,9 +15,7 @@ use crate::ipc::FrameSample;
 use crate::recorder::Recorder;
 use crate::sidecar::{SessionConfig, SimError, SimSession};
 
-// The frames moved to [`crate::frames`] (the recorder needs them, and a session records): kept
-// here for the users of `session::…`.
-pub use crate::frames::{RobotFrames, BASE_FRAME, CAMERA_FRAME, SENSOR_FRAME, TCP_FRAME};
+use crate::frames::RobotFrames;
 
 /// A Cartesian goal for the TCP: a position and a yaw about the base z axis, gripper pointing down.
 #[derive(Debug, Clone, Copy, Serialize)]

@@ -241,6 +241,13 @@ pub struct PrivilegedState {
     pub finger_contacts: u32,
 }
 
+impl CameraFrame {
+    /// The pinhole intrinsics the frame was rendered with.
+    pub fn intrinsics(&self) -> ec_control::Intrinsics {
+        ec_control::Intrinsics { fx: self.fx, fy: self.fy, cx: self.cx, cy: self.cy, width: self.width as usize, height: self.height as usize }
+    }
+}
+
 impl PrivilegedState {
     /// Both fingers touch the knob or handle.
     pub fn grasped(&self) -> bool {

@@ -8,10 +8,15 @@ use std::path::{Path, PathBuf};
 use ec_augment::{DemoSample, Demonstration};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector6};
 
-use crate::demo::{MARKER_GRASP_CLOSED, MARKER_OPENING_DONE, TOPIC_MARKER};
 use crate::frames::TCP_FRAME;
 use crate::recorder::{TOPIC_STATE, TOPIC_TF, TOPIC_WRENCH};
 use crate::recording::{self, ReadError};
+
+/// The markers of a demonstration, on [`TOPIC_MARKER`].
+pub const TOPIC_MARKER: &str = "/demo/marker";
+pub const MARKER_APPROACH_START: &str = "approach_start";
+pub const MARKER_GRASP_CLOSED: &str = "grasp_closed";
+pub const MARKER_OPENING_DONE: &str = "opening_done";
 
 #[derive(Debug, thiserror::Error)]
 pub enum DemoFileError {
