@@ -22,12 +22,13 @@ from torchvision.ops import MultiScaleRoIAlign
 
 from conftest import ROOT
 from ec_perception.detector.augment import Sample, augment, hflip, recolour_part, rotate, scene_jitter, vflip
-from ec_perception.detector.dataset import DatasetError, contact_sheet, export_coco, load_dataset, wrap_yaw
+from ec_perception.detector.dataset import DatasetError, contact_sheet, export_coco, load_dataset
 from ec_perception.detector.evaluate import KEYS, RolledFrame, evaluate, format_table, frame_camera_pose, iou, rotation_matrix, yaw_error_deg
 from ec_perception.detector.infer import Detection, Detector, ModelFileError
 from ec_perception.detector.model import build_model, to_input
 from ec_perception.detector.roi_align import SparseRoIAlign
 from ec_perception.detector.train import heldout_split, losses_png_path, train
+from ec_perception.half_turn import double_angle, from_double_angle, wrap_half_turn
 from ec_perception.recording import CutOffWarning
 
 torch.set_num_threads(2)
@@ -115,7 +116,7 @@ def write_dataset(path, *, labels: bool = True, odd_size_frame: int | None = Non
                     "reason": "visible",
                     "box": [*c.min(0).tolist(), *c.max(0).tolist()],
                     "center": [u, v],
-                    "yaw": wrap_yaw(yaw),
+                    "yaw": wrap_half_turn(yaw),
                     "depth": 0.4,
                     "corners": c.tolist(),
                 }
@@ -185,7 +186,7 @@ def test_the_reader_returns_the_frames_images_and_labels(dataset_path):
     assert ds.calibration["width"] == W and [f.index for f in ds.frames] == list(range(len(ds)))
     f = ds.frames[3]
     u, v, side, yaw = POSITIVES[3]
-    assert f.visible and f.yaw == pytest.approx(wrap_yaw(yaw)) and f.label["center"] == [u, v]
+    assert f.visible and f.yaw == pytest.approx(wrap_half_turn(yaw)) and f.label["center"] == [u, v]
     rgb, depth = f.rgb, f.depth
     assert rgb.shape == (H, W, 3) and rgb.dtype == np.uint8 and depth.dtype == np.float32
     assert tuple(rgb[square_pixel(3)]) == SQUARE and tuple(rgb[round(v), round(u)]) == MARK  # RGB order, not BGR
@@ -257,8 +258,8 @@ def _pixel_geometry(rgb: np.ndarray) -> tuple[tuple[float, float, float, float],
     square = np.all(np.abs(rgb.astype(int) - SQUARE) < 3, axis=2) | mark
     ys, xs = np.nonzero(square)
     m = cv2.moments(mark.astype(np.uint8), binaryImage=True)
-    angle = 0.5 * math.atan2(2 * m["mu11"], m["mu20"] - m["mu02"])
-    return (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1), wrap_yaw(angle)
+    angle = from_double_angle(m["mu20"] - m["mu02"], 2 * m["mu11"])
+    return (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1), wrap_half_turn(angle)
 
 
 @pytest.mark.parametrize("flip", ["h", "v", "hv"])
@@ -475,14 +476,14 @@ def test_a_short_training_run_writes_a_plain_weights_model(trained, dataset_path
     assert [d.score for d in found] == sorted((d.score for d in found), reverse=True)
     for d in found:
         assert len(d.box) == 4 and 0 <= d.score <= 1 and math.hypot(d.cos2, d.sin2) == pytest.approx(1, abs=1e-3)
-        assert d.yaw == pytest.approx(math.atan2(d.sin2, d.cos2) / 2)
+        assert -math.pi / 2 < d.yaw <= math.pi / 2 and double_angle(d.yaw) == pytest.approx((d.cos2, d.sin2), abs=1e-3)
     det.model.roi_heads.score_thresh = 1.01  # nothing can pass: "nothing detected" is an answer, not an error
     assert det.detect(f.rgb, f.depth) == []
 
 
 def test_the_detection_yaw_is_half_the_double_angle():
-    d = Detection((0, 0, 10, 10), 0.9, math.cos(2 * 1.2), math.sin(2 * 1.2))
-    assert d.yaw == pytest.approx(wrap_yaw(1.2)) and d.center == (5, 5)
+    d = Detection((0, 0, 10, 10), 0.9, *double_angle(1.2))
+    assert d.yaw == pytest.approx(wrap_half_turn(1.2)) and d.center == (5, 5)
     assert Detection((0, 0, 1, 1), 1, math.cos(-3.0), math.sin(-3.0)).yaw == pytest.approx(-1.5)
 
 

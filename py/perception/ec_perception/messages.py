@@ -3,9 +3,14 @@
 The Rust definitions are the source of truth; ``tests/test_messages.py`` compares the whole
 contract (:func:`contract`: names, sizes and field offsets, the constants, the service names and
 the sensor-block order) with ``ec msg layout --json`` so drift in any of them fails CI.
+Beside the wire structs: :class:`Detection`, one box of a ``Detections`` as Python code uses it.
 """
 
 import ctypes
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from .half_turn import from_double_angle
 
 ARM_DOF = 7
 IMAGE_WIDTH = 320
@@ -158,6 +163,32 @@ class Detections(ctypes.Structure):
     @staticmethod
     def type_name() -> str:
         return "ec::Detections"
+
+    def set_boxes(self, found: Sequence["Detection"]) -> None:
+        """``count`` and the per-box arrays from ``found`` (best first; at most MAX_DETECTIONS)."""
+        self.count = min(len(found), MAX_DETECTIONS)
+        for i, d in enumerate(found[:MAX_DETECTIONS]):
+            self.boxes[i][0], self.boxes[i][1], self.boxes[i][2], self.boxes[i][3] = d.box
+            self.scores[i], self.yaw_cos2[i], self.yaw_sin2[i] = d.score, d.cos2, d.sin2
+
+
+@dataclass(frozen=True, slots=True)
+class Detection:
+    """One grasp box: what the detector returns and one entry of a ``Detections``."""
+
+    box: tuple[float, float, float, float]  # x1, y1, x2, y2 (px)
+    score: float
+    cos2: float  # cos 2ψ
+    sin2: float  # sin 2ψ
+
+    @property
+    def yaw(self) -> float:
+        """The finger axis ψ (rad, (−π/2, π/2]) in the camera frame."""
+        return from_double_angle(self.cos2, self.sin2)
+
+    @property
+    def center(self) -> tuple[float, float]:
+        return ((self.box[0] + self.box[2]) / 2, (self.box[1] + self.box[3]) / 2)
 
 
 MESSAGES = (JointCommand, RobotState, CameraFrame, SceneCommand, PrivilegedState, Detections)

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .dataset import wrap_yaw
+from ..half_turn import wrap_half_turn
 
 PHOTOMETRIC = ("none", "colour", "knob", "scene")
 
@@ -59,7 +59,7 @@ class Sample:
 def hflip(s: Sample) -> Sample:
     w = s.rgb.shape[1]
     box = None if s.box is None else (w - s.box[2], s.box[1], w - s.box[0], s.box[3])
-    yaw = None if s.yaw is None else wrap_yaw(math.pi - s.yaw)
+    yaw = None if s.yaw is None else wrap_half_turn(math.pi - s.yaw)
     corners = None if s.corners is None else np.stack([w - s.corners[:, 0], s.corners[:, 1]], axis=1)
     return Sample(s.rgb[:, ::-1], s.depth[:, ::-1], box, yaw, corners)
 
@@ -67,7 +67,7 @@ def hflip(s: Sample) -> Sample:
 def vflip(s: Sample) -> Sample:
     h = s.rgb.shape[0]
     box = None if s.box is None else (s.box[0], h - s.box[3], s.box[2], h - s.box[1])
-    yaw = None if s.yaw is None else wrap_yaw(-s.yaw)
+    yaw = None if s.yaw is None else wrap_half_turn(-s.yaw)
     corners = None if s.corners is None else np.stack([s.corners[:, 0], h - s.corners[:, 1]], axis=1)
     return Sample(s.rgb[::-1], s.depth[::-1], box, yaw, corners)
 
@@ -87,7 +87,7 @@ def rotate(s: Sample, angle: float, principal: tuple[float, float]) -> Sample:
     if not inside:
         return Sample(rgb, depth, None, None, None)
     box = (float(turned[:, 0].min()), float(turned[:, 1].min()), float(turned[:, 0].max()), float(turned[:, 1].max()))
-    yaw = None if s.yaw is None else wrap_yaw(s.yaw + angle)
+    yaw = None if s.yaw is None else wrap_half_turn(s.yaw + angle)
     return Sample(rgb, depth, box, yaw, turned)
 
 
@@ -195,7 +195,6 @@ def scene_jitter(s: Sample, rng: np.random.Generator) -> Sample:
     return Sample(rgb, depth, s.box, s.yaw, s.corners)
 
 
-
 def colour_jitter(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Hue rotation, saturation, grayscale, brightness/contrast and blur, each by chance: the
     knobs and handles come in colours and lights the training scenes may not have."""
@@ -220,9 +219,7 @@ def colour_jitter(rgb: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return out
 
 
-def augment(
-    s: Sample, rng: np.random.Generator, photometric: str = "none", flips: bool = True, rotation: bool = False, principal: tuple[float, float] | None = None
-) -> Sample:
+def augment(s: Sample, rng: np.random.Generator, photometric: str = "none", flips: bool = True, rotation: bool = False, principal: tuple[float, float] | None = None) -> Sample:
     """A randomly flipped (p = 0.5 each way), with ``rotation`` rolled (p = 0.7, uniform angle)
     about ``principal`` (default the image centre), and for ``colour``/``scene`` photometrically
     jittered copy; arrays come back contiguous (torch needs positive strides)."""

@@ -43,14 +43,6 @@ FRAME_TOPICS = (IMAGE, DEPTH, ANNOTATIONS, POSE, LABEL)
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
-def wrap_yaw(psi: float) -> float:
-    """ψ wrapped to (−π/2, π/2]: a parallel gripper's grasp is the same under ψ + π."""
-    psi = math.fmod(psi + math.pi / 2, math.pi)
-    if psi <= 0:
-        psi += math.pi
-    return psi - math.pi / 2
-
-
 @dataclass
 class Frame:
     """One labelled frame: the label as written (``ec.GraspLabel``) and the compressed images."""
@@ -298,4 +290,4 @@ def contact_sheet(dataset: Dataset, out_png: os.PathLike | str, columns: int = 8
     return out
 
 
-__all__ = ["Dataset", "DatasetError", "Frame", "FORMAT", "contact_sheet", "draw_label", "export_coco", "load_dataset", "wrap_yaw"]
+__all__ = ["Dataset", "DatasetError", "Frame", "FORMAT", "contact_sheet", "draw_label", "export_coco", "load_dataset"]

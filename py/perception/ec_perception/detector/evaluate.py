@@ -28,6 +28,7 @@ import numpy as np
 import json
 from pathlib import Path
 
+from ..half_turn import double_angle, half_turn_error
 from .augment import Sample, rotate
 from .dataset import Frame, load_dataset
 from .infer import Detector
@@ -73,8 +74,7 @@ def iou(a: tuple[float, ...], b: tuple[float, ...]) -> float:
 
 def yaw_error_deg(a: float, b: float) -> float:
     """|a − b| modulo 180°, in [0, 90]."""
-    d = abs(a - b) % math.pi
-    return math.degrees(min(d, math.pi - d))
+    return math.degrees(half_turn_error(a, b))
 
 
 def _percentile(values: list[float], q: float) -> float | None:
@@ -112,8 +112,7 @@ class LoopYaw:
             self.intrinsics,
             pose,
             list(box),
-            math.cos(2 * yaw),
-            math.sin(2 * yaw),
+            *double_angle(yaw),
             self.below,
             self.width,
             self.offset,
@@ -167,9 +166,7 @@ def _band(depth: float | None) -> float | None:
     return None
 
 
-def evaluate_frames(
-    detector: Detector, frames: Iterable[Frame], score_threshold: float = 0.5, loop_yaw: LoopYaw | None = None
-) -> dict[str, Any]:
+def evaluate_frames(detector: Detector, frames: Iterable[Frame], score_threshold: float = 0.5, loop_yaw: LoopYaw | None = None) -> dict[str, Any]:
     """The metrics of :data:`KEYS` over ``frames`` (JSON-serialisable; ``None`` where undefined,
     e.g. no positives)."""
     positives = negatives = matched = false_positives = believable = 0
@@ -339,8 +336,7 @@ def format_table(result: dict[str, Any]) -> str:
         ("yaw head error deg (median, p90)", f"{num(result['yaw_error_deg_median'], '.1f')}, {num(result['yaw_error_deg_p90'], '.1f')}"),
         (
             "loop yaw error deg (median, p90)",
-            f"{num(result['estimate_yaw_error_deg_median'], '.1f')}, {num(result['estimate_yaw_error_deg_p90'], '.1f')}"
-            f" (geometry believable on {num(result['estimate_yaw_believable'], '.0%')})",
+            f"{num(result['estimate_yaw_error_deg_median'], '.1f')}, {num(result['estimate_yaw_error_deg_p90'], '.1f')} (geometry believable on {num(result['estimate_yaw_believable'], '.0%')})",
         ),
         ("inference ms (median, mean)", f"{num(result['inference_ms_median'], '.1f')}, {num(result['inference_ms_mean'], '.1f')}"),
         ("grasp estimate ms (median)", num(result.get("estimate_ms_median"), ".1f")),

@@ -12,11 +12,9 @@ of ours raises :class:`ModelFileError` with one line naming the file and the rea
 
 from __future__ import annotations
 
-import math
 import os
 import pickle
 import pickletools
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,28 +22,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..messages import Detection
 from .errors import ModelFileError
 from .model import CONFIGS, INPUTS, build_model, to_input
 
 FORMAT = "ec-grasp-detector/1"
 _CODE_OPS = {"GLOBAL", "STACK_GLOBAL", "INST", "OBJ", "REDUCE", "NEWOBJ", "NEWOBJ_EX", "BUILD"}
-
-
-@dataclass(frozen=True, slots=True)
-class Detection:
-    box: tuple[float, float, float, float]  # x1, y1, x2, y2 (px)
-    score: float
-    cos2: float  # cos 2ψ
-    sin2: float  # sin 2ψ
-
-    @property
-    def yaw(self) -> float:
-        """The finger axis ψ (rad, (−π/2, π/2]) in the camera frame."""
-        return math.atan2(self.sin2, self.cos2) / 2
-
-    @property
-    def center(self) -> tuple[float, float]:
-        return ((self.box[0] + self.box[2]) / 2, (self.box[1] + self.box[3]) / 2)
 
 
 def _needs_code(path: Path) -> bool:
