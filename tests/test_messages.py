@@ -4,7 +4,6 @@ layouts, the constants, the iceoryx2 service names and the sensor-block order.""
 import ast
 import ctypes
 import json
-from pathlib import Path
 
 import pytest
 
@@ -209,9 +208,27 @@ def test_world_sensors_are_in_sensor_block_order():
         assert all(n.startswith(sensor_prefix[f["name"]]) for n in names), (f, names)
 
 
+def sidecar_modules() -> dict[str, ast.Module]:
+    """``sim/sidecar.py`` and the ``sim`` modules it imports, directly or through others, that use
+    the message mirror."""
+    sim = ROOT / "py/perception/ec_perception/sim"
+    found, todo = {}, ["sidecar"]
+    while todo:
+        name = todo.pop()
+        if name in found or not (sim / f"{name}.py").exists():
+            continue
+        found[name] = tree = ast.parse((sim / f"{name}.py").read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                todo += [node.module] if node.module else [a.name for a in node.names]
+    uses_messages = lambda tree: any(isinstance(n, ast.ImportFrom) and n.level == 2 and n.module == "messages" for n in ast.walk(tree))
+    return {name: tree for name, tree in found.items() if uses_messages(tree)}
+
+
 def test_sidecar_uses_the_mirrored_names_not_literals():
     """No ``kind == 0``, ``flags & 1``, ``status = 2`` or ``send_state(seq, 0)`` in the sidecar."""
-    tree = ast.parse(Path(ROOT / "py/perception/ec_perception/sim/sidecar.py").read_text())
+    modules = sidecar_modules()
+    assert {"sidecar", "loops", "truth", "detector_host"} <= set(modules)
     watched = {"kind", "flags", "status", "reason", "finger_contacts", "contacts"}
 
     def name(node) -> str | None:
@@ -220,19 +237,19 @@ def test_sidecar_uses_the_mirrored_names_not_literals():
     def literal(node, zero_ok: bool = False) -> bool:
         return isinstance(node, ast.Constant) and type(node.value) is int and not (zero_ok and node.value == 0)
 
-    found = []
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Compare) and name(node.left) in watched and any(map(literal, node.comparators)):
-            found.append(node)
-        elif isinstance(node, ast.BinOp) and isinstance(node.op, ast.BitAnd) and name(node.left) in watched and literal(node.right):
-            found.append(node)
-        elif isinstance(node, (ast.Assign, ast.AugAssign)):
+    def offending(node) -> bool:
+        if isinstance(node, ast.Compare):
+            return name(node.left) in watched and any(map(literal, node.comparators))
+        if isinstance(node, ast.BinOp) and isinstance(node.op, ast.BitAnd):
+            return name(node.left) in watched and literal(node.right)
+        if isinstance(node, (ast.Assign, ast.AugAssign)):
             targets = node.targets if isinstance(node, ast.Assign) else [node.target]
             # A bit mask may start empty (0); anything else must be named.
             zero_ok = any(name(t) == "contacts" for t in targets)
-            if any(name(t) in watched for t in targets) and any(literal(n, zero_ok) for n in ast.walk(node.value)):
-                found.append(node)
-        elif isinstance(node, ast.Call) and name(node.func) in {"send_state", "fill_state", "_fill_state"}:
-            if len(node.args) >= 2 and literal(node.args[1]):
-                found.append(node)
-    assert not found, [f"line {n.lineno}: {ast.unparse(n)}" for n in found]
+            return any(name(t) in watched for t in targets) and any(literal(n, zero_ok) for n in ast.walk(node.value))
+        if isinstance(node, ast.Call) and name(node.func) in {"send_state", "fill_state"}:
+            return len(node.args) >= 2 and literal(node.args[1])
+        return False
+
+    found = [f"{module}.py line {n.lineno}: {ast.unparse(n)}" for module, tree in modules.items() for n in ast.walk(tree) if offending(n)]
+    assert not found, found
