@@ -303,7 +303,7 @@ fn grasp_estimate(
 #[pyfunction]
 #[pyo3(signature = (prefix=None))]
 fn message_layouts(py: Python<'_>, prefix: Option<&str>) -> PyResult<Py<PyAny>> {
-    to_python_json(py, &::ec_rig::messages::contract(prefix))
+    to_python_json(py, &::ec_rig::contract::contract(prefix))
 }
 
 #[pymodule(name = "ec_runtime")]

@@ -4,6 +4,7 @@
 //! recordings and the demonstration file, a bare session (`ec run`), signals and the project's
 //! paths. Algorithms live in ec-control and ec-augment; workflows in ec-runtime.
 
+pub mod contract;
 pub mod demo_file;
 pub mod env;
 pub mod frames;
@@ -12,6 +13,7 @@ pub mod interrupt;
 pub mod ipc;
 pub mod messages;
 pub mod recorder;
+pub mod rig;
 pub mod recording;
 pub mod session;
 pub mod sidecar;

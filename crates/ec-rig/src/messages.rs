@@ -3,9 +3,10 @@
 //! `ec msg layout` prints the whole contract ([`contract`]: layouts, constants, service names and
 //! the sensor-block order); a test compares every part of it with the Python mirror.
 
+use ec_augment::demonstrator::{MechanismKind, MechanismTruth};
 use iceoryx2::prelude::ZeroCopySend;
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use serde::Serialize;
-use std::collections::BTreeMap;
 
 pub const ARM_DOF: usize = 7;
 pub const IMAGE_WIDTH: usize = 320;
@@ -248,201 +249,31 @@ impl CameraFrame {
     }
 }
 
-impl PrivilegedState {
-    /// Both fingers touch the knob or handle.
-    pub fn grasped(&self) -> bool {
-        const BOTH: u32 = finger_contact::LEFT | finger_contact::RIGHT;
-        self.finger_contacts & BOTH == BOTH
-    }
+/// A pose on the wire (x, y, z, qw, qx, qy, qz) as an isometry.
+pub fn pose_from_wire(p: &[f64; 7]) -> Isometry3<f64> {
+    let rotation = UnitQuaternion::from_quaternion(Quaternion::new(p[3], p[4], p[5], p[6]));
+    Isometry3::from_parts(Translation3::new(p[0], p[1], p[2]), rotation)
+}
 
-    /// The last joint has moved at least `open_fraction` of its travel.
-    pub fn opened(&self) -> bool {
-        self.kind != mechanism_kind::NONE && self.joint_positions[1] >= self.open_fraction * self.travels[1]
-    }
-
-    /// Progress of the last joint, 0 (closed) to 1 (full travel).
-    pub fn progress(&self) -> f64 {
-        if self.travels[1] > 0.0 {
-            self.joint_positions[1] / self.travels[1]
-        } else {
-            0.0
+/// The domain's view of the sidecar's truth (grasped, opened and progress are defined there).
+impl From<&PrivilegedState> for MechanismTruth {
+    fn from(p: &PrivilegedState) -> Self {
+        MechanismTruth {
+            time: p.time,
+            kind: match p.kind {
+                mechanism_kind::LOCK => MechanismKind::Lock,
+                mechanism_kind::DRAWER => MechanismKind::Drawer,
+                _ => MechanismKind::None,
+            },
+            joint_positions: p.joint_positions,
+            travels: p.travels,
+            base_pose: pose_from_wire(&p.base_pose),
+            grasp_pose: pose_from_wire(&p.grasp_pose),
+            grasp_width: p.grasp_width,
+            open_fraction: p.open_fraction,
+            finger_contacts: p.finger_contacts,
         }
     }
-}
-
-#[derive(Debug, Serialize)]
-pub struct FieldLayout {
-    pub name: &'static str,
-    pub offset: usize,
-    pub size: usize,
-}
-
-#[derive(Debug, Serialize)]
-pub struct MessageLayout {
-    pub type_name: &'static str,
-    pub size: usize,
-    pub align: usize,
-    pub fields: Vec<FieldLayout>,
-}
-
-macro_rules! layout {
-    ($ty:ty, $($field:ident),+ $(,)?) => {{
-        let probe = core::mem::MaybeUninit::<$ty>::uninit();
-        let _ = &probe;
-        MessageLayout {
-            // SAFETY: type_name only returns a static string.
-            type_name: unsafe { <$ty as ZeroCopySend>::type_name() },
-            size: core::mem::size_of::<$ty>(),
-            align: core::mem::align_of::<$ty>(),
-            fields: vec![$(FieldLayout {
-                name: stringify!($field),
-                offset: core::mem::offset_of!($ty, $field),
-                size: size_of_field(|m: &$ty| &m.$field),
-            }),+],
-        }
-    }};
-}
-
-fn size_of_field<T, F>(_: impl Fn(&T) -> &F) -> usize {
-    core::mem::size_of::<F>()
-}
-
-/// Layout of every message, for the drift test against the Python mirror.
-pub fn layouts() -> Vec<MessageLayout> {
-    vec![
-        layout!(JointCommand, seq, kind, flags, tau, gripper_width, gripper_force),
-        layout!(RobotState, seq, step, time, q, dq, tau_measured, wrench_sensor, gripper_width, coriolis, status, frame_seq),
-        layout!(CameraFrame, frame_seq, step, time, fx, fy, cx, cy, width, height, rgb, depth),
-        layout!(SceneCommand, seq, kind, reserved, dx, dy, dyaw, duration),
-        layout!(PrivilegedState, seq, step, time, joint_positions, travels, base_pose, grasp_pose, grasp_width, open_fraction, kind, finger_contacts),
-        layout!(Detections, frame_seq, step, time, count, status, inference_us, boxes, scores, yaw_cos2, yaw_sin2),
-    ]
-}
-
-/// One group of named values carried in one message field.
-#[derive(Debug, Serialize)]
-pub struct ConstantGroup {
-    /// `<type name>.<field>` the values go in.
-    pub field: &'static str,
-    /// `true`: bits that combine; `false`: one value at a time.
-    pub bits: bool,
-    pub values: BTreeMap<&'static str, u32>,
-}
-
-/// One channel of a session.
-#[derive(Debug, Serialize)]
-pub struct ServiceLayout {
-    pub channel: &'static str,
-    /// The iceoryx2 service name under the contract's prefix.
-    pub service: String,
-    pub type_name: &'static str,
-    /// `runtime->sidecar` or `sidecar->runtime`.
-    pub direction: &'static str,
-}
-
-/// The iceoryx2 services of the session named `prefix`.
-#[derive(Debug, Serialize)]
-pub struct Services {
-    pub prefix: String,
-    pub channels: Vec<ServiceLayout>,
-}
-
-/// A [`SENSOR_BLOCK`] field: where it lies in `RobotState` and where in `sensordata`.
-#[derive(Debug, Serialize)]
-pub struct SensorField {
-    pub name: &'static str,
-    /// Byte offset in `RobotState`.
-    pub offset: usize,
-    /// Index of the field's first value in MuJoCo's `sensordata`.
-    pub sensor_index: usize,
-    /// Number of `f64`s.
-    pub len: usize,
-}
-
-/// The whole message contract between runtime and sidecar, printed by `ec msg layout --json` and
-/// returned by Python's `ec_runtime.message_layouts()`.
-#[derive(Debug, Serialize)]
-pub struct Contract {
-    pub messages: Vec<MessageLayout>,
-    /// By group: `command_kind`, `command_flags`, `scene_kind`, `mechanism_kind`, `finger_contact`,
-    /// `state_status`.
-    pub constants: BTreeMap<&'static str, ConstantGroup>,
-    pub services: Services,
-    pub sensor_block: Vec<SensorField>,
-}
-
-/// The prefix [`contract`] names services under when none is given.
-pub const PREFIX_PLACEHOLDER: &str = "{prefix}";
-
-fn group(field: &'static str, bits: bool, values: &[(&'static str, u32)]) -> ConstantGroup {
-    ConstantGroup { field, bits, values: values.iter().copied().collect() }
-}
-
-/// Every constant carried in a message field, by group.
-pub fn constants() -> BTreeMap<&'static str, ConstantGroup> {
-    use command_flags as f;
-    use command_kind as k;
-    use mechanism_kind as m;
-    use state_status as s;
-    BTreeMap::from([
-        ("command_kind", group("ec::JointCommand.kind", false, &[("STEP", k::STEP), ("PING", k::PING), ("RESET", k::RESET), ("SHUTDOWN", k::SHUTDOWN)])),
-        ("command_flags", group("ec::JointCommand.flags", true, &[("RENDER", f::RENDER), ("PRIVILEGED", f::PRIVILEGED), ("DETECT", f::DETECT)])),
-        (
-            "detections_status",
-            group(
-                "ec::Detections.status",
-                false,
-                &[("OK", detections_status::OK), ("NO_MODEL", detections_status::NO_MODEL), ("FAILED", detections_status::FAILED)],
-            ),
-        ),
-        ("scene_kind", group("ec::SceneCommand.kind", false, &[("MOVE_BASE", scene_kind::MOVE_BASE)])),
-        ("mechanism_kind", group("ec::PrivilegedState.kind", false, &[("NONE", m::NONE), ("LOCK", m::LOCK), ("DRAWER", m::DRAWER)])),
-        ("finger_contact", group("ec::PrivilegedState.finger_contacts", true, &[("LEFT", finger_contact::LEFT), ("RIGHT", finger_contact::RIGHT)])),
-        ("state_status", group("ec::RobotState.status", false, &[("OK", s::OK), ("SIM_UNSTABLE", s::SIM_UNSTABLE), ("BAD_COMMAND", s::BAD_COMMAND)])),
-    ])
-}
-
-/// The channels of the session named `prefix`.
-pub fn services(prefix: &str) -> Services {
-    const RUNTIME_TO_SIDECAR: &str = "runtime->sidecar";
-    const SIDECAR_TO_RUNTIME: &str = "sidecar->runtime";
-    // SAFETY (all): type_name only returns a static string.
-    let channels = [
-        (channel::COMMAND, unsafe { <JointCommand as ZeroCopySend>::type_name() }, RUNTIME_TO_SIDECAR),
-        (channel::STATE, unsafe { <RobotState as ZeroCopySend>::type_name() }, SIDECAR_TO_RUNTIME),
-        (channel::CAMERA, unsafe { <CameraFrame as ZeroCopySend>::type_name() }, SIDECAR_TO_RUNTIME),
-        (channel::PRIVILEGED, unsafe { <PrivilegedState as ZeroCopySend>::type_name() }, SIDECAR_TO_RUNTIME),
-        (channel::SCENE, unsafe { <SceneCommand as ZeroCopySend>::type_name() }, RUNTIME_TO_SIDECAR),
-        (channel::DETECTIONS, unsafe { <Detections as ZeroCopySend>::type_name() }, SIDECAR_TO_RUNTIME),
-    ];
-    Services {
-        prefix: prefix.to_string(),
-        channels: channels
-            .into_iter()
-            .map(|(channel, type_name, direction)| ServiceLayout { channel, service: service_name(prefix, channel), type_name, direction })
-            .collect(),
-    }
-}
-
-/// The [`SENSOR_BLOCK`] fields with their place in `RobotState` and in `sensordata`.
-pub fn sensor_block() -> Vec<SensorField> {
-    let robot_state = layouts().into_iter().find(|l| l.type_name == "ec::RobotState").expect("RobotState layout");
-    let mut sensor_index = 0;
-    SENSOR_BLOCK
-        .iter()
-        .map(|&name| {
-            let field = robot_state.fields.iter().find(|f| f.name == name).expect("sensor-block field in RobotState");
-            let len = field.size / core::mem::size_of::<f64>();
-            let out = SensorField { name, offset: field.offset, sensor_index, len };
-            sensor_index += len;
-            out
-        })
-        .collect()
-}
-
-/// The whole contract, services named under `prefix` (default [`PREFIX_PLACEHOLDER`]).
-pub fn contract(prefix: Option<&str>) -> Contract {
-    Contract { messages: layouts(), constants: constants(), services: services(prefix.unwrap_or(PREFIX_PLACEHOLDER)), sensor_block: sensor_block() }
 }
 
 #[cfg(test)]
@@ -450,60 +281,23 @@ mod tests {
     use super::*;
 
     #[test]
-    fn layouts_have_no_gaps() {
-        for layout in layouts() {
-            let covered: usize = layout.fields.iter().map(|f| f.size).sum();
-            assert_eq!(covered, layout.size, "{} has padding; the ctypes mirror would drift", layout.type_name);
-            let mut end = 0;
-            for f in &layout.fields {
-                assert_eq!(f.offset, end, "{}.{}", layout.type_name, f.name);
-                end += f.size;
-            }
-        }
-    }
-
-    #[test]
-    fn sensor_block_is_contiguous_f64s_in_robot_state() {
-        let block = sensor_block();
-        let robot_state = layouts().into_iter().find(|l| l.type_name == "ec::RobotState").unwrap();
-        let first = robot_state.fields.iter().position(|f| f.name == SENSOR_BLOCK[0]).unwrap();
-        let names: Vec<_> = robot_state.fields[first..first + SENSOR_BLOCK.len()].iter().map(|f| f.name).collect();
-        assert_eq!(names, SENSOR_BLOCK, "the sensor block must be consecutive RobotState fields");
-        let mut end = block[0].offset;
-        for f in &block {
-            assert_eq!(f.offset, end, "{}", f.name);
-            end += f.len * 8;
-        }
-        assert_eq!(block.iter().map(|f| f.len).sum::<usize>(), SENSOR_BLOCK_LEN);
-        assert_eq!(core::mem::offset_of!(RobotState, q), block[0].offset);
-    }
-
-    #[test]
-    fn constants_are_distinct_within_a_group_and_flags_are_single_bits() {
-        for (name, group) in constants() {
-            let mut values: Vec<u32> = group.values.values().copied().collect();
-            values.sort_unstable();
-            values.dedup();
-            assert_eq!(values.len(), group.values.len(), "{name} has two names for one value");
-            if group.bits {
-                assert!(values.iter().all(|v| v.count_ones() == 1), "{name}: {values:?}");
-            }
-            let (ty, field) = group.field.split_once('.').unwrap();
-            let layout = layouts().into_iter().find(|l| l.type_name == ty).unwrap_or_else(|| panic!("{name}: {ty}"));
-            let f = layout.fields.iter().find(|f| f.name == field).unwrap_or_else(|| panic!("{name}: {field}"));
-            assert_eq!(f.size, 4, "{}", group.field);
-        }
-    }
-
-    #[test]
-    fn services_are_named_under_the_prefix() {
-        let services = services("ec/1-2");
-        let names: Vec<_> = services.channels.iter().map(|c| c.service.as_str()).collect();
-        assert_eq!(names, ["ec/1-2/command", "ec/1-2/state", "ec/1-2/camera", "ec/1-2/privileged", "ec/1-2/scene", "ec/1-2/detections"]);
-        for c in &services.channels {
-            let _: iceoryx2::prelude::ServiceName = c.service.as_str().try_into().expect("a valid iceoryx2 service name");
-        }
-        let json = serde_json::to_value(contract(None)).unwrap();
-        assert_eq!(json["services"]["channels"][0]["service"], "{prefix}/command");
+    fn the_truth_converts_to_the_domain_type() {
+        let p = PrivilegedState {
+            kind: mechanism_kind::DRAWER,
+            joint_positions: [0.5, 0.1],
+            travels: [0.87, 0.18],
+            base_pose: [0.6, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
+            grasp_pose: [0.6, 0.0, 0.26, 0.5, 0.5, 0.5, 0.5],
+            open_fraction: 0.8,
+            finger_contacts: finger_contact::LEFT | finger_contact::RIGHT,
+            ..PrivilegedState::default()
+        };
+        let t = MechanismTruth::from(&p);
+        assert_eq!(t.kind, MechanismKind::Drawer);
+        // 0.1 m of a 0.18 m travel: grasped, not yet open (0.8 of the travel is 0.144 m).
+        assert_eq!((t.grasped(), t.opened()), (true, false));
+        assert!((t.progress() - 0.1 / 0.18).abs() < 1e-12);
+        assert!((t.grasp_pose.rotation * nalgebra::Vector3::z() - nalgebra::Vector3::x()).norm() < 1e-12);
+        assert!(!MechanismTruth::from(&PrivilegedState { finger_contacts: finger_contact::LEFT, ..p }).grasped());
     }
 }

@@ -7,13 +7,13 @@ use std::hash::Hasher;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use ec_control::{ArmCommand, ArmState, ImpedanceGains, Interrupt, Plant, ReachController, ReachStatus, RunError, RunLimits};
+use ec_control::{ImpedanceGains, Interrupt, Plant, ReachController, ReachStatus, RunError, RunLimits};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
-use crate::ipc::FrameSample;
 use crate::recorder::Recorder;
-use crate::sidecar::{SessionConfig, SimError, SimSession};
+use crate::rig::{BaseMove, RenderSchedule, SimRig};
+use crate::sidecar::{SessionConfig, SimSession};
 
 use crate::frames::RobotFrames;
 
@@ -75,17 +75,6 @@ pub struct RunOptions {
     pub move_base: Option<BaseMove>,
 }
 
-/// `ec run --move-base DX,DY,DYAW,DURATION[,AT]`.
-#[derive(Debug, Clone, Copy, Serialize)]
-pub struct BaseMove {
-    pub dx: f64,
-    pub dy: f64,
-    pub dyaw: f64,
-    pub duration: f64,
-    /// When the motion starts (s after the session start).
-    pub at: f64,
-}
-
 impl Default for RunOptions {
     fn default() -> Self {
         Self {
@@ -134,7 +123,7 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
     anyhow::ensure!(options.duration.is_finite() && options.duration > 0.0, "--duration must be a positive number of seconds, got {}", options.duration);
 
     let wall = std::time::Instant::now();
-    let mut sim = SimSession::start(&options.session)?;
+    let sim = SimSession::start(&options.session)?;
     let mut recorder = match &options.record {
         Some(path) => {
             let mut meta = BTreeMap::new();
@@ -163,26 +152,27 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
     let mut frames = 0;
     let mut record_error = None;
     let render_every = if recorder.is_some() { options.render_every } else { 0 };
-    let mut stage = Stage { sim: &mut sim, render_every, ticks: 0, frame: None, pending_move: options.move_base, t0: state0.time, command_time: state0.time };
+    let schedule = if render_every > 0 { RenderSchedule::Every(render_every) } else { RenderSchedule::Never };
+    let mut rig = SimRig::new(sim).with_schedule(schedule).with_base_move(options.move_base);
     // The reach reports each tick's status (errors, safety flags) for the observer.
     let status = Cell::new(None::<ReachStatus>);
     let mut controller = reach.controller(&robot.model, |s| status.set(Some(*s)));
-    let outcome = ec_control::run(&mut stage, &mut controller, RunLimits { max_ticks: ticks }, |stage, command| {
+    let outcome = ec_control::run(&mut rig, &mut controller, RunLimits { max_ticks: ticks }, |rig, command| {
         let status = status.get().expect("the reach reports every tick");
-        let time = stage.command_time;
+        let time = rig.command_time();
         if status.safety.torque_clamped {
             clamped += 1;
         }
-        digest.write_state(stage.sim.raw_state());
-        let external = robot.external_wrench(stage.sim.state());
+        digest.write_state(rig.raw_state());
+        let external = robot.external_wrench(rig.state());
         max_force = max_force.max(external.fixed_rows::<3>(0).norm());
         if let Some(rec) = recorder.as_mut() {
-            rec.tick(&robot, time, command, &status.safety, stage.sim.raw_state(), stage.frame.as_deref()).map_err(|e| {
+            rec.tick(&robot, time, command, &status.safety, rig.raw_state(), rig.step_frame()).map_err(|e| {
                 let message = e.to_string();
                 record_error = Some(e);
                 Interrupt(message)
             })?;
-            frames += u64::from(stage.frame.is_some());
+            frames += u64::from(rig.step_frame().is_some());
         }
         match (status.settled, settle_time) {
             (true, None) => settle_time = Some(time - state0.time),
@@ -203,6 +193,7 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
         Err(RunError::Interrupted(i)) => return Err(record_error.map_or_else(|| anyhow::anyhow!(i.0), anyhow::Error::from)),
         Err(e) => return Err(e.into()),
     }
+    let sim = rig.into_sim();
     let final_state = *sim.state();
     let final_pose = robot.tcp_pose(&final_state);
     let sim_time = final_state.time - state0.time;
@@ -230,52 +221,6 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
         state_digest: format!("{:016x}", digest.0),
         recording,
     })
-}
-
-/// The sidecar as a session's plant: it renders the wrist camera every `render_every`-th step
-/// (0 = never) and moves the mechanism's base when the session asked for it.
-struct Stage<'s> {
-    sim: &'s mut SimSession,
-    render_every: u64,
-    /// Steps so far.
-    ticks: u64,
-    /// The frame the latest step rendered.
-    frame: Option<FrameSample>,
-    pending_move: Option<BaseMove>,
-    t0: f64,
-    /// Time of the state the latest command was computed from.
-    command_time: f64,
-}
-
-impl Plant for Stage<'_> {
-    type State = ArmState;
-    type Command = ArmCommand;
-    type Error = SimError;
-
-    fn state(&self) -> &ArmState {
-        self.sim.state()
-    }
-
-    fn step(&mut self, command: &ArmCommand) -> Result<&ArmState, SimError> {
-        let time = self.sim.state().time;
-        if let Some(m) = self.pending_move.filter(|m| time - self.t0 >= m.at) {
-            self.sim.move_base(m.dx, m.dy, m.dyaw, m.duration)?;
-            self.pending_move = None;
-        }
-        self.frame = None;
-        if self.render_every > 0 && self.ticks.is_multiple_of(self.render_every) {
-            self.frame = self.sim.step_rendered(command)?;
-        } else {
-            self.sim.step(command)?;
-        }
-        self.command_time = time;
-        self.ticks += 1;
-        Ok(self.sim.state())
-    }
-
-    fn dt(&self) -> f64 {
-        self.sim.dt()
-    }
 }
 
 /// 64-bit FNV-1a, enough to tell state sequences apart.

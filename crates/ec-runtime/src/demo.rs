@@ -2,7 +2,7 @@
 //! Its planning and strategies are `ec_augment::demonstrator` (it knows the mechanism: it reads the
 //! simulator's privileged truth, so it approaches in a near-straight line, grasps, and opens along
 //! the mechanism's path with low, inconsistent contact forces); here: the sidecar as its rig
-//! ([`DemoSim`]: truth every step, the camera on request), the recordings and markers, the
+//! ([`SimRig::with_truth`]: truth every step, the camera on request), the recordings and markers, the
 //! summaries. Everything is seeded.
 //!
 //! A demonstration file holds only what a real robot records (joint states, commands, wrench,
@@ -14,9 +14,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use ec_augment::demonstrator::{self, Camera, DemonstratorError, GraspSettings, Hand, Marker, MechanismKind, MechanismTruth, Observer, Oracle};
-use ec_control::{ArmCommand, ArmEndEffector, ArmState, EeCommand, Hold, ImpedanceGains, Interrupt, Plant, RunError, RunLimits};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use ec_augment::demonstrator::{self, DemonstratorError, GraspSettings, Hand, Marker, MechanismTruth, Observer, Oracle};
+use ec_control::{ArmEndEffector, EeCommand, Hold, ImpedanceGains, Interrupt, Plant, RunError, RunLimits};
+use nalgebra::Isometry3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -26,9 +26,9 @@ pub use ec_augment::demonstrator::{Probe, PROBE_SLIDE_FORCE, SIDE_PUSH_FORCE};
 
 use ec_rig::demo_file::TOPIC_MARKER;
 use ec_rig::frames::RobotFrames;
-use ec_rig::ipc::FrameSample;
-use ec_rig::messages::{mechanism_kind, PrivilegedState};
+use ec_rig::messages::{pose_from_wire, PrivilegedState};
 use ec_rig::recorder::Recorder;
+use ec_rig::rig::SimRig;
 use ec_rig::sidecar::{SessionConfig, SimError, SimSession};
 
 pub const TOPIC_PRIVILEGED: &str = "/privileged/mechanism";
@@ -101,106 +101,6 @@ pub enum DemoError {
     Failed(String),
 }
 
-/// The sidecar as the demonstrator's [`demonstrator::Rig`]: every step also fetches the simulator's
-/// truth; the wrist camera renders when [`Camera::capture_evenly`] asked for it.
-pub struct DemoSim {
-    sim: SimSession,
-    truth: PrivilegedState,
-    /// The frame the latest step rendered.
-    frame: Option<FrameSample>,
-    /// Camera schedule: (steps since it was set, its steps, every how many, frames).
-    capture: Option<(u64, u64, u64, u32)>,
-    /// Time of the state the latest command was computed from.
-    command_time: f64,
-}
-
-impl DemoSim {
-    pub fn new(sim: SimSession) -> Self {
-        let command_time = sim.state().time;
-        Self { sim, truth: PrivilegedState { open_fraction: 1.0, ..PrivilegedState::default() }, frame: None, capture: None, command_time }
-    }
-
-    pub fn sim(&self) -> &SimSession {
-        &self.sim
-    }
-
-    /// The truth after the latest step, as the sidecar sent it.
-    pub fn privileged(&self) -> &PrivilegedState {
-        &self.truth
-    }
-
-    pub fn into_parts(self) -> (SimSession, PrivilegedState) {
-        (self.sim, self.truth)
-    }
-}
-
-impl Plant for DemoSim {
-    type State = ArmState;
-    type Command = ArmCommand;
-    type Error = SimError;
-
-    fn state(&self) -> &ArmState {
-        self.sim.state()
-    }
-
-    fn step(&mut self, command: &ArmCommand) -> Result<&ArmState, SimError> {
-        self.command_time = self.sim.state().time;
-        self.frame = None;
-        let render = match self.capture.as_mut() {
-            Some((k, ticks, every, frames)) if *k < *ticks => {
-                let render = k.is_multiple_of(*every) && *k / *every < u64::from(*frames);
-                *k += 1;
-                render
-            }
-            _ => false,
-        };
-        let (truth, frame) = self.sim.step_privileged(command, render)?;
-        self.truth = truth;
-        self.frame = frame;
-        Ok(self.sim.state())
-    }
-
-    fn dt(&self) -> f64 {
-        self.sim.dt()
-    }
-}
-
-impl Oracle for DemoSim {
-    fn truth(&self) -> MechanismTruth {
-        mechanism_truth(&self.truth)
-    }
-}
-
-impl Camera for DemoSim {
-    fn capture_evenly(&mut self, ticks: u64, frames: u32) {
-        self.capture = (frames > 0).then(|| (0, ticks, (ticks / u64::from(frames)).max(1), frames));
-    }
-}
-
-/// The demonstrator's view of the sidecar's truth.
-pub fn mechanism_truth(p: &PrivilegedState) -> MechanismTruth {
-    MechanismTruth {
-        time: p.time,
-        kind: match p.kind {
-            mechanism_kind::LOCK => MechanismKind::Lock,
-            mechanism_kind::DRAWER => MechanismKind::Drawer,
-            _ => MechanismKind::None,
-        },
-        joint_positions: p.joint_positions,
-        travels: p.travels,
-        base_pose: pose_from(&p.base_pose),
-        grasp_pose: pose_from(&p.grasp_pose),
-        grasp_width: p.grasp_width,
-        open_fraction: p.open_fraction,
-        finger_contacts: p.finger_contacts,
-    }
-}
-
-fn pose_from(array: &[f64; 7]) -> Isometry3<f64> {
-    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(array[3], array[4], array[5], array[6]));
-    Isometry3::from_parts(Translation3::new(array[0], array[1], array[2]), q)
-}
-
 /// Records the demonstration and its truth (from [`Marker::ApproachStart`] on), measures the
 /// applied force (from [`Marker::GraspClosed`] on) and the grasped part's slip in the fingers.
 struct Watch<'r> {
@@ -262,12 +162,12 @@ impl<'r> Watch<'r> {
     }
 }
 
-impl<'m> Observer<Hand<'m, DemoSim>> for Watch<'_> {
-    fn step(&mut self, hand: &Hand<'m, DemoSim>, _command: &EeCommand) -> Result<(), Interrupt> {
+impl<'m> Observer<Hand<'m, SimRig<'static>>> for Watch<'_> {
+    fn step(&mut self, hand: &Hand<'m, SimRig<'static>>, _command: &EeCommand) -> Result<(), Interrupt> {
         let rig = hand.inner();
         let pose = hand.state().pose;
         if let Some(reference) = self.grasp_in_hand {
-            let in_hand = pose.inverse() * pose_from(&rig.truth.grasp_pose);
+            let in_hand = pose.inverse() * pose_from_wire(&truth(rig).grasp_pose);
             self.max_slip = self.max_slip.max((in_hand.translation.vector - reference.translation.vector).norm());
             self.max_slip_angle = self.max_slip_angle.max(in_hand.rotation.angle_to(&reference.rotation));
         }
@@ -275,16 +175,17 @@ impl<'m> Observer<Hand<'m, DemoSim>> for Watch<'_> {
             return Ok(());
         }
         let Some(recorder) = self.recorder.as_mut() else { return Ok(()) };
-        let raw = rig.sim.raw_state();
+        let raw = rig.raw_state();
+        let truth = truth(rig);
         let result = (|| {
-            recorder.tick(self.robot, rig.command_time, &hand.last_command, &hand.last_safety, raw, rig.frame.as_deref())?;
+            recorder.tick(self.robot, rig.command_time(), &hand.last_command, &hand.last_safety, raw, rig.step_frame())?;
             if let Some(truth_recorder) = self.truth_recorder.as_mut().filter(|_| raw.step.is_multiple_of(20)) {
-                truth_recorder.json(TOPIC_PRIVILEGED, rig.truth.time, &serde_json::to_value(rig.truth).unwrap_or_default())?;
+                truth_recorder.json(TOPIC_PRIVILEGED, truth.time, &serde_json::to_value(truth).unwrap_or_default())?;
             }
             Ok(())
         })();
         result.map_err(|e| self.fail(e))?;
-        if rig.frame.is_some() {
+        if rig.step_frame().is_some() {
             self.camera_frames += 1;
         }
         let applied = hand.state().applied.fixed_rows::<3>(0).norm();
@@ -293,8 +194,8 @@ impl<'m> Observer<Hand<'m, DemoSim>> for Watch<'_> {
         Ok(())
     }
 
-    fn marker(&mut self, hand: &Hand<'m, DemoSim>, marker: Marker) -> Result<(), Interrupt> {
-        let t = hand.inner().sim.state().time;
+    fn marker(&mut self, hand: &Hand<'m, SimRig<'static>>, marker: Marker) -> Result<(), Interrupt> {
+        let t = hand.inner().state().time;
         let stamp = ec_rig::recorder::stamp(t);
         let value = json!({"timestamp": stamp, "name": marker.name(), "time": t});
         let written = [self.recorder.as_mut(), self.truth_recorder.as_mut()].into_iter().flatten().try_for_each(|r| r.json(TOPIC_MARKER, t, &value));
@@ -304,7 +205,7 @@ impl<'m> Observer<Hand<'m, DemoSim>> for Watch<'_> {
             Marker::GraspClosed => {
                 // From now on, measure the grasped part's motion relative to the fingers, and the
                 // forces of the opening.
-                self.grasp_in_hand = Some(hand.state().pose.inverse() * pose_from(&hand.inner().truth.grasp_pose));
+                self.grasp_in_hand = Some(hand.state().pose.inverse() * pose_from_wire(&truth(hand.inner()).grasp_pose));
                 self.max_slip = 0.0;
                 self.max_slip_angle = 0.0;
                 self.max_force = 0.0;
@@ -316,9 +217,14 @@ impl<'m> Observer<Hand<'m, DemoSim>> for Watch<'_> {
     }
 }
 
+/// The truth of a rig made [`SimRig::with_truth`].
+fn truth<'a>(rig: &'a SimRig) -> &'a PrivilegedState {
+    rig.privileged().expect("the demonstrator's rig fetches the truth every step")
+}
+
 /// The demonstrator's hand over a started session.
-fn hand<'m>(sim: SimSession, robot: &'m RobotFrames) -> Hand<'m, DemoSim> {
-    ArmEndEffector::new(DemoSim::new(sim), &robot.model, robot.end_effector(), ImpedanceGains::default())
+fn hand<'m>(sim: SimSession, robot: &'m RobotFrames) -> Hand<'m, SimRig<'static>> {
+    ArmEndEffector::new(SimRig::new(sim).with_truth(), &robot.model, robot.end_effector(), ImpedanceGains::default())
 }
 
 /// Starts a session, approaches and grasps the mechanism; `watch` records (if it does) from the
@@ -329,7 +235,7 @@ fn grasp<'m>(
     watch: &mut Watch,
     rng: &mut ChaCha8Rng,
     settings: GraspSettings,
-) -> anyhow::Result<(Hand<'m, DemoSim>, demonstrator::Grasped)> {
+) -> anyhow::Result<(Hand<'m, SimRig<'static>>, demonstrator::Grasped)> {
     let mut hand = hand(SimSession::start(session)?, robot);
     let grasped = demonstrator::grasp(&mut hand, rng, settings, watch).map_err(|e| watch.error_of(e, &session.scene))?;
     let plan = &grasped.plan;
@@ -367,7 +273,7 @@ pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
     forces.sort_by(|a, b| a.total_cmp(b));
     let p95_force = forces.get(forces.len() * 95 / 100).copied().unwrap_or(0.0);
     let (camera_frames, max_slip) = (watch.camera_frames, watch.max_slip);
-    hand.into_inner().into_parts().0.shutdown()?;
+    hand.into_inner().into_sim().shutdown()?;
     let out = watch.recorder.take().expect("recording").finish().context("finishing the demonstration recording")?;
     let truth_out = watch.truth_recorder.take().expect("recording").finish().context("finishing the truth recording")?;
     if !opened {
@@ -406,7 +312,7 @@ pub fn grasped_steps_per_s(session: &SessionConfig, steps: u64) -> anyhow::Resul
     let (hand, grasped) = grasp(&robot, session, &mut watch, &mut rng, GraspSettings { approach_distance: 0.12, approach_frames: 0, bar_turns: true })?;
     // Plain steps from here (no truth): a fresh Cartesian adapter over the session, posture
     // following the arm as the grasp left it.
-    let (sim, _) = hand.into_inner().into_parts();
+    let sim = hand.into_inner().into_sim();
     let mut hand = ArmEndEffector::new(sim, &robot.model, robot.end_effector(), ImpedanceGains::default());
     let mut holding = Hold::new(grasped.grasp, f64::INFINITY, 0.0, demonstrator::GRASP_FORCE);
     let t = std::time::Instant::now();
@@ -441,7 +347,7 @@ pub fn probe(session: &SessionConfig, probe: Probe) -> anyhow::Result<ProbeResul
     let (mut hand, grasped) = grasp(&robot, session, &mut watch, &mut rng, GraspSettings { approach_distance: 0.15, approach_frames: 0, bar_turns: true })?;
     let gripper_width = hand.state().gripper_width;
     let outcome = demonstrator::probe(&mut hand, &grasped, probe, &mut watch).map_err(|e| watch.error_of(e, &session.scene))?;
-    hand.into_inner().into_parts().0.shutdown()?;
+    hand.into_inner().into_sim().shutdown()?;
     Ok(ProbeResult {
         after_first_motion: outcome.after_first_motion,
         end: outcome.end,
@@ -467,8 +373,9 @@ pub fn establish_grasp(session: &SessionConfig, robot: &RobotFrames, seed: u64) 
     let mut watch = Watch::new(robot, None);
     let settings = GraspSettings { approach_distance: 0.15, approach_frames: 0, bar_turns: true };
     let (hand, grasped) = grasp(robot, session, &mut watch, &mut rng, settings)?;
-    let (sim, truth) = hand.into_inner().into_parts();
-    Ok(PlannedGrasp { sim, truth, grasp_pose: grasped.grasp })
+    let rig = hand.into_inner();
+    let truth = *truth(&rig);
+    Ok(PlannedGrasp { sim: rig.into_sim(), truth, grasp_pose: grasped.grasp })
 }
 
 #[cfg(test)]
@@ -481,23 +388,5 @@ mod tests {
         assert_eq!(Marker::ApproachStart.name(), MARKER_APPROACH_START);
         assert_eq!(Marker::GraspClosed.name(), MARKER_GRASP_CLOSED);
         assert_eq!(Marker::OpeningDone.name(), MARKER_OPENING_DONE);
-    }
-
-    #[test]
-    fn the_truth_converts_for_the_demonstrator() {
-        let p = PrivilegedState {
-            kind: mechanism_kind::DRAWER,
-            joint_positions: [0.5, 0.1],
-            travels: [0.87, 0.18],
-            base_pose: [0.6, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
-            grasp_pose: [0.6, 0.0, 0.26, 0.5, 0.5, 0.5, 0.5],
-            open_fraction: 0.8,
-            finger_contacts: 3,
-            ..PrivilegedState::default()
-        };
-        let t = mechanism_truth(&p);
-        assert_eq!(t.kind, MechanismKind::Drawer);
-        assert_eq!((t.grasped(), t.opened(), t.progress()), (p.grasped(), p.opened(), p.progress()));
-        assert!((t.grasp_pose.rotation * nalgebra::Vector3::z() - nalgebra::Vector3::x()).norm() < 1e-12);
     }
 }

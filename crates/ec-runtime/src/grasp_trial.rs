@@ -17,10 +17,11 @@ use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-use crate::eye::SeeingSim;
 use ec_rig::frames::{RobotFrames, CAMERA_FRAME};
 use ec_rig::images::{self, BoxAnnotation};
-use ec_rig::messages::{mechanism_kind, PrivilegedState};
+use ec_rig::messages::{mechanism_kind, pose_from_wire, PrivilegedState};
+use ec_rig::rig::SimRig;
+use ec_augment::demonstrator::MechanismTruth;
 use ec_rig::recorder::{RecordOptions, Recorder};
 use ec_rig::session::Fnv;
 use ec_rig::sidecar::{SessionConfig, SimSession};
@@ -103,11 +104,6 @@ fn finger_yaw_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> f64 {
     wrap_half_turn(yaw(a) - yaw(b)).abs()
 }
 
-fn pose_of(values: &[f64; 7]) -> Isometry3<f64> {
-    let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(values[3], values[4], values[5], values[6]));
-    Isometry3::from_parts(Translation3::new(values[0], values[1], values[2]), q)
-}
-
 struct Watch<'a> {
     robot: &'a RobotFrames,
     recorder: Option<Recorder>,
@@ -125,7 +121,7 @@ struct Watch<'a> {
     last_truth_step: u64,
 }
 
-type Hand<'m, 'r> = ArmEndEffector<'m, SeeingSim<'r>>;
+type Hand<'m, 'r> = ArmEndEffector<'m, SimRig<'r>>;
 
 impl Watch<'_> {
     fn record(&mut self, f: impl FnOnce(&mut Recorder) -> Result<(), ec_rig::recorder::RecordError>) -> Result<(), Interrupt> {
@@ -229,7 +225,7 @@ fn judge(outcome: &GraspOutcome, truth: &PrivilegedState, lifted: f64, details: 
         (None, _) | (_, None) => "not_grasped",
         (Some(p), _) if p > POSITION_TOLERANCE_M => "position_error",
         (_, Some(y)) if y > YAW_TOLERANCE_RAD.to_degrees() => "wrong_yaw",
-        _ if !truth.grasped() => "not_grasped",
+        _ if !MechanismTruth::from(truth).grasped() => "not_grasped",
         _ if truth.kind == mechanism_kind::LOCK && lifted < LIFTED_M => "not_lifted",
         _ => return (true, None),
     };
@@ -330,7 +326,7 @@ pub(crate) fn run_grasp_trial(
         None => None,
     };
     let t0 = sim.state().time;
-    let seeing = SeeingSim::new(sim, robot);
+    let seeing = SimRig::new(sim).with_eyes(robot);
     let mut hand = ArmEndEffector::new(seeing, &robot.model, robot.end_effector(), ImpedanceGains::default());
     hand.set_posture(q_obs);
     let mut watch = Watch {
@@ -379,7 +375,7 @@ pub(crate) fn run_grasp_trial(
     };
     let sim_time = hand.state().time - t0;
     let seeing = hand.into_inner();
-    let (looks_failed, inference_us, detect_requests) = (seeing.detector_failures, seeing.inference_us, seeing.detect_requests);
+    let (looks_failed, inference_us, detect_requests) = (seeing.counts.detector_failures, seeing.counts.inference_us, seeing.counts.detect_requests);
     let mut sim = seeing.into_sim();
     let hold = ec_control::ArmCommand { tau: crate::trials::sim_hold_torque(&sim), gripper_width: 0.0, gripper_force: params.close_force };
     let (truth, _) = sim.step_privileged(&hold, false).context("reading the final state")?;
@@ -392,7 +388,7 @@ pub(crate) fn run_grasp_trial(
     let xyz = |v: Vector3<f64>| [v.x, v.y, v.z];
     let (position_error_m, position_error_xyz, estimate_error_xyz, yaw_error_deg) = match &watch.at_close {
         Some((t, tcp)) => {
-            let true_grasp = pose_of(&t.grasp_pose);
+            let true_grasp = pose_from_wire(&t.grasp_pose);
             let error = tcp.translation.vector - true_grasp.translation.vector;
             let estimate_error = outcome.final_estimate.map(|e| xyz(e.translation.vector - true_grasp.translation.vector));
             (Some(error.norm()), Some(xyz(error)), estimate_error, Some(finger_yaw_error(tcp, &true_grasp).to_degrees()))
@@ -426,10 +422,10 @@ pub(crate) fn run_grasp_trial(
         scene_seed: seed,
         outcome: if success { "success" } else { "failure" }.into(),
         reason,
-        progress: truth.progress(),
+        progress: MechanismTruth::from(&truth).progress(),
         max_first_joint: truth.joint_positions[0],
         peak_force_n: watch.peak_force,
-        grasp_kept: truth.grasped(),
+        grasp_kept: MechanismTruth::from(&truth).grasped(),
         steps: Vec::new(),
         aborted_by: None,
         sim_time_s: sim_time,

@@ -25,7 +25,8 @@ use serde::{Deserialize, Serialize};
 use serde_json::json;
 
 use ec_rig::frames::RobotFrames;
-use ec_rig::messages::{mechanism_kind, PrivilegedState};
+use ec_augment::demonstrator::{MechanismKind, MechanismTruth};
+use ec_rig::messages::PrivilegedState;
 use ec_rig::recorder::{RecordOptions, Recorder};
 use ec_rig::session::Fnv;
 use ec_rig::sidecar::{SessionConfig, SimError, SimSession};
@@ -500,7 +501,8 @@ fn write_tables(out: &Path, cells: &[Cell], n: u32) -> anyhow::Result<()> {
 }
 
 /// Judges a finished policy run from truth.
-fn judge(truth: &PrivilegedState, max_first: f64, peak_force: f64, execution: Option<&Execution>, timed_out: bool) -> (bool, Option<String>) {
+fn judge(wire: &PrivilegedState, max_first: f64, peak_force: f64, execution: Option<&Execution>, timed_out: bool) -> (bool, Option<String>) {
+    let truth = &MechanismTruth::from(wire);
     let limit = EventThresholds::default().force_limit_n;
     let aborted = execution.and_then(|e| e.aborted_by);
     if !truth.grasped() {
@@ -519,11 +521,11 @@ fn judge(truth: &PrivilegedState, max_first: f64, peak_force: f64, execution: Op
     // A lock whose pin went past the junction (by more than any channel's half clearance) failed
     // at the narrow passage, even if a later step brought it partly into the channel.
     let reason = match truth.kind {
-        mechanism_kind::LOCK if max_first > truth.travels[0] + 0.002 => "overshoot_above_channel",
-        mechanism_kind::LOCK if progress < 0.1 => "not_lifted_to_channel",
-        mechanism_kind::LOCK => "stalled_in_channel",
-        mechanism_kind::DRAWER if progress < 0.05 && max_first < truth.travels[0] => "handle_not_released",
-        mechanism_kind::DRAWER if progress < 0.05 => "not_pulled",
+        MechanismKind::Lock if max_first > truth.travels[0] + 0.002 => "overshoot_above_channel",
+        MechanismKind::Lock if progress < 0.1 => "not_lifted_to_channel",
+        MechanismKind::Lock => "stalled_in_channel",
+        MechanismKind::Drawer if progress < 0.05 && max_first < truth.travels[0] => "handle_not_released",
+        MechanismKind::Drawer if progress < 0.05 => "not_pulled",
         _ => "stalled",
     };
     (false, Some(reason.into()))
@@ -642,10 +644,10 @@ fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, 
         scene_seed: seed,
         outcome: if success { "success" } else { "failure" }.into(),
         reason,
-        progress: truth.progress(),
+        progress: MechanismTruth::from(&truth).progress(),
         max_first_joint: max_first,
         peak_force_n: peak_force,
-        grasp_kept: truth.grasped(),
+        grasp_kept: MechanismTruth::from(&truth).grasped(),
         aborted_by: execution.as_ref().and_then(|e| e.aborted_by),
         steps: execution.map(|e| e.steps).unwrap_or_default(),
         sim_time_s: sim_time,

@@ -26,7 +26,7 @@ use serde_json::{json, Value};
 
 use ec_rig::demo_file::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED};
 use ec_rig::demo_file::{self, DemoFile};
-use crate::eye::SeeingSim;
+use ec_rig::rig::SimRig;
 use ec_rig::frames::{RobotFrames, BASE_FRAME, CAMERA_FRAME};
 use ec_rig::images::{self, BoxAnnotation, DEPTH_SCALE};
 use ec_rig::recorder::{RecordOptions, Recorder, TOPIC_CALIBRATION, TOPIC_DEPTH, TOPIC_RGB, TOPIC_STATE};
@@ -355,7 +355,7 @@ fn augmented_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &RobotFra
         run(&mut sim, &mut JointMove::new(q, 1.0, open), RunLimits::seconds(20.0, 0.001), |_, _| Ok(()))
             .context("moving to the demonstration's approach start")?;
     }
-    let seeing = SeeingSim::new(sim, robot);
+    let seeing = SimRig::new(sim).with_eyes(robot);
     let mut hand = ArmEndEffector::new(seeing, &robot.model, robot.end_effector(), ImpedanceGains::default());
     if let Some(q) = demo.approach_q {
         hand.set_posture(q);
@@ -395,7 +395,7 @@ fn augmented_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &RobotFra
             (from.lerp_slerp(&to, s), Vector6::zeros())
         });
         let ticks = ((duration / hand.dt()).round() as u64).max(1);
-        let mut watch = |p: &ArmEndEffector<SeeingSim>, _: &ec_control::EeCommand| {
+        let mut watch = |p: &ArmEndEffector<SimRig>, _: &ec_control::EeCommand| {
             max_force = max_force.max(p.state().applied.fixed_rows::<3>(0).norm());
             interrupted()
         };
@@ -487,7 +487,7 @@ fn interrupted() -> Result<(), ec_control::Interrupt> {
 }
 
 /// Holds still for one tick with a look requested; returns the look.
-fn look_now(hand: &mut ArmEndEffector<SeeingSim>, width: f64) -> anyhow::Result<Look> {
+fn look_now(hand: &mut ArmEndEffector<SimRig>, width: f64) -> anyhow::Result<Look> {
     let pose = hand.state().pose;
     hand.inner_mut().request_look(false);
     let mut hold = Hold::new(pose, 0.001, width, 20.0);

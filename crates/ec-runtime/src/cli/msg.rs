@@ -21,7 +21,7 @@ pub enum Command {
 
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     let Command::Layout { json, prefix } = command;
-    let contract = ec_rig::messages::contract(prefix.as_deref());
+    let contract = ec_rig::contract::contract(prefix.as_deref());
     if json {
         println!("{}", serde_json::to_string(&contract)?);
         return Ok(ExitCode::SUCCESS);

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use ec_rig::rig::BaseMove;
 use ec_rig::session::{self, RunOptions, Target};
 use ec_rig::sidecar::SessionConfig;
 
@@ -49,11 +50,11 @@ pub fn parse_target(text: &str) -> anyhow::Result<Target> {
     Ok(Target { position: [v[0], v[1], v[2]], yaw: v.get(3).copied().unwrap_or(0.0) })
 }
 
-fn parse_move(text: &str) -> anyhow::Result<session::BaseMove> {
+fn parse_move(text: &str) -> anyhow::Result<BaseMove> {
     let v = super::parse_numbers("--move-base", text)?;
     anyhow::ensure!(v.len() == 4 || v.len() == 5, "--move-base: expected DX,DY,DYAW,DURATION[,AT], got {} numbers", v.len());
     anyhow::ensure!(v[3] >= 0.0 && v.get(4).copied().unwrap_or(0.5) >= 0.0, "--move-base: DURATION and AT must be >= 0");
-    Ok(session::BaseMove { dx: v[0], dy: v[1], dyaw: v[2], duration: v[3], at: v.get(4).copied().unwrap_or(0.5) })
+    Ok(BaseMove { dx: v[0], dy: v[1], dyaw: v[2], duration: v[3], at: v.get(4).copied().unwrap_or(0.5) })
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
