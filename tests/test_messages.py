@@ -15,43 +15,38 @@ from conftest import ROOT, run_ec
 PARTS = ("messages", "constants", "services", "sensor_block")
 
 
+def both(python: dict, rust: dict, where: str, out: list[str]):
+    """(name, Python's, Rust's) for each name both sides have, sorted; a line in ``out`` for each
+    name only one side has."""
+    for name in sorted(python.keys() | rust.keys()):
+        if name in python and name in rust:
+            yield name, python[name], rust[name]
+        else:
+            out.append(f"{where}{name}: only in the {'Rust definitions' if name in rust else 'Python mirror'}")
+
+
+def value_differences(where: str, python: dict, rust: dict, keys) -> list[str]:
+    return [f"{where}.{key}: Rust {rust[key]!r}, Python {python[key]!r}" for key in keys if python[key] != rust[key]]
+
+
 def layout_differences(python: list[dict], rust: list[dict]) -> list[str]:
     """The check: every difference between the Python mirror's layouts and Rust's, one line each
     naming the message and field."""
     out = []
-    py_by, rust_by = ({l["type_name"]: l for l in ls} for ls in (python, rust))
-    for name in sorted(set(py_by) | set(rust_by)):
-        if name not in py_by or name not in rust_by:
-            out.append(f"{name}: only in the {'Rust definitions' if name in rust_by else 'Python mirror'}")
-            continue
-        p, r = py_by[name], rust_by[name]
-        for key in ("size", "align"):
-            if p[key] != r[key]:
-                out.append(f"{name}.{key}: Rust {r[key]}, Python {p[key]}")
-        p_fields, r_fields = ({f["name"]: f for f in l["fields"]} for l in (p, r))
-        for field in r_fields.keys() - p_fields.keys():
-            out.append(f"{name}.{field}: missing from the Python mirror")
-        for field in p_fields.keys() - r_fields.keys():
-            out.append(f"{name}.{field}: not in the Rust definition")
-        for field in r_fields.keys() & p_fields.keys():
-            if p_fields[field] != r_fields[field]:
-                out.append(f"{name}.{field}: Rust {r_fields[field]}, Python {p_fields[field]}")
+    by_type, by_field = (lambda ls: {l["type_name"]: l for l in ls}), (lambda l: {f["name"]: f for f in l["fields"]})
+    for name, p, r in both(by_type(python), by_type(rust), "", out):
+        out += value_differences(name, p, r, ("size", "align"))
+        for field, pf, rf in both(by_field(p), by_field(r), f"{name}.", out):
+            out += value_differences(f"{name}.{field}", pf, rf, ("offset", "size"))
     return out
 
 
 def constant_differences(python: dict, rust: dict) -> list[str]:
     """Every difference in the constants, one line each naming ``group.NAME``."""
     out = []
-    for group in sorted(python.keys() | rust.keys()):
-        if group not in python or group not in rust:
-            out.append(f"{group}: only in the {'Rust definitions' if group in rust else 'Python mirror'}")
-            continue
-        p, r = python[group], rust[group]
-        for key in ("field", "bits"):
-            if p[key] != r[key]:
-                out.append(f"{group}.{key}: Rust {r[key]!r}, Python {p[key]!r}")
-        for name in sorted(p["values"].keys() | r["values"].keys()):
-            pv, rv = p["values"].get(name), r["values"].get(name)
+    for group, p, r in both(python, rust, "", out):
+        out += value_differences(group, p, r, ("field", "bits"))
+        for name, pv, rv in both(p["values"], r["values"], f"{group}.", out):
             if pv != rv:
                 out.append(f"{group}.{name}: Rust {rv}, Python {pv}")
     return out

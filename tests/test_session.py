@@ -19,9 +19,9 @@ import ec_runtime
 from conftest import EC
 
 
-
 def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
 
 def read_mcap(path: Path):
     """Through the project's reader (recovers cut-off files, checks CRCs); same data as make_reader."""
@@ -102,6 +102,31 @@ def gone(pid: int) -> bool:
     return state == "Z"
 
 
+def assert_gone_soon(pid: int, why: str) -> None:
+    """The process ``pid`` ends within 2 s."""
+    deadline = time.time() + 2.0
+    while not gone(pid) and time.time() < deadline:
+        time.sleep(0.02)
+    assert gone(pid), f"sidecar {pid} still running 2 s after {why}"
+
+
+def wait_for_recording(proc: subprocess.Popen, folder: Path, name: str) -> None:
+    """Until the recording ``name`` being written in ``folder`` holds 300 kB (60 s at most)."""
+    deadline = time.time() + 60
+    while not any(p.stat().st_size > 300_000 for p in folder.glob(f"{name}.*.partial")):
+        assert proc.poll() is None, proc.communicate()
+        assert time.time() < deadline, "no recording after 60 s"
+        time.sleep(0.05)
+
+
+def assert_finished_after_sigint(path: Path, folder: Path) -> None:
+    """The recording a Ctrl-C interrupted is complete, says so, and left no partial file."""
+    rec = read_recording(path)
+    assert rec.complete and len(rec.by_topic["/robot/state"]) > 200
+    assert rec.metadata["ec.recording"]["ended"] == "interrupted by SIGINT"
+    assert not list(folder.glob("*.partial"))
+
+
 def test_the_sidecar_leaves_when_the_runtime_is_killed():
     proc = subprocess.Popen([str(EC), "run", "--duration", "600"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
@@ -113,10 +138,7 @@ def test_the_sidecar_leaves_when_the_runtime_is_killed():
         time.sleep(1.0)  # let it enter the stepping loop
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
-        deadline = time.time() + 2.0
-        while not gone(sidecar) and time.time() < deadline:
-            time.sleep(0.02)
-        assert gone(sidecar), f"sidecar {sidecar} still running 2 s after its runtime died"
+        assert_gone_soon(sidecar, "its runtime died")
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -131,11 +153,7 @@ def test_ctrl_c_in_run_session_finishes_the_recording_then_raises(tmp_path):
     # inherits it ignored, and Python then never raises KeyboardInterrupt.
     proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
     try:
-        deadline = time.time() + 60
-        while not any(p.stat().st_size > 300_000 for p in tmp_path.glob("interrupted.mcap.*.partial")):
-            assert proc.poll() is None, proc.communicate()
-            assert time.time() < deadline, "no recording after 60 s"
-            time.sleep(0.05)
+        wait_for_recording(proc, tmp_path, "interrupted.mcap")
         started = time.time()
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=20)
@@ -144,10 +162,7 @@ def test_ctrl_c_in_run_session_finishes_the_recording_then_raises(tmp_path):
         if proc.poll() is None:
             proc.kill()
     assert out.strip() == "KeyboardInterrupt", (out, err)
-    rec = read_recording(path)
-    assert rec.complete and len(rec.by_topic["/robot/state"]) > 200
-    assert rec.metadata["ec.recording"]["ended"] == "interrupted by SIGINT"
-    assert not list(tmp_path.glob("*.partial"))
+    assert_finished_after_sigint(path, tmp_path)
 
 
 def test_ctrl_c_in_a_terminal_reaches_the_sidecar_too_and_the_recording_is_finished(tmp_path):
@@ -162,11 +177,7 @@ def test_ctrl_c_in_a_terminal_reaches_the_sidecar_too_and_the_recording_is_finis
         start_new_session=True,
     )
     try:
-        deadline = time.time() + 60
-        while not any(p.stat().st_size > 300_000 for p in tmp_path.glob("group.mcap.*.partial")):
-            assert proc.poll() is None, proc.communicate()
-            assert time.time() < deadline, "no recording after 60 s"
-            time.sleep(0.05)
+        wait_for_recording(proc, tmp_path, "group.mcap")
         (sidecar,) = children(proc.pid)
         ignored = int(next(l for l in Path(f"/proc/{sidecar}/status").read_text().splitlines() if l.startswith("SigIgn:")).split()[1], 16)
         assert ignored & (1 << (signal.SIGINT - 1)), "the sidecar does not ignore SIGINT"
@@ -177,10 +188,5 @@ def test_ctrl_c_in_a_terminal_reaches_the_sidecar_too_and_the_recording_is_finis
             proc.kill()
     assert proc.returncode == 130, err
     assert "interrupted by SIGINT" in err and "was finished" in err and "KeyboardInterrupt" not in err, err
-    rec = read_recording(path)
-    assert rec.complete and len(rec.by_topic["/robot/state"]) > 200
-    assert rec.metadata["ec.recording"]["ended"] == "interrupted by SIGINT"
-    deadline = time.time() + 2.0
-    while not gone(sidecar) and time.time() < deadline:
-        time.sleep(0.02)
-    assert gone(sidecar), f"sidecar {sidecar} still running 2 s after its runtime ended"
+    assert_finished_after_sigint(path, tmp_path)
+    assert_gone_soon(sidecar, "its runtime ended")

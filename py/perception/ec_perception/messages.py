@@ -55,7 +55,15 @@ CONSTANT_GROUPS = {
 }
 
 
-class JointCommand(ctypes.Structure):
+class _Message(ctypes.Structure):
+    """A message of ``messages.rs``: iceoryx2 knows it by the Rust type name, ``ec::<class name>``."""
+
+    @classmethod
+    def type_name(cls) -> str:
+        return f"ec::{cls.__name__}"
+
+
+class JointCommand(_Message):
     _fields_ = [
         ("seq", ctypes.c_uint64),
         ("kind", ctypes.c_uint32),
@@ -65,12 +73,8 @@ class JointCommand(ctypes.Structure):
         ("gripper_force", ctypes.c_double),
     ]
 
-    @staticmethod
-    def type_name() -> str:
-        return "ec::JointCommand"
 
-
-class RobotState(ctypes.Structure):
+class RobotState(_Message):
     _fields_ = [
         ("seq", ctypes.c_uint64),
         ("step", ctypes.c_uint64),
@@ -85,12 +89,8 @@ class RobotState(ctypes.Structure):
         ("frame_seq", ctypes.c_uint32),
     ]
 
-    @staticmethod
-    def type_name() -> str:
-        return "ec::RobotState"
 
-
-class CameraFrame(ctypes.Structure):
+class CameraFrame(_Message):
     _fields_ = [
         ("frame_seq", ctypes.c_uint64),
         ("step", ctypes.c_uint64),
@@ -105,12 +105,8 @@ class CameraFrame(ctypes.Structure):
         ("depth", ctypes.c_float * (IMAGE_WIDTH * IMAGE_HEIGHT)),
     ]
 
-    @staticmethod
-    def type_name() -> str:
-        return "ec::CameraFrame"
 
-
-class SceneCommand(ctypes.Structure):
+class SceneCommand(_Message):
     _fields_ = [
         ("seq", ctypes.c_uint64),
         ("kind", ctypes.c_uint32),
@@ -121,12 +117,8 @@ class SceneCommand(ctypes.Structure):
         ("duration", ctypes.c_double),
     ]
 
-    @staticmethod
-    def type_name() -> str:
-        return "ec::SceneCommand"
 
-
-class PrivilegedState(ctypes.Structure):
+class PrivilegedState(_Message):
     _fields_ = [
         ("seq", ctypes.c_uint64),
         ("step", ctypes.c_uint64),
@@ -141,12 +133,8 @@ class PrivilegedState(ctypes.Structure):
         ("finger_contacts", ctypes.c_uint32),
     ]
 
-    @staticmethod
-    def type_name() -> str:
-        return "ec::PrivilegedState"
 
-
-class Detections(ctypes.Structure):
+class Detections(_Message):
     _fields_ = [
         ("frame_seq", ctypes.c_uint64),
         ("step", ctypes.c_uint64),
@@ -159,10 +147,6 @@ class Detections(ctypes.Structure):
         ("yaw_cos2", ctypes.c_float * MAX_DETECTIONS),
         ("yaw_sin2", ctypes.c_float * MAX_DETECTIONS),
     ]
-
-    @staticmethod
-    def type_name() -> str:
-        return "ec::Detections"
 
     def set_boxes(self, found: Sequence["Detection"]) -> None:
         """``count`` and the per-box arrays from ``found`` (best first; at most MAX_DETECTIONS)."""

@@ -13,8 +13,9 @@ import argparse
 import json
 import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from .errors import DatasetError, ModelFileError
 
@@ -29,34 +30,25 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
-    if not v > 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return v
+def _number(kind: type, ok: Callable[[Any], bool], bound: str) -> Callable[[str], Any]:
+    """An argparse type: ``kind(text)`` where ``ok`` holds; its errors say what was expected."""
+    noun = "number" if kind is float else "whole number"
+
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"'{text}' is not a {noun}") from None
+        if not ok(v):
+            raise argparse.ArgumentTypeError(f"must be {bound}, got {text}")
+        return v
+
+    return parse
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not a whole number") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
-    return v
-
-
-def _unit_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {text}")
-    return v
+_positive_float = _number(float, lambda v: v > 0 and v != float("inf"), "> 0")
+_positive_int = _number(int, lambda v: v >= 1, ">= 1")
+_unit_float = _number(float, lambda v: 0.0 <= v <= 1.0, "in [0, 1]")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -71,19 +63,23 @@ def parser() -> argparse.ArgumentParser:
         "  python -m ec_perception.detector show runs/vision/knob.mcap --out knob-sheet.png",
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="train|eval|export|show")
-    raw = argparse.RawDescriptionHelpFormatter
 
-    t = sub.add_parser(
+    def command(name: str, help: str, examples: list[str], description: str | None = None) -> argparse.ArgumentParser:
+        """A subcommand whose --help ends with its example command lines."""
+        epilog = ("examples:\n" if len(examples) > 1 else "example:\n") + "\n".join(f"  python -m ec_perception.detector {name} {e}" for e in examples)
+        return sub.add_parser(name, help=help, formatter_class=argparse.RawDescriptionHelpFormatter, description=description, epilog=epilog)
+
+    t = command(
         "train",
-        help="train a detector on a dataset MCAP and write the model file",
-        formatter_class=raw,
-        description="Trains from scratch on CPU for a wall-clock budget (AdamW, warm-up, cosine over the budget), holds out ~10%% of the\n"
+        "train a detector on a dataset MCAP and write the model file",
+        [
+            "--dataset runs/vision/knob.mcap --config fast --out runs/models/knob.pt",
+            "--dataset D.mcap --config fast --out M.pt --input rgbd --photometric none --minutes 20",
+            "--dataset D.mcap --config r50fpn --out M.pt --iterations 3   # a smoke test",
+        ],
+        "Trains from scratch on CPU for a wall-clock budget (AdamW, warm-up, cosine over the budget), holds out ~10%% of the\n"
         "frames in contiguous blocks and stores their metrics in the model. Writes the model at least every 2 minutes and on\n"
         "Ctrl-C, and the loss curves as <out stem>.losses.png.",
-        epilog="examples:\n"
-        "  python -m ec_perception.detector train --dataset runs/vision/knob.mcap --config fast --out runs/models/knob.pt\n"
-        "  python -m ec_perception.detector train --dataset D.mcap --config fast --out M.pt --input rgbd --photometric none --minutes 20\n"
-        "  python -m ec_perception.detector train --dataset D.mcap --config r50fpn --out M.pt --iterations 3   # a smoke test",
     )
     t.add_argument("--dataset", required=True, metavar="D", help="dataset MCAP written by `ec augment vision`")
     t.add_argument("--config", required=True, choices=("fast", "r50fpn"), help="fast: the small CPU network; r50fpn: the paper's ResNet-50-FPN")
@@ -104,15 +100,11 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--lr", type=_positive_float, default=2e-3, help="peak AdamW learning rate (default 2e-3)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    e = sub.add_parser(
+    e = command(
         "eval",
-        help="evaluate a model file on a dataset MCAP",
-        formatter_class=raw,
-        description="Runs the model on every frame: recall at IoU >= 0.5 of the top box on positives, false positives on negatives,\n"
-        "centre and yaw errors of matched top boxes, inference time per frame.",
-        epilog="examples:\n"
-        "  python -m ec_perception.detector eval --model runs/models/knob.pt --dataset runs/vision/knob-test.mcap\n"
-        "  python -m ec_perception.detector eval --model M.pt --dataset D.mcap --json > metrics.json",
+        "evaluate a model file on a dataset MCAP",
+        ["--model runs/models/knob.pt --dataset runs/vision/knob-test.mcap", "--model M.pt --dataset D.mcap --json > metrics.json"],
+        "Runs the model on every frame: recall at IoU >= 0.5 of the top box on positives, false positives on negatives,\ncentre and yaw errors of matched top boxes, inference time per frame.",
     )
     e.add_argument("--model", required=True, metavar="M", help="model file written by train")
     e.add_argument("--dataset", required=True, metavar="D", help="dataset MCAP")
@@ -120,23 +112,21 @@ def parser() -> argparse.ArgumentParser:
     e.add_argument("--score-threshold", type=_unit_float, default=0.5, help="a top box counts from this score on (default 0.5)")
     e.add_argument("--rotate", type=float, default=None, metavar="DEG", help="evaluate on a copy of the set rolled about the optical axis by DEG")
 
-    x = sub.add_parser(
+    x = command(
         "export",
-        help="export a dataset MCAP as COCO (annotations.json + PNGs)",
-        formatter_class=raw,
-        description="Writes DIR/annotations.json (category 'grasp'; each annotation also has 'yaw' in radians and 'visible'),\n"
+        "export a dataset MCAP as COCO (annotations.json + PNGs)",
+        ["runs/vision/knob.mcap --coco runs/coco/knob"],
+        "Writes DIR/annotations.json (category 'grasp'; each annotation also has 'yaw' in radians and 'visible'),\n"
         "DIR/images/*.png (colour) and DIR/depth/*.png (16-bit millimetres). Negatives are images without annotations.",
-        epilog="example:\n  python -m ec_perception.detector export runs/vision/knob.mcap --coco runs/coco/knob",
     )
     x.add_argument("dataset", metavar="D", help="dataset MCAP")
     x.add_argument("--coco", required=True, metavar="DIR", help="folder to write")
 
-    s = sub.add_parser(
+    s = command(
         "show",
-        help="draw a contact sheet of a dataset's labelled frames",
-        formatter_class=raw,
-        description="A grid of frames spread evenly over the dataset with the boxes, the yaw (a line through the centre) and the\nnegatives (red border, reason) drawn.",
-        epilog="example:\n  python -m ec_perception.detector show runs/vision/knob.mcap --out knob-sheet.png",
+        "draw a contact sheet of a dataset's labelled frames",
+        ["runs/vision/knob.mcap --out knob-sheet.png"],
+        "A grid of frames spread evenly over the dataset with the boxes, the yaw (a line through the centre) and the\nnegatives (red border, reason) drawn.",
     )
     s.add_argument("dataset", metavar="D", help="dataset MCAP")
     s.add_argument("--out", required=True, metavar="PNG", help="image to write")
@@ -144,22 +134,20 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--rows", type=_positive_int, default=4, help="default 4")
     s.add_argument("--seed", type=int, default=0, help="which frame of each slice (default 0)")
 
-    st = sub.add_parser(
+    st = command(
         "strip",
-        help="a strip of wrist-camera frames from grasp-trial recordings with the detections drawn",
-        formatter_class=raw,
-        epilog="example:\n  python -m ec_perception.detector strip a.mcap b.mcap --label augmented --label baseline --out strip.png",
+        "a strip of wrist-camera frames from grasp-trial recordings with the detections drawn",
+        ["a.mcap b.mcap --label augmented --label baseline --out strip.png"],
     )
     st.add_argument("recordings", nargs="+", metavar="MCAP", help="grasp-trial recordings")
     st.add_argument("--label", action="append", default=[], help="one per recording")
     st.add_argument("--out", required=True, metavar="PNG", help="image to write")
 
-    b = sub.add_parser(
+    b = command(
         "bench",
-        help="training images/s and inference ms per frame of both configurations",
-        formatter_class=raw,
-        description="Measured in one run on frames of the dataset (batch 8, 2 threads); ec bench vision calls this.",
-        epilog="example:\n  python -m ec_perception.detector bench --dataset runs/vision/knob.mcap --json",
+        "training images/s and inference ms per frame of both configurations",
+        ["--dataset runs/vision/knob.mcap --json"],
+        "Measured in one run on frames of the dataset (batch 8, 2 threads); ec bench vision calls this.",
     )
     b.add_argument("--dataset", required=True, metavar="D", help="dataset MCAP")
     b.add_argument("--steps", type=_positive_int, default=3, help="timed training steps per configuration (default 3)")
