@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 
 import pytest
@@ -45,7 +46,25 @@ def test_augment_contact_and_run_trials_return_what_the_cli_prints(lock_demo, tm
     cell = report["cells"][0]
     assert cell["experiment"] == "open" and cell["method"] == "augmented" and cell["n"] == 1
     assert cell["successes"] == 1, cell
-    assert 0.0 <= cell["ci95"][0] <= cell["rate"] <= cell["ci95"][1] <= 1.0
+    # The Wilson 95 % interval of 1 of 1 (lower bound n / (n + z²), z = 1.96).
+    assert cell["rate"] == 1.0 and cell["ci95"] == pytest.approx([0.2065, 1.0], abs=1e-4)
+
+
+def test_the_wilson_interval_of_resumed_successes_is_the_readmes(lock_demo, tmp_path):
+    """README: "With 50 of 50 the Wilson interval's lower bound is 92.9 %". A run resumes finished
+    trials from their result files, so copies of one success stand for 10 and 50 of them."""
+    policy, out = tmp_path / "aug.json", tmp_path / "trials"
+    ec_runtime.augment_contact(str(lock_demo), str(policy))
+    first = ec_runtime.run_trials([str(policy)], ["lock1"], n=1, seed=4, out=str(out), record_every=0)
+    assert first["cells"][0]["successes"] == 1, first["cells"][0]
+    (result,) = out.glob("results/*/lock1/trial-000.json")
+    for i in range(1, 50):
+        shutil.copy(result, result.with_name(f"trial-{i:03d}.json"))
+    for n, lower in ((10, 0.7225), (50, 0.9287)):
+        report = ec_runtime.run_trials([str(policy)], ["lock1"], n=n, seed=4, out=str(out), record_every=0)
+        (cell,) = report["cells"]
+        assert (report["ran"], report["skipped"], cell["n"], cell["successes"]) == (0, n, n, n), report
+        assert cell["ci95"] == pytest.approx([lower, 1.0], abs=1e-4), cell
 
 
 def test_bad_input_raises_specific_exceptions(lock_demo, tmp_path):

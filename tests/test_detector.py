@@ -23,7 +23,7 @@ from torchvision.ops import MultiScaleRoIAlign
 from conftest import ROOT
 from ec_perception.detector.augment import Sample, augment, hflip, recolour_part, rotate, scene_jitter, vflip
 from ec_perception.detector.dataset import DatasetError, contact_sheet, export_coco, load_dataset
-from ec_perception.detector.evaluate import KEYS, RolledFrame, evaluate, format_table, frame_camera_pose, iou, rotation_matrix, yaw_error_deg
+from ec_perception.detector.evaluate import KEYS, RolledFrame, evaluate, evaluate_frames, format_table, frame_camera_pose, iou, rotation_matrix, yaw_error_deg
 from ec_perception.detector.infer import Detection, Detector, ModelFileError
 from ec_perception.detector.model import build_model, to_input
 from ec_perception.detector.roi_align import SparseRoIAlign
@@ -536,16 +536,50 @@ def test_evaluate_returns_the_documented_metrics(trained, dataset_path):
     r = evaluate(trained[0], dataset_path, score_threshold=0.0)
     assert set(KEYS) <= set(r) and json.loads(json.dumps(r)) == r
     assert (r["frames"], r["positives"], r["negatives"]) == (len(POSITIVES) + NEGATIVES, len(POSITIVES), NEGATIVES)
-    assert 0 <= r["recall"] <= 1 and 0 <= r["false_positive_rate"] <= 1 and r["matched"] <= r["positives"]
+    assert r["recall"] == r["matched"] / r["positives"] and r["false_positive_rate"] == r["false_positives"] / r["negatives"]
     assert r["inference_ms_median"] > 0 and r["inference_ms_mean"] > 0
     for k in ("center_error_px", "yaw_error_deg"):
         if r["matched"]:
             assert 0 <= r[f"{k}_median"] <= r[f"{k}_p90"]
         else:
             assert r[f"{k}_median"] is None
-    assert r["yaw_error_deg_p90"] is None or r["yaw_error_deg_p90"] <= 90
     strict = evaluate(trained[0], dataset_path, score_threshold=1.0)
     assert strict["false_positives"] == 0 and strict["matched"] == 0
+
+
+class KnownDetector:
+    """Answers each frame of the tiny dataset, in order, with a planned top box: the label's box
+    with its yaw turned by a known angle, a box below the threshold, a box beside the label, or
+    nothing."""
+
+    def __init__(self, answers: list[Detection | None]):
+        self.answers = iter(answers)
+
+    def detect(self, rgb, depth) -> list[Detection]:
+        found = next(self.answers)
+        return [] if found is None else [found]
+
+
+def test_evaluation_scores_the_top_box_at_iou_half_and_the_yaw_modulo_180(dataset_path):
+    """README: recall is the top box at IoU ≥ 0.5 (at or above the score threshold) on positives;
+    yaw errors are modulo 180° on matched boxes; a negative with a top box is a false positive."""
+    frames = load_dataset(dataset_path).frames
+
+    def label(f, turn_deg: float = 0.0, score: float = 0.9, shift: float = 0.0) -> Detection:
+        x1, y1, x2, y2 = f.box
+        return Detection((x1 + shift, y1, x2 + shift, y2), score, *double_angle(f.yaw + math.radians(turn_deg)))
+
+    positives = frames[: len(POSITIVES)]  # then the NEGATIVES
+    answers = [label(f, turn_deg=170) for f in positives[:7]]  # 170° off = 10° modulo 180°
+    answers.append(label(positives[7], score=0.4))  # below the threshold: a miss
+    answers.append(label(positives[8], shift=positives[8].box[2] - positives[8].box[0]))  # beside it: IoU 0
+    answers.append(label(positives[9], turn_deg=-95))  # 85° off
+    answers += [label(positives[0], score=0.6), None]  # a false positive, then "nothing detected"
+    r = evaluate_frames(KnownDetector(answers), frames, score_threshold=0.5)
+    assert (r["positives"], r["matched"], r["negatives"], r["false_positives"]) == (10, 8, 2, 1)
+    assert r["recall"] == 0.8 and r["false_positive_rate"] == 0.5
+    assert r["yaw_error_deg_median"] == pytest.approx(10.0) and r["yaw_error_deg_p90"] == pytest.approx(10 + 0.3 * 75)  # 7 × 10°, 1 × 85°
+    assert r["center_error_px_p90"] == pytest.approx(0.0, abs=1e-9)
 
 
 # --- command line --------------------------------------------------------------------------------

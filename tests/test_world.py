@@ -98,11 +98,36 @@ def test_vertical_field_of_view_matches_fy():
     assert W.IMAGE_HEIGHT / 2 / math.tan(math.radians(fovy) / 2) == pytest.approx(W.FY, rel=1e-9)
 
 
+def grasp_in_place(world: W.World, force: float = 40.0, steps: int = 1500) -> float:
+    """The gripper-width reading (m) after closing with ``force`` on the scene's part, with the
+    mechanism's base moved so that its grasp frame is the TCP's at the ready pose and the arm held
+    there: a grasp without the approach."""
+    m, d = world.model, world.data
+    mech = world.scene.mechanism
+    base, grasp, tcp = (m.body(name).id for name in (mech.base_body, mech.grasp_body, "panda_hand_tcp"))
+    frame = lambda body: (d.xmat[body].reshape(3, 3).copy(), d.xpos[body].copy())
+    (r_base, p_base), (r_grasp, p_grasp), (r_tcp, p_tcp) = frame(base), frame(grasp), frame(tcp)
+    rotation = r_tcp @ r_grasp.T @ r_base
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, rotation.flatten())
+    mocap = m.body_mocapid[base]
+    d.mocap_pos[mocap], d.mocap_quat[mocap] = r_tcp @ (r_grasp.T @ (p_base - p_grasp)) + p_tcp, quat
+    mujoco.mj_forward(m, d)
+    q0, gripper = d.qpos[:7].copy(), m.actuator("gripper").id
+    d.ctrl[gripper] = 0.0
+    m.actuator_forcerange[gripper] = (-force, force)
+    for _ in range(steps):
+        d.ctrl[:7] = 400.0 * (q0 - d.qpos[:7]) - 40.0 * d.qvel[:7]
+        mujoco.mj_step(m, d)
+    return float(d.sensor("gripper_width").data[0])
+
+
 @pytest.mark.parametrize("scene", sorted(M.available()))
 def test_grasp_contacts_are_stiff(scene):
     """Finger pads and the parts they grasp (knobs, handle bars) carry the slot walls' stiff contact
-    parameters: with MuJoCo's defaults a 40 N grasp sank the fingers 6–12 mm into the part. (The
-    width reading while grasping is checked through the real loop in tests/e2e_mechanisms.rs.)"""
+    parameters, so (README) "while grasping, the gripper reads the part's width within 0.4 mm";
+    MuJoCo's default soft contacts let a 40 N grasp sink the fingers 6–15 mm into the part. (The
+    reading through the real loop is checked in tests/e2e_mechanisms.rs.)"""
     world = W.World.build(scene, 0)
     m = world.model
     pads = [g for g in range(m.ngeom) if m.body(m.geom_bodyid[g]).name in W.FINGER_BODIES and m.geom_contype[g]]
@@ -112,5 +137,5 @@ def test_grasp_contacts_are_stiff(scene):
         name = m.geom(g).name or m.body(m.geom_bodyid[g]).name
         assert list(m.geom_solref[g]) == M.GRASP_SOLREF, name
         assert list(m.geom_solimp[g]) == M.GRASP_SOLIMP, name
-    # As stiff as MuJoCo allows at this time step (time constant ≥ 2 steps), impedance ≥ 0.95.
-    assert M.GRASP_SOLREF[0] <= 2 * W.CONTROL_DT and M.GRASP_SOLIMP[0] >= 0.95
+    width = grasp_in_place(world)
+    assert abs(width - world.scene.mechanism.grasp_width) <= 0.0004, f"{scene}: the gripper reads {width * 1e3:.2f} mm on a {world.scene.mechanism.grasp_width * 1e3:.1f} mm part"
