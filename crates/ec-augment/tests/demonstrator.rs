@@ -1,13 +1,15 @@
-//! The scripted demonstrator on a pure-Rust rig: a unit-inertia arm whose "lock" is kinematic
-//! (the knob follows the grasping hand: lift = height above the rest pose, slide = travel along
-//! the base's x), with an oracle and a camera that count. The whole flow — plan, joint move,
-//! approach with the camera, close, lift, slide, drop, markers — in well under a second of CPU.
+//! The scripted demonstrator on a pure-Rust rig: the unit-inertia arm of `ec_control::testing`
+//! with a "lock" that is kinematic (the knob follows the grasping hand: lift = height above the
+//! rest pose, slide = travel along the base's x), an oracle and a camera that count. The whole
+//! flow — plan, joint move, approach with the camera, close, lift, slide, drop, markers — in well
+//! under a second of CPU.
 
 use std::convert::Infallible;
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 use std::path::Path;
 
 use ec_augment::demonstrator::{self, Camera, GraspSettings, Hand, Marker, MechanismKind, MechanismTruth, Observer, Oracle};
+use ec_control::testing::{Never, UnitInertiaArm};
 use ec_control::{
     ArmCommand, ArmEndEffector, ArmState, EeCommand, EndEffectorFrames, FrameId, ImpedanceGains, Interrupt, JointVector, Plant, RobotModel, ToolLoad,
 };
@@ -21,7 +23,7 @@ const TRAVELS: [f64; 2] = [0.02, 0.06];
 struct KinematicLock {
     model: RobotModel,
     tcp: FrameId,
-    state: ArmState,
+    arm: UnitInertiaArm,
     base: Isometry3<f64>,
     grasp: Isometry3<f64>,
     grasped: bool,
@@ -32,38 +34,37 @@ struct KinematicLock {
 
 impl KinematicLock {
     fn tcp_pose(&self) -> Isometry3<f64> {
-        self.model.forward_kinematics(&self.state.q, self.tcp, 0.5 * self.state.gripper_width)
+        self.model.forward_kinematics(&self.arm.state.q, self.tcp, 0.5 * self.arm.state.gripper_width)
     }
 }
 
+/// The arm's dynamics, with a camera that counts its frames and fingers that close at 10 cm/s and
+/// stop on the part.
 impl Plant for KinematicLock {
     type State = ArmState;
     type Command = ArmCommand;
-    type Error = Infallible;
+    type Error = Never;
     fn state(&self) -> &ArmState {
-        &self.state
+        self.arm.state()
     }
-    fn step(&mut self, command: &ArmCommand) -> Result<&ArmState, Infallible> {
-        let dt = 0.001;
-        if let Some((k, ticks, every, frames)) = self.capture.as_mut().filter(|c| c.0 < c.1) {
+    fn step(&mut self, command: &ArmCommand) -> Result<&ArmState, Never> {
+        if let Some((k, _, every, frames)) = self.capture.as_mut().filter(|c| c.0 < c.1) {
             if k.is_multiple_of(*every) && *k / *every < u64::from(*frames) {
                 self.frames += 1;
             }
             *k += 1;
-            let _ = ticks;
         }
-        let ddq = command.tau - self.state.dq * 0.5;
-        self.state.dq += ddq * dt;
-        self.state.q += self.state.dq * dt;
-        self.state.time += dt;
+        self.arm.step(command)?;
+        let dt = self.arm.dt;
         let at_part = (self.tcp_pose().translation.vector - self.grasp.translation.vector).norm() < 0.004;
-        let width = self.state.gripper_width + (command.gripper_width - self.state.gripper_width).clamp(-0.1 * dt, 0.1 * dt);
-        self.state.gripper_width = if at_part || self.grasped { width.max(PART_WIDTH) } else { width };
-        self.grasped |= at_part && self.state.gripper_width <= PART_WIDTH + 1e-4;
-        Ok(&self.state)
+        let s = &mut self.arm.state;
+        let width = s.gripper_width + (command.gripper_width - s.gripper_width).clamp(-0.1 * dt, 0.1 * dt);
+        s.gripper_width = if at_part || self.grasped { width.max(PART_WIDTH) } else { width };
+        self.grasped |= at_part && s.gripper_width <= PART_WIDTH + 1e-4;
+        Ok(self.arm.state())
     }
     fn dt(&self) -> f64 {
-        0.001
+        self.arm.dt
     }
 }
 
@@ -72,7 +73,7 @@ impl Oracle for KinematicLock {
         let offset = self.tcp_pose().translation.vector - self.grasp.translation.vector;
         let joint_positions = if self.grasped { [offset.z.max(0.0), offset.dot(&(self.base.rotation * Vector3::x())).max(0.0)] } else { [0.0; 2] };
         MechanismTruth {
-            time: self.state.time,
+            time: self.arm.state.time,
             kind: MechanismKind::Lock,
             joint_positions,
             travels: TRAVELS,
@@ -118,16 +119,9 @@ fn the_demonstrator_grasps_and_opens_a_kinematic_lock_with_low_force_noise() {
     let yaw = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.4);
     let base = Isometry3::from_parts(Translation3::new(0.5, 0.05, 0.1), yaw);
     let grasp = Isometry3::from_parts(base.translation, yaw * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
-    let rig = KinematicLock {
-        model: model.clone(),
-        tcp,
-        state: ArmState { q: JointVector::from(READY), gripper_width: 0.08, ..ArmState::default() },
-        base,
-        grasp,
-        grasped: false,
-        capture: None,
-        frames: 0,
-    };
+    let mut arm = UnitInertiaArm::at(JointVector::from(READY));
+    arm.state.gripper_width = 0.08;
+    let rig = KinematicLock { model: model.clone(), tcp, arm, base, grasp, grasped: false, capture: None, frames: 0 };
     let mut hand = ArmEndEffector::new(rig, &model, EndEffectorFrames { tcp, sensor, load }, ImpedanceGains::default());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let mut log = Log::default();

@@ -1,16 +1,16 @@
-//! The vision funnel and the visual grasp on pure-Rust doubles: a free hand under the impedance
-//! over a table, and a scripted eye that renders the depth of a flat-topped part and "detects"
-//! it by projecting the grasp square with the label code.
+//! The vision funnel and the visual grasp on pure-Rust doubles: the free hand of
+//! `ec_control::testing` over a table, and a scripted eye that renders the depth of a flat-topped
+//! part and "detects" it by projecting the grasp square with the label code.
 
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use ec_augment::vision::{
-    execute_grasp, funnel, interpolate, label, reasons, wrap_half_turn, FunnelParams, GraspError, GraspEstimate, GraspObserver, GraspParams, GraspPhase,
+    execute_grasp, funnel, interpolate, label, wrap_half_turn, FunnelParams, GraspError, GraspEstimate, GraspObserver, GraspOutcome, GraspParams, GraspPhase,
     SearchParams, VisionError,
 };
-use ec_control::testing::Never;
-use ec_control::{Detection, EeCommand, EeState, Eye, ImpedanceGains, Interrupt, Intrinsics, Look, Plant, RunError};
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+use ec_control::testing::{FreeHand, Never};
+use ec_control::{Detection, EeCommand, EeState, Eye, Interrupt, Intrinsics, Look, Plant, RunError};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 fn intrinsics() -> Intrinsics {
     Intrinsics { fx: 308.0, fy: 308.0, cx: 160.0, cy: 120.0, width: 320, height: 240 }
@@ -35,12 +35,12 @@ const WIDTH: f64 = 0.03; // the label square (the part between the fingers)
 const BELOW: f64 = 0.015; // the grasp position below the part's top
 const TABLE_BELOW: f64 = 0.01; // the table below the grasp position
 
-/// A hand under the impedance of `ImpedanceGains::default()` over a table, with a scripted eye.
+/// The free hand of `ec_control::testing` over a table (its floor), with a part on the table and a
+/// scripted eye.
 struct Rig {
-    state: EeState,
+    hand: FreeHand,
     /// The grasp pose of the part at a time; None: nothing on the table.
     part: Box<dyn Fn(f64) -> Option<Isometry3<f64>>>,
-    table: f64,
     pending: Option<bool>,
     look: Option<Look>,
     /// The fingers closed on the part: it goes where the hand goes.
@@ -49,14 +49,18 @@ struct Rig {
 
 impl Rig {
     fn new(start: Isometry3<f64>, table: f64, part: impl Fn(f64) -> Option<Isometry3<f64>> + 'static) -> Self {
-        let state = EeState { time: 0.0, pose: start, twist: Vector6::zeros(), applied: Vector6::zeros(), gripper_width: 0.08 };
-        Self { state, part: Box::new(part), table, pending: None, look: None, held: false }
+        Self { hand: FreeHand::at(start).with_floor(table), part: Box::new(part), pending: None, look: None, held: false }
+    }
+
+    /// The hand high above a part that stays at `part`, on a table [`TABLE_BELOW`] its grasp.
+    fn over(part: Isometry3<f64>) -> Self {
+        Self::new(grasp_at(0.45, 0.0, 0.40, 0.0), part.translation.z - TABLE_BELOW, move |_| Some(part))
     }
 
     fn render(&self, detect: bool) -> Look {
         let k = intrinsics();
-        let camera = self.state.pose * camera_in_tcp();
-        let part = (self.part)(self.state.time);
+        let camera = self.hand.state().pose * camera_in_tcp();
+        let part = (self.part)(self.hand.state().time);
         let mut depth = vec![0.0f32; k.width * k.height];
         for j in 0..k.height {
             for i in 0..k.width {
@@ -67,7 +71,7 @@ impl Rig {
                     let local = g.inverse() * (camera * Point3::from(k.deproject(i as f64 + 0.5, j as f64 + 0.5, t)));
                     (local.x.abs() <= 0.02 && local.y.abs() <= 0.02).then_some(t)
                 });
-                if let Some(t) = on_top.or_else(|| hit(self.table)) {
+                if let Some(t) = on_top.or_else(|| self.hand.floor.and_then(hit)) {
                     depth[j * k.width + i] = t as f32;
                 }
             }
@@ -83,7 +87,7 @@ impl Rig {
             }
             None => Vec::new(),
         };
-        Look { time: self.state.time, camera_pose: camera, intrinsics: k, depth, detections }
+        Look { time: self.hand.state().time, camera_pose: camera, intrinsics: k, depth, detections }
     }
 }
 
@@ -93,41 +97,25 @@ impl Plant for Rig {
     type Error = Never;
 
     fn state(&self) -> &EeState {
-        &self.state
+        self.hand.state()
     }
 
     fn step(&mut self, c: &EeCommand) -> Result<&EeState, Never> {
-        let g = ImpedanceGains::default();
-        let (kt, kr) = (g.translational_stiffness, g.rotational_stiffness);
-        let (dt_, dr) = (2.0 * (kt * g.nominal_mass).sqrt(), 2.0 * (kr * g.nominal_inertia).sqrt());
-        let dt = self.dt();
-        let s = &mut self.state;
-        let v = s.twist.fixed_rows::<3>(0).into_owned();
-        let w = s.twist.fixed_rows::<3>(3).into_owned();
-        let force = (c.setpoint.translation.vector - s.pose.translation.vector) * kt + (c.twist.fixed_rows::<3>(0) - v) * dt_;
-        let torque = (c.setpoint.rotation * s.pose.rotation.inverse()).scaled_axis() * kr + (c.twist.fixed_rows::<3>(3) - w) * dr;
-        // The table pushes the fingertips back (20 kN/m).
-        let contact = Vector3::new(0.0, 0.0, 2.0e4 * (self.table - s.pose.translation.z).max(0.0));
-        let v = v + (force + contact) / g.nominal_mass * dt;
-        let w = w + torque / g.nominal_inertia * dt;
-        s.pose.translation.vector += v * dt;
-        s.pose.rotation = UnitQuaternion::from_scaled_axis(w * dt) * s.pose.rotation;
-        s.twist.fixed_rows_mut::<3>(0).copy_from(&v);
-        s.twist.fixed_rows_mut::<3>(3).copy_from(&w);
-        s.applied.fixed_rows_mut::<3>(0).copy_from(&-contact);
-        s.time += dt;
+        let s = *self.hand.step(c)?;
         // The fingers stop on the part when it is between them.
         let between = (self.part)(s.time).is_some_and(|p| (p.translation.vector - s.pose.translation.vector).norm() < 0.01);
         self.held = (self.held || between) && c.gripper_width < WIDTH;
-        s.gripper_width = if self.held || (between && c.gripper_width < WIDTH) { WIDTH } else { c.gripper_width };
+        if self.held {
+            self.hand.set_gripper_width(WIDTH);
+        }
         if let Some(detect) = self.pending.take() {
             self.look = Some(self.render(detect));
         }
-        Ok(&self.state)
+        Ok(self.hand.state())
     }
 
     fn dt(&self) -> f64 {
-        0.001
+        self.hand.dt()
     }
 }
 
@@ -171,6 +159,13 @@ fn params() -> GraspParams {
     GraspParams { below_surface: BELOW, ..GraspParams::default() }
 }
 
+/// The visual grasp from where `rig` stands, watched by `observer`: it must reach the part.
+fn grasp(rig: &mut Rig, observer: &mut impl GraspObserver<Rig>) -> GraspOutcome {
+    let outcome = execute_grasp(rig, &params(), observer).unwrap();
+    assert!(outcome.reached, "{outcome:?}");
+    outcome
+}
+
 /// Position (m) and finger-axis (rad, modulo π) error of `pose` to `truth`.
 fn grasp_error(pose: &Isometry3<f64>, truth: &Isometry3<f64>) -> (f64, f64) {
     let angle = (pose.rotation * Vector3::y()).angle(&(truth.rotation * Vector3::y()));
@@ -180,10 +175,8 @@ fn grasp_error(pose: &Isometry3<f64>, truth: &Isometry3<f64>) -> (f64, f64) {
 #[test]
 fn grasps_a_static_target() {
     let part = grasp_at(0.5, 0.05, 0.10, 0.4);
-    let mut rig = Rig::new(grasp_at(0.45, 0.0, 0.40, 0.0), 0.10 - TABLE_BELOW, move |_| Some(part));
     let mut record = Record::default();
-    let outcome = execute_grasp(&mut rig, &params(), &mut record).unwrap();
-    assert!(outcome.reached, "{outcome:?}");
+    let outcome = grasp(&mut Rig::over(part), &mut record);
     assert!(!outcome.searched && outcome.reason.is_none());
     use GraspPhase::*;
     assert_eq!(record.phases, vec![Observe, Approach, Descend, Close, Lift]);
@@ -203,8 +196,7 @@ fn follows_a_target_that_moves_during_the_approach() {
     // 3 cm/s along y for 4 s, then still.
     let moving = |t: f64| Some(grasp_at(0.5, 0.0 + 0.03 * t.min(4.0), 0.10, -0.3));
     let mut rig = Rig::new(grasp_at(0.45, 0.0, 0.40, 0.0), 0.10 - TABLE_BELOW, moving);
-    let outcome = execute_grasp(&mut rig, &params(), &mut ()).unwrap();
-    assert!(outcome.reached, "{outcome:?}");
+    let outcome = grasp(&mut rig, &mut ());
     let end = moving(100.0).unwrap();
     let (dp, da) = grasp_error(&outcome.final_estimate.unwrap(), &end);
     assert!(dp < 0.002 && da < 2f64.to_radians(), "estimate off by {dp} m, {da} rad");
@@ -217,8 +209,8 @@ fn searches_and_finds_a_target_outside_the_first_view() {
     let mut rig = Rig::new(grasp_at(0.4, -0.2, 0.30, 0.0), 0.10 - TABLE_BELOW, move |_| Some(part));
     assert!(rig.render(true).detections.is_empty(), "the part must start out of view");
     let mut record = Record::default();
-    let outcome = execute_grasp(&mut rig, &params(), &mut record).unwrap();
-    assert!(outcome.reached && outcome.searched, "{outcome:?}");
+    let outcome = grasp(&mut rig, &mut record);
+    assert!(outcome.searched, "{outcome:?}");
     assert_eq!(record.phases[..2], [GraspPhase::Observe, GraspPhase::Search]);
     let (dp, da) = grasp_error(&outcome.final_estimate.unwrap(), &part);
     assert!(dp < 0.002 && da < 2f64.to_radians(), "estimate off by {dp} m, {da} rad");
@@ -230,7 +222,7 @@ fn reports_nothing_detected_when_there_is_nothing() {
     let p = GraspParams { search: SearchParams { timeout: 12.0, ..SearchParams::default() }, ..params() };
     let outcome = execute_grasp(&mut rig, &p, &mut ()).unwrap();
     assert!(!outcome.reached && outcome.searched);
-    assert_eq!(outcome.reason.as_deref(), Some(reasons::NOTHING_DETECTED));
+    assert_eq!(outcome.reason, Some(ec_augment::judge::GraspFailure::NothingDetected));
     assert_eq!(outcome.phase_failed, Some(GraspPhase::Search));
     assert_eq!(outcome.estimates, 0);
     assert!(outcome.looks >= 3 && outcome.final_estimate.is_none());
@@ -240,11 +232,11 @@ fn reports_nothing_detected_when_there_is_nothing() {
 #[test]
 fn a_collision_on_the_way_down_stops_the_grasp() {
     let part = grasp_at(0.5, 0.05, 0.10, 0.4);
-    let mut rig = Rig::new(grasp_at(0.45, 0.0, 0.40, 0.0), 0.10 - TABLE_BELOW, move |_| Some(part));
+    let mut rig = Rig::over(part);
     // Believing the grasp 4 cm below the top puts the target under the table.
     let outcome = execute_grasp(&mut rig, &GraspParams { below_surface: 0.04, ..params() }, &mut ()).unwrap();
     assert!(!outcome.reached);
-    assert_eq!(outcome.reason.as_deref(), Some(reasons::COLLISION));
+    assert_eq!(outcome.reason, Some(ec_augment::judge::GraspFailure::Collision));
     assert_eq!(outcome.phase_failed, Some(GraspPhase::Descend));
     assert!(rig.state().pose.translation.z > 0.10 - TABLE_BELOW - 0.003, "pushed into the table");
     assert!(rig.state().gripper_width > 0.07, "must not close after a collision");
@@ -253,7 +245,7 @@ fn a_collision_on_the_way_down_stops_the_grasp() {
 #[test]
 fn an_interrupt_stops_the_grasp_as_an_error() {
     let part = grasp_at(0.5, 0.05, 0.10, 0.4);
-    let mut rig = Rig::new(grasp_at(0.45, 0.0, 0.40, 0.0), 0.09, move |_| Some(part));
+    let mut rig = Rig::over(part);
     let mut record = Record { interrupt_in: Some(GraspPhase::Approach), ..Record::default() };
     let result = execute_grasp(&mut rig, &params(), &mut record);
     assert!(matches!(result, Err(GraspError::Run(RunError::Interrupted(_)))), "{result:?}");
@@ -375,10 +367,8 @@ fn the_hand_closes_on_the_nearer_of_the_two_symmetric_grasps() {
     // The detector's estimate is the far one of the two symmetric grasps (yaw 2.6 rad, the hand
     // at 0): servoing and closing must both use the near one (−0.54 rad), never half a turn.
     let part = grasp_at(0.5, 0.0, 0.10, 2.6);
-    let mut rig = Rig::new(grasp_at(0.45, 0.0, 0.40, 0.0), 0.10 - TABLE_BELOW, move |_| Some(part));
     let mut turn = Turn::default();
-    let outcome = execute_grasp(&mut rig, &params(), &mut turn).unwrap();
-    assert!(outcome.reached, "{outcome:?}");
+    let outcome = grasp(&mut Rig::over(part), &mut turn);
     assert!(turn.max < FRAC_PI_2, "the hand turned {:.2} rad", turn.max);
     let (_, da) = grasp_error(&outcome.final_pose, &part);
     assert!(da < 0.05, "finger axis {da} rad off");

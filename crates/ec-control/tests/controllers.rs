@@ -1,40 +1,16 @@
-//! Controllers against a pure-Rust test plant (unit-inertia joint-space double integrator with
-//! viscous friction): pure logic, milliseconds, no simulator.
+//! Controllers against a pure-Rust test plant (`ec_control::testing::UnitInertiaArm`, a
+//! unit-inertia joint-space double integrator with viscous friction): pure logic, milliseconds, no
+//! simulator.
 
-use std::convert::Infallible;
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 use std::path::Path;
 
+use ec_control::testing::UnitInertiaArm;
 use ec_control::{
-    run, run_quiet, ArmCommand, ArmEndEffector, ArmState, EndEffectorFrames, Event, FollowSetpoint, ImpedanceGains, JointMove, JointVector, MinJerkPose, Plant,
+    run, run_quiet, ArmEndEffector, EndEffectorFrames, Event, FollowSetpoint, FrameId, ImpedanceGains, JointMove, JointVector, MinJerkPose, Plant,
     ReachController, RobotModel, RunLimits, ToolLoad, TorqueGuard,
 };
-use nalgebra::{Translation3, UnitQuaternion, Vector3};
-
-struct UnitInertiaArm {
-    state: ArmState,
-    dt: f64,
-}
-
-impl Plant for UnitInertiaArm {
-    type State = ArmState;
-    type Command = ArmCommand;
-    type Error = Infallible;
-    fn state(&self) -> &ArmState {
-        &self.state
-    }
-    fn step(&mut self, command: &ArmCommand) -> Result<&ArmState, Infallible> {
-        let ddq = command.tau - self.state.dq * 0.5;
-        self.state.dq += ddq * self.dt;
-        self.state.q += self.state.dq * self.dt;
-        self.state.time += self.dt;
-        self.state.tau_measured = command.tau;
-        Ok(&self.state)
-    }
-    fn dt(&self) -> f64 {
-        self.dt
-    }
-}
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 fn panda() -> RobotModel {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/robots/panda/panda.urdf");
@@ -43,14 +19,20 @@ fn panda() -> RobotModel {
 
 const READY: [f64; 7] = [0.0, -FRAC_PI_4, 0.0, -3.0 * FRAC_PI_4, 0.0, FRAC_PI_2, FRAC_PI_4];
 
+/// The arm at rest at [`READY`], its TCP frame and the TCP pose there.
+fn at_ready(model: &RobotModel) -> (UnitInertiaArm, FrameId, Isometry3<f64>) {
+    let tcp = model.frame("panda_hand_tcp").unwrap();
+    let arm = UnitInertiaArm::at(JointVector::from(READY));
+    let start = model.forward_kinematics(&arm.state.q, tcp, 0.0);
+    (arm, tcp, start)
+}
+
 #[test]
 fn reach_converges_on_the_test_plant() {
     let model = panda();
-    let tcp = model.frame("panda_hand_tcp").unwrap();
-    let mut plant = UnitInertiaArm { state: ArmState { q: JointVector::from(READY), ..ArmState::default() }, dt: 0.001 };
-    let start = model.forward_kinematics(&plant.state.q, tcp, 0.0);
+    let (mut plant, tcp, start) = at_ready(&model);
     let goal = Translation3::from(Vector3::new(0.1, -0.08, -0.05)) * start;
-    let goal = nalgebra::Isometry3::from_parts(goal.translation, UnitQuaternion::from_euler_angles(0.0, 0.0, 0.3) * start.rotation);
+    let goal = Isometry3::from_parts(goal.translation, UnitQuaternion::from_euler_angles(0.0, 0.0, 0.3) * start.rotation);
     let mut reach = ReachController::new(&model, tcp, Default::default(), plant.state(), goal, plant.dt());
     let mut last = None;
     for _ in 0..4000 {
@@ -67,9 +49,7 @@ fn reach_converges_on_the_test_plant() {
 #[test]
 fn the_reach_runs_in_the_one_loop_and_reports_every_tick() {
     let model = panda();
-    let tcp = model.frame("panda_hand_tcp").unwrap();
-    let mut plant = UnitInertiaArm { state: ArmState { q: JointVector::from(READY), ..ArmState::default() }, dt: 0.001 };
-    let start = model.forward_kinematics(&plant.state.q, tcp, 0.0);
+    let (mut plant, tcp, start) = at_ready(&model);
     let goal = Translation3::from(Vector3::new(0.05, 0.04, -0.03)) * start;
     let mut reach = ReachController::new(&model, tcp, Default::default(), plant.state(), goal, plant.dt());
     let mut reports = Vec::new();
@@ -82,8 +62,8 @@ fn the_reach_runs_in_the_one_loop_and_reports_every_tick() {
 }
 
 /// The Cartesian adapter over the unit-inertia arm (no wrist sensor load to speak of).
-fn hand(model: &RobotModel, arm: UnitInertiaArm) -> ArmEndEffector<'_, UnitInertiaArm> {
-    let tcp = model.frame("panda_hand_tcp").unwrap();
+fn hand(model: &RobotModel) -> ArmEndEffector<'_, UnitInertiaArm> {
+    let (arm, tcp, _) = at_ready(model);
     let (sensor, load) = ToolLoad::from_model(model, "panda_ft_sensor").unwrap();
     ArmEndEffector::new(arm, model, EndEffectorFrames { tcp, sensor, load }, ImpedanceGains::default())
 }
@@ -91,7 +71,7 @@ fn hand(model: &RobotModel, arm: UnitInertiaArm) -> ArmEndEffector<'_, UnitInert
 #[test]
 fn a_joint_move_through_the_adapter_keeps_its_cartesian_state_current() {
     let model = panda();
-    let mut hand = hand(&model, UnitInertiaArm { state: ArmState { q: JointVector::from(READY), ..ArmState::default() }, dt: 0.001 });
+    let mut hand = hand(&model);
     let target = JointVector::from([0.3, -0.5, 0.1, -2.1, 0.2, 1.8, 0.5]);
     let mut to = JointMove::new(target, 1.0, 0.08);
     let outcome = run(&mut hand.joint_space(), &mut to, RunLimits::seconds(10.0, 0.001), |p, _| {
@@ -111,7 +91,7 @@ fn a_joint_move_through_the_adapter_keeps_its_cartesian_state_current() {
 #[test]
 fn a_set_point_path_is_followed_for_its_duration() {
     let model = panda();
-    let mut hand = hand(&model, UnitInertiaArm { state: ArmState { q: JointVector::from(READY), ..ArmState::default() }, dt: 0.001 });
+    let mut hand = hand(&model);
     let start = hand.state().pose;
     let goal = Translation3::from(Vector3::new(0.0, 0.06, -0.04)) * start;
     let trajectory = MinJerkPose::new(start, goal, 0.1, 0.8);

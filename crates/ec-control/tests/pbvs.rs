@@ -1,73 +1,11 @@
-//! PBVS on pure-Rust plants: the test plants of `ec_control::testing` (a slide with an end stop,
-//! a pure turn) and a free hand under the same impedance, defined here.
+//! PBVS on the pure-Rust plants of `ec_control::testing`: a free hand (over a floor, with a force
+//! offset), a slide with an end stop, a pure turn.
 
 use std::f64::consts::PI;
 
-use ec_control::testing::{Never, PrismaticPlant, RevolutePlant};
-use ec_control::{run, run_quiet, EeCommand, EeState, Event, ImpedanceGains, Pbvs, PbvsGains, Plant, RunLimits};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3, Vector6};
-
-/// A hand in free space under the impedance of `ImpedanceGains::default()`, with an optional
-/// floor (a stiff spring below `floor` z) and a constant offset in the reported force.
-struct FreeHand {
-    state: EeState,
-    floor: Option<f64>,
-    bias: Vector3<f64>,
-}
-
-impl FreeHand {
-    fn at(pose: Isometry3<f64>) -> Self {
-        Self {
-            state: EeState { time: 0.0, pose, twist: Vector6::zeros(), applied: Vector6::zeros(), gripper_width: 0.08 },
-            floor: None,
-            bias: Vector3::zeros(),
-        }
-    }
-
-    fn with_bias(mut self, bias: Vector3<f64>) -> Self {
-        self.bias = bias;
-        self.state.applied.fixed_rows_mut::<3>(0).copy_from(&bias);
-        self
-    }
-}
-
-impl Plant for FreeHand {
-    type State = EeState;
-    type Command = EeCommand;
-    type Error = Never;
-
-    fn state(&self) -> &EeState {
-        &self.state
-    }
-
-    fn step(&mut self, c: &EeCommand) -> Result<&EeState, Never> {
-        let g = ImpedanceGains::default();
-        let (kt, kr) = (g.translational_stiffness, g.rotational_stiffness);
-        let (dt_, dr) = (2.0 * (kt * g.nominal_mass).sqrt(), 2.0 * (kr * g.nominal_inertia).sqrt());
-        let dt = self.dt();
-        let s = &mut self.state;
-        let v = s.twist.fixed_rows::<3>(0).into_owned();
-        let w = s.twist.fixed_rows::<3>(3).into_owned();
-        let force = (c.setpoint.translation.vector - s.pose.translation.vector) * kt + (c.twist.fixed_rows::<3>(0) - v) * dt_;
-        let torque = (c.setpoint.rotation * s.pose.rotation.inverse()).scaled_axis() * kr + (c.twist.fixed_rows::<3>(3) - w) * dr;
-        // The floor pushes back (20 kN/m); the hand applies the opposite of what it receives.
-        let depth = self.floor.map_or(0.0, |f| (f - s.pose.translation.z).max(0.0));
-        let contact = Vector3::new(0.0, 0.0, 2.0e4 * depth);
-        let v = v + (force + contact) / g.nominal_mass * dt;
-        let w = w + torque / g.nominal_inertia * dt;
-        s.pose.translation.vector += v * dt;
-        s.pose.rotation = UnitQuaternion::from_scaled_axis(w * dt) * s.pose.rotation;
-        s.twist.fixed_rows_mut::<3>(0).copy_from(&v);
-        s.twist.fixed_rows_mut::<3>(3).copy_from(&w);
-        s.applied.fixed_rows_mut::<3>(0).copy_from(&(self.bias - contact));
-        s.time += dt;
-        Ok(&self.state)
-    }
-
-    fn dt(&self) -> f64 {
-        0.001
-    }
-}
+use ec_control::testing::{FreeHand, PrismaticPlant, RevolutePlant};
+use ec_control::{run, run_quiet, EeCommand, Event, Pbvs, PbvsGains, Plant, RunLimits};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 fn down(yaw: f64) -> UnitQuaternion<f64> {
     UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), PI)
@@ -180,8 +118,7 @@ fn stops_on_a_force_spike_against_an_end_stop() {
 fn a_floor_in_the_way_is_a_collision_but_a_steady_offset_is_not() {
     // An offset of more than the spike threshold, there from the start.
     let bias = Vector3::new(0.0, 12.0, -8.0);
-    let mut hand = FreeHand::at(pose(0.5, 0.0, 0.2, 0.0)).with_bias(bias);
-    hand.floor = Some(0.1);
+    let mut hand = FreeHand::at(pose(0.5, 0.0, 0.2, 0.0)).with_bias(bias).with_floor(0.1);
     let mut servo = Pbvs::new(pose(0.5, 0.0, 0.05, 0.0), PbvsGains::default(), 0.08);
     let outcome = run_quiet(&mut hand, &mut servo, RunLimits::seconds(10.0, 0.001)).unwrap();
     assert_eq!(outcome.event, Event::ForceLimit);
