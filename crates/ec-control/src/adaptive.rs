@@ -200,6 +200,29 @@ impl AdaptiveCompliant {
     pub fn setpoint(&self) -> Option<&Isometry3<f64>> {
         self.setpoint.as_ref()
     }
+
+    /// The law (see the module docs) on the translation or the rotation block, in its compliant
+    /// subspace `p`: the force error, its integral (kept), the correction `v_f`, and when the
+    /// motion is in this block the motion along the estimate (fed forward in `twist` too) and the
+    /// estimate turned. Returns the set point's velocity `v_ref`.
+    fn law(&mut self, linear: bool, p: &Matrix3<f64>, error: &Vector6<f64>, dt: f64, twist: &mut Vector6<f64>) -> Vector3<f64> {
+        let (g, speed) = (self.gains, self.task.speed);
+        let (block, alpha, beta, gamma) = if linear { (0, g.alpha, g.beta, g.gamma) } else { (3, g.alpha_rot, g.beta_rot, g.gamma_rot) };
+        let e = p * error.fixed_rows::<3>(block);
+        let integral = p * (self.integral.fixed_rows::<3>(block).into_owned() + e * dt);
+        self.integral.fixed_rows_mut::<3>(block).copy_from(&integral);
+        let v_f = p * (e * alpha + integral * beta);
+        let mut v_ref = -v_f;
+        if self.task.motion.is_some_and(|m| m.is_linear() == linear) {
+            v_ref += self.estimate * speed;
+            twist.fixed_rows_mut::<3>(block).copy_from(&(self.estimate * speed));
+            let turned = self.estimate - p * v_f * (gamma * speed * dt);
+            if turned.norm() > 1e-9 {
+                self.estimate = turned.normalize();
+            }
+        }
+        v_ref
+    }
 }
 
 /// The force direction whose giving way is a constraint change: across the motion when both are
@@ -271,19 +294,7 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
             (None, true) => Matrix3::identity(),
             (None, false) => Matrix3::zeros(),
         };
-        let e_lin = p_lin * error.fixed_rows::<3>(0);
-        let mut integral_lin = self.integral.fixed_rows::<3>(0).into_owned() + e_lin * dt;
-        integral_lin = p_lin * integral_lin;
-        let v_f = p_lin * (e_lin * g.alpha + integral_lin * g.beta);
-        let mut v_ref = -v_f;
-        if linear_motion.is_some() {
-            v_ref += self.estimate * task.speed;
-            twist.fixed_rows_mut::<3>(0).copy_from(&(self.estimate * task.speed));
-            let turned = self.estimate - p_lin * v_f * (g.gamma * task.speed * dt);
-            if turned.norm() > 1e-9 {
-                self.estimate = turned.normalize();
-            }
-        }
+        let v_ref = self.law(true, &p_lin, &error, dt, &mut twist);
         setpoint.translation.vector += v_ref * dt;
         // Bound the set point's lead along the motion and its offset across it.
         let offset = setpoint.translation.vector - state.pose.translation.vector;
@@ -313,18 +324,7 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
             (None, None) if linear_motion.is_some() && g.rotation_follows => Matrix3::identity(),
             (None, None) => Matrix3::zeros(),
         };
-        let e_ang = p_ang * error.fixed_rows::<3>(3);
-        let integral_ang = p_ang * (self.integral.fixed_rows::<3>(3).into_owned() + e_ang * dt);
-        let w_f = p_ang * (e_ang * g.alpha_rot + integral_ang * g.beta_rot);
-        let mut w_ref = -w_f;
-        if angular_motion.is_some() {
-            w_ref += self.estimate * task.speed;
-            twist.fixed_rows_mut::<3>(3).copy_from(&(self.estimate * task.speed));
-            let turned = self.estimate - p_ang * w_f * (g.gamma_rot * task.speed * dt);
-            if turned.norm() > 1e-9 {
-                self.estimate = turned.normalize();
-            }
-        }
+        let w_ref = self.law(false, &p_ang, &error, dt, &mut twist);
         if p_ang != Matrix3::zeros() {
             setpoint.rotation = UnitQuaternion::from_scaled_axis(w_ref * dt) * setpoint.rotation;
             let offset = (setpoint.rotation * state.pose.rotation.inverse()).scaled_axis();
@@ -339,8 +339,6 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
             let bounded = axis.map_or(Vector3::zeros(), |a| a * along) + across;
             setpoint.rotation = UnitQuaternion::from_scaled_axis(bounded) * state.pose.rotation;
         }
-        self.integral.fixed_rows_mut::<3>(0).copy_from(&integral_lin);
-        self.integral.fixed_rows_mut::<3>(3).copy_from(&integral_ang);
         self.setpoint = Some(setpoint);
         Control::Command(EeCommand { setpoint, twist, wrench: desired, gripper_width: task.gripper_width, gripper_force: task.gripper_force })
     }
