@@ -360,41 +360,49 @@ mod tests {
         Vector6::new(fx, 0.0, fz, 0.0, 0.0, 0.0)
     }
 
+    /// What the monitor watches besides the hand: the task's motion and force (see
+    /// [`MonitorInput`]).
+    #[derive(Clone, Copy, Default)]
+    struct Task {
+        motion: Option<(bool, Vector3<f64>, f64)>,
+        initial_motion: Option<Vector3<f64>>,
+        force: Option<(bool, Vector3<f64>)>,
+    }
+
+    /// Feeds `m` one tick a millisecond over `ticks`, the hand at `hand(t)` (pose, applied
+    /// wrench) under `task`, and yields the events with their times.
+    fn events<'a>(
+        m: &'a mut EventMonitor,
+        ticks: std::ops::Range<u32>,
+        task: Task,
+        mut hand: impl FnMut(f64) -> (Isometry3<f64>, Vector6<f64>) + 'a,
+    ) -> impl Iterator<Item = (Event, f64)> + 'a {
+        ticks.filter_map(move |k| {
+            let time = f64::from(k) * 0.001;
+            let (pose, applied) = hand(time);
+            let input = MonitorInput { time, pose: &pose, applied: &applied, motion: task.motion, initial_motion: task.initial_motion, force: task.force };
+            m.update(&input).map(|e| (e, time))
+        })
+    }
+
     #[test]
     fn short_spikes_do_not_fire_the_force_limit_but_a_sustained_force_does() {
         let mut m = EventMonitor::new(EventThresholds::default());
-        let pose = at(0.0, 0.0);
-        let dt = 0.001;
         // 40 N for 4 ms every 100 ms, 3 N otherwise, for 2 s.
-        for k in 0..2000 {
-            let f = if k % 100 < 4 { 40.0 } else { 3.0 };
-            let e = m.update(&MonitorInput { time: k as f64 * dt, pose: &pose, applied: &wrench(0.0, f), motion: None, initial_motion: None, force: None });
-            assert_eq!(e, None, "tick {k}");
-        }
+        let spikes = |t: f64| (at(0.0, 0.0), wrench(0.0, if (t * 1e3).round() as u32 % 100 < 4 { 40.0 } else { 3.0 }));
+        assert_eq!(events(&mut m, 0..2000, Task::default(), spikes).next(), None);
         // 35 N held: fires after filter rise + 30 ms, not before 30 ms.
-        let mut fired = None;
-        for k in 2000..2200 {
-            if let Some(e) =
-                m.update(&MonitorInput { time: k as f64 * dt, pose: &pose, applied: &wrench(0.0, 35.0), motion: None, initial_motion: None, force: None })
-            {
-                fired = Some((e, k - 2000));
-                break;
-            }
-        }
-        let (event, after) = fired.expect("sustained force fires");
+        let (event, t) = events(&mut m, 2000..2200, Task::default(), |_| (at(0.0, 0.0), wrench(0.0, 35.0))).next().expect("sustained force fires");
         assert_eq!(event, Event::ForceLimit);
+        let after = ((t - 2.0) * 1e3).round() as u32;
         assert!((30..120).contains(&after), "fired after {after} ms");
     }
 
     #[test]
     fn play_taken_up_while_settling_is_not_a_constraint_change() {
         let mut m = EventMonitor::new(EventThresholds::default());
-        let dt = 0.001;
-        let x = Vector3::x();
         // 4 mm of play along the force in the first 0.1 s, then still, then 12 mm more.
-        let mut event = None;
-        for k in 0..3000 {
-            let t = k as f64 * dt;
+        let play = |t: f64| {
             let px = if t < 0.1 {
                 0.04 * t
             } else if t < 1.5 {
@@ -402,15 +410,10 @@ mod tests {
             } else {
                 0.004 + 0.02 * (t - 1.5)
             };
-            let pose = at(px, 0.0);
-            if let Some(e) =
-                m.update(&MonitorInput { time: t, pose: &pose, applied: &wrench(5.0, 0.0), motion: None, initial_motion: None, force: Some((true, x)) })
-            {
-                event = Some((e, t));
-                break;
-            }
-        }
-        let (e, t) = event.expect("motion along the force fires");
+            (at(px, 0.0), wrench(5.0, 0.0))
+        };
+        let task = Task { force: Some((true, Vector3::x())), ..Task::default() };
+        let (e, t) = events(&mut m, 0..3000, task, play).next().expect("motion along the force fires");
         assert_eq!(e, Event::ConstraintChange);
         // 10 mm beyond the settled reference (4 mm) at 20 mm/s: 0.5 s after 1.5 s.
         assert!((1.95..2.05).contains(&t), "fired at {t}");
@@ -419,26 +422,10 @@ mod tests {
     #[test]
     fn stall_fires_when_progress_stops() {
         let mut m = EventMonitor::new(EventThresholds::default());
-        let dt = 0.001;
         let z = Vector3::z();
-        let mut event = None;
-        for k in 0..4000 {
-            let t = k as f64 * dt;
-            let pz = 0.02 * t.min(1.0); // moves at the commanded 2 cm/s for 1 s, then blocked
-            let pose = at(0.0, pz);
-            if let Some(e) = m.update(&MonitorInput {
-                time: t,
-                pose: &pose,
-                applied: &wrench(0.0, 0.0),
-                motion: Some((true, z, 0.02)),
-                initial_motion: Some(z),
-                force: None,
-            }) {
-                event = Some((e, t));
-                break;
-            }
-        }
-        let (e, t) = event.expect("stall");
+        // Moves at the commanded 2 cm/s for 1 s, then blocked.
+        let task = Task { motion: Some((true, z, 0.02)), initial_motion: Some(z), ..Task::default() };
+        let (e, t) = events(&mut m, 0..4000, task, |t| (at(0.0, 0.02 * t.min(1.0)), wrench(0.0, 0.0))).next().expect("stall");
         assert_eq!(e, Event::Stall);
         assert!((1.0..1.4).contains(&t), "stalled at {t}");
     }
@@ -447,11 +434,8 @@ mod tests {
     fn contact_gained_then_lost_with_hysteresis() {
         let th = EventThresholds { contact: Some(ContactWatch { direction: [0.0, 0.0, -1.0], gain_n: 2.0, lose_n: 0.5 }), ..Default::default() };
         let mut m = EventMonitor::new(th);
-        let pose = at(0.0, 0.0);
-        let mut events = Vec::new();
-        for k in 0..3000 {
-            let t = k as f64 * 0.001;
-            // pushing down 3 N from 0.5 s to 1.5 s, then 1 N (inside the band), then 0.
+        // Pushing down 3 N from 0.5 s to 1.5 s, then 1 N (inside the band), then 0.
+        let push = |t: f64| {
             let f = if (0.5..1.5).contains(&t) {
                 -3.0
             } else if (1.5..2.0).contains(&t) {
@@ -459,14 +443,13 @@ mod tests {
             } else {
                 0.0
             };
-            if let Some(e) = m.update(&MonitorInput { time: t, pose: &pose, applied: &wrench(0.0, f), motion: None, initial_motion: None, force: None }) {
-                events.push((e, t));
-            }
-        }
-        assert_eq!(events.len(), 2, "{events:?}");
-        assert_eq!(events[0].0, Event::ContactGained);
-        assert!((0.5..0.6).contains(&events[0].1));
-        assert_eq!(events[1].0, Event::ContactLost);
-        assert!((2.0..2.1).contains(&events[1].1), "lost at {}", events[1].1);
+            (at(0.0, 0.0), wrench(0.0, f))
+        };
+        let seen: Vec<_> = events(&mut m, 0..3000, Task::default(), push).collect();
+        assert_eq!(seen.len(), 2, "{seen:?}");
+        assert_eq!(seen[0].0, Event::ContactGained);
+        assert!((0.5..0.6).contains(&seen[0].1));
+        assert_eq!(seen[1].0, Event::ContactLost);
+        assert!((2.0..2.1).contains(&seen[1].1), "lost at {}", seen[1].1);
     }
 }
