@@ -6,8 +6,8 @@ use nalgebra::{Isometry3, UnitQuaternion, Vector3, Vector6};
 use rand::Rng;
 
 use super::{
-    drive, hold, pull_axis, DemoCommand, DemoState, Grasped, Hand, InconsistentForce, Marker, MechanismKind, Observer, Rig, GRASP_FORCE, PLANNED_TURN_MARGIN,
-    PULL_FRACTION,
+    drive, hold, pull_axis, DemoCommand, DemoState, Grasped, Hand, InconsistentForce, Marker, MechanismKind, MechanismTruth, Observer, Rig, GRASP_FORCE,
+    PLANNED_TURN_MARGIN, PULL_FRACTION,
 };
 
 /// What a servo's update answers each tick.
@@ -20,6 +20,17 @@ pub(crate) enum Next {
     Last(Vector3<f64>),
     /// Stop now.
     Stop,
+}
+
+impl Next {
+    /// [`Next::Last`] once `done`, [`Next::Go`] until then.
+    fn go_until(done: bool, force: Vector3<f64>) -> Self {
+        if done {
+            Next::Last(force)
+        } else {
+            Next::Go(force)
+        }
+    }
 }
 
 /// A set point moved each tick by `update` from the demonstrator's state (truth included); ends
@@ -66,9 +77,10 @@ pub fn open<'m, R: Rig>(
     observer: &mut dyn Observer<Hand<'m, R>>,
 ) -> super::DemoResult<bool, R::Error> {
     let force = InconsistentForce::new(rng);
-    let opened = match hand.inner().truth().kind {
-        MechanismKind::Lock => open_lock(hand, grasped, rng, &force, observer)?,
-        _ => open_drawer(hand, grasped, rng, &force, observer)?,
+    let opening = Opening { grasped, truth: hand.inner().truth(), dt: hand.dt(), t0: hand.state().time, force };
+    let opened = match opening.truth.kind {
+        MechanismKind::Lock => open_lock(hand, &opening, rng, observer)?,
+        _ => open_drawer(hand, &opening, rng, observer)?,
     };
     if opened {
         observer.marker(hand, Marker::OpeningDone).map_err(RunError::Interrupted)?;
@@ -78,20 +90,29 @@ pub fn open<'m, R: Rig>(
 
 type Run<T, E> = Result<T, RunError<E>>;
 
+/// What both strategies start from: the grasp, the truth and the time when the opening began,
+/// the period, and the person's force.
+struct Opening<'g> {
+    grasped: &'g Grasped,
+    truth: MechanismTruth,
+    dt: f64,
+    t0: f64,
+    force: InconsistentForce,
+}
+
+impl Opening<'_> {
+    /// The person's force at the demonstrator's state `s`.
+    fn force(&self, s: &DemoState) -> Vector3<f64> {
+        self.force.at(s.ee.time - self.t0)
+    }
+}
+
 /// Lift to the junction (servoing on the true lift), slide along the channel, let the knob drop
 /// into the notch if there is one.
-fn open_lock<'m, R: Rig>(
-    hand: &mut Hand<'m, R>,
-    grasped: &Grasped,
-    rng: &mut impl Rng,
-    force: &InconsistentForce,
-    observer: &mut dyn Observer<Hand<'m, R>>,
-) -> Run<bool, R::Error> {
-    let truth = hand.inner().truth();
+fn open_lock<'m, R: Rig>(hand: &mut Hand<'m, R>, opening: &Opening, rng: &mut impl Rng, observer: &mut dyn Observer<Hand<'m, R>>) -> Run<bool, R::Error> {
+    let Opening { grasped, truth, dt, .. } = *opening;
     let slide_axis = truth.base_pose.rotation * Vector3::x();
     let (lift_target, travel) = (truth.travels[0], truth.travels[1]);
-    let dt = hand.dt();
-    let t0 = hand.state().time;
     // Lift: raise the set point until the pin is at the junction, then hold it there.
     let lift_speed = rng.random_range(0.015..0.03);
     let mut settled = 0;
@@ -99,12 +120,7 @@ fn open_lock<'m, R: Rig>(
         let error = lift_target - s.truth.joint_positions[0];
         setpoint.translation.vector.z += (error * 4.0).clamp(-lift_speed, lift_speed) * dt;
         settled = if error.abs() < 0.0002 { settled + 1 } else { 0 };
-        let f = force.at(s.ee.time - t0);
-        if settled > 100 {
-            Next::Last(f)
-        } else {
-            Next::Go(f)
-        }
+        Next::go_until(settled > 100, opening.force(s))
     });
     drive(hand, &mut lift, 6.0, observer)?;
     // Slide, keeping the pin on the channel axis with the same servo.
@@ -117,12 +133,7 @@ fn open_lock<'m, R: Rig>(
         setpoint.translation.vector += slide_axis * (remaining * 3.0).clamp(-slide_speed, slide_speed) * dt;
         // At the end and settled there (the hand too), before letting the knob drop.
         at_end = if remaining < 0.0002 { at_end + 1 } else { 0 };
-        let f = force.at(s.ee.time - t0);
-        if at_end > 250 {
-            Next::Last(f)
-        } else {
-            Next::Go(f)
-        }
+        Next::go_until(at_end > 250, opening.force(s))
     });
     drive(hand, &mut slide, 8.0, observer)?;
     // Let the knob drop into the notch (if any): keep the slide servo on the channel end and lower
@@ -136,7 +147,7 @@ fn open_lock<'m, R: Rig>(
         setpoint.translation.vector.z -= 0.01 * dt;
         let remaining = travel - s.truth.joint_positions[1];
         setpoint.translation.vector += slide_axis * (remaining * 3.0).clamp(-0.01, 0.01) * dt;
-        Next::Go(force.at(s.ee.time - t0))
+        Next::Go(opening.force(s))
     });
     drive(hand, &mut drop, 1.5, observer)?;
     hold(hand, &drop.setpoint, 0.3, 0.0, GRASP_FORCE, observer)?;
@@ -144,21 +155,13 @@ fn open_lock<'m, R: Rig>(
 }
 
 /// Turn the handle past its release angle (about its axis), then pull along the slide.
-fn open_drawer<'m, R: Rig>(
-    hand: &mut Hand<'m, R>,
-    grasped: &Grasped,
-    rng: &mut impl Rng,
-    force: &InconsistentForce,
-    observer: &mut dyn Observer<Hand<'m, R>>,
-) -> Run<bool, R::Error> {
-    let truth = hand.inner().truth();
+fn open_drawer<'m, R: Rig>(hand: &mut Hand<'m, R>, opening: &Opening, rng: &mut impl Rng, observer: &mut dyn Observer<Hand<'m, R>>) -> Run<bool, R::Error> {
+    let Opening { grasped, truth, dt, .. } = *opening;
     // The handle joint turns about the cabinet's −x axis, the pull direction.
     let axis = pull_axis(&truth);
     let into = -axis.into_inner();
     let (release, travel) = (truth.travels[0], truth.travels[1]);
     let pivot = truth.grasp_pose.translation.vector;
-    let dt = hand.dt();
-    let t0 = hand.state().time;
     let turn_speed: f64 = rng.random_range(0.4..0.7);
     // Steer the arm's redundancy along the plan: from the grasp configuration toward the planned
     // turned one as the handle turns, then toward the pulled one as the drawer slides (a posture
@@ -178,7 +181,7 @@ fn open_drawer<'m, R: Rig>(
         setpoint.translation.vector = pivot + step * (setpoint.translation.vector - pivot);
         setpoint.rotation = step * setpoint.rotation;
         // Knowing the catch, the demonstrator does not pull while turning.
-        let noise = force.at(s.ee.time - t0);
+        let noise = opening.force(s);
         let noise = noise - into * noise.dot(&into).min(0.0);
         match q_turned {
             Some(q) => Next::Steer(noise, along(at_grasp, q, s.truth.joint_positions[0] / planned_turn)),
@@ -194,7 +197,7 @@ fn open_drawer<'m, R: Rig>(
             return Next::Stop;
         }
         setpoint.translation.vector += axis.into_inner() * pull_speed.min(remaining * 3.0 + 0.005) * dt;
-        let f = force.at(s.ee.time - t0);
+        let f = opening.force(s);
         match q_pulled {
             Some(q) => Next::Steer(f, along(at_turn, q, s.truth.joint_positions[1] / (PULL_FRACTION * travel))),
             None => Next::Go(f),
