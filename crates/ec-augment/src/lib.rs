@@ -9,6 +9,7 @@
 
 pub mod contact;
 pub mod demonstrator;
+pub mod judge;
 pub mod policy;
 pub mod segment;
 pub mod vision;

@@ -5,7 +5,6 @@
 pub mod bench;
 pub mod contact;
 pub mod demo;
-pub mod grasp_trial;
 pub mod plot;
 pub mod trials;
 pub mod vision;

@@ -13,13 +13,15 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use super::depth_yaw::{depth_yaw, DepthYaw};
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
-use super::grasp_types::{reasons, GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams};
+use crate::judge::GraspFailure;
+
+use super::grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams};
 use super::knob::knob_top;
 use super::label::wrap_half_turn;
 
 /// A failed phase ends the behaviour (an outcome); an error ends the program's run.
 enum Halt<E: std::error::Error + 'static> {
-    Failed(GraspPhase, &'static str),
+    Failed(GraspPhase, GraspFailure),
     Error(GraspError<E>),
 }
 
@@ -244,7 +246,7 @@ where
         let rise = Vector3::new(hand.translation.x, hand.translation.y, s.height);
         for stop in std::iter::once(rise).chain(stops(&s, &rise).into_iter().cycle()) {
             if self.now() >= p.timeout {
-                return Err(Halt::Failed(GraspPhase::Search, reasons::TIMEOUT));
+                return Err(Halt::Failed(GraspPhase::Search, GraspFailure::Timeout));
             }
             if self.now() - t0 >= s.timeout {
                 return Ok(None);
@@ -269,7 +271,7 @@ where
         let (mut refreshing, mut seen) = (true, self.now());
         loop {
             if self.now() >= p.timeout {
-                return Err(Halt::Failed(self.phase, reasons::TIMEOUT));
+                return Err(Halt::Failed(self.phase, GraspFailure::Timeout));
             }
             let descending = self.phase == GraspPhase::Descend;
             let target = |e: &Isometry3<f64>| if descending { *e } else { above(e, p.pregrasp_height) };
@@ -293,7 +295,7 @@ where
                 }
                 if refreshing && self.now() - seen > p.lost_timeout {
                     if !descending {
-                        return Err(Halt::Failed(self.phase, reasons::LOST_TARGET));
+                        return Err(Halt::Failed(self.phase, GraspFailure::LostTarget));
                     }
                     // Close above the target the camera's view is narrow and the target may
                     // leave it: go on with the last estimate, as within `min_range`.
@@ -306,7 +308,7 @@ where
             }
             let near = servo.error(&self.plant.state().pose).0 < p.pregrasp_tolerance;
             match event {
-                Some(Event::ForceLimit) => return Err(Halt::Failed(self.phase, reasons::COLLISION)),
+                Some(Event::ForceLimit) => return Err(Halt::Failed(self.phase, GraspFailure::Collision)),
                 // The goal, not the estimate: of the two symmetric grasps it is the one the hand
                 // turned to (closing on the other would swing the hand half a turn).
                 Some(Event::Reached) if descending => return Ok(servo.goal().copied().unwrap_or(estimate)),
@@ -316,17 +318,17 @@ where
                     servo.set_target(estimate);
                 }
                 None => {}
-                Some(_) => return Err(Halt::Failed(self.phase, reasons::TIMEOUT)),
+                Some(_) => return Err(Halt::Failed(self.phase, GraspFailure::Timeout)),
             }
         }
     }
 
-    fn outcome(&self, failed: Option<(GraspPhase, &str)>) -> GraspOutcome {
+    fn outcome(&self, failed: Option<(GraspPhase, GraspFailure)>) -> GraspOutcome {
         let state = self.plant.state();
         GraspOutcome {
             reached: failed.is_none(),
             phase_failed: failed.map(|f| f.0),
-            reason: failed.map(|f| f.1.to_string()),
+            reason: failed.map(|f| f.1),
             looks: self.looks,
             estimates: self.estimates,
             searched: self.searched,
@@ -350,7 +352,7 @@ where
             found = self.search()?;
         }
         let Some(first) = found else {
-            return Err(Halt::Failed(self.phase, reasons::NOTHING_DETECTED));
+            return Err(Halt::Failed(self.phase, GraspFailure::NothingDetected));
         };
         let pose = self.servo(first)?;
         self.enter(GraspPhase::Close)?;
@@ -416,7 +418,7 @@ where
     match session.grasp() {
         Ok(()) => Ok(session.outcome(None)),
         Err(Halt::Failed(phase, reason)) => {
-            if reason == reasons::COLLISION {
+            if reason == GraspFailure::Collision {
                 // Let the push relax where the hand is before handing back.
                 let pose = session.plant.state().pose;
                 let mut hold = Hold::new(pose, params.observe_settle, params.open_width, params.close_force);

@@ -4,18 +4,12 @@ use ec_control::{EeCommand, Interrupt, Look, PbvsGains, RunError};
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
+use crate::judge::GraspFailure;
+
 use super::depth_yaw::{DepthYawParams, YawPrior};
 use super::estimate::GraspEstimate;
 use super::knob::KnobPrior;
 use super::{check, VisionError};
-
-/// The `reason` of a failed [`GraspOutcome`].
-pub mod reasons {
-    pub const NOTHING_DETECTED: &str = "nothing_detected";
-    pub const LOST_TARGET: &str = "lost_target";
-    pub const COLLISION: &str = "collision";
-    pub const TIMEOUT: &str = "timeout";
-}
 
 /// Where to scan when the first look finds nothing: a serpentine over `region` (base x range,
 /// y range) at TCP height `height` (base z), a look at each stop.
@@ -221,8 +215,9 @@ pub struct GraspOutcome {
     /// Closed at the estimated grasp pose and lifted.
     pub reached: bool,
     pub phase_failed: Option<GraspPhase>,
-    /// One of [`reasons`].
-    pub reason: Option<String>,
+    /// The visual grasp's own stop: [`GraspFailure::NothingDetected`], `LostTarget`,
+    /// `Collision` or `Timeout`.
+    pub reason: Option<GraspFailure>,
     /// Looks taken and the estimates they gave.
     pub looks: usize,
     pub estimates: usize,

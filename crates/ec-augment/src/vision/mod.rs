@@ -15,7 +15,7 @@ pub use depth_yaw::{depth_yaw, finger_yaw, image_yaw, DepthYaw, DepthYawParams, 
 pub use estimate::{estimate_grasp, surface_offset, with_finger_yaw, GraspEstimate};
 pub use funnel::{funnel, interpolate, FunnelParams, FunnelPoint};
 pub use grasp::{estimate_grasp_with_yaw, execute_grasp, refine};
-pub use grasp_types::{reasons, GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams, YawSource};
+pub use grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams, YawSource};
 pub use knob::{knob_top, KnobPrior, KnobTop};
 pub use label::{label, label_with_margin, wrap_half_turn, GraspLabel, LabelReason, Timestamp, OCCLUSION_MARGIN};
 

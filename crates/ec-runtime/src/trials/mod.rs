@@ -1,0 +1,26 @@
+//! The trial runner (Table I in simulation, DESIGN §11): cells of (experiment, method, scene),
+//! n seeded trials each, judged from simulator truth, run by parallel workers, resumable, with a
+//! Markdown table laid out like the paper's, CSV and JSON.
+//!
+//! Layout of `--out DIR`:
+//! - `results/<policy-id>/<scene>/trial-NNN.json`: one finished trial (written atomically);
+//! - `recordings/<policy-id>/<scene>/trial-NNN.mcap`: its recording;
+//! - `table.md`, `table.csv`, `summary.json`: rewritten after every trial, so an interrupted run
+//!   leaves the table of what finished.
+//!
+//! `<policy-id>` is the policy file's stem and a hash of its content: rerunning with the same DIR
+//! skips finished trials of the same policies and never mixes results of a changed policy.
+
+mod bench;
+mod grasp;
+mod observer;
+mod open;
+mod queue;
+mod table;
+mod types;
+
+pub use bench::{bench, TrialsBench};
+pub use grasp::{grasp_params, observation_q, GraspParamsError};
+pub use queue::{run_trials, TrialsReport};
+pub use table::{csv, markdown, wilson, Cell};
+pub use types::{available_mechanisms, scene_seed, Experiment, GraspDetails, TrialResult, TrialsError, TrialsOptions, TOPIC_STEP, TOPIC_TRUTH};

@@ -1,0 +1,108 @@
+//! One opening trial (Table I "Open"): the privileged planner grasps (the same for every
+//! method), the policy opens, the judge reads the truth.
+
+use std::time::Instant;
+
+use ec_augment::demonstrator::MechanismTruth;
+use ec_augment::judge::{judge_open, OpenEvidence};
+use ec_augment::{ContactParams, Phase, Policy};
+use ec_control::{ArmCommand, ArmEndEffector, EeCommand, ImpedanceGains, Interrupt, Plant, RunError};
+use ec_rig::frames::RobotFrames;
+use ec_rig::sidecar::{SessionConfig, SimError, SimSession};
+use serde_json::json;
+
+use super::observer::{trial_recorder, TrialWatch};
+use super::types::{scene_seed, Job, PolicyEntry, TrialResult, TrialsOptions, TOPIC_STEP};
+
+const SCHEMA_STEP: &str = r#"{"title":"ec.PolicyPhase","description":"The policy step (index) or hold running from this time on.","type":"object","properties":{"timestamp":{"type":"object"},"phase":{"type":"string"},"step":{"type":"integer"}}}"#;
+
+pub(crate) fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, policy: &Policy, job: &Job) -> anyhow::Result<TrialResult> {
+    let wall = Instant::now();
+    let seed = scene_seed(options.seed, job.index);
+    let session = SessionConfig { scene: job.scene.clone(), seed, urdf: options.urdf.clone(), ..SessionConfig::default() };
+    let planned = crate::demo::establish_grasp(&session, robot, seed)?;
+    let mut sim = planned.sim;
+    sim.watch_truth(10);
+    let recorder = trial_recorder(options, entry, job, seed, "policy", &[(TOPIC_STEP, "ec.PolicyPhase", SCHEMA_STEP)])?;
+    let t0 = sim.state().time;
+    let dt = sim.dt();
+    let mut hand = ArmEndEffector::new(sim, &robot.model, crate::contact::end_effector_frames(robot), ImpedanceGains::default());
+    let mut watch = TrialWatch::new(robot, recorder, options.record_every, options.time_limit_s, t0, dt);
+    let mut max_first = planned.truth.joint_positions[0];
+    let mut last_phase: Option<Phase> = None;
+    let mut observe = |p: &ArmEndEffector<SimSession>, _c: &EeCommand, phase: &Phase| -> Result<(), Interrupt> {
+        let sim = p.inner();
+        let raw = sim.raw_state();
+        watch.check(raw, p.state().applied.fixed_rows::<3>(0).norm())?;
+        let truth = sim.truth().copied();
+        if let Some(t) = truth {
+            max_first = max_first.max(t.joint_positions[0]);
+        }
+        if last_phase.as_ref() != Some(phase) {
+            let (name, step) = match phase {
+                Phase::Step { index } => ("step", Some(*index)),
+                _ => ("hold", None),
+            };
+            let stamp = ec_rig::recorder::stamp(raw.time);
+            watch.record(|rec| rec.json(TOPIC_STEP, raw.time, &json!({"timestamp": stamp, "phase": name, "step": step})))?;
+            last_phase = Some(phase.clone());
+        }
+        watch.record_tick(raw, &p.last_command, &p.last_safety, truth)
+    };
+    let gripper_force = ContactParams::default().gripper_force;
+    let outcome = ec_augment::execute(&mut hand, policy, gripper_force, 0.3, &mut observe);
+    let execution = match outcome {
+        Ok(e) => Some(e),
+        Err(RunError::Interrupted(_)) if watch.timed_out() => None,
+        Err(RunError::Interrupted(_)) => return Err(watch.interruption()),
+        Err(RunError::Plant(e)) => return Err(anyhow::Error::new(e).context("the sidecar failed during the trial")),
+        Err(e) => return Err(e.into()),
+    };
+    let sim_time = hand.state().time - t0;
+    let mut sim = hand.into_inner();
+    // The judge's last look: one more watched step.
+    sim.watch_truth(1);
+    let hold = ArmCommand { tau: sim_hold_torque(&sim), gripper_width: 0.0, gripper_force };
+    let truth = sim.step_privileged(&hold, false).map(|(t, _)| t).map_err(|e: SimError| anyhow::Error::new(e).context("reading the final state"))?;
+    sim.shutdown()?;
+    let recording = match watch.recorder.take() {
+        Some(rec) => Some(rec.finish()?.display().to_string()),
+        None => None,
+    };
+    max_first = max_first.max(truth.joint_positions[0]);
+    let truth = MechanismTruth::from(&truth);
+    let verdict = judge_open(&OpenEvidence {
+        truth,
+        max_first_joint: max_first,
+        peak_force_n: watch.peak_force,
+        aborted_by: execution.as_ref().and_then(|e| e.aborted_by),
+        timed_out: watch.timed_out(),
+    });
+    Ok(TrialResult {
+        experiment: options.experiment,
+        method: entry.method.clone(),
+        policy: entry.path.display().to_string(),
+        scene: job.scene.clone(),
+        index: job.index,
+        scene_seed: seed,
+        outcome: verdict.outcome(),
+        reason: verdict.reason(),
+        progress: truth.progress(),
+        max_first_joint: max_first,
+        peak_force_n: watch.peak_force,
+        grasp_kept: truth.grasped(),
+        aborted_by: execution.as_ref().and_then(|e| e.aborted_by),
+        steps: execution.map(|e| e.steps).unwrap_or_default(),
+        sim_time_s: sim_time,
+        wall_time_s: wall.elapsed().as_secs_f64(),
+        recording,
+        state_digest: watch.digest(),
+        grasp: None,
+    })
+}
+
+/// Coriolis only: one tick of "do nothing" (the robot compensates gravity).
+pub(crate) fn sim_hold_torque(sim: &SimSession) -> ec_control::JointVector {
+    sim.state().coriolis
+}
+

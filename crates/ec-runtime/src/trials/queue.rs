@@ -1,0 +1,192 @@
+//! The queue: what is done already (resume), the workers that take the rest, the tables
+//! rewritten after every trial.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::hash::Hasher;
+use std::path::{Path, PathBuf};
+use std::sync::{mpsc, Arc, Mutex};
+use std::time::Instant;
+
+use anyhow::Context;
+use ec_augment::judge::Outcome;
+use ec_augment::Policy;
+use ec_rig::frames::RobotFrames;
+use ec_rig::session::Fnv;
+use serde::Serialize;
+
+use super::grasp::{grasp_params, run_grasp_trial};
+use super::open::run_trial;
+use super::table::{cells, running_rates, write_tables, Cell};
+use super::types::{check_scenes, result_path, scene_seed, write_atomic, Experiment, Job, PolicyEntry, Subject, TrialResult, TrialsError, TrialsOptions};
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TrialsReport {
+    pub cells: Vec<Cell>,
+    pub wall_s: f64,
+    /// Trials finished in this run (not skipped as already done).
+    pub ran: u32,
+    pub skipped: u32,
+    pub interrupted: bool,
+    pub out: PathBuf,
+}
+
+fn policy_id(path: &Path, text: &str) -> String {
+    let mut h = Fnv::default();
+    h.write(text.as_bytes());
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "policy".into());
+    format!("{stem}-{:08x}", h.finish() as u32)
+}
+
+/// Runs the trials; see the module docs.
+pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
+    let wall = Instant::now();
+    if options.n == 0 {
+        return Err(TrialsError::NoTrials.into());
+    }
+    if options.workers == 0 {
+        return Err(TrialsError::NoWorkers.into());
+    }
+    if options.policies.is_empty() {
+        return Err(TrialsError::NoPolicies.into());
+    }
+    check_scenes(&options.scenes)?;
+    let mut policies = Vec::new();
+    for path in &options.policies {
+        policies.push(match options.experiment {
+            Experiment::Open => {
+                let text = std::fs::read_to_string(path).with_context(|| format!("--policy: cannot read {}", path.display()))?;
+                let policy = Policy::parse(&text, &path.display().to_string())?;
+                PolicyEntry { path: path.clone(), id: policy_id(path, &text), method: policy.kind.name().into(), subject: Subject::Policy(policy) }
+            }
+            Experiment::Grasp => {
+                let bytes = std::fs::read(path).with_context(|| format!("--model: cannot read {}", path.display()))?;
+                let card = crate::vision::ModelCard::read_for(path)?;
+                let params = grasp_params(options.grasp_params.as_deref(), &card)?;
+                // The loop's parameters are part of what is trialled: other parameters, other results.
+                let digest = format!("{}{}", String::from_utf8_lossy(&bytes), serde_json::to_string(&params)?);
+                PolicyEntry { path: path.clone(), id: policy_id(path, &digest), method: card.method.clone(), subject: Subject::Detector(params) }
+            }
+        });
+    }
+    std::fs::create_dir_all(&options.out).map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;
+    ec_rig::env::ensure_writable_dir(&options.out).map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;
+
+    // What is done already (resume), what is left.
+    let mut results: BTreeMap<(usize, String, u32), TrialResult> = BTreeMap::new();
+    let mut jobs = VecDeque::new();
+    for index in 0..options.n {
+        for scene in &options.scenes {
+            for (p, entry) in policies.iter().enumerate() {
+                let path = result_path(&options.out, &entry.id, scene, index);
+                match std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<TrialResult>(&t).ok()) {
+                    Some(done) if done.outcome != Outcome::Errored => {
+                        results.insert((p, scene.clone(), index), done);
+                    }
+                    _ => jobs.push_back(Job { policy: p, scene: scene.clone(), index }),
+                }
+            }
+        }
+    }
+    let skipped = results.len() as u32;
+    let total = jobs.len();
+    let _defer = ec_rig::interrupt::defer();
+    let policies = Arc::new(policies);
+    let queue = Arc::new(Mutex::new(jobs));
+    let (tx, rx) = mpsc::channel::<(Job, anyhow::Result<TrialResult>)>();
+    let mut handles = Vec::new();
+    for _ in 0..options.workers.min(total.max(1)) {
+        let (queue, tx, policies, options) = (Arc::clone(&queue), tx.clone(), Arc::clone(&policies), options.clone());
+        handles.push(std::thread::spawn(move || -> anyhow::Result<()> {
+            let robot = RobotFrames::load(&options.urdf)?;
+            loop {
+                if ec_rig::interrupt::requested() {
+                    return Ok(());
+                }
+                let Some(job) = queue.lock().unwrap_or_else(|p| p.into_inner()).pop_front() else { return Ok(()) };
+                let entry = &policies[job.policy];
+                let result = match &entry.subject {
+                    Subject::Policy(policy) => run_trial(&options, &robot, entry, policy, &job),
+                    Subject::Detector(params) => run_grasp_trial(&options, &robot, entry, params, &job),
+                };
+                if tx.send((job, result)).is_err() {
+                    return Ok(());
+                }
+            }
+        }));
+    }
+    drop(tx);
+    let bar = progress_bar(options.progress, total as u64);
+    let mut ran = 0;
+    let mut interrupted = false;
+    for (job, result) in rx {
+        let entry = &policies[job.policy];
+        let result = match result {
+            Ok(r) => r,
+            // A trial cut short by Ctrl-C is not done (it reruns on resume), whatever it failed with.
+            Err(e) if e.downcast_ref::<ec_rig::interrupt::Interrupted>().is_some() || ec_rig::interrupt::requested() => {
+                interrupted = true;
+                continue;
+            }
+            Err(e) => errored(options, entry, &job, &e),
+        };
+        write_atomic(&result_path(&options.out, &entry.id, &job.scene, job.index), &(serde_json::to_string_pretty(&result)? + "\n"))?;
+        results.insert((job.policy, job.scene.clone(), job.index), result);
+        ran += 1;
+        let cells = cells(options, &policies, &results);
+        write_tables(&options.out, &cells, options.n)?;
+        if let Some(bar) = &bar {
+            bar.inc(1);
+            bar.set_message(running_rates(&cells));
+        }
+    }
+    for h in handles {
+        match h.join() {
+            Ok(r) => r?,
+            Err(_) => anyhow::bail!("a trial worker panicked"),
+        }
+    }
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    interrupted |= ec_rig::interrupt::requested();
+    let cells = cells(options, &policies, &results);
+    write_tables(&options.out, &cells, options.n)?;
+    let report = TrialsReport { cells, wall_s: wall.elapsed().as_secs_f64(), ran, skipped, interrupted, out: options.out.clone() };
+    write_atomic(&options.out.join("summary.json"), &(serde_json::to_string_pretty(&report)? + "\n"))?;
+    Ok(report)
+}
+
+fn progress_bar(show: bool, total: u64) -> Option<indicatif::ProgressBar> {
+    if !show || total == 0 {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::new(total);
+    bar.set_style(indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} trials {elapsed_precise} (eta {eta}) {msg}").expect("valid template"));
+    Some(bar)
+}
+
+fn errored(options: &TrialsOptions, entry: &PolicyEntry, job: &Job, error: &anyhow::Error) -> TrialResult {
+    tracing::warn!("trial {} {} #{}: errored: {error:#}", entry.id, job.scene, job.index);
+    TrialResult {
+        experiment: options.experiment,
+        method: entry.method.clone(),
+        policy: entry.path.display().to_string(),
+        scene: job.scene.clone(),
+        index: job.index,
+        scene_seed: scene_seed(options.seed, job.index),
+        outcome: Outcome::Errored,
+        reason: Some(format!("{error:#}")),
+        progress: 0.0,
+        max_first_joint: 0.0,
+        peak_force_n: 0.0,
+        grasp_kept: false,
+        steps: Vec::new(),
+        aborted_by: None,
+        sim_time_s: 0.0,
+        wall_time_s: 0.0,
+        recording: None,
+        state_digest: String::new(),
+        grasp: None,
+    }
+}
+

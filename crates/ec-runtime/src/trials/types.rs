@@ -1,0 +1,199 @@
+//! The trial runner's types and its files: options, one trial's result, the jobs, where results
+//! and recordings go.
+
+use std::path::{Path, PathBuf};
+
+use ec_augment::judge::Outcome;
+use ec_augment::vision::GraspParams;
+use ec_augment::Policy;
+use ec_control::Event;
+use serde::{Deserialize, Serialize};
+
+pub const TOPIC_TRUTH: &str = "/trial/truth";
+pub const TOPIC_STEP: &str = "/trial/step";
+pub(crate) const SCHEMA_TRUTH: &str = r#"{"title":"ec.PrivilegedState","description":"Simulator truth for the judge (never seen by the policy): mechanism joints (lock: lift, slide m; drawer: handle rad, drawer m), travels, finger contacts.","type":"object"}"#;
+/// Which part of Table I a run measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Experiment {
+    /// Opening: the grasp is established by the privileged planner, the policy opens.
+    Open,
+    /// Grasping: from the observation pose, the detector + PBVS grasp and lift the knob or
+    /// handle while the mechanism is moved during the approach.
+    Grasp,
+}
+
+impl Experiment {
+    pub fn name(self) -> &'static str {
+        match self {
+            Experiment::Open => "open",
+            Experiment::Grasp => "grasp",
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct TrialsOptions {
+    pub experiment: Experiment,
+    /// Policy files (open) or detector models (grasp).
+    pub policies: Vec<PathBuf>,
+    pub scenes: Vec<String>,
+    pub n: u32,
+    pub seed: u64,
+    pub workers: usize,
+    pub out: PathBuf,
+    /// Record every this many ticks into the trial's MCAP (0: no recordings).
+    pub record_every: u64,
+    /// Simulated-time limit of a policy run (s).
+    pub time_limit_s: f64,
+    pub urdf: PathBuf,
+    pub progress: bool,
+    /// Grasp trials: a JSON file of `GraspParams` fields that replace the defaults (the rest stay).
+    pub grasp_params: Option<PathBuf>,
+}
+
+/// Why a trial runner cannot start.
+#[derive(Debug, thiserror::Error)]
+pub enum TrialsError {
+    #[error("--n: the number of trials per cell must be at least 1, got 0")]
+    NoTrials,
+    #[error("--workers: must be at least 1")]
+    NoWorkers,
+    #[error("--policy: give at least one policy file")]
+    NoPolicies,
+    #[error("--scene: unknown scene '{scene}'; mechanisms available: {available}")]
+    UnknownScene { scene: String, available: String },
+    #[error("--out: cannot write to {path}: {message}")]
+    Unwritable { path: PathBuf, message: String },
+}
+
+/// One finished trial.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrialResult {
+    pub experiment: Experiment,
+    pub method: String,
+    pub policy: String,
+    pub scene: String,
+    pub index: u32,
+    pub scene_seed: u64,
+    /// Errored: a process died (not counted as a failure).
+    pub outcome: Outcome,
+    /// The judge's reason of a failure ([`ec_augment::judge`]), or an errored trial's error.
+    pub reason: Option<String>,
+    /// Progress of the mechanism's last joint (fraction of its travel) at the end.
+    pub progress: f64,
+    /// Largest first joint position seen (lock lift m, drawer handle rad).
+    pub max_first_joint: f64,
+    pub peak_force_n: f64,
+    pub grasp_kept: bool,
+    pub steps: Vec<ec_augment::policy::StepRecord>,
+    pub aborted_by: Option<Event>,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    pub recording: Option<String>,
+    /// FNV-1a of the states the sidecar sent during the policy: equal digests, equal trials.
+    pub state_digest: String,
+    /// Grasp trials: how the visual grasp went.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grasp: Option<GraspDetails>,
+}
+
+/// The scene seed of trial `index`: the same for every method (paired comparison), far from
+/// the small seeds demonstrations use.
+pub fn scene_seed(seed: u64, index: u32) -> u64 {
+    1_000_000 + seed.wrapping_mul(10_007) + u64::from(index)
+}
+
+pub(crate) struct PolicyEntry {
+    pub path: PathBuf,
+    pub id: String,
+    /// `augmented` or `demonstration`: the row of the table.
+    pub method: String,
+    pub subject: Subject,
+}
+
+/// What a trial runs: an EC policy (open) or a grasp detector (grasp).
+pub(crate) enum Subject {
+    Policy(Policy),
+    Detector(ec_augment::vision::GraspParams),
+}
+
+#[derive(Debug, Clone)]
+pub(crate) struct Job {
+    pub policy: usize,
+    pub scene: String,
+    pub index: u32,
+}
+
+/// Mechanism scene names available (spec files), for validating `--scene`.
+pub fn available_mechanisms() -> Vec<String> {
+    let dir = std::env::var_os("EC_MECHANISMS_DIR").map(PathBuf::from).unwrap_or_else(|| ec_rig::env::project_root().join("assets").join("mechanisms"));
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .map(|entries| {
+            entries
+                .filter_map(|e| e.ok())
+                .filter_map(|e| e.path().file_stem().filter(|_| e.path().extension().is_some_and(|x| x == "toml")).map(|s| s.to_string_lossy().into_owned()))
+                .collect()
+        })
+        .unwrap_or_default();
+    names.sort();
+    names
+}
+
+pub(crate) fn check_scenes(scenes: &[String]) -> Result<(), TrialsError> {
+    let available = available_mechanisms();
+    for scene in scenes {
+        let base = scene.strip_suffix(":clutter").unwrap_or(scene);
+        if !available.iter().any(|a| a == base) {
+            return Err(TrialsError::UnknownScene { scene: scene.clone(), available: available.join(", ") });
+        }
+    }
+    Ok(())
+}
+
+pub(crate) fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    std::fs::write(&tmp, text)?;
+    std::fs::rename(&tmp, path)
+}
+
+pub(crate) fn result_path(out: &Path, policy_id: &str, scene: &str, index: u32) -> PathBuf {
+    out.join("results").join(policy_id).join(scene.replace(':', "_")).join(format!("trial-{index:03}.json"))
+}
+
+pub(crate) fn recording_path(out: &Path, policy_id: &str, scene: &str, index: u32) -> PathBuf {
+    out.join("recordings").join(policy_id).join(scene.replace(':', "_")).join(format!("trial-{index:03}.mcap"))
+}
+
+/// What a grasp trial adds to its result.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct GraspDetails {
+    pub looks: usize,
+    pub estimates: usize,
+    pub searched: bool,
+    /// The mechanism's motion during the approach (m, m, rad).
+    pub moved: [f64; 3],
+    /// At the moment the gripper started closing: TCP vs the true grasp pose.
+    pub position_error_m: Option<f64>,
+    /// TCP minus true grasp position (base frame, m), and the same for the estimate it went to.
+    pub position_error_xyz: Option<[f64; 3]>,
+    pub estimate_error_xyz: Option<[f64; 3]>,
+    pub yaw_error_deg: Option<f64>,
+    pub lifted_m: f64,
+    pub detector_failures: u64,
+    pub mean_inference_ms: f64,
+    /// Looks with a believable depth-geometry yaw, jumps rejected, looks without a believable yaw.
+    #[serde(default)]
+    pub yaw_believable: usize,
+    #[serde(default)]
+    pub yaw_jumps_rejected: usize,
+    #[serde(default)]
+    pub yaw_unverified: usize,
+    /// The parameters the grasp ran with.
+    #[serde(default)]
+    pub params: Option<GraspParams>,
+}
+
