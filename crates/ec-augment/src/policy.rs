@@ -9,7 +9,7 @@
 use std::path::Path;
 
 use ec_control::{AdaptiveGains, Direction, Event, EventThresholds};
-use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// The policy file format this build reads and writes.
@@ -274,7 +274,7 @@ pub fn describe_direction(d: &Direction) -> String {
 /// direction from the robot's base to the grasp. Mechanisms placed facing the robot within ±60°
 /// (the scenes do so) therefore get the same canonical frame as in the demonstration.
 pub fn canonical_grasp_frame(tcp: &Isometry3<f64>) -> Isometry3<f64> {
-    let flipped = tcp * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
+    let flipped = Isometry3::from_parts(tcp.translation, ec_control::half_turn::half_turned(&tcp.rotation));
     let y = tcp.rotation * Vector3::y();
     let keep = if y.z.abs() > 0.3 {
         y.z > 0.0
@@ -293,7 +293,7 @@ pub fn canonical_grasp_frame(tcp: &Isometry3<f64>) -> Isometry3<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Translation3;
+    use nalgebra::{Translation3, UnitQuaternion};
 
     #[test]
     fn the_two_symmetric_grasps_give_one_canonical_frame() {

@@ -10,6 +10,7 @@ pub mod cartesian;
 pub mod control_loop;
 pub mod events;
 pub mod grasp;
+pub mod half_turn;
 pub mod ik;
 pub mod impedance;
 pub mod motion;

@@ -56,7 +56,7 @@ const AMBIGUOUS: f64 = 0.2;
 /// Of a grasp `target` and its half turn about the approach axis, the rotation nearer `current`
 /// (or, when both are about as near, nearer `previous`).
 pub fn symmetric_goal(current: &UnitQuaternion<f64>, target: &UnitQuaternion<f64>, previous: Option<&UnitQuaternion<f64>>) -> UnitQuaternion<f64> {
-    let flipped = target * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
+    let flipped = crate::half_turn::half_turned(target);
     let (a, b) = (current.angle_to(target), current.angle_to(&flipped));
     match previous {
         Some(p) if (a - b).abs() < AMBIGUOUS => {

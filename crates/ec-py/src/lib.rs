@@ -164,7 +164,7 @@ fn runtime_error(e: &anyhow::Error) -> PyErr {
     let message = format!("{e:#}");
     if e.chain().any(|c| c.is::<ec_augment::PolicyError>()) {
         PolicyError::new_err(message)
-    } else if e.chain().any(|c| c.is::<::ec_runtime::contact::ContactDemoError>() || c.is::<::ec_rig::demo_file::DemoFileError>()) {
+    } else if e.chain().any(|c| c.is::<::ec_runtime::augment::contact::ContactDemoError>() || c.is::<::ec_rig::demo_file::DemoFileError>()) {
         DemonstrationError::new_err(message)
     } else if e.chain().any(|c| c.is::<::ec_rig::sidecar::SimError>()) {
         SidecarError::new_err(message)
@@ -188,10 +188,10 @@ fn augment_contact(py: Python<'_>, demo: PathBuf, out: PathBuf, method: &str, re
             }
         }
     }
-    let options = ::ec_runtime::contact::AugmentOptions { demo, out, record, overwrite, params: Default::default(), urdf: ::ec_rig::env::default_urdf() };
+    let options = ::ec_runtime::augment::contact::AugmentOptions { demo, out, record, overwrite, params: Default::default(), urdf: ::ec_rig::env::default_urdf() };
     let outcome = match method {
-        "augmented" => interruptible(py, || ::ec_runtime::contact::augment(&options))?,
-        "demonstration" => ::ec_runtime::contact::demonstration_policy(&options),
+        "augmented" => interruptible(py, || ::ec_runtime::augment::contact::augment(&options))?,
+        "demonstration" => ::ec_runtime::augment::contact::demonstration_policy(&options),
         other => return Err(PyValueError::new_err(format!("method: expected 'augmented' or 'demonstration', got '{other}'"))),
     };
     let summary = outcome.map_err(|e| runtime_error(&e))?;

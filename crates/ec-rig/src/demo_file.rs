@@ -141,3 +141,26 @@ pub fn read(path: &Path) -> Result<DemoFile, DemoFileError> {
     let metadata = reader.metadata().clone();
     Ok(DemoFile { path: path.into(), all: Demonstration { samples }, markers, metadata, recovered })
 }
+
+/// The joint positions of a `/robot/state` message.
+pub fn state_q(v: &serde_json::Value) -> Option<ec_control::JointVector> {
+    let q: Vec<f64> = v.get("q")?.as_array()?.iter().filter_map(|x| x.as_f64()).collect();
+    (q.len() == ec_control::ARM_DOF).then(|| ec_control::JointVector::from_column_slice(&q))
+}
+
+/// The joint configuration of the first `/robot/state` at or after `time` in a recording (None:
+/// there is none).
+pub fn joint_state_at(path: &Path, time: f64) -> Result<Option<ec_control::JointVector>, DemoFileError> {
+    let reader = recording::Reader::open(path)?;
+    for (index, message) in reader.enumerate() {
+        let message = message?;
+        if message.topic() != TOPIC_STATE || message.time_s() < time - 1e-9 {
+            continue;
+        }
+        let v = message.json().map_err(|e| DemoFileError::BadMessage { path: path.into(), topic: TOPIC_STATE.into(), index, message: e.to_string() })?;
+        if let Some(q) = state_q(&v) {
+            return Ok(Some(q));
+        }
+    }
+    Ok(None)
+}

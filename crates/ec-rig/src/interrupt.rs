@@ -9,14 +9,14 @@
 //! so a recording session ends at its next tick with a finished file.
 //!
 //! ```no_run
-//! let _guard = ec_runtime::interrupt::defer();
+//! let _guard = ec_rig::interrupt::defer();
 //! for trial in 0..50 {
-//!     if ec_runtime::interrupt::requested() {
+//!     if ec_rig::interrupt::requested() {
 //!         break; // leave what finished readable
 //!     }
 //!     // ... run trial ...
 //! }
-//! // main() exits with ec_runtime::interrupt::exit_code() (130 / 143) if interrupted.
+//! // main() exits with ec_rig::interrupt::exit_code() (130 / 143) if interrupted.
 //! ```
 //!
 //! In a Python process nothing is installed (Python owns SIGINT); the module's `run_session`

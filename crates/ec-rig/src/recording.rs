@@ -11,7 +11,7 @@
 //! matched.
 //!
 //! ```no_run
-//! let mut reader = ec_runtime::recording::Reader::open("runs/reach.mcap".as_ref())?;
+//! let mut reader = ec_rig::recording::Reader::open("runs/reach.mcap".as_ref())?;
 //! for message in reader.by_ref() {
 //!     let message = message?;
 //!     if message.topic() == "/robot/state" {

@@ -288,7 +288,7 @@ pub fn run_vision(
     progress: impl Fn(&str),
 ) -> anyhow::Result<VisionBench> {
     std::fs::create_dir_all(out)?;
-    let grasp_demo = crate::vision::load_grasp_demo(demo)?;
+    let grasp_demo = crate::augment::demonstration::load_grasp_demo(demo)?;
     let session = SessionConfig { scene: grasp_demo.scene.clone(), seed: grasp_demo.seed, model: model.map(|m| m.to_path_buf()), ..SessionConfig::default() };
     progress("raw renders");
     let mut sim = SimSession::start(&session)?;
@@ -322,17 +322,17 @@ pub fn run_vision(
     sim.shutdown()?;
 
     progress("vision augmentation");
-    let options = crate::vision::VisionOptions {
+    let options = crate::augment::vision::VisionOptions {
         demo: demo.to_path_buf(),
         out: out.join("bench-dataset.mcap"),
         images,
         seed: 0,
         urdf: env::default_urdf(),
         overwrite: true,
-        method: crate::vision::DatasetMethod::Augmented,
+        method: crate::augment::DatasetMethod::Augmented,
         progress: false,
     };
-    let dataset = crate::vision::build_dataset(&options)?;
+    let dataset = crate::augment::vision::build_dataset(&options)?;
 
     let grasp_trial_wall_s = match model {
         Some(m) if trials > 0 => {

@@ -3,8 +3,8 @@
 //! Algorithms live in ec-control and ec-augment; this crate wires them to processes and files.
 
 pub mod bench;
-pub mod contact;
+pub mod augment;
 pub mod demo;
 pub mod plot;
 pub mod trials;
-pub mod vision;
+pub mod model_card;

@@ -14,7 +14,7 @@ use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8};
 
-use super::label::wrap_half_turn;
+use ec_control::half_turn::wrap_half_turn;
 
 /// How the height map is built and judged.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -57,11 +57,6 @@ pub struct DepthYaw {
     pub alignment: f64,
     /// [`Self::ratio`] and the edge count pass the gate.
     pub believable: bool,
-}
-
-/// The yaw (about base z) of a finger axis `finger` (base frame), modulo π.
-pub fn finger_yaw(finger: &Vector3<f64>) -> f64 {
-    wrap_half_turn(finger.y.atan2(finger.x))
 }
 
 /// The yaw of a base-frame finger axis as the labels give it: `atan2(a_y, a_x)` of the axis in

@@ -5,7 +5,7 @@ use ec_control::{Detection, Look};
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
-use super::label::GraspLabel;
+use super::label::{label, GraspLabel};
 
 /// A grasp pose estimated from a look, base frame: TCP z down (approach perpendicular to the
 /// table), y along the fingers.
@@ -123,10 +123,28 @@ pub fn surface_offset(look: &Look, label: &GraspLabel) -> Option<f64> {
     Some(surface.z - grasp.z)
 }
 
+/// The upper median of `values` (sorted in place); None if empty.
+pub fn upper_median(values: &mut [f64]) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    values.sort_by(f64::total_cmp);
+    Some(values[values.len() / 2])
+}
+
+/// How far the grasp position lies below the surface the camera sees at the box centre, from
+/// `looks` (the demonstration's own frames) where the grasp's square is in view: the median of
+/// [`surface_offset`] over frames labelled without the occlusion test, which needs this very
+/// number.
+pub fn grasp_below_surface<'a>(looks: impl IntoIterator<Item = &'a Look>, grasp: &Isometry3<f64>, width: f64) -> Option<f64> {
+    let mut offsets: Vec<f64> = looks.into_iter().filter_map(|look| surface_offset(look, &label(&look.camera_pose, &look.intrinsics, grasp, width, None))).collect();
+    upper_median(&mut offsets)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::vision::label::{label, wrap_half_turn};
+    use ec_control::half_turn::wrap_half_turn;
     use ec_control::Intrinsics;
     use std::f64::consts::PI;
 

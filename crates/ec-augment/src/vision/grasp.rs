@@ -17,7 +17,7 @@ use crate::judge::GraspFailure;
 
 use super::grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams};
 use super::knob::knob_top;
-use super::label::wrap_half_turn;
+use ec_control::half_turn::wrap_half_turn;
 
 /// A failed phase ends the behaviour (an outcome); an error ends the program's run.
 enum Halt<E: std::error::Error + 'static> {

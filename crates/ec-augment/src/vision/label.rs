@@ -3,6 +3,7 @@
 //! frame's x–y plane, projected with the intrinsics and the camera pose from kinematics (never the
 //! simulator's truth).
 
+use ec_control::half_turn::wrap_half_turn;
 use ec_control::Intrinsics;
 use nalgebra::{Isometry3, Point3, Vector3};
 use serde::Serialize;
@@ -56,15 +57,10 @@ pub struct GraspLabel {
     pub corners: Option<[[f64; 2]; 4]>,
 }
 
-/// An angle wrapped to (−π/2, π/2]: a parallel gripper's yaw is known modulo π.
-pub fn wrap_half_turn(angle: f64) -> f64 {
-    use std::f64::consts::{FRAC_PI_2, PI};
-    let a = angle.rem_euclid(PI); // [0, π)
-    if a > FRAC_PI_2 {
-        a - PI
-    } else {
-        a
-    }
+/// The occlusion margin of the labels: the part's own top may lie this far in front of the grasp
+/// position ([`OCCLUSION_MARGIN`] plus the grasp's depth below the visible surface, if known).
+pub fn occlusion_margin(below_surface: Option<f64>) -> f64 {
+    OCCLUSION_MARGIN + below_surface.unwrap_or(0.0).max(0.0)
 }
 
 /// The label of a frame taken from `camera_pose` (optical frame in the base frame) of the grasp

@@ -3,6 +3,7 @@
 //! from a detection and depth ([`estimate_grasp`]) and the grasp behaviour that looks, searches,
 //! servos and grasps ([`execute_grasp`]). Pure logic: the runtime renders, detects and records.
 
+mod capture;
 mod depth_yaw;
 mod estimate;
 mod funnel;
@@ -10,14 +11,18 @@ mod grasp;
 mod grasp_types;
 mod knob;
 mod label;
+mod observation;
 
-pub use depth_yaw::{depth_yaw, finger_yaw, image_yaw, DepthYaw, DepthYawParams, YawPrior};
-pub use estimate::{estimate_grasp, surface_offset, with_finger_yaw, GraspEstimate};
+pub use depth_yaw::{depth_yaw, image_yaw, DepthYaw, DepthYawParams, YawPrior};
+pub use capture::{drive_funnel, FunnelError, FunnelObserver};
+pub use estimate::{estimate_grasp, grasp_below_surface, surface_offset, upper_median, with_finger_yaw, GraspEstimate};
 pub use funnel::{funnel, interpolate, FunnelParams, FunnelPoint};
 pub use grasp::{estimate_grasp_with_yaw, execute_grasp, refine};
 pub use grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams, YawSource};
 pub use knob::{knob_top, KnobPrior, KnobTop};
-pub use label::{label, label_with_margin, wrap_half_turn, GraspLabel, LabelReason, Timestamp, OCCLUSION_MARGIN};
+pub use ec_control::half_turn::{finger_yaw, finger_yaw_error, wrap_half_turn};
+pub use observation::{observation_pose, observation_q, OBSERVATION_TCP};
+pub use label::{label, label_with_margin, occlusion_margin, GraspLabel, LabelReason, Timestamp, OCCLUSION_MARGIN};
 
 /// Parameters a vision function cannot work with.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -28,6 +33,8 @@ pub enum VisionError {
     Invalid { name: &'static str, value: f64, why: &'static str },
     #[error("the camera does not look along the grasp's approach axis (the funnel cannot place the target in its image)")]
     CameraGeometry,
+    #[error("no joint configuration reaches {what}")]
+    Unreachable { what: &'static str },
 }
 
 /// `Ok` if `ok`, else [`VisionError::Invalid`].

@@ -4,8 +4,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Subcommand, ValueEnum};
-use ec_runtime::contact::{self, AugmentOptions};
-use ec_runtime::vision::{self, DatasetMethod, VisionOptions};
+use ec_runtime::augment::contact::{self, AugmentOptions};
+use ec_runtime::augment::vision::{self, VisionOptions};
+use ec_runtime::augment::DatasetMethod;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Method {

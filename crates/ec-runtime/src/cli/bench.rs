@@ -137,7 +137,7 @@ fn bench_trials(policy: Option<std::path::PathBuf>, scene: &str, trials: u32, js
             options.session.scene = "lock1".into();
             ec_runtime::demo::record(&options)?;
             let out = work.join("policy.json");
-            let augment = ec_runtime::contact::AugmentOptions {
+            let augment = ec_runtime::augment::contact::AugmentOptions {
                 demo,
                 out: out.clone(),
                 record: None,
@@ -145,7 +145,7 @@ fn bench_trials(policy: Option<std::path::PathBuf>, scene: &str, trials: u32, js
                 params: Default::default(),
                 urdf: ec_rig::env::default_urdf(),
             };
-            ec_runtime::contact::augment(&augment)?;
+            ec_runtime::augment::contact::augment(&augment)?;
             out
         }
     };

@@ -133,7 +133,7 @@ pub fn train(command: TrainCommand) -> anyhow::Result<ExitCode> {
     let code = detector(args)?;
     if code == ExitCode::SUCCESS || out.exists() {
         // Also after Ctrl-C: the checkpoint is a usable model and gets its card.
-        let card = ec_runtime::vision::ModelCard::write_for(&out, &dataset, name(config).as_str())?;
+        let card = ec_runtime::model_card::ModelCard::write_for(&out, &dataset, name(config).as_str())?;
         eprintln!("model card: {}", card.display());
     }
     Ok(code)

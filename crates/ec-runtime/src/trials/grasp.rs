@@ -9,9 +9,10 @@ use std::time::Instant;
 use anyhow::Context;
 use ec_augment::demonstrator::MechanismTruth;
 use ec_augment::judge::{judge_grasp, GraspEvidence, GraspFailure};
-use ec_augment::vision::{execute_grasp, finger_yaw, wrap_half_turn, GraspEstimate, GraspObserver, GraspOutcome, GraspParams, GraspPhase};
+use ec_augment::vision::{execute_grasp, observation_q, GraspEstimate, GraspObserver, GraspOutcome, GraspParams, GraspPhase};
+use ec_control::half_turn::finger_yaw_error;
 use ec_control::{run, ArmEndEffector, EeCommand, ImpedanceGains, Interrupt, JointMove, Look, Plant, RunLimits};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Vector3};
 use rand::{Rng, SeedableRng};
 use serde_json::json;
 
@@ -24,11 +25,8 @@ use ec_rig::sidecar::{SessionConfig, SimSession};
 use super::observer::{trial_recorder, TrialWatch};
 use super::open::sim_hold_torque;
 use super::types::{scene_seed, GraspDetails, Job, PolicyEntry, TrialResult, TrialsOptions, TOPIC_STEP};
-use crate::vision::ModelCard;
+use crate::model_card::ModelCard;
 
-/// Where every grasp trial starts: the TCP 0.5 m above the table in front of the robot, pointing
-/// down, fingers across the robot's x axis (the camera sees about 0.55 × 0.4 m of table).
-pub const OBSERVATION_TCP: [f64; 3] = [0.5, 0.0, 0.5];
 /// The hook: the mechanism moves by up to this much (m, m, rad) during the first seconds.
 pub const MOVE_RANGE: [f64; 3] = [0.04, 0.04, 0.35];
 pub const MOVE_DURATION_S: f64 = 3.0;
@@ -38,32 +36,6 @@ pub const LIFT_M: f64 = 0.02;
 const SCHEMA_GRASP_PHASE: &str =
     r#"{"title":"ec.GraspPhase","description":"The visual grasp's phase from this time on, and each estimate (base frame).","type":"object"}"#;
 const TOPIC_ESTIMATE: &str = "/grasp/estimate";
-
-/// The observation pose's joints: IK for [`OBSERVATION_TCP`] from the robot's ready pose.
-pub fn observation_q(robot: &RobotFrames) -> anyhow::Result<ec_control::JointVector> {
-    let ready = robot.model.joint_vector(&[
-        0.0,
-        -std::f64::consts::FRAC_PI_4,
-        0.0,
-        -3.0 * std::f64::consts::FRAC_PI_4,
-        0.0,
-        std::f64::consts::FRAC_PI_2,
-        std::f64::consts::FRAC_PI_4,
-    ])?;
-    let pose = Isometry3::from_parts(
-        Translation3::new(OBSERVATION_TCP[0], OBSERVATION_TCP[1], OBSERVATION_TCP[2]),
-        UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0),
-    );
-    let solution = robot.model.inverse_kinematics(&ready, robot.tcp, &pose, 0.04);
-    anyhow::ensure!(solution.converged(), "no joint configuration reaches the observation pose {OBSERVATION_TCP:?}");
-    Ok(solution.q)
-}
-
-/// The yaw between two grasp frames' finger axes (y) on the table plane, modulo π (rad, ≥ 0).
-fn finger_yaw_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> f64 {
-    let yaw = |p: &Isometry3<f64>| finger_yaw(&(p.rotation * Vector3::y()));
-    wrap_half_turn(yaw(a) - yaw(b)).abs()
-}
 
 struct Watch<'a> {
     trial: TrialWatch<'a>,
@@ -186,7 +158,7 @@ pub(crate) fn run_grasp_trial(
     let seed = scene_seed(options.seed, job.index);
     let session = SessionConfig { scene: job.scene.clone(), seed, urdf: options.urdf.clone(), model: Some(entry.path.clone()), ..SessionConfig::default() };
     let mut sim = SimSession::start(&session)?;
-    let q_obs = observation_q(robot)?;
+    let q_obs = observation_q(&robot.model, robot.tcp)?;
     let dt = sim.dt();
     run(&mut sim, &mut JointMove::new(q_obs, 1.0, 0.08), RunLimits::seconds(20.0, dt), |_, _| Ok(())).context("moving to the observation pose")?;
     sim.watch_truth(10);

@@ -26,7 +26,7 @@ pub(crate) fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &Po
     let recorder = trial_recorder(options, entry, job, seed, "policy", &[(TOPIC_STEP, "ec.PolicyPhase", SCHEMA_STEP)])?;
     let t0 = sim.state().time;
     let dt = sim.dt();
-    let mut hand = ArmEndEffector::new(sim, &robot.model, crate::contact::end_effector_frames(robot), ImpedanceGains::default());
+    let mut hand = ArmEndEffector::new(sim, &robot.model, robot.end_effector(), ImpedanceGains::default());
     let mut watch = TrialWatch::new(robot, recorder, options.record_every, options.time_limit_s, t0, dt);
     let mut max_first = planned.truth.joint_positions[0];
     let mut last_phase: Option<Phase> = None;

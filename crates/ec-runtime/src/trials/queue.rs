@@ -60,7 +60,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
             }
             Experiment::Grasp => {
                 let bytes = std::fs::read(path).with_context(|| format!("--model: cannot read {}", path.display()))?;
-                let card = crate::vision::ModelCard::read_for(path)?;
+                let card = crate::model_card::ModelCard::read_for(path)?;
                 let params = grasp_params(options.grasp_params.as_deref(), &card)?;
                 // The loop's parameters are part of what is trialled: other parameters, other results.
                 let digest = format!("{}{}", String::from_utf8_lossy(&bytes), serde_json::to_string(&params)?);

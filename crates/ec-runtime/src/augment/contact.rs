@@ -83,7 +83,7 @@ pub fn load_demo(path: &Path) -> anyhow::Result<ContactDemo> {
     let approach = at(approach_time).ok_or_else(|| ContactDemoError::NoGrasp { path: path.into(), marker: MARKER_APPROACH_START })?;
     let segments = ec_augment::segment(&file.opening(), &SegmentationParams::default())
         .map_err(|e| ContactDemoError::NoSegments { path: path.into(), reason: e.to_string() })?;
-    let approach_q = joint_state_at(path, approach_time)?;
+    let approach_q = demo_file::joint_state_at(path, approach_time)?.ok_or_else(|| ContactDemoError::NoJointState { path: path.into() })?;
     Ok(ContactDemo {
         path: path.into(),
         scene,
@@ -95,23 +95,6 @@ pub fn load_demo(path: &Path) -> anyhow::Result<ContactDemo> {
         segments,
         file,
     })
-}
-
-/// The joint configuration of the first `/robot/state` at or after `time` in a recording.
-pub fn joint_state_at(path: &Path, time: f64) -> anyhow::Result<JointVector> {
-    let reader = ec_rig::recording::Reader::open(path)?;
-    for message in reader {
-        let message = message?;
-        if message.topic() != TOPIC_STATE || message.time_s() < time - 1e-9 {
-            continue;
-        }
-        let v = message.json().with_context(|| format!("{}: a {TOPIC_STATE} message is not JSON", path.display()))?;
-        let q: Vec<f64> = v.get("q").and_then(|q| q.as_array()).map(|a| a.iter().filter_map(|x| x.as_f64()).collect()).unwrap_or_default();
-        if q.len() == 7 {
-            return Ok(JointVector::from_column_slice(&q));
-        }
-    }
-    Err(ContactDemoError::NoJointState { path: path.into() }.into())
 }
 
 pub fn end_effector_frames(robot: &RobotFrames) -> EndEffectorFrames {

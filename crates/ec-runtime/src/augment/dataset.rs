@@ -1,0 +1,231 @@
+//! The dataset file of `ec augment vision`: frames, depth, camera poses, labels and boxes written
+//! on their own thread, the dataset's description (`docs/vision-dataset.md`), the summary.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+use anyhow::Context;
+use ec_augment::vision::{GraspLabel, LabelReason, Timestamp};
+use ec_control::Intrinsics;
+use ec_rig::frames::{BASE_FRAME, CAMERA_FRAME};
+use ec_rig::images::{self, BoxAnnotation, DEPTH_SCALE};
+use ec_rig::recorder::{RecordOptions, Recorder};
+use nalgebra::Isometry3;
+use serde::Serialize;
+use serde_json::json;
+
+use super::demonstration::GraspDemo;
+
+pub const TOPIC_LABEL: &str = "/dataset/label";
+pub const DATASET_FORMAT: &str = "ec-vision-dataset/1";
+const SCHEMA_LABEL: &str = r#"{"title":"ec.GraspLabel","description":"The grasp label of one frame, from kinematics and intrinsics only (docs/vision-dataset.md): box [x1,y1,x2,y2] px of the square of side grasp_width around the grasp position, centre px, yaw rad (finger axis in the camera frame, modulo pi), depth m, visible/reason.","type":"object","properties":{"timestamp":{"type":"object"},"index":{"type":"integer"},"visible":{"type":"boolean"},"reason":{"type":"string"},"box":{},"center":{},"yaw":{"type":"number"},"depth":{"type":"number"},"corners":{}}}"#;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DatasetMethod {
+    Augmented,
+    Demonstration,
+}
+
+impl DatasetMethod {
+    pub fn name(self) -> &'static str {
+        match self {
+            DatasetMethod::Augmented => "augmented",
+            DatasetMethod::Demonstration => "demonstration",
+        }
+    }
+}
+
+/// What `ec augment vision` reports.
+#[derive(Debug, Clone, Serialize)]
+pub struct DatasetSummary {
+    pub out: PathBuf,
+    pub kind: &'static str,
+    pub images: usize,
+    pub positives: usize,
+    pub out_of_view: usize,
+    pub occluded: usize,
+    pub wall_s: f64,
+    pub sim_s: f64,
+    pub images_per_s: f64,
+    /// Largest external force on the wrist while capturing (N): the funnel touches nothing.
+    pub max_force_n: f64,
+    pub megabytes: f64,
+    pub mb_per_1000_images: f64,
+    pub grasp_below_surface_m: Option<f64>,
+    pub interrupted: bool,
+}
+
+/// One frame for the writer thread.
+pub(crate) struct Job {
+    pub index: usize,
+    pub time: f64,
+    pub width: u32,
+    pub height: u32,
+    pub rgb: Vec<u8>,
+    pub depth: Vec<f32>,
+    pub label: GraspLabel,
+    pub camera_pose: Isometry3<f64>,
+}
+
+#[derive(Default)]
+pub(crate) struct Counts {
+    pub images: usize,
+    pub positives: usize,
+    pub out_of_view: usize,
+    pub occluded: usize,
+}
+
+/// The dataset MCAP being written on its own thread.
+pub(crate) struct DatasetWriter {
+    tx: Option<SyncSender<Job>>,
+    handle: Option<JoinHandle<anyhow::Result<(Recorder, Counts)>>>,
+}
+
+impl DatasetWriter {
+    /// `meta` is written at once as well as at the end (the last record wins): a dataset cut
+    /// short by Ctrl-C is finished by the recorder with what it holds and still loads.
+    pub(crate) fn create(
+        path: &Path,
+        session_meta: &BTreeMap<String, String>,
+        meta: &BTreeMap<String, String>,
+        overwrite: bool,
+        time: f64,
+        intrinsics: &Intrinsics,
+    ) -> anyhow::Result<Self> {
+        let mut recorder = Recorder::create_with(path, session_meta, RecordOptions { overwrite })?;
+        let mut provisional = meta.clone();
+        provisional.insert("interrupted".into(), "true".into());
+        recorder.metadata("dataset", &provisional)?;
+        images::add_image_topics(&mut recorder)?;
+        recorder.add_topic(TOPIC_LABEL, "ec.GraspLabel", SCHEMA_LABEL)?;
+        recorder.calibration_once(time, CAMERA_FRAME, intrinsics)?;
+        // A few frames of slack: rendering and encoding overlap without unbounded memory.
+        let (tx, rx) = sync_channel::<Job>(8);
+        let handle = std::thread::Builder::new().name("dataset-writer".into()).spawn(move || write_jobs(recorder, rx))?;
+        Ok(Self { tx: Some(tx), handle: Some(handle) })
+    }
+
+    pub(crate) fn send(&mut self, job: Job) -> anyhow::Result<()> {
+        if let Some(tx) = &self.tx {
+            if tx.send(job).is_ok() {
+                return Ok(());
+            }
+        }
+        // The writer stopped: its error says why.
+        self.tx = None;
+        match self.handle.take().map(|h| h.join()) {
+            Some(Ok(Err(e))) => Err(e),
+            _ => anyhow::bail!("the dataset writer stopped"),
+        }
+    }
+
+    pub(crate) fn finish(mut self) -> anyhow::Result<(Recorder, Counts)> {
+        self.tx = None;
+        let handle = self.handle.take().context("the dataset writer already stopped")?;
+        handle.join().map_err(|_| anyhow::anyhow!("the dataset writer panicked"))?
+    }
+}
+
+pub(crate) fn write_jobs(mut recorder: Recorder, rx: Receiver<Job>) -> anyhow::Result<(Recorder, Counts)> {
+    let mut counts = Counts::default();
+    for job in rx {
+        let rgb = images::png_rgb(job.width, job.height, &job.rgb)?;
+        let depth = images::png_depth(job.width, job.height, &job.depth)?;
+        recorder.json(images::TOPIC_IMAGE, job.time, &images::compressed_image(job.time, CAMERA_FRAME, "png", &rgb))?;
+        recorder.json(images::TOPIC_DEPTH_PNG, job.time, &images::compressed_image(job.time, CAMERA_FRAME, "png", &depth))?;
+        recorder.json(images::TOPIC_CAMERA_POSE, job.time, &images::pose_in_frame(job.time, BASE_FRAME, &job.camera_pose))?;
+        let label = &job.label;
+        let boxes: Vec<BoxAnnotation> = match (label.visible, label.bbox) {
+            (true, Some(b)) => vec![BoxAnnotation {
+                corners: images::box_corners(&b),
+                caption: format!("grasp, yaw {:.0}°", label.yaw.to_degrees()),
+                color: [0.1, 0.9, 0.2, 1.0],
+            }],
+            _ => Vec::new(),
+        };
+        recorder.json(images::TOPIC_ANNOTATIONS, job.time, &images::annotations(job.time, &boxes))?;
+        let mut label = job.label;
+        label.index = job.index;
+        label.timestamp = Timestamp::from_seconds(job.time);
+        recorder.json(TOPIC_LABEL, job.time, &serde_json::to_value(&label)?)?;
+        counts.images += 1;
+        match label.reason {
+            LabelReason::Visible => counts.positives += 1,
+            LabelReason::Occluded => counts.occluded += 1,
+            LabelReason::OutOfView => counts.out_of_view += 1,
+        }
+    }
+    Ok((recorder, counts))
+}
+
+pub(crate) fn finish_dataset(writer: DatasetWriter, mut meta: BTreeMap<String, String>, below: Option<f64>, interrupted: bool) -> anyhow::Result<(PathBuf, Counts)> {
+    let (mut recorder, counts) = writer.finish()?;
+    meta.insert("images".into(), counts.images.to_string());
+    meta.insert("positives".into(), counts.positives.to_string());
+    meta.insert("grasp_below_surface".into(), below.map(|b| format!("{b:.5}")).unwrap_or_else(|| "null".into()));
+    meta.insert("interrupted".into(), interrupted.to_string());
+    recorder.metadata("dataset", &meta)?;
+    let path = recorder.finish()?;
+    Ok((path, counts))
+}
+
+
+pub(crate) fn dataset_meta(demo: &GraspDemo, kind: DatasetMethod, seed: u64, frame: &Intrinsics) -> BTreeMap<String, String> {
+    let p = &demo.grasp_pose;
+    let (t, q) = (p.translation.vector, p.rotation.quaternion());
+    BTreeMap::from([
+        ("format".into(), DATASET_FORMAT.into()),
+        ("kind".into(), kind.name().into()),
+        ("demo".into(), demo.path.display().to_string()),
+        ("scene".into(), demo.scene.clone()),
+        ("scene_seed".into(), demo.seed.to_string()),
+        ("width".into(), frame.width.to_string()),
+        ("height".into(), frame.height.to_string()),
+        ("fx".into(), frame.fx.to_string()),
+        ("fy".into(), frame.fy.to_string()),
+        ("cx".into(), frame.cx.to_string()),
+        ("cy".into(), frame.cy.to_string()),
+        ("depth_scale".into(), DEPTH_SCALE.to_string()),
+        ("grasp_width".into(), format!("{:.5}", demo.grasp_width)),
+        ("grasp_pose".into(), json!([t.x, t.y, t.z, q.w, q.i, q.j, q.k]).to_string()),
+        ("seed".into(), seed.to_string()),
+    ])
+}
+
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn summary(
+    path: PathBuf,
+    kind: DatasetMethod,
+    counts: Counts,
+    wall: Instant,
+    sim_s: f64,
+    max_force: f64,
+    below: Option<f64>,
+    interrupted: bool,
+) -> anyhow::Result<DatasetSummary> {
+    let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0) as f64;
+    let wall_s = wall.elapsed().as_secs_f64();
+    let megabytes = bytes / 1e6;
+    Ok(DatasetSummary {
+        out: path,
+        kind: kind.name(),
+        images: counts.images,
+        positives: counts.positives,
+        out_of_view: counts.out_of_view,
+        occluded: counts.occluded,
+        wall_s,
+        sim_s,
+        images_per_s: counts.images as f64 / wall_s.max(1e-9),
+        max_force_n: max_force,
+        megabytes,
+        mb_per_1000_images: if counts.images > 0 { megabytes * 1000.0 / counts.images as f64 } else { 0.0 },
+        grasp_below_surface_m: below,
+        interrupted,
+    })
+}
+

@@ -1,0 +1,347 @@
+//! Vision augmentation through the real loop (`ec augment vision`): the robot drives its wrist
+//! camera along the funnel of `ec_augment::vision` around the demonstrated grasp pose, the sidecar
+//! renders every frame, and each frame is labelled from forward kinematics and the intrinsics
+//! alone. Also the baseline dataset: the demonstration's own approach frames, labelled the same
+//! way. The file format is `docs/vision-dataset.md`.
+//!
+//! Encoding (PNG) and writing happen on a second thread, so the sidecar renders the next frame
+//! while this one is compressed (the two processes use both cores).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use base64::Engine;
+use ec_augment::vision::{
+    depth_yaw, drive_funnel, finger_yaw, funnel, grasp_below_surface, knob_top, label_with_margin, occlusion_margin, surface_offset, upper_median,
+    DepthYawParams, FunnelError, FunnelObserver, FunnelParams, GraspLabel, KnobPrior, YawPrior,
+};
+use ec_control::{run, ArmEndEffector, Eye, Hold, ImpedanceGains, Intrinsics, JointMove, JointVector, Look, Plant, RunLimits};
+use serde_json::{json, Value};
+
+use ec_rig::demo_file;
+use ec_rig::frames::RobotFrames;
+use ec_rig::recorder::{TOPIC_CALIBRATION, TOPIC_DEPTH, TOPIC_RGB, TOPIC_STATE};
+use ec_rig::rig::SimRig;
+use ec_rig::sidecar::{SessionConfig, SimSession};
+
+use super::dataset::{dataset_meta, finish_dataset, summary, DatasetMethod, DatasetSummary, DatasetWriter, Job};
+use super::demonstration::{load_grasp_demo, GraspDemo};
+
+
+#[derive(Debug, thiserror::Error)]
+pub enum VisionDatasetError {
+    #[error("{path}: no '{marker}' marker: the demonstration has no grasp to augment around (record one with `ec demo record`)")]
+    NoGraspMarker { path: PathBuf, marker: &'static str },
+    #[error("{path}: no scene in the 'ec.session' metadata; is this a demonstration file?")]
+    NoScene { path: PathBuf },
+    #[error("{path}: the demonstration has no camera frames on {TOPIC_RGB} to label (the baseline dataset is its approach frames)")]
+    NoFrames { path: PathBuf },
+    #[error("--images must be at least 1 (got 0)")]
+    NoImages,
+}
+
+/// `ec augment vision` options.
+#[derive(Debug, Clone)]
+pub struct VisionOptions {
+    pub demo: PathBuf,
+    pub out: PathBuf,
+    pub images: usize,
+    pub seed: u64,
+    pub urdf: PathBuf,
+    pub overwrite: bool,
+    /// `augmented` (the funnel) or `demonstration` (the baseline: the demonstration's frames).
+    pub method: DatasetMethod,
+    pub progress: bool,
+}
+
+/// Pairs (dominant edge yaw, demonstrated finger yaw) from the labelled frames, for the
+/// [`YawPrior`] the grasp's depth geometry needs: where the fingers sit relative to the part's
+/// edges is learned from the demonstration, not assumed.
+#[derive(Default)]
+struct PriorSamples {
+    pairs: Vec<(f64, f64)>,
+    knobs: Vec<(nalgebra::Point3<f64>, nalgebra::Point3<f64>)>,
+    tried: usize,
+}
+
+impl PriorSamples {
+    fn add(&mut self, look: &Look, label: &GraspLabel, demo: &GraspDemo) {
+        if !label.visible {
+            return;
+        }
+        self.tried += 1;
+        let grasp = nalgebra::Point3::from(demo.grasp_pose.translation.vector);
+        if let Some(k) = knob_top(look, &grasp, demo.grasp_width, &DepthYawParams::default()) {
+            self.knobs.push((k.top, grasp));
+        }
+        if let Some(m) = depth_yaw(look, &grasp, demo.grasp_width, &DepthYawParams::default()).filter(|m| m.believable) {
+            self.pairs.push((m.edge_yaw, finger_yaw(&(demo.grasp_pose.rotation * nalgebra::Vector3::y()))));
+        }
+    }
+
+    /// Into the dataset's description: `yaw_prior` (JSON, or null) and how many frames it used.
+    fn describe(&self, meta: &mut BTreeMap<String, String>) {
+        let prior = YawPrior::learn(&self.pairs);
+        meta.insert("yaw_prior".into(), prior.map(|p| json!(p).to_string()).unwrap_or_else(|| "null".into()));
+        meta.insert("yaw_prior_tried".into(), self.tried.to_string());
+        let knob = KnobPrior::learn(&self.knobs);
+        meta.insert("knob_prior".into(), knob.map(|p| json!(p).to_string()).unwrap_or_else(|| "null".into()));
+    }
+}
+
+fn progress_bar(show: bool, total: usize, what: &str) -> indicatif::ProgressBar {
+    if !show {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(total as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_prefix(what.to_string());
+    bar
+}
+
+/// `ec augment vision`: the augmented dataset (the funnel) or the baseline (the demonstration's
+/// own frames).
+pub fn build_dataset(options: &VisionOptions) -> anyhow::Result<DatasetSummary> {
+    if options.images == 0 {
+        return Err(VisionDatasetError::NoImages.into());
+    }
+    if let Some(dir) = options.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        ec_rig::env::ensure_writable_dir(dir).with_context(|| format!("cannot write the dataset into {}", dir.display()))?;
+    }
+    let demo = load_grasp_demo(&options.demo)?;
+    let robot = RobotFrames::load(&options.urdf)?;
+    match options.method {
+        DatasetMethod::Augmented => augmented_dataset(options, &demo, &robot),
+        DatasetMethod::Demonstration => demonstration_dataset(options, &demo, &robot),
+    }
+}
+
+/// Labels and writes the funnel's looks as they come.
+struct FunnelCapture<'d> {
+    demo: &'d GraspDemo,
+    margin: f64,
+    writer: DatasetWriter,
+    bar: indicatif::ProgressBar,
+    /// The grasp's depth below the visible surface, per positive frame.
+    offsets: Vec<f64>,
+    priors: PriorSamples,
+    /// Largest applied force along the funnel (N): it touches nothing.
+    max_force: f64,
+    /// Writing the dataset failed.
+    error: Option<anyhow::Error>,
+}
+
+impl FunnelObserver<ArmEndEffector<'_, SimRig<'_>>> for FunnelCapture<'_> {
+    fn step(&mut self, hand: &ArmEndEffector<SimRig>, leg: Option<usize>) -> Result<(), ec_control::Interrupt> {
+        if leg.is_some() {
+            self.max_force = self.max_force.max(hand.state().applied.fixed_rows::<3>(0).norm());
+        }
+        interrupted()
+    }
+
+    fn look(&mut self, hand: &ArmEndEffector<SimRig>, index: usize, look: Look) -> Result<(), ec_control::Interrupt> {
+        let demo = self.demo;
+        let Some(frame) = hand.inner().last_frame() else { return Err(self.fail(anyhow::anyhow!("funnel frame {index}: no frame"))) };
+        let label = label_with_margin(&look.camera_pose, &look.intrinsics, &demo.grasp_pose, demo.grasp_width, Some(&look.depth), self.margin);
+        if label.visible {
+            if let Some(offset) = surface_offset(&look, &label) {
+                self.offsets.push(offset);
+            }
+        }
+        self.priors.add(&look, &label, demo);
+        let job = Job {
+            index,
+            time: look.time,
+            width: frame.width,
+            height: frame.height,
+            rgb: frame.rgb[..(frame.width * frame.height * 3) as usize].to_vec(),
+            depth: look.depth,
+            label,
+            camera_pose: look.camera_pose,
+        };
+        self.writer.send(job).map_err(|e| self.fail(e))?;
+        self.bar.inc(1);
+        Ok(())
+    }
+}
+
+impl FunnelCapture<'_> {
+    fn fail(&mut self, e: anyhow::Error) -> ec_control::Interrupt {
+        let message = e.to_string();
+        self.error = Some(e);
+        ec_control::Interrupt(message)
+    }
+}
+
+fn augmented_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &RobotFrames) -> anyhow::Result<DatasetSummary> {
+    let wall = Instant::now();
+    let session = SessionConfig { scene: demo.scene.clone(), seed: demo.seed, urdf: options.urdf.clone(), ..SessionConfig::default() };
+    let mut sim = SimSession::start(&session)?;
+    let open = demo.open_width.max(0.04);
+    if let Some(q) = demo.approach_q {
+        let dt = sim.dt();
+        run(&mut sim, &mut JointMove::new(q, 1.0, open), RunLimits::seconds(20.0, dt), |_, _| Ok(()))
+            .context("moving to the demonstration's approach start")?;
+    }
+    let seeing = SimRig::new(sim).with_eyes(robot);
+    let mut hand = ArmEndEffector::new(seeing, &robot.model, robot.end_effector(), ImpedanceGains::default());
+    if let Some(q) = demo.approach_q {
+        hand.set_posture(q);
+    }
+    let t0 = hand.state().time;
+    // One look where we are: the intrinsics, and the camera's place on the hand.
+    let first = look_now(&mut hand, open)?;
+    let camera_in_tcp = hand.state().pose.inverse() * first.camera_pose;
+    let intrinsics = first.intrinsics;
+    // The grasp's depth below the part's visible top, from the demonstration's frames (when it
+    // has any), sets the occlusion margin; else it is measured on the funnel's own frames.
+    let demo_below = demo_frames(demo, robot).ok().and_then(|(frames, _)| grasp_below_surface(frames.iter().map(|f| &f.look), &demo.grasp_pose, demo.grasp_width));
+    let margin = occlusion_margin(demo_below);
+    let params = FunnelParams { images: options.images, seed: options.seed, target_width: demo.grasp_width, ..FunnelParams::default() };
+    let points = funnel(&demo.grasp_pose, &camera_in_tcp, &intrinsics, &params)?;
+    let mut meta = dataset_meta(demo, DatasetMethod::Augmented, options.seed, &intrinsics);
+    meta.insert("occlusion_margin".into(), format!("{margin:.4}"));
+    meta.insert("grasp_below_surface".into(), demo_below.map(|b| format!("{b:.5}")).unwrap_or_else(|| "null".into()));
+    let mut session_meta = BTreeMap::from([("scene".to_string(), demo.scene.clone()), ("seed".to_string(), demo.seed.to_string())]);
+    session_meta.insert("kind".into(), "vision_dataset".into());
+    let writer = DatasetWriter::create(&options.out, &session_meta, &meta, options.overwrite, first.time, &intrinsics)?;
+    let mut capture = FunnelCapture {
+        demo,
+        margin,
+        writer,
+        bar: progress_bar(options.progress, points.len(), "funnel"),
+        offsets: Vec::new(),
+        priors: PriorSamples::default(),
+        max_force: 0.0,
+        error: None,
+    };
+    let stopped = match drive_funnel(&mut hand, &points, open, &mut capture) {
+        Ok(()) => false,
+        Err(_) if capture.error.is_some() => return Err(capture.error.take().expect("checked")),
+        Err(FunnelError::ToStart(e)) => return Err(anyhow::Error::new(e).context("moving to the funnel's start")),
+        Err(_) if ec_rig::interrupt::requested() => true,
+        Err(e) => return Err(e.into()),
+    };
+    let FunnelCapture { writer, bar, mut offsets, priors, max_force, .. } = capture;
+    bar.finish_and_clear();
+    let sim_s = hand.state().time - t0;
+    hand.into_inner().into_sim().shutdown()?;
+    let below = demo_below.or_else(|| upper_median(&mut offsets));
+    priors.describe(&mut meta);
+    let (path, counts) = finish_dataset(writer, meta, below, stopped)?;
+    summary(path, DatasetMethod::Augmented, counts, wall, sim_s, max_force, below, stopped)
+}
+
+fn interrupted() -> Result<(), ec_control::Interrupt> {
+    if ec_rig::interrupt::requested() {
+        Err(ec_control::Interrupt("interrupted".into()))
+    } else {
+        Ok(())
+    }
+}
+
+/// Holds still for one tick with a look requested; returns the look.
+fn look_now(hand: &mut ArmEndEffector<SimRig>, width: f64) -> anyhow::Result<Look> {
+    let pose = hand.state().pose;
+    hand.inner_mut().request_look(false);
+    let mut hold = Hold::new(pose, 0.001, width, 20.0);
+    run(hand, &mut hold, RunLimits { max_ticks: 1 }, |_, _| Ok(()))?;
+    hand.inner_mut().take_look().context("the camera rendered no frame")
+}
+
+/// One of the demonstration's camera frames with its camera pose from forward kinematics.
+struct DemoFrame {
+    time: f64,
+    rgb: Vec<u8>,
+    look: Look,
+}
+
+/// The demonstration's camera frames (`/camera/wrist/*`), each with the camera pose from the
+/// joint state of the same tick.
+fn demo_frames(demo: &GraspDemo, robot: &RobotFrames) -> anyhow::Result<(Vec<DemoFrame>, Intrinsics)> {
+    let reader = ec_rig::recording::Reader::open(&demo.path)?;
+    let b64 = base64::engine::general_purpose::STANDARD;
+    let mut states: Vec<(f64, JointVector, f64)> = Vec::new();
+    let mut rgb: BTreeMap<u64, Vec<u8>> = BTreeMap::new();
+    let mut depth: BTreeMap<u64, Vec<f32>> = BTreeMap::new();
+    let mut calibration: Option<Value> = None;
+    let key = |t: f64| (t * 1e6).round() as u64;
+    for message in reader {
+        let message = message?;
+        let topic = message.topic().to_string();
+        if topic != TOPIC_STATE && topic != TOPIC_RGB && topic != TOPIC_DEPTH && topic != TOPIC_CALIBRATION {
+            continue;
+        }
+        let v = message.json()?;
+        match topic.as_str() {
+            TOPIC_STATE => {
+                if let Some(q) = demo_file::state_q(&v) {
+                    states.push((message.time_s(), q, v.get("gripper_width").and_then(Value::as_f64).unwrap_or(0.0)));
+                }
+            }
+            TOPIC_CALIBRATION => calibration = Some(v),
+            _ => {
+                let data = v.get("data").and_then(Value::as_str).map(|d| b64.decode(d)).transpose()?.unwrap_or_default();
+                if topic == TOPIC_RGB {
+                    rgb.insert(key(message.time_s()), data);
+                } else {
+                    depth.insert(key(message.time_s()), data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect());
+                }
+            }
+        }
+    }
+    let calibration = calibration.ok_or(VisionDatasetError::NoFrames { path: demo.path.clone() })?;
+    let k = |i: usize| calibration["K"][i].as_f64().unwrap_or(0.0);
+    let (width, height) = (calibration["width"].as_u64().unwrap_or(0) as usize, calibration["height"].as_u64().unwrap_or(0) as usize);
+    let intrinsics = Intrinsics { fx: k(0), fy: k(4), cx: k(2), cy: k(5), width, height };
+    let mut frames = Vec::new();
+    for (time_key, colour) in rgb {
+        let time = time_key as f64 * 1e-6;
+        let Some(depth) = depth.remove(&time_key) else { continue };
+        // The frame was rendered after the step whose state has the same time.
+        let Some((_, q, grip)) = states.iter().find(|(t, _, _)| (t - time).abs() < 5e-4).cloned() else { continue };
+        let camera_pose = robot.model.forward_kinematics(&q, robot.camera, 0.5 * grip);
+        frames.push(DemoFrame { time, rgb: colour, look: Look { time, camera_pose, intrinsics, depth, detections: Vec::new() } });
+    }
+    if frames.is_empty() {
+        return Err(VisionDatasetError::NoFrames { path: demo.path.clone() }.into());
+    }
+    Ok((frames, intrinsics))
+}
+
+/// The demonstration's own approach frames, labelled the same way (the baseline dataset).
+fn demonstration_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &RobotFrames) -> anyhow::Result<DatasetSummary> {
+    let wall = Instant::now();
+    let (frames, intrinsics) = demo_frames(demo, robot)?;
+    let below = grasp_below_surface(frames.iter().map(|f| &f.look), &demo.grasp_pose, demo.grasp_width);
+    let margin = occlusion_margin(below);
+    let mut meta = dataset_meta(demo, DatasetMethod::Demonstration, options.seed, &intrinsics);
+    meta.insert("occlusion_margin".into(), format!("{margin:.4}"));
+    meta.insert("grasp_below_surface".into(), below.map(|b| format!("{b:.5}")).unwrap_or_else(|| "null".into()));
+    let session_meta = BTreeMap::from([
+        ("scene".to_string(), demo.scene.clone()),
+        ("seed".to_string(), demo.seed.to_string()),
+        ("kind".to_string(), "vision_dataset".to_string()),
+    ]);
+    let mut writer = DatasetWriter::create(&options.out, &session_meta, &meta, options.overwrite, frames[0].time, &intrinsics)?;
+    let bar = progress_bar(options.progress, frames.len().min(options.images), "demonstration frames");
+    let (width, height) = (intrinsics.width as u32, intrinsics.height as u32);
+    let mut priors = PriorSamples::default();
+    for (index, frame) in frames.into_iter().take(options.images).enumerate() {
+        let look = frame.look;
+        let label = label_with_margin(&look.camera_pose, &intrinsics, &demo.grasp_pose, demo.grasp_width, Some(&look.depth), margin);
+        priors.add(&look, &label, demo);
+        writer.send(Job { index, time: frame.time, width, height, rgb: frame.rgb, depth: look.depth, label, camera_pose: look.camera_pose })?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    priors.describe(&mut meta);
+    let (path, counts) = finish_dataset(writer, meta, below, false)?;
+    summary(path, DatasetMethod::Demonstration, counts, wall, 0.0, 0.0, below, false)
+}
+

@@ -1,0 +1,82 @@
+//! The model card: what the runtime needs to know about a trained detector, written next to it as
+//! `<model>.json` by `ec train detector` (the weights file itself is for Python). Fields:
+//! `docs/vision-dataset.md`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use ec_augment::vision::{KnobPrior, YawPrior};
+use serde::Serialize;
+
+/// See the module docs.
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+pub struct ModelCard {
+    pub model: String,
+    pub config: String,
+    /// The training dataset's kind: `augmented` (the funnel) or `demonstration` (the baseline).
+    pub method: String,
+    pub dataset: String,
+    pub scene: String,
+    /// The demonstrated gripper width the labels used (m).
+    pub grasp_width: f64,
+    /// How far the grasp position lies below the surface seen at the box centre (m).
+    pub grasp_below_surface: f64,
+    /// Where the finger axis lies relative to the part's dominant edges, learned on the
+    /// dataset's labelled frames (absent for datasets made before it existed, or where no frame's
+    /// depth geometry was believable: the grasp then takes the yaw head's yaw).
+    #[serde(default)]
+    pub yaw_prior: Option<YawPrior>,
+    /// How far the grasp lies below the knob's top, learned likewise (absent: no refinement).
+    #[serde(default)]
+    pub knob_prior: Option<KnobPrior>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ModelCardError {
+    #[error("{path}: no model card (train the model with `ec train detector`, which writes it)")]
+    Missing { path: PathBuf },
+    #[error("{path}: not a model card: {message}")]
+    Invalid { path: PathBuf, message: String },
+    #[error("{path}: not a dataset of `ec augment vision` (no 'dataset' metadata with {field})")]
+    NotADataset { path: PathBuf, field: &'static str },
+}
+
+impl ModelCard {
+    pub fn path_for(model: &Path) -> PathBuf {
+        let mut name = model.as_os_str().to_os_string();
+        name.push(".json");
+        PathBuf::from(name)
+    }
+
+    /// Writes the card of `model`, trained on `dataset` with `config`.
+    pub fn write_for(model: &Path, dataset: &Path, config: &str) -> anyhow::Result<PathBuf> {
+        // The dataset's description is written last, after the frames.
+        let mut reader = ec_rig::recording::Reader::open(dataset)?;
+        for message in reader.by_ref() {
+            message?;
+        }
+        let meta = reader.metadata().get("dataset").cloned().unwrap_or_default();
+        let get = |field: &'static str| meta.get(field).cloned().ok_or(ModelCardError::NotADataset { path: dataset.into(), field });
+        let number = |field: &'static str| -> anyhow::Result<f64> { Ok(get(field)?.parse::<f64>().unwrap_or(0.0)) };
+        let card = ModelCard {
+            model: model.display().to_string(),
+            config: config.into(),
+            method: get("kind")?,
+            dataset: dataset.display().to_string(),
+            scene: get("scene")?,
+            grasp_width: number("grasp_width")?,
+            grasp_below_surface: number("grasp_below_surface")?,
+            yaw_prior: meta.get("yaw_prior").and_then(|p| serde_json::from_str(p).ok()),
+            knob_prior: meta.get("knob_prior").and_then(|p| serde_json::from_str(p).ok()),
+        };
+        let path = Self::path_for(model);
+        std::fs::write(&path, serde_json::to_string_pretty(&card)? + "\n").with_context(|| format!("writing {}", path.display()))?;
+        Ok(path)
+    }
+
+    pub fn read_for(model: &Path) -> Result<Self, ModelCardError> {
+        let path = Self::path_for(model);
+        let text = std::fs::read_to_string(&path).map_err(|_| ModelCardError::Missing { path: path.clone() })?;
+        serde_json::from_str(&text).map_err(|e| ModelCardError::Invalid { path, message: e.to_string() })
+    }
+}
