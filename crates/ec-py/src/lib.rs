@@ -188,7 +188,8 @@ fn augment_contact(py: Python<'_>, demo: PathBuf, out: PathBuf, method: &str, re
             }
         }
     }
-    let options = ::ec_runtime::augment::contact::AugmentOptions { demo, out, record, overwrite, params: Default::default(), urdf: ::ec_rig::env::default_urdf() };
+    let options =
+        ::ec_runtime::augment::contact::AugmentOptions { demo, out, record, overwrite, params: Default::default(), urdf: ::ec_rig::env::default_urdf() };
     let outcome = match method {
         "augmented" => interruptible(py, || ::ec_runtime::augment::contact::augment(&options))?,
         "demonstration" => ::ec_runtime::augment::contact::demonstration_policy(&options),

@@ -13,7 +13,7 @@ pub mod interrupt;
 pub mod ipc;
 pub mod messages;
 pub mod recorder;
-pub mod rig;
 pub mod recording;
+pub mod rig;
 pub mod session;
 pub mod sidecar;

@@ -20,7 +20,12 @@ pub enum RenderSchedule {
     /// Every n-th step of the rig, the first step included (n > 0).
     Every(u64),
     /// `frames` frames spread evenly over the next `ticks` steps ([`Camera::capture_evenly`]).
-    Evenly { done: u64, ticks: u64, every: u64, frames: u32 },
+    Evenly {
+        done: u64,
+        ticks: u64,
+        every: u64,
+        frames: u32,
+    },
 }
 
 impl RenderSchedule {
@@ -280,6 +285,7 @@ impl Oracle for SimRig<'_> {
 
 impl Camera for SimRig<'_> {
     fn capture_evenly(&mut self, ticks: u64, frames: u32) {
-        self.schedule = if frames > 0 { RenderSchedule::Evenly { done: 0, ticks, every: (ticks / u64::from(frames)).max(1), frames } } else { RenderSchedule::Never };
+        self.schedule =
+            if frames > 0 { RenderSchedule::Evenly { done: 0, ticks, every: (ticks / u64::from(frames)).max(1), frames } } else { RenderSchedule::Never };
     }
 }

@@ -2,9 +2,9 @@
 //! lifecycle and the [`ec_control::Plant`] over IPC, MCAP recording, sessions and benchmarks.
 //! Algorithms live in ec-control and ec-augment; this crate wires them to processes and files.
 
-pub mod bench;
 pub mod augment;
+pub mod bench;
 pub mod demo;
+pub mod model_card;
 pub mod plot;
 pub mod trials;
-pub mod model_card;

@@ -5,10 +5,9 @@ use ec_control::{Control, Controller, EeCommand, Event, JointVector, Plant, RunE
 use nalgebra::{Isometry3, UnitQuaternion, Vector3, Vector6};
 use rand::Rng;
 
-use super::{
-    drive, hold, pull_axis, DemoCommand, DemoState, Grasped, Hand, InconsistentForce, Marker, MechanismKind, MechanismTruth, Observer, Rig, GRASP_FORCE,
-    PLANNED_TURN_MARGIN, PULL_FRACTION,
-};
+use super::force::InconsistentForce;
+use super::grasp::{pull_axis, Grasped, GRASP_FORCE, PLANNED_TURN_MARGIN, PULL_FRACTION};
+use super::rig::{drive, hold, DemoCommand, DemoState, Hand, Marker, MechanismKind, MechanismTruth, Observer, Rig};
 
 /// What a servo's update answers each tick.
 pub(crate) enum Next {
@@ -75,7 +74,7 @@ pub fn open<'m, R: Rig>(
     grasped: &Grasped,
     rng: &mut impl Rng,
     observer: &mut dyn Observer<Hand<'m, R>>,
-) -> super::DemoResult<bool, R::Error> {
+) -> super::rig::DemoResult<bool, R::Error> {
     let force = InconsistentForce::new(rng);
     let opening = Opening { grasped, truth: hand.inner().truth(), dt: hand.dt(), t0: hand.state().time, force };
     let opened = match opening.truth.kind {

@@ -3,7 +3,8 @@
 use ec_control::{Control, Controller, EeCommand, Event, FollowSetpoint, MinJerkPose, Plant, RunError};
 use nalgebra::{Isometry3, Translation3, Vector3, Vector6};
 
-use super::{drive, hold, pull_axis, DemoCommand, DemoState, Grasped, Hand, MechanismTruth, Observer, OnHand, Rig, GRASP_FORCE};
+use super::grasp::{pull_axis, Grasped, GRASP_FORCE};
+use super::rig::{drive, hold, DemoCommand, DemoState, Hand, MechanismTruth, Observer, OnHand, Rig};
 
 /// A wrong way to open (or a test of the grasp).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -44,7 +45,7 @@ pub fn probe<'m, R: Rig>(
     grasped: &Grasped,
     probe: Probe,
     observer: &mut dyn Observer<Hand<'m, R>>,
-) -> super::DemoResult<ProbeOutcome, R::Error> {
+) -> super::rig::DemoResult<ProbeOutcome, R::Error> {
     let grasp = grasped.grasp;
     let truth = hand.inner().truth();
     let slide_axis = truth.base_pose.rotation * Vector3::x();

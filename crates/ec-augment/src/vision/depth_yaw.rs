@@ -11,39 +11,12 @@
 
 use ec_control::Look;
 use nalgebra::{Point3, Vector3};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, FRAC_PI_8};
 
 use ec_control::half_turn::wrap_half_turn;
 
-/// How the height map is built and judged.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct DepthYawParams {
-    /// The window's side as a multiple of the grasp width: it must hold the part around the knob
-    /// (the probe of DESIGN §6 broke below ~3×).
-    pub window_factor: f64,
-    /// Cells higher than the grasp position less this (m) are the knob (its own shape is not the
-    /// mechanism's orientation).
-    pub knob_cut: f64,
-    /// Smallest cell (m); cells grow with the camera distance so each holds a pixel or more.
-    pub min_cell: f64,
-    /// A cell is an edge where the height map's slope exceeds this (m per m): a step of a few
-    /// millimetres between neighbouring cells.
-    pub min_slope: f64,
-    /// The believability gate: edge cells along the dominant direction over those across it.
-    pub min_ratio: f64,
-    /// Fewer edge cells than this is no estimate.
-    pub min_edge_cells: usize,
-    /// The window [`knob_top`] searches, as a multiple of the grasp width.
-    pub search_factor: f64,
-}
-
-impl Default for DepthYawParams {
-    fn default() -> Self {
-        Self { window_factor: 4.0, knob_cut: 0.02, min_cell: 0.002, min_slope: 1.0, min_ratio: 1.3, min_edge_cells: 20, search_factor: 6.0 }
-    }
-}
+use super::height_map::{components, from_centre, height_map, mode, DepthYawParams, HeightMap};
 
 /// The dominant edge direction around a grasp, base frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -74,122 +47,6 @@ fn wrap_quarter_turn(angle: f64) -> f64 {
     } else {
         a
     }
-}
-
-pub(super) struct HeightMap {
-    pub(super) n: usize,
-    pub(super) cell: f64,
-    origin: (f64, f64),
-    /// Highest point seen in each cell (m); NaN where nothing was seen.
-    pub(super) height: Vec<f64>,
-    /// Cells whose column the camera could not see at all (outside the image): no edges there.
-    unseen: Vec<bool>,
-}
-
-impl HeightMap {
-    fn index(&self, i: usize, j: usize) -> usize {
-        j * self.n + i
-    }
-
-    pub(super) fn cell_centre(&self, i: usize, j: usize) -> (f64, f64) {
-        (self.origin.0 + (i as f64 + 0.5) * self.cell, self.origin.1 + (j as f64 + 0.5) * self.cell)
-    }
-
-    fn neighbours(&self, i: usize, j: usize) -> impl Iterator<Item = (usize, usize)> + '_ {
-        let n = self.n as isize;
-        (-1isize..=1)
-            .flat_map(move |dj| (-1isize..=1).map(move |di| (i as isize + di, j as isize + dj)))
-            .filter_map(move |(a, b)| (a >= 0 && b >= 0 && a < n && b < n && (a as usize, b as usize) != (i, j)).then_some((a as usize, b as usize)))
-    }
-
-    /// Fills NaN cells from their seen neighbours with `pick` (max for sampling gaps, min for
-    /// what a tall part hides), `passes` times.
-    pub(super) fn fill(&mut self, passes: usize, pick: fn(f64, f64) -> f64) {
-        for _ in 0..passes {
-            let mut next = self.height.clone();
-            let mut changed = false;
-            for j in 0..self.n {
-                for i in 0..self.n {
-                    let k = self.index(i, j);
-                    if !self.height[k].is_nan() {
-                        continue;
-                    }
-                    let v = self.neighbours(i, j).map(|(a, b)| self.height[self.index(a, b)]).filter(|v| !v.is_nan()).reduce(pick);
-                    if let Some(v) = v {
-                        next[k] = v;
-                        changed = true;
-                    }
-                }
-            }
-            self.height = next;
-            if !changed {
-                break;
-            }
-        }
-    }
-}
-
-/// Back-projects the look's depth within the window around `centre` (base frame).
-pub(super) fn height_map(look: &Look, centre: &Point3<f64>, half: f64, params: &DepthYawParams) -> Option<HeightMap> {
-    let k = &look.intrinsics;
-    let camera = &look.camera_pose;
-    let distance = (centre - Point3::from(camera.translation.vector)).norm();
-    let cell = params.min_cell.max(1.5 * distance / k.fx.min(k.fy));
-    let n = ((2.0 * half / cell).ceil() as usize).clamp(8, 400);
-    let origin = (centre.x - half, centre.y - half);
-    let mut map = HeightMap { n, cell, origin, height: vec![f64::NAN; n * n], unseen: vec![false; n * n] };
-    // Only the pixels the window can project to: its corners from the table to above the grasp.
-    let (mut u0, mut v0, mut u1, mut v1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
-    let to_camera = camera.inverse();
-    for (dx, dy) in [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)] {
-        for z in [centre.z - 0.5, centre.z + 0.05] {
-            let p = to_camera * Point3::new(centre.x + dx * half, centre.y + dy * half, z);
-            match k.project(&p.coords) {
-                Some((u, v)) => {
-                    (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
-                }
-                None => (u0, v0, u1, v1) = (0.0, 0.0, k.width as f64, k.height as f64),
-            }
-        }
-    }
-    let columns = (u0.floor().max(0.0) as usize)..(u1.ceil().min(k.width as f64).max(0.0) as usize);
-    let rows = (v0.floor().max(0.0) as usize)..(v1.ceil().min(k.height as f64).max(0.0) as usize);
-    let mut seen = 0usize;
-    for j in rows {
-        for i in columns.clone() {
-            let d = look.depth[j * k.width + i];
-            if !(d.is_finite() && d > 0.0) {
-                continue;
-            }
-            let p = camera * Point3::from(k.deproject(i as f64 + 0.5, j as f64 + 0.5, f64::from(d)));
-            let (a, b) = ((p.x - origin.0) / cell, (p.y - origin.1) / cell);
-            if a < 0.0 || b < 0.0 || a >= n as f64 || b >= n as f64 {
-                continue;
-            }
-            let idx = map.index(a as usize, b as usize);
-            if map.height[idx].is_nan() || p.z > map.height[idx] {
-                map.height[idx] = p.z;
-            }
-            seen += 1;
-        }
-    }
-    if seen < n {
-        return None;
-    }
-    // A column outside the image at both the table and the grasp height was never in view.
-    let low = centre.z - 0.3;
-    for j in 0..n {
-        for i in 0..n {
-            let (x, y) = map.cell_centre(i, j);
-            let outside = |z: f64| {
-                let p = to_camera * Point3::new(x, y, z);
-                k.project(&p.coords).is_none_or(|(u, v)| !k.contains(u, v))
-            };
-            let idx = map.index(i, j);
-            map.unseen[idx] = outside(low) || outside(centre.z);
-        }
-    }
-    Some(map)
 }
 
 /// The dominant edge direction of the part around `centre` (the estimated grasp position, base
@@ -309,54 +166,6 @@ pub fn depth_yaw(look: &Look, centre: &Point3<f64>, grasp_width: f64, params: &D
     Some(DepthYaw { edge_yaw, ratio, edge_cells, alignment, believable })
 }
 
-/// The most common value, in bins of `bin`.
-pub(super) fn mode(values: &[f64], bin: f64) -> f64 {
-    let lo = values.iter().copied().fold(f64::INFINITY, f64::min);
-    let mut counts = std::collections::BTreeMap::<i64, usize>::new();
-    for v in values {
-        *counts.entry(((v - lo) / bin) as i64).or_default() += 1;
-    }
-    let best = counts.iter().max_by_key(|(b, c)| (**c, -**b)).map(|(b, _)| *b).unwrap_or(0);
-    lo + (best as f64 + 0.5) * bin
-}
-
-/// The 8-connected components of the `member` cells: each cell's component (usize::MAX for
-/// none) and the cells of each component.
-pub(super) fn components(map: &HeightMap, member: &[bool]) -> (Vec<usize>, Vec<Vec<usize>>) {
-    let n = map.n;
-    let mut label = vec![usize::MAX; n * n];
-    let mut components = Vec::new();
-    for start in 0..n * n {
-        if !member[start] || label[start] != usize::MAX {
-            continue;
-        }
-        let id = components.len();
-        let mut stack = vec![start];
-        label[start] = id;
-        let mut cells = Vec::new();
-        while let Some(k) = stack.pop() {
-            cells.push(k);
-            for (a, b) in map.neighbours(k % n, k / n) {
-                let m = map.index(a, b);
-                if member[m] && label[m] == usize::MAX {
-                    label[m] = id;
-                    stack.push(m);
-                }
-            }
-        }
-        components.push(cells);
-    }
-    (label, components)
-}
-
-/// Distance (cells) of cell `k` from the window's centre.
-pub(super) fn from_centre(map: &HeightMap, k: usize) -> f64 {
-    let n = map.n;
-    let centre = 0.5 * n as f64;
-    let (i, j) = ((k % n) as f64 + 0.5, (k / n) as f64 + 0.5);
-    ((i - centre).powi(2) + (j - centre).powi(2)).sqrt()
-}
-
 /// Flattens (to `floor`) what rises above the floor but is not connected to the cells around the
 /// window's centre: distractors beside the mechanism.
 fn flatten_unconnected(map: &mut HeightMap, floor: f64, grasp_width: f64) {
@@ -371,47 +180,6 @@ fn flatten_unconnected(map: &mut HeightMap, floor: f64, grasp_width: f64) {
                 map.height[k] = floor;
             }
         }
-    }
-}
-
-/// Where the finger axis lies relative to the dominant edge direction, learned from labelled
-/// frames: `finger yaw = edge yaw + offset` (mod π).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct YawPrior {
-    /// rad, in (−π/2, π/2].
-    pub offset: f64,
-    /// Circular standard deviation of the frames' offsets (rad, on the half-turn circle).
-    pub spread: f64,
-    /// Frames whose believable estimate the offset was learned from.
-    pub frames: usize,
-    /// Of those, the share within 10° of the offset.
-    pub agreement: f64,
-}
-
-impl YawPrior {
-    /// From pairs (edge yaw, true finger yaw) of believable estimates; None without any.
-    pub fn learn(pairs: &[(f64, f64)]) -> Option<Self> {
-        if pairs.is_empty() {
-            return None;
-        }
-        let offsets: Vec<f64> = pairs.iter().map(|(edge, finger)| wrap_half_turn(finger - edge)).collect();
-        let mean = |within: Option<(f64, f64)>| {
-            let kept = offsets.iter().filter(|d| within.is_none_or(|(o, w)| wrap_half_turn(*d - o).abs() <= w));
-            let (c, s, n) = kept.fold((0.0, 0.0, 0usize), |(c, s, n), d| (c + (2.0 * d).cos(), s + (2.0 * d).sin(), n + 1));
-            (wrap_half_turn(0.5 * s.atan2(c)), ((c * c + s * s).sqrt() / n.max(1) as f64).clamp(1e-12, 1.0))
-        };
-        let (first, r) = mean(None);
-        // Frames whose geometry was off (clutter, a cut-off view) are outliers: refine on the
-        // frames within 15° of the first mean.
-        let (offset, _) = mean(Some((first, 15f64.to_radians())));
-        let spread = 0.5 * (-2.0 * r.ln()).sqrt();
-        let close = offsets.iter().filter(|d| wrap_half_turn(*d - offset).abs() < 10f64.to_radians()).count();
-        Some(Self { offset, spread, frames: offsets.len(), agreement: close as f64 / offsets.len() as f64 })
-    }
-
-    /// The finger axis' yaw (base frame, mod π) for a dominant edge direction.
-    pub fn finger_yaw(&self, edge_yaw: f64) -> f64 {
-        wrap_half_turn(edge_yaw + self.offset)
     }
 }
 
@@ -566,20 +334,7 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn the_prior_learns_the_offset_modulo_a_half_turn() {
-        let truth = 88f64.to_radians();
-        let pairs: Vec<(f64, f64)> = (0..40)
-            .map(|i| {
-                let edge = -1.4 + 0.07 * i as f64;
-                let noise = if i % 7 == 0 { 0.6 } else { 0.01 * ((i % 5) as f64 - 2.0) };
-                (wrap_half_turn(edge), wrap_half_turn(edge + truth + noise))
-            })
-            .collect();
-        let prior = YawPrior::learn(&pairs).unwrap();
-        assert!(half_turn_error(prior.offset, truth).to_degrees() < 3.0, "{prior:?}");
-        assert!(prior.agreement > 0.8 && prior.agreement < 0.9, "{prior:?}");
-        assert!(half_turn_error(prior.finger_yaw(0.2), 0.2 + prior.offset) < 1e-9);
-        assert!(YawPrior::learn(&[]).is_none());
+    fn a_quarter_turn_wraps_to_its_nearest_axis() {
         assert!((wrap_quarter_turn(PI / 3.0) - (PI / 3.0 - PI / 2.0)).abs() < 1e-12);
     }
 }

@@ -137,7 +137,8 @@ pub fn upper_median(values: &mut [f64]) -> Option<f64> {
 /// [`surface_offset`] over frames labelled without the occlusion test, which needs this very
 /// number.
 pub fn grasp_below_surface<'a>(looks: impl IntoIterator<Item = &'a Look>, grasp: &Isometry3<f64>, width: f64) -> Option<f64> {
-    let mut offsets: Vec<f64> = looks.into_iter().filter_map(|look| surface_offset(look, &label(&look.camera_pose, &look.intrinsics, grasp, width, None))).collect();
+    let mut offsets: Vec<f64> =
+        looks.into_iter().filter_map(|look| surface_offset(look, &label(&look.camera_pose, &look.intrinsics, grasp, width, None))).collect();
     upper_median(&mut offsets)
 }
 

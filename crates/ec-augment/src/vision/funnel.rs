@@ -17,7 +17,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::{check, VisionError};
+use super::error::{check, VisionError};
 
 /// Parameters of [`funnel`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -6,10 +6,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::judge::GraspFailure;
 
-use super::depth_yaw::{DepthYawParams, YawPrior};
+use super::error::{check, VisionError};
 use super::estimate::GraspEstimate;
+use super::height_map::DepthYawParams;
 use super::knob::KnobPrior;
-use super::{check, VisionError};
+use super::yaw_prior::YawPrior;
 
 /// Where to scan when the first look finds nothing: a serpentine over `region` (base x range,
 /// y range) at TCP height `height` (base z), a look at each stop.

@@ -7,7 +7,7 @@ use ec_control::Look;
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
-use super::depth_yaw::{components, from_centre, height_map, mode, DepthYawParams};
+use super::height_map::{components, from_centre, height_map, mode, DepthYawParams};
 
 /// The top of the part a detection lies on: the highest cells of the raised part nearest the
 /// window's centre, within [`DepthYawParams::knob_cut`] of its highest point and connected to it.

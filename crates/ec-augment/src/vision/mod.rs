@@ -5,43 +5,27 @@
 
 mod capture;
 mod depth_yaw;
+mod error;
 mod estimate;
 mod funnel;
 mod grasp;
 mod grasp_types;
+mod height_map;
 mod knob;
 mod label;
 mod observation;
+mod yaw_prior;
 
-pub use depth_yaw::{depth_yaw, image_yaw, DepthYaw, DepthYawParams, YawPrior};
 pub use capture::{drive_funnel, FunnelError, FunnelObserver};
+pub use depth_yaw::{depth_yaw, image_yaw, DepthYaw};
+pub use ec_control::half_turn::{finger_yaw, finger_yaw_error, wrap_half_turn};
+pub use error::VisionError;
 pub use estimate::{estimate_grasp, grasp_below_surface, surface_offset, upper_median, with_finger_yaw, GraspEstimate};
 pub use funnel::{funnel, interpolate, FunnelParams, FunnelPoint};
 pub use grasp::{estimate_grasp_with_yaw, execute_grasp, refine};
 pub use grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams, YawSource};
+pub use height_map::DepthYawParams;
 pub use knob::{knob_top, KnobPrior, KnobTop};
-pub use ec_control::half_turn::{finger_yaw, finger_yaw_error, wrap_half_turn};
-pub use observation::{observation_pose, observation_q, OBSERVATION_TCP};
 pub use label::{label, label_with_margin, occlusion_margin, GraspLabel, LabelReason, Timestamp, OCCLUSION_MARGIN};
-
-/// Parameters a vision function cannot work with.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum VisionError {
-    #[error("the funnel needs at least one image (--images 0 asks for none)")]
-    NoImages,
-    #[error("invalid {name} = {value}: {why}")]
-    Invalid { name: &'static str, value: f64, why: &'static str },
-    #[error("the camera does not look along the grasp's approach axis (the funnel cannot place the target in its image)")]
-    CameraGeometry,
-    #[error("no joint configuration reaches {what}")]
-    Unreachable { what: &'static str },
-}
-
-/// `Ok` if `ok`, else [`VisionError::Invalid`].
-fn check(ok: bool, name: &'static str, value: f64, why: &'static str) -> Result<(), VisionError> {
-    if ok && value.is_finite() {
-        Ok(())
-    } else {
-        Err(VisionError::Invalid { name, value, why })
-    }
-}
+pub use observation::{observation_pose, observation_q, OBSERVATION_TCP};
+pub use yaw_prior::YawPrior;

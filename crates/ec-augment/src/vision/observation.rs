@@ -7,7 +7,7 @@ use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 use ec_control::{FrameId, JointVector, RobotModel};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 
-use super::VisionError;
+use super::error::VisionError;
 
 /// The observation pose's TCP position (base frame, m).
 pub const OBSERVATION_TCP: [f64; 3] = [0.5, 0.0, 0.5];

@@ -17,8 +17,8 @@ use nalgebra::Isometry3;
 use serde::Serialize;
 use serde_json::json;
 
-use ec_rig::demo_file::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED};
 use ec_rig::demo_file::{self, DemoFile};
+use ec_rig::demo_file::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED};
 use ec_rig::frames::RobotFrames;
 use ec_rig::recorder::{RecordOptions, Recorder, TOPIC_STATE};
 use ec_rig::sidecar::{SessionConfig, SimSession};

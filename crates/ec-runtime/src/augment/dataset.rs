@@ -162,7 +162,12 @@ pub(crate) fn write_jobs(mut recorder: Recorder, rx: Receiver<Job>) -> anyhow::R
     Ok((recorder, counts))
 }
 
-pub(crate) fn finish_dataset(writer: DatasetWriter, mut meta: BTreeMap<String, String>, below: Option<f64>, interrupted: bool) -> anyhow::Result<(PathBuf, Counts)> {
+pub(crate) fn finish_dataset(
+    writer: DatasetWriter,
+    mut meta: BTreeMap<String, String>,
+    below: Option<f64>,
+    interrupted: bool,
+) -> anyhow::Result<(PathBuf, Counts)> {
     let (mut recorder, counts) = writer.finish()?;
     meta.insert("images".into(), counts.images.to_string());
     meta.insert("positives".into(), counts.positives.to_string());
@@ -172,7 +177,6 @@ pub(crate) fn finish_dataset(writer: DatasetWriter, mut meta: BTreeMap<String, S
     let path = recorder.finish()?;
     Ok((path, counts))
 }
-
 
 pub(crate) fn dataset_meta(demo: &GraspDemo, kind: DatasetMethod, seed: u64, frame: &Intrinsics) -> BTreeMap<String, String> {
     let p = &demo.grasp_pose;
@@ -195,7 +199,6 @@ pub(crate) fn dataset_meta(demo: &GraspDemo, kind: DatasetMethod, seed: u64, fra
         ("seed".into(), seed.to_string()),
     ])
 }
-
 
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn summary(
@@ -228,4 +231,3 @@ pub(crate) fn summary(
         interrupted,
     })
 }
-

@@ -7,7 +7,14 @@ use ec_control::JointVector;
 use ec_rig::demo_file::{self, DemoFile, MARKER_APPROACH_START, MARKER_GRASP_CLOSED};
 use nalgebra::Isometry3;
 
-use super::vision::VisionDatasetError;
+/// Why a demonstration has no grasp to augment around.
+#[derive(Debug, thiserror::Error)]
+pub enum DemonstrationError {
+    #[error("{path}: no '{marker}' marker: the demonstration has no grasp to augment around (record one with `ec demo record`)")]
+    NoGraspMarker { path: PathBuf, marker: &'static str },
+    #[error("{path}: no scene in the 'ec.session' metadata; is this a demonstration file?")]
+    NoScene { path: PathBuf },
+}
 
 /// What vision augmentation needs from a demonstration (what a real robot recorded).
 #[derive(Debug, Clone)]
@@ -27,15 +34,15 @@ pub struct GraspDemo {
 pub fn load_grasp_demo(path: &Path) -> anyhow::Result<GraspDemo> {
     let file = demo_file::read(path)?;
     let session = file.metadata.get("ec.session");
-    let scene = session.and_then(|m| m.get("scene")).cloned().ok_or_else(|| VisionDatasetError::NoScene { path: path.into() })?;
+    let scene = session.and_then(|m| m.get("scene")).cloned().ok_or_else(|| DemonstrationError::NoScene { path: path.into() })?;
     let seed = session.and_then(|m| m.get("seed")).and_then(|s| s.parse().ok()).unwrap_or(0);
-    let closed = *file.markers.get(MARKER_GRASP_CLOSED).ok_or(VisionDatasetError::NoGraspMarker { path: path.into(), marker: MARKER_GRASP_CLOSED })?;
+    let closed = *file.markers.get(MARKER_GRASP_CLOSED).ok_or(DemonstrationError::NoGraspMarker { path: path.into(), marker: MARKER_GRASP_CLOSED })?;
     let samples = &file.all.samples;
     let closed_sample = samples
         .iter()
         .find(|s| s.time >= closed - 1e-9)
         .or(samples.last())
-        .ok_or(VisionDatasetError::NoGraspMarker { path: path.into(), marker: MARKER_GRASP_CLOSED })?;
+        .ok_or(DemonstrationError::NoGraspMarker { path: path.into(), marker: MARKER_GRASP_CLOSED })?;
     // The gripper starts closing where its width starts to fall from the approach opening.
     let open_width = samples.iter().filter(|s| s.time <= closed).map(|s| s.gripper_width).fold(0.0, f64::max);
     let before_close = samples.iter().rev().filter(|s| s.time <= closed).find(|s| s.gripper_width >= open_width - 1e-3).unwrap_or(closed_sample);

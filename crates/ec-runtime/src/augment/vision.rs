@@ -29,13 +29,8 @@ use ec_rig::sidecar::{SessionConfig, SimSession};
 use super::dataset::{dataset_meta, finish_dataset, summary, DatasetMethod, DatasetSummary, DatasetWriter, Job};
 use super::demonstration::{load_grasp_demo, GraspDemo};
 
-
 #[derive(Debug, thiserror::Error)]
 pub enum VisionDatasetError {
-    #[error("{path}: no '{marker}' marker: the demonstration has no grasp to augment around (record one with `ec demo record`)")]
-    NoGraspMarker { path: PathBuf, marker: &'static str },
-    #[error("{path}: no scene in the 'ec.session' metadata; is this a demonstration file?")]
-    NoScene { path: PathBuf },
     #[error("{path}: the demonstration has no camera frames on {TOPIC_RGB} to label (the baseline dataset is its approach frames)")]
     NoFrames { path: PathBuf },
     #[error("--images must be at least 1 (got 0)")]
@@ -200,7 +195,8 @@ fn augmented_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &RobotFra
     let intrinsics = first.intrinsics;
     // The grasp's depth below the part's visible top, from the demonstration's frames (when it
     // has any), sets the occlusion margin; else it is measured on the funnel's own frames.
-    let demo_below = demo_frames(demo, robot).ok().and_then(|(frames, _)| grasp_below_surface(frames.iter().map(|f| &f.look), &demo.grasp_pose, demo.grasp_width));
+    let demo_below =
+        demo_frames(demo, robot).ok().and_then(|(frames, _)| grasp_below_surface(frames.iter().map(|f| &f.look), &demo.grasp_pose, demo.grasp_width));
     let margin = occlusion_margin(demo_below);
     let params = FunnelParams { images: options.images, seed: options.seed, target_width: demo.grasp_width, ..FunnelParams::default() };
     let points = funnel(&demo.grasp_pose, &camera_in_tcp, &intrinsics, &params)?;
@@ -344,4 +340,3 @@ fn demonstration_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &Robo
     let (path, counts) = finish_dataset(writer, meta, below, false)?;
     summary(path, DatasetMethod::Demonstration, counts, wall, 0.0, 0.0, below, false)
 }
-

@@ -136,10 +136,10 @@ fn run_vision(demo: PathBuf, out: PathBuf, images: usize, method: Method, seed: 
 }
 
 fn run_contact(demo: PathBuf, out: PathBuf, method: Method, record: Option<PathBuf>, force: bool, json: bool) -> anyhow::Result<ExitCode> {
-    super::prepare_output("--out", &out, force)?;
+    super::args::prepare_output("--out", &out, force)?;
     if let Some(path) = &record {
         anyhow::ensure!(method == Method::Augmented, "--record: the demonstration method does not interact; nothing to record");
-        super::prepare_output("--record", path, force)?;
+        super::args::prepare_output("--record", path, force)?;
     }
     check_writable("--out", &out)?;
     let options = AugmentOptions { demo, out, record, overwrite: force, params: Default::default(), urdf: ec_rig::env::default_urdf() };

@@ -4,8 +4,8 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Subcommand;
-use ec_runtime::demo::{self, DemoOptions};
 use ec_rig::sidecar::SessionConfig;
+use ec_runtime::demo::{self, DemoOptions};
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
@@ -23,10 +23,10 @@ pub enum Command {
         #[arg(long)]
         scene: String,
         /// Places the mechanism (and clutter).
-        #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = super::seed)]
+        #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = super::args::seed)]
         seed: u64,
         /// The demonstrator's own randomness: speeds, path wobble, contact-force noise (default: --seed).
-        #[arg(long, allow_negative_numbers = true, value_parser = super::seed)]
+        #[arg(long, allow_negative_numbers = true, value_parser = super::args::seed)]
         demonstrator_seed: Option<u64>,
         /// The demonstration; the truth goes to FILE.truth.mcap beside it.
         #[arg(long, value_name = "FILE.mcap")]
@@ -57,8 +57,8 @@ pub enum Command {
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     match command {
         Command::Record { scene, seed, demonstrator_seed, out, force, json } => {
-            super::prepare_output("--out", &out, force)?;
-            super::prepare_output("--out (its truth file)", &demo::truth_path(&out), force)?;
+            super::args::prepare_output("--out", &out, force)?;
+            super::args::prepare_output("--out (its truth file)", &demo::truth_path(&out), force)?;
             let options = DemoOptions {
                 session: SessionConfig { scene, seed, ..SessionConfig::default() },
                 out,

@@ -34,7 +34,7 @@ pub struct KinArgs {
     #[arg(long, default_value = "panda_hand_tcp")]
     frame: String,
     /// Finger joint position (m, half the gripper width); matters only for finger frames.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = super::finite)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = super::args::finite)]
     finger: f64,
     /// URDF file (default: assets/robots/panda/panda.urdf).
     #[arg(long)]
@@ -69,7 +69,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
 }
 
 fn prepare(args: &KinArgs) -> anyhow::Result<(RobotModel, ec_control::JointVector, ec_control::FrameId)> {
-    let values = super::parse_numbers("--q", &args.q)?;
+    let values = super::args::parse_numbers("--q", &args.q)?;
     let model = load(args.urdf.clone())?;
     let q = model.joint_vector(&values).map_err(|e| anyhow::anyhow!("--q: {e} (one angle per arm joint, in radians)"))?;
     let frame = model.frame(&args.frame).map_err(|e| anyhow::anyhow!("--frame: {e}"))?;

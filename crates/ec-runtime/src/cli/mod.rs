@@ -1,5 +1,6 @@
 //! Subcommands of `ec`.
 
+mod args;
 mod augment;
 mod bench;
 mod demo;
@@ -74,60 +75,5 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Commands::Train(cmd) => detector::train(cmd),
         Commands::Eval(cmd) => detector::eval(cmd),
         Commands::Dataset(cmd) => detector::dataset(cmd),
-    }
-}
-
-/// Parses "a,b,c" into numbers, naming the option and the offending value on error.
-pub fn parse_numbers(option: &str, text: &str) -> anyhow::Result<Vec<f64>> {
-    text.split(',')
-        .map(|part| {
-            let part = part.trim();
-            part.parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| anyhow::anyhow!("{option}: '{part}' is not a number (expected comma-separated numbers, e.g. {option} 0.4,0,0.3)"))
-        })
-        .collect()
-}
-
-// Value parsers for numeric options. With `allow_negative_numbers = true` on the argument, a
-// value like `-1` reaches them (instead of clap's "unexpected argument"), and the error names the
-// option and the value: "invalid value '-1' for '--seed <SEED>': a seed is a whole number >= 0".
-
-/// A seed: a whole number ≥ 0.
-pub fn seed(text: &str) -> Result<u64, String> {
-    text.trim().parse::<u64>().map_err(|_| "a seed is a whole number >= 0".to_string())
-}
-
-/// A count: a whole number ≥ 0.
-pub fn count(text: &str) -> Result<u64, String> {
-    text.trim().parse::<u64>().map_err(|_| "expected a whole number >= 0".to_string())
-}
-
-/// Any finite number (no nan, no inf).
-pub fn finite(text: &str) -> Result<f64, String> {
-    match text.trim().parse::<f64>() {
-        Ok(v) if v.is_finite() => Ok(v),
-        Ok(_) => Err("expected a finite number".to_string()),
-        Err(_) => Err("not a number".to_string()),
-    }
-}
-
-/// A duration in seconds: finite and > 0.
-pub fn positive_seconds(text: &str) -> Result<f64, String> {
-    match finite(text) {
-        Ok(v) if v > 0.0 => Ok(v),
-        Ok(_) => Err("expected a positive number of seconds".to_string()),
-        Err(e) => Err(format!("{e} (expected a positive number of seconds)")),
-    }
-}
-
-/// Before recording to `path`: refuse an existing file unless `force`, which removes it.
-pub fn prepare_output(option: &str, path: &std::path::Path, force: bool) -> anyhow::Result<()> {
-    match std::fs::symlink_metadata(path) {
-        Err(_) => Ok(()),
-        Ok(meta) if meta.is_dir() => anyhow::bail!("{option}: {} is a directory", path.display()),
-        Ok(_) if !force => anyhow::bail!("{option}: {} exists; pass --force to overwrite it", path.display()),
-        Ok(_) => std::fs::remove_file(path).map_err(|e| anyhow::anyhow!("{option}: cannot replace {}: {e}", path.display())),
     }
 }

@@ -19,7 +19,7 @@ pub struct Args {
     #[arg(long, value_name = "X,Y,Z[,YAW]", allow_hyphen_values = true)]
     target: Option<String>,
     /// Simulated duration (s).
-    #[arg(long, default_value_t = 2.0, allow_hyphen_values = true, value_parser = super::positive_seconds)]
+    #[arg(long, default_value_t = 2.0, allow_hyphen_values = true, value_parser = super::args::positive_seconds)]
     duration: f64,
     /// Record the session to this MCAP file (written as FILE.<pid>-<n>.partial, renamed when finished).
     #[arg(long, value_name = "FILE.mcap")]
@@ -28,10 +28,10 @@ pub struct Args {
     #[arg(long)]
     force: bool,
     /// Render the wrist camera every N ticks while recording (0 = no images).
-    #[arg(long, default_value_t = 33, allow_negative_numbers = true, value_parser = super::count)]
+    #[arg(long, default_value_t = 33, allow_negative_numbers = true, value_parser = super::args::count)]
     render_every: u64,
     /// Seed of the scene's random choices.
-    #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = super::seed)]
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = super::args::seed)]
     seed: u64,
     /// URDF (default: assets/robots/panda/panda.urdf).
     #[arg(long)]
@@ -45,13 +45,13 @@ pub struct Args {
 }
 
 pub fn parse_target(text: &str) -> anyhow::Result<Target> {
-    let v = super::parse_numbers("--target", text)?;
+    let v = super::args::parse_numbers("--target", text)?;
     anyhow::ensure!(v.len() == 3 || v.len() == 4, "--target: expected X,Y,Z or X,Y,Z,YAW, got {} numbers", v.len());
     Ok(Target { position: [v[0], v[1], v[2]], yaw: v.get(3).copied().unwrap_or(0.0) })
 }
 
 fn parse_move(text: &str) -> anyhow::Result<BaseMove> {
-    let v = super::parse_numbers("--move-base", text)?;
+    let v = super::args::parse_numbers("--move-base", text)?;
     anyhow::ensure!(v.len() == 4 || v.len() == 5, "--move-base: expected DX,DY,DYAW,DURATION[,AT], got {} numbers", v.len());
     anyhow::ensure!(v[3] >= 0.0 && v.get(4).copied().unwrap_or(0.5) >= 0.0, "--move-base: DURATION and AT must be >= 0");
     Ok(BaseMove { dx: v[0], dy: v[1], dyaw: v[2], duration: v[3], at: v.get(4).copied().unwrap_or(0.5) })
@@ -61,7 +61,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let target = args.target.as_deref().map(parse_target).transpose()?;
     let move_base = args.move_base.as_deref().map(parse_move).transpose()?;
     if let Some(path) = &args.record {
-        super::prepare_output("--record", path, args.force)?;
+        super::args::prepare_output("--record", path, args.force)?;
     }
     let mut session_config = SessionConfig { scene: args.scene, seed: args.seed, ..SessionConfig::default() };
     if let Some(urdf) = args.urdf {

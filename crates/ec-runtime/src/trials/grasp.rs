@@ -162,8 +162,7 @@ pub(crate) fn run_grasp_trial(
     let dt = sim.dt();
     run(&mut sim, &mut JointMove::new(q_obs, 1.0, 0.08), RunLimits::seconds(20.0, dt), |_, _| Ok(())).context("moving to the observation pose")?;
     sim.watch_truth(10);
-    let (start_truth, _) =
-        sim.step_privileged(&ec_control::ArmCommand { tau: sim_hold_torque(&sim), gripper_width: 0.08, gripper_force: 20.0 }, false)?;
+    let (start_truth, _) = sim.step_privileged(&ec_control::ArmCommand { tau: sim_hold_torque(&sim), gripper_width: 0.08, gripper_force: 20.0 }, false)?;
     // The hook: seeded, the same for every method (paired comparison).
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x686f_6f6b);
     let moved =

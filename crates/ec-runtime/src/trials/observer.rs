@@ -5,8 +5,8 @@ use ec_control::events::LowPass;
 use ec_control::{ArmCommand, EventThresholds, Interrupt, SafetyFlags};
 use ec_rig::frames::RobotFrames;
 use ec_rig::messages::{PrivilegedState, RobotState};
-use ec_rig::recorder::{RecordError, Recorder};
 use ec_rig::recorder::RecordOptions;
+use ec_rig::recorder::{RecordError, Recorder};
 use ec_rig::session::Fnv;
 
 use super::types::{recording_path, Job, PolicyEntry, TrialsOptions, SCHEMA_TRUTH, TOPIC_TRUTH};

@@ -105,4 +105,3 @@ pub(crate) fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &Po
 pub(crate) fn sim_hold_torque(sim: &SimSession) -> ec_control::JointVector {
     sim.state().coriolis
 }
-

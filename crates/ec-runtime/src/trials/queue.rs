@@ -189,4 +189,3 @@ fn errored(options: &TrialsOptions, entry: &PolicyEntry, job: &Job, error: &anyh
         grasp: None,
     }
 }
-

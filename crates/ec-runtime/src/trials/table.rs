@@ -147,7 +147,6 @@ pub(crate) fn write_tables(out: &Path, cells: &[Cell], n: u32) -> anyhow::Result
     Ok(())
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -196,4 +196,3 @@ pub struct GraspDetails {
     #[serde(default)]
     pub params: Option<GraspParams>,
 }
-
