@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 use ec_augment::segment::angle_between;
-use ec_runtime::demo::{self, DemoOptions, Probe};
 use ec_rig::sidecar::SessionConfig;
+use ec_runtime::demo::{self, DemoOptions, Probe};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
 static SERIAL: Mutex<()> = Mutex::new(());

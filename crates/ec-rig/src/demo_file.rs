@@ -12,7 +12,7 @@ use crate::frames::TCP_FRAME;
 use crate::recorder::{TOPIC_STATE, TOPIC_TF, TOPIC_WRENCH};
 use crate::recording::{self, ReadError};
 
-/// The markers of a demonstration, on [`TOPIC_MARKER`].
+/// The markers of a demonstration, named as the demonstrator's `Marker::name` names them.
 pub const TOPIC_MARKER: &str = "/demo/marker";
 pub const MARKER_APPROACH_START: &str = "approach_start";
 pub const MARKER_GRASP_CLOSED: &str = "grasp_closed";
