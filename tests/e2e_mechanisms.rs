@@ -4,9 +4,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
+use ec_augment::demonstrator::{Probe, SIDE_PUSH_FORCE};
 use ec_augment::segment::angle_between;
 use ec_rig::sidecar::SessionConfig;
-use ec_runtime::demo::{self, DemoOptions, Probe};
+use ec_runtime::demo::{self, DemoOptions};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -181,10 +182,10 @@ fn every_grasp_reads_the_part_width_and_holds_a_5n_sideways_push() {
         );
         assert!((r.gripper_width - part).abs() <= WIDTH_TOLERANCE, "{name}: gripper width {:.2} mm on a {:.1} mm part", r.gripper_width * 1e3, part * 1e3);
         // The push really reached the part (the mechanism resists it; the hand barely moves) ...
-        assert!(r.push_force > 0.9 * demo::SIDE_PUSH_FORCE, "{name}: pushed with only {:.2} N", r.push_force);
+        assert!(r.push_force > 0.9 * SIDE_PUSH_FORCE, "{name}: pushed with only {:.2} N", r.push_force);
         // ... and the part stayed where the fingers hold it.
         assert!(r.end.grasped(), "{name}: lost the part (finger contacts {:#b})", r.end.finger_contacts);
-        assert!(r.max_slip < MAX_SLIP, "{name}: slipped {:.2} mm under a {} N push", r.max_slip * 1e3, demo::SIDE_PUSH_FORCE);
+        assert!(r.max_slip < MAX_SLIP, "{name}: slipped {:.2} mm under a {} N push", r.max_slip * 1e3, SIDE_PUSH_FORCE);
     }
 }
 

@@ -5,7 +5,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use ec_control::{ImpedanceGains, Plant, ReachController, RobotModel};
+use ec_control::{run_quiet, Control, Controller, ImpedanceGains, Plant, ReachController, RobotModel, RunLimits};
 use serde::Serialize;
 
 use ec_rig::env;
@@ -84,6 +84,21 @@ struct PythonBaselines {
     python_loop_steps_per_s: f64,
 }
 
+/// A controller whose every tick is timed (µs).
+struct Timed<C> {
+    inner: C,
+    micros: Vec<f64>,
+}
+
+impl<S, Cmd, C: Controller<S, Cmd>> Controller<S, Cmd> for Timed<C> {
+    fn tick(&mut self, state: &S) -> Control<Cmd> {
+        let t = Instant::now();
+        let control = self.inner.tick(state);
+        self.micros.push(t.elapsed().as_secs_f64() * 1e6);
+        control
+    }
+}
+
 /// Runs every measurement of `ec bench loop`; `progress` is told what is being measured.
 pub fn run_loop(steps: u64, scene: &str, mut progress: impl FnMut(&str)) -> anyhow::Result<LoopBench> {
     let config = SessionConfig { scene: scene.to_string(), ..SessionConfig::default() };
@@ -91,25 +106,17 @@ pub fn run_loop(steps: u64, scene: &str, mut progress: impl FnMut(&str)) -> anyh
     let tcp = model.frame(TCP_FRAME)?;
 
     let target = Target { position: [0.45, 0.1, 0.35], yaw: 0.3 };
-    // One reach, timed tick by tick: (steps per second, controller compute times in µs).
+    // One reach through the one loop, the controller timed tick by tick: (steps per second,
+    // controller compute times in µs).
     let closed_loop = |sim: &mut SimSession| -> anyhow::Result<(f64, Vec<f64>)> {
         let state0 = *sim.state();
-        let mut controller = ReachController::new(&model, tcp, ImpedanceGains::default(), &state0, target.pose(), sim.dt());
-        for _ in 0..500 {
-            let state = *sim.state();
-            let status = controller.tick(&model, &state);
-            sim.step(&status.command)?;
-        }
-        let mut control_us = Vec::with_capacity(steps as usize);
+        let mut reach = ReachController::new(&model, tcp, ImpedanceGains::default(), &state0, target.pose(), sim.dt());
+        let mut controller = Timed { inner: reach.controller(&model, |_| {}), micros: Vec::with_capacity(steps as usize) };
+        run_quiet(sim, &mut controller, RunLimits { max_ticks: 500 })?;
+        controller.micros.clear();
         let t0 = Instant::now();
-        for _ in 0..steps {
-            let state = *sim.state();
-            let c0 = Instant::now();
-            let status = controller.tick(&model, &state);
-            control_us.push(c0.elapsed().as_secs_f64() * 1e6);
-            sim.step(&status.command)?;
-        }
-        Ok((steps as f64 / t0.elapsed().as_secs_f64(), control_us))
+        run_quiet(sim, &mut controller, RunLimits { max_ticks: steps })?;
+        Ok((steps as f64 / t0.elapsed().as_secs_f64(), controller.micros))
     };
 
     progress("closed loop, sidecar stepping in Python");
