@@ -10,7 +10,7 @@ cargo fmt --all --check
 echo "== cargo clippy -D warnings" >&2
 cargo clippy --release --workspace --all-targets --quiet -- -D warnings
 echo "== ruff" >&2
-.venv/bin/ruff check --quiet py tests
+.venv/bin/ruff check --quiet py tests scripts
 echo "== cargo test" >&2
 cargo test --release --workspace
 echo "== pytest" >&2

@@ -200,7 +200,7 @@ def rust_edges() -> dict[Path, set[Path]]:
         return cur
 
     children: dict[Path, list[str]] = {}
-    for (crate, path), mod in by_path.items():
+    for crate, path in by_path:
         if path:
             children.setdefault(by_path[(crate, path[:-1])].file, []).append(path[-1])
     edges: dict[Path, set[Path]] = {f: set() for f in modules}
@@ -293,9 +293,7 @@ def source_files() -> list[Path]:
 
 
 def crate_lines() -> dict[str, int]:
-    return {
-        d.name: sum(len(f.read_text().splitlines()) for f in (d / "src").rglob("*.rs")) for d in sorted(ROOT.glob("crates/*")) if (d / "src").is_dir()
-    }
+    return {d.name: sum(len(f.read_text().splitlines()) for f in (d / "src").rglob("*.rs")) for d in sorted(ROOT.glob("crates/*")) if (d / "src").is_dir()}
 
 
 def documented_dependencies() -> dict[str, set[str]]:
