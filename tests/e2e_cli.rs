@@ -3,43 +3,8 @@
 
 use std::process::{Command, Output};
 
-fn ec(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ec")).args(args).output().expect("ec runs")
-}
-
-fn ec_with_env(args: &[&str], vars: &[(&str, &str)]) -> Output {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_ec"));
-    cmd.args(args);
-    for (k, v) in vars {
-        cmd.env(k, v);
-    }
-    cmd.output().expect("ec runs")
-}
-
-/// Asserts a user error: non-zero exit, exactly one line on stderr containing every `needle`.
-fn assert_clear_error(out: &Output, needles: &[&str]) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "expected failure, got success; stderr: {stderr}");
-    assert!(!stderr.contains("panicked") && !stderr.contains("RUST_BACKTRACE"), "panic: {stderr}");
-    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
-    assert_eq!(lines.len(), 1, "expected one line on stderr, got: {stderr}");
-    assert!(lines[0].starts_with("error: "), "{stderr}");
-    for needle in needles {
-        assert!(lines[0].contains(needle), "'{needle}' missing from: {stderr}");
-    }
-}
-
-/// Asserts a failure whose last stderr line is the error (warnings may come before it).
-fn assert_error_last_line(out: &Output, needles: &[&str]) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "expected failure, got success; stderr: {stderr}");
-    assert!(!stderr.contains("panicked"), "panic: {stderr}");
-    let last = stderr.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
-    assert!(last.starts_with("error: "), "{stderr}");
-    for needle in needles {
-        assert!(last.contains(needle), "'{needle}' missing from: {stderr}");
-    }
-}
+mod common;
+use common::*;
 
 fn temp_file(name: &str, contents: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("ec-cli-test-{}", std::process::id()));

@@ -2,44 +2,11 @@
 //! MuJoCo sidecar), as a user runs them with `ec`.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::sync::OnceLock;
 
-fn ec(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ec")).args(args).output().expect("ec runs")
-}
-
-fn ok(out: Output) -> Output {
-    assert!(out.status.success(), "ec failed: {}\n{}", String::from_utf8_lossy(&out.stderr), String::from_utf8_lossy(&out.stdout));
-    out
-}
-
-fn json(out: &Output) -> serde_json::Value {
-    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("not JSON ({e}): {}", String::from_utf8_lossy(&out.stdout)))
-}
-
-/// One line on stderr, non-zero exit, every needle in it.
-fn assert_clear_error(out: &Output, needles: &[&str]) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "expected failure; stderr: {stderr}");
-    assert!(!stderr.contains("panicked"), "panic: {stderr}");
-    let last = stderr.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
-    assert!(last.starts_with("error: "), "{stderr}");
-    for needle in needles {
-        assert!(last.contains(needle), "'{needle}' missing from: {stderr}");
-    }
-}
-
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("ec-contact-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
+mod common;
+use common::*;
 
 /// Demonstrations and policies shared by the tests (recorded once per test binary).
 struct Fixture {
@@ -52,7 +19,7 @@ struct Fixture {
 fn fixture() -> &'static Fixture {
     static F: OnceLock<Fixture> = OnceLock::new();
     F.get_or_init(|| {
-        let d = dir("fixture");
+        let d = dir("contact", "fixture");
         let lock_demo = d.join("lock1.mcap");
         ok(ec(&["demo", "record", "--scene", "lock1", "--seed", "0", "--out", s(&lock_demo)]));
         let lock_policy = d.join("lock1-aug.json");
@@ -118,7 +85,7 @@ fn augmentation_finds_the_channel_and_records_every_hypothesis_test() {
 #[test]
 fn the_augmented_policy_opens_locks_it_never_saw_and_runs_resume() {
     let f = fixture();
-    let out = dir("trials");
+    let out = dir("contact", "trials");
     let run = |n: &str| {
         ok(ec(&[
             "trials",
@@ -146,10 +113,24 @@ fn the_augmented_policy_opens_locks_it_never_saw_and_runs_resume() {
     for c in cells.iter().filter(|c| c["method"] == "augmented") {
         assert_eq!(c["successes"], 2, "{c}");
     }
+    // Whatever the baseline does, every trial is counted and judged from truth: a success has
+    // the slide at 90 % of its travel with the grasp kept, a failure names where at the lock it
+    // ended (a later demonstrator may let the baseline succeed; this holds either way).
     for c in cells.iter().filter(|c| c["method"] == "demonstration") {
-        // Whatever the baseline does, its failures are classified at the mechanism.
-        for reason in c["failures"].as_object().unwrap().keys() {
-            assert!(["overshoot_above_channel", "stalled_in_channel", "not_lifted_to_channel"].contains(&reason.as_str()), "{c}");
+        let failures: u64 = c["failures"].as_object().unwrap().values().map(|k| k.as_u64().unwrap()).sum();
+        assert_eq!(c["successes"].as_u64().unwrap() + failures, 2, "{c}");
+    }
+    for result in walk(&out.join("results")).iter().map(|p| serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(p).unwrap()).unwrap()) {
+        let opened = result["progress"].as_f64().unwrap() >= 0.9 && result["grasp_kept"] == true;
+        match result["outcome"].as_str().unwrap() {
+            "success" => assert!(opened, "{result}"),
+            "failure" => {
+                assert!(!opened || result["peak_force_n"].as_f64().unwrap() > 33.0, "{result}");
+                let reason = result["reason"].as_str().unwrap();
+                let lock_reasons = ["overshoot_above_channel", "stalled_in_channel", "not_lifted_to_channel", "lost_grasp", "force_limit", "timeout"];
+                assert!(lock_reasons.contains(&reason), "{result}");
+            }
+            other => panic!("{other}: {result}"),
         }
     }
     assert!(out.join("table.md").is_file() && out.join("table.csv").is_file() && out.join("summary.json").is_file());
@@ -163,23 +144,10 @@ fn the_augmented_policy_opens_locks_it_never_saw_and_runs_resume() {
     assert_eq!(recordings.iter().filter(|p| p.extension().is_some_and(|e| e == "mcap")).count(), 12);
 }
 
-fn walk(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    for entry in std::fs::read_dir(dir).into_iter().flatten().flatten() {
-        let p = entry.path();
-        if p.is_dir() {
-            out.extend(walk(&p));
-        } else {
-            out.push(p);
-        }
-    }
-    out
-}
-
 #[test]
 fn the_same_seed_gives_the_same_trial_and_recording() {
     let f = fixture();
-    let (a, b) = (dir("det-a"), dir("det-b"));
+    let (a, b) = (dir("contact", "det-a"), dir("contact", "det-b"));
     for d in [&a, &b] {
         ok(ec(&["trials", "open", "--policy", s(&f.lock_policy), "--scene", "lock1", "--n", "1", "--seed", "9", "--out", s(d), "--json"]));
     }
@@ -198,7 +166,7 @@ fn the_same_seed_gives_the_same_trial_and_recording() {
 #[test]
 fn policies_from_three_demonstrators_agree_and_their_baselines_do_not() {
     let f = fixture();
-    let d = dir("invariance");
+    let d = dir("contact", "invariance");
     let mut policies = vec![policy(&f.lock_policy)];
     let mut baselines = vec![policy(&f.lock_baseline)];
     for seed in ["3", "11"] {
@@ -212,26 +180,28 @@ fn policies_from_three_demonstrators_agree_and_their_baselines_do_not() {
         baselines.push(policy(&b));
     }
     let reference = policies[0]["steps"].as_array().unwrap();
-    let mut worst_baseline: f64 = 0.0;
+    let (mut worst_augmented, mut worst_baseline): (f64, f64) = (0.0, 0.0);
     for (p, b) in policies.iter().zip(&baselines).skip(1) {
         let steps = p["steps"].as_array().unwrap();
         assert_eq!(steps.len(), reference.len());
         for (s1, s2) in reference.iter().zip(steps) {
             assert_eq!(s1["motion"]["kind"], s2["motion"]["kind"]);
-            let angle = angle_deg(axis(s1, "force"), axis(s2, "force"));
-            assert!(angle < 10.0, "augmented force directions differ by {angle:.1}°");
+            worst_augmented = worst_augmented.max(angle_deg(axis(s1, "force"), axis(s2, "force")));
         }
         for (s1, s2) in baselines[0]["steps"].as_array().unwrap().iter().zip(b["steps"].as_array().unwrap()) {
             worst_baseline = worst_baseline.max(angle_deg(axis(s1, "force"), axis(s2, "force")));
         }
     }
-    println!("baseline force directions differ by up to {worst_baseline:.1}°");
-    assert!(worst_baseline > 5.0, "the demonstrations' force directions are expected to disagree");
+    println!("force directions differ by up to {worst_augmented:.1}° (augmented), {worst_baseline:.1}° (baselines)");
+    // README: the augmented policies' within 3° of each other.
+    assert!(worst_augmented <= 3.0, "augmented force directions differ by {worst_augmented:.1}°");
+    // README: the baselines' differ by up to 17.6°.
+    assert!(worst_baseline >= 17.0, "the demonstrations' force directions are expected to disagree by ~17.6°, got {worst_baseline:.1}°");
 }
 
 #[test]
 fn a_drawer_policy_turns_then_pulls_and_transfers_to_the_other_drawer() {
-    let d = dir("drawer");
+    let d = dir("contact", "drawer");
     let demo = d.join("drawer1.mcap");
     ok(ec(&["demo", "record", "--scene", "drawer1", "--seed", "0", "--out", s(&demo)]));
     let p = d.join("drawer1-aug.json");
@@ -244,7 +214,7 @@ fn a_drawer_policy_turns_then_pulls_and_transfers_to_the_other_drawer() {
     assert!(angle_deg(axis(&steps[0], "motion"), axis(&steps[1], "motion")) < 10.0, "turn about the pull axis");
     assert!(angle_deg(axis(&steps[0], "force"), axis(&steps[1], "motion")) < 10.0);
     assert_eq!(v["provenance"]["steps"][0]["ended_by"], "constraint_change", "the catch's release is a contact-changing event");
-    let out = dir("drawer-trials");
+    let out = dir("contact", "drawer-trials");
     let r = json(&ok(ec(&[
         "trials",
         "open",
@@ -270,7 +240,7 @@ fn a_drawer_policy_turns_then_pulls_and_transfers_to_the_other_drawer() {
 #[test]
 fn bad_input_is_one_clear_line() {
     let f = fixture();
-    let d = dir("bad");
+    let d = dir("contact", "bad");
     let write = |name: &str, text: &str| {
         let p = d.join(name);
         std::fs::write(&p, text).unwrap();
@@ -283,26 +253,26 @@ fn bad_input_is_one_clear_line() {
         ec(&args)
     };
     let malformed = write("malformed.json", "{\"version\": 1, \"kind\": ");
-    assert_clear_error(&trials(&malformed, &[]), &["malformed.json", "not a policy file"]);
+    assert_error_last_line(&trials(&malformed, &[]), &["malformed.json", "not a policy file"]);
     let text = std::fs::read_to_string(&f.lock_policy).unwrap();
     let future = write("future.json", &text.replacen("\"version\": 1", "\"version\": 7", 1));
-    assert_clear_error(&trials(&future, &[]), &["future.json", "version 7"]);
+    assert_error_last_line(&trials(&future, &[]), &["future.json", "version 7"]);
     let kind = write("kind.json", &text.replacen("\"kind\": \"augmented\"", "\"kind\": \"magic\"", 1));
-    assert_clear_error(&trials(&kind, &[]), &["kind.json", "kind", "magic"]);
-    assert_clear_error(&ec(&["policy", "show", s(&kind)]), &["kind.json", "magic"]);
-    assert_clear_error(&trials(&f.lock_policy, &["--n", "0"]), &["--n", "0"]);
+    assert_error_last_line(&trials(&kind, &[]), &["kind.json", "kind", "magic"]);
+    assert_error_last_line(&ec(&["policy", "show", s(&kind)]), &["kind.json", "magic"]);
+    assert_error_last_line(&trials(&f.lock_policy, &["--n", "0"]), &["--n", "0"]);
     let out = ec(&["trials", "open", "--policy", s(&f.lock_policy), "--scene", "lock9", "--n", "1", "--out", s(&d.join("o2"))]);
-    assert_clear_error(&out, &["lock9", "lock1"]);
+    assert_error_last_line(&out, &["lock9", "lock1"]);
     let out = ec(&["trials", "open", "--policy", s(&f.lock_policy), "--scene", "lock1", "--n", "1", "--out", "/proc/ec-cannot-write"]);
-    assert_clear_error(&out, &["--out", "/proc/ec-cannot-write"]);
+    assert_error_last_line(&out, &["--out", "/proc/ec-cannot-write"]);
     // A recording that is not a demonstration: no grasp marker.
     let reach = d.join("reach.mcap");
     ok(ec(&["run", "--duration", "0.2", "--record", s(&reach)]));
     let out = ec(&["augment", "contact", "--demo", s(&reach), "--out", s(&d.join("p.json"))]);
-    assert_clear_error(&out, &["reach.mcap"]);
+    assert_error_last_line(&out, &["reach.mcap"]);
     // Nothing already there is lost: the policy exists, --out refuses to overwrite it.
     let out = ec(&["augment", "contact", "--demo", s(&f.lock_demo), "--method", "demonstration", "--out", s(&f.lock_baseline)]);
-    assert_clear_error(&out, &["exists", "--force"]);
+    assert_error_last_line(&out, &["exists", "--force"]);
 }
 
 fn children(pid: u32) -> Vec<u32> {
@@ -317,7 +287,7 @@ fn results_in(out: &Path) -> usize {
 #[test]
 fn ctrl_c_keeps_finished_trials_and_a_killed_sidecar_is_errored_not_failed() {
     let f = fixture();
-    let out = dir("interrupt");
+    let out = dir("contact", "interrupt");
     let args = ["trials", "open", "--policy", s(&f.lock_policy), "--scene", "lock1", "--n", "6", "--seed", "3", "--out", s(&out), "--json"];
     // Ctrl-C once two trials are done.
     let child = Command::new(env!("CARGO_BIN_EXE_ec")).args(args).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
@@ -330,8 +300,12 @@ fn ctrl_c_keeps_finished_trials_and_a_killed_sidecar_is_errored_not_failed() {
     assert_eq!(done.status.code(), Some(130), "{}", String::from_utf8_lossy(&done.stderr));
     let finished = results_in(&out);
     assert!((2..6).contains(&finished), "{finished} trials finished");
+    // The table left behind is the finished trials': its cell counts them all.
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let successes = summary["cells"][0]["successes"].as_u64().unwrap();
+    assert_eq!(summary["cells"][0]["n"].as_u64().unwrap() as usize, finished, "{summary}");
     let table = std::fs::read_to_string(out.join("table.md")).unwrap();
-    assert!(table.contains(&format!("({finished}/{finished})")) || table.contains(&format!("/{finished})")), "{table}");
+    assert!(table.contains(&format!("({successes}/{finished}) |")), "{table}");
 
     // Resume, and kill the sidecar of the first trial that starts: that trial is errored, the
     // runner starts a new sidecar for the next one.
@@ -364,7 +338,7 @@ fn stiff_sideways_impedance_does_not_carry_the_pin_into_the_channel_force_regula
     // it switched off (α = β = 0: the 1500 N/m impedance holds the hand sideways and only the 4 N
     // feed-forward pushes).
     let f = fixture();
-    let d = dir("stiff");
+    let d = dir("contact", "stiff");
     let mut p = policy(&f.lock_policy);
     for step in p["steps"].as_array_mut().unwrap() {
         step["force_magnitude"] = serde_json::json!(4.0);
@@ -419,8 +393,10 @@ fn notch_impacts_in_a_recorded_demonstration_do_not_fire_the_force_limit() {
         assert_ne!(event, Some(Event::ForceLimit), "at t = {:.3} s (raw peak so far {raw_peak:.1} N)", sample.time);
     }
     println!("raw peak {raw_peak:.1} N, filtered peak {:.1} N", monitor.peak_force);
+    // README: the notch and channel make 10–45 N spikes of a few milliseconds; filtered (20 ms)
+    // they stay below the 30 N limit.
     assert!(raw_peak > 15.0, "the demonstration has impact spikes: {raw_peak:.1} N");
-    assert!(monitor.peak_force < raw_peak);
+    assert!(monitor.peak_force < EventThresholds::default().force_limit_n, "filtered peak {:.1} N", monitor.peak_force);
     // A sustained push of the same size does fire.
     let pose = opening.samples[0].pose;
     let push = nalgebra::Vector6::new(0.0, 0.0, raw_peak.max(35.0), 0.0, 0.0, 0.0);
@@ -436,7 +412,7 @@ fn a_demonstration_without_motion_has_no_segments_and_is_refused() {
     use ec_rig::demo_file::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED, MARKER_OPENING_DONE, TOPIC_MARKER};
     use ec_rig::messages::RobotState;
     use ec_rig::recorder::Recorder;
-    let d = dir("still");
+    let d = dir("contact", "still");
     let path = d.join("still.mcap");
     let robot = ec_rig::frames::RobotFrames::load(&ec_rig::env::default_urdf()).unwrap();
     let meta = [("scene".to_string(), "lock1".to_string()), ("seed".to_string(), "0".to_string())].into_iter().collect();
@@ -455,6 +431,6 @@ fn a_demonstration_without_motion_has_no_segments_and_is_refused() {
     }
     rec.finish().unwrap();
     let out = ec(&["augment", "contact", "--demo", s(&path), "--method", "demonstration", "--out", s(&d.join("p.json"))]);
-    assert_clear_error(&out, &["still.mcap", "no segments"]);
+    assert_error_last_line(&out, &["still.mcap", "no segments"]);
     assert!(!d.join("p.json").exists(), "nothing written");
 }

@@ -1,19 +1,14 @@
 //! Cross-process end-to-end tests: the Rust runtime drives the real Python/MuJoCo sidecar through
 //! iceoryx2. Needs the venv (./scripts/setup.sh); run by ./test.sh.
 
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
+
+mod common;
+use common::serial;
 
 use ec_control::{ArmCommand, Plant};
 use ec_rig::session::{self, RunOptions, Target};
 use ec_rig::sidecar::{SessionConfig, SimError, SimSession, Stepping};
-
-/// Several tests measure time (detection within 1 s, a contended machine): they run one at a time.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|p| p.into_inner())
-}
 
 const READY_TCP: [f64; 3] = [0.3069, 0.0, 0.4869];
 

@@ -2,19 +2,15 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+
+mod common;
+use common::serial;
 
 use ec_augment::demonstrator::{Probe, SIDE_PUSH_FORCE};
 use ec_augment::segment::angle_between;
 use ec_rig::sidecar::SessionConfig;
 use ec_runtime::demo::{self, DemoOptions};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|p| p.into_inner())
-}
 
 fn scene(name: &str, seed: u64) -> SessionConfig {
     SessionConfig { scene: name.into(), seed, ..SessionConfig::default() }

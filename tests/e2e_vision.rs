@@ -3,46 +3,12 @@
 //! model here; the real training is `ec train detector`.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
 
+mod common;
+use common::*;
+
 use ec_rig::recording;
-
-fn ec(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ec")).args(args).output().expect("ec runs")
-}
-
-fn ok(out: Output) -> Output {
-    assert!(out.status.success(), "ec failed: {}\n{}", String::from_utf8_lossy(&out.stderr), String::from_utf8_lossy(&out.stdout));
-    out
-}
-
-fn json(out: &Output) -> serde_json::Value {
-    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("not JSON ({e}): {}", String::from_utf8_lossy(&out.stdout)))
-}
-
-/// Non-zero exit, no panic, the last stderr line an `error:` naming every needle.
-fn assert_clear_error(out: &Output, needles: &[&str]) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success(), "expected failure; stderr: {stderr}");
-    assert!(!stderr.contains("panicked") && !stderr.contains("Traceback"), "panic or traceback: {stderr}");
-    let last = stderr.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
-    assert!(last.starts_with("error: "), "{stderr}");
-    for needle in needles {
-        assert!(last.contains(needle), "'{needle}' missing from: {stderr}");
-    }
-}
-
-fn dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("ec-vision-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 struct Fixture {
     demo: PathBuf,
@@ -54,7 +20,7 @@ struct Fixture {
 fn fixture() -> &'static Fixture {
     static FIXTURE: OnceLock<Fixture> = OnceLock::new();
     FIXTURE.get_or_init(|| {
-        let d = dir("fixture");
+        let d = dir("vision", "fixture");
         let demo = d.join("lock1-demo.mcap");
         ok(ec(&["demo", "record", "--scene", "lock1", "--seed", "0", "--out", s(&demo)]));
         let dataset = d.join("dataset.mcap");
@@ -119,7 +85,7 @@ fn the_depth_geometry_reads_the_yaw_on_rendered_frames_and_its_prior_transfers_a
     assert!(frames >= 0.8 * tried, "believable on most labelled frames: {prior} of {tried}");
     assert!(prior["agreement"].as_f64().unwrap() >= 0.9, "within 10° of the learned offset: {prior}");
     // Lock 3 (brass, a ball knob with no axis) in clutter, another placement: the same offset.
-    let d = dir("transfer");
+    let d = dir("vision", "transfer");
     let demo = d.join("lock3-demo.mcap");
     ok(ec(&["demo", "record", "--scene", "lock3:clutter", "--seed", "5", "--out", s(&demo)]));
     let dataset = d.join("lock3.mcap");
@@ -133,7 +99,7 @@ fn the_depth_geometry_reads_the_yaw_on_rendered_frames_and_its_prior_transfers_a
 #[test]
 fn the_baseline_dataset_is_the_demonstrations_own_frames() {
     let f = fixture();
-    let d = dir("baseline");
+    let d = dir("vision", "baseline");
     let out = d.join("baseline.mcap");
     let summary = json(&ok(ec(&["augment", "vision", "--demo", s(&f.demo), "--method", "demonstration", "--out", s(&out), "--json"])));
     assert_eq!(summary["kind"], "demonstration");
@@ -147,7 +113,7 @@ fn the_baseline_dataset_is_the_demonstrations_own_frames() {
 #[test]
 fn the_detector_answers_detect_requests_in_the_loop_and_trials_record_them() {
     let f = fixture();
-    let d = dir("grasp");
+    let d = dir("vision", "grasp");
     let model = d.join("tiny.pt");
     ok(ec(&["train", "detector", "--dataset", s(&f.dataset), "--config", "fast", "--out", s(&model), "--iterations", "2", "--minutes", "1"]));
     let card: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("tiny.pt.json")).unwrap()).unwrap();
@@ -175,36 +141,20 @@ fn the_detector_answers_detect_requests_in_the_loop_and_trials_record_them() {
     assert!(images >= 1 && images == count(&rec, "/camera/annotations"), "one annotation per image: {images}");
 }
 
-fn walk(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    let mut stack = vec![dir.to_path_buf()];
-    while let Some(d) = stack.pop() {
-        for entry in std::fs::read_dir(&d).into_iter().flatten().flatten() {
-            let p = entry.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.push(p);
-            }
-        }
-    }
-    out
-}
-
 #[test]
 fn bad_input_gets_one_clear_line() {
-    let d = dir("bad");
+    let d = dir("vision", "bad");
     let out = d.join("x.mcap");
-    assert_clear_error(&ec(&["augment", "vision", "--demo", "nowhere.mcap", "--out", s(&out), "--images", "0"]), &["--images", "0"]);
+    assert_error_last_line(&ec(&["augment", "vision", "--demo", "nowhere.mcap", "--out", s(&out), "--images", "0"]), &["--images", "0"]);
     // A recording without a grasp: `ec run` records no markers.
     let run = d.join("run.mcap");
     ok(ec(&["run", "--scene", "empty", "--duration", "0.05", "--record", s(&run)]));
-    assert_clear_error(&ec(&["augment", "vision", "--demo", s(&run), "--out", s(&out)]), &["run.mcap", "marker", "ec demo record"]);
+    assert_error_last_line(&ec(&["augment", "vision", "--demo", s(&run), "--out", s(&out)]), &["run.mcap", "marker", "ec demo record"]);
     assert!(!out.exists(), "nothing written");
     // A model without its card.
     let model = d.join("m.pt");
     std::fs::write(&model, b"not a model").unwrap();
-    assert_clear_error(&ec(&["trials", "grasp", "--model", s(&model), "--scene", "lock1", "--n", "1", "--out", s(&d.join("t"))]), &["model card"]);
+    assert_error_last_line(&ec(&["trials", "grasp", "--model", s(&model), "--scene", "lock1", "--n", "1", "--out", s(&d.join("t"))]), &["model card"]);
     // Grasp parameters: a misspelt field, a value the loop cannot work with, a missing file.
     let card = r#"{"model": "m.pt", "config": "fast", "method": "augmented", "dataset": "d.mcap", "scene": "lock1", "grasp_width": 0.03, "grasp_below_surface": 0.01}"#;
     std::fs::write(d.join("m.pt.json"), card).unwrap();
@@ -212,10 +162,10 @@ fn bad_input_gets_one_clear_line() {
         |params: &Path| ec(&["trials", "grasp", "--model", s(&model), "--grasp-params", s(params), "--scene", "lock1", "--n", "1", "--out", s(&d.join("t"))]);
     let typo = d.join("typo.json");
     std::fs::write(&typo, r#"{"yaw": {"jump_gat": 0.5}}"#).unwrap();
-    assert_clear_error(&trial(&typo), &["--grasp-params", "typo.json", "jump_gat"]);
+    assert_error_last_line(&trial(&typo), &["--grasp-params", "typo.json", "jump_gat"]);
     let negative = d.join("negative.json");
     std::fs::write(&negative, r#"{"refresh_period": -1}"#).unwrap();
-    assert_clear_error(&trial(&negative), &["--grasp-params", "refresh_period", "-1"]);
-    assert_clear_error(&trial(&d.join("none.json")), &["--grasp-params", "none.json"]);
+    assert_error_last_line(&trial(&negative), &["--grasp-params", "refresh_period", "-1"]);
+    assert_error_last_line(&trial(&d.join("none.json")), &["--grasp-params", "none.json"]);
     assert!(!d.join("t").join("results").exists(), "no trial ran");
 }
