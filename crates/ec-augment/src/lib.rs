@@ -8,6 +8,7 @@
 //! camera funnel and its labels, the grasp-pose estimate, the visual grasp with search and PBVS).
 
 pub mod contact;
+pub mod demonstrated_grasp;
 pub mod demonstration;
 pub mod demonstrator;
 pub mod judge;
@@ -16,6 +17,7 @@ pub mod segment;
 pub mod vision;
 
 pub use contact::{augment_contact, baseline_policy, execute, ContactParams, DemoInfo, Execution, Phase};
+pub use demonstrated_grasp::{take_demonstrated_grasp, DemonstratedGrasp, TakeGraspError};
 pub use demonstration::{DemoSample, Demonstration};
 pub use policy::{canonical_grasp_frame, Policy, PolicyError, PolicyKind, PolicyStep, POLICY_VERSION};
 pub use segment::{segment, Segment, SegmentError, SegmentationParams};

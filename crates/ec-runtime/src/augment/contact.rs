@@ -8,10 +8,9 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use ec_augment::{ContactParams, DemoInfo, Phase, Policy, Segment, SegmentationParams};
+use ec_augment::{take_demonstrated_grasp, ContactParams, DemoInfo, DemonstratedGrasp, Phase, Policy, Segment, SegmentationParams};
 use ec_control::{
-    run, AdaptiveGains, ArmEndEffector, CloseGripper, EeCommand, EndEffectorFrames, ImpedanceGains, Interrupt, JointMove, JointVector, Plant, PoseMove,
-    RunLimits,
+    AdaptiveGains, ArmEndEffector, EeCommand, Interrupt, JointVector, Plant,
 };
 use nalgebra::Isometry3;
 use serde::Serialize;
@@ -61,6 +60,10 @@ pub struct ContactDemo {
 }
 
 impl ContactDemo {
+    pub fn grasp(&self) -> DemonstratedGrasp {
+        DemonstratedGrasp { approach_q: self.approach_q, open_width: self.open_width, pose: self.grasp_pose, width: self.grasp_width }
+    }
+
     pub fn info(&self) -> DemoInfo {
         DemoInfo { path: self.path.display().to_string(), scene: self.scene.clone(), seed: self.seed, grasp_pose: self.grasp_pose }
     }
@@ -95,32 +98,6 @@ pub fn load_demo(path: &Path) -> anyhow::Result<ContactDemo> {
         segments,
         file,
     })
-}
-
-pub fn end_effector_frames(robot: &RobotFrames) -> EndEffectorFrames {
-    robot.end_effector()
-}
-
-type Observe<'a, 'm> = dyn FnMut(&ArmEndEffector<'m, SimSession>, &EeCommand, &Phase) -> Result<(), Interrupt> + 'a;
-
-/// Takes the demonstrated grasp without privileged data: joint-space move to the demonstration's
-/// approach start, the Cartesian approach to the demonstrated grasp pose, close the gripper.
-pub fn take_demonstrated_grasp<'m>(
-    mut sim: SimSession,
-    robot: &'m RobotFrames,
-    demo: &ContactDemo,
-    observe: &mut Observe<'_, 'm>,
-) -> anyhow::Result<ArmEndEffector<'m, SimSession>> {
-    let mut to_start = JointMove::new(demo.approach_q, 1.0, demo.open_width);
-    run(&mut sim, &mut to_start, RunLimits::seconds(20.0, 0.001), |_, _| Ok(())).context("moving to the demonstration's approach start")?;
-    let mut hand = ArmEndEffector::new(sim, &robot.model, end_effector_frames(robot), ImpedanceGains::default());
-    hand.set_posture(demo.approach_q);
-    let mut approach = PoseMove::new(demo.grasp_pose, 0.1, demo.open_width);
-    run(&mut hand, &mut approach, RunLimits::seconds(20.0, 0.001), |p, c| observe(p, c, &Phase::Hold)).context("approaching the demonstrated grasp pose")?;
-    let mut close = CloseGripper::new(demo.grasp_pose, demo.open_width);
-    run(&mut hand, &mut close, RunLimits::seconds(10.0, 0.001), |p, c| observe(p, c, &Phase::Hold)).context("closing the gripper")?;
-    hand.posture_follows = true;
-    Ok(hand)
 }
 
 /// `ec augment contact` options.
@@ -218,7 +195,7 @@ pub fn augment(options: &AugmentOptions) -> anyhow::Result<AugmentSummary> {
             Interrupt(format!("recording failed: {e}"))
         })
     };
-    let mut hand = take_demonstrated_grasp(sim, &robot, &demo, &mut observe)?;
+    let mut hand = take_demonstrated_grasp(sim, &robot.model, robot.end_effector(), &demo.grasp(), |p, c| observe(p, c, &Phase::Hold))?;
     let policy = ec_augment::augment_contact(&mut hand, &demo.segments, &demo.info(), &options.params, &AdaptiveGains::default(), &mut observe);
     let sim_time = hand.state().time - t0;
     hand.into_inner().shutdown()?;
