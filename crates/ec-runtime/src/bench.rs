@@ -295,7 +295,7 @@ pub fn run_vision(
     progress: impl Fn(&str),
 ) -> anyhow::Result<VisionBench> {
     std::fs::create_dir_all(out)?;
-    let grasp_demo = crate::augment::demonstration::load_grasp_demo(demo)?;
+    let grasp_demo = crate::augment::demonstration::read(demo)?;
     let session = SessionConfig { scene: grasp_demo.scene.clone(), seed: grasp_demo.seed, model: model.map(|m| m.to_path_buf()), ..SessionConfig::default() };
     progress("raw renders");
     let mut sim = SimSession::start(&session)?;

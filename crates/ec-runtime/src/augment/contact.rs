@@ -8,18 +8,17 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use ec_augment::{take_demonstrated_grasp, ContactParams, DemoInfo, DemonstratedGrasp, Phase, Policy, Segment, SegmentationParams};
+use ec_augment::{take_demonstrated_grasp, ContactParams, Phase, Policy, Segment, SegmentationParams};
 use ec_control::{
-    AdaptiveGains, ArmEndEffector, EeCommand, Interrupt, JointVector, Plant,
+    AdaptiveGains, ArmEndEffector, EeCommand, Interrupt, Plant,
 };
-use nalgebra::Isometry3;
 use serde::Serialize;
 use serde_json::json;
 
-use ec_rig::demo_file::{self, DemoFile};
-use ec_rig::demo_file::{MARKER_APPROACH_START, MARKER_GRASP_CLOSED};
 use ec_rig::frames::RobotFrames;
-use ec_rig::recorder::{RecordOptions, Recorder, TOPIC_STATE};
+
+use super::demonstration::{self, DemoSource};
+use ec_rig::recorder::{RecordOptions, Recorder};
 use ec_rig::sidecar::{SessionConfig, SimSession};
 
 pub const TOPIC_PHASE: &str = "/augment/phase";
@@ -27,77 +26,17 @@ pub const TOPIC_HYPOTHESIS: &str = "/augment/hypothesis";
 const SCHEMA_PHASE: &str = r#"{"title":"ec.AugmentPhase","description":"What the augmentation does from this time on: test (a force hypothesis), return (to where the test started), step (the adaptive controller of a segment), hold.","type":"object","properties":{"timestamp":{"type":"object"},"phase":{"type":"string"},"segment":{"type":"integer"},"hypothesis":{"type":"string"},"direction":{"type":"object"}}}"#;
 const SCHEMA_HYPOTHESIS: &str = r#"{"title":"ec.HypothesisTest","description":"One force-direction hypothesis of Algorithm 1: the force applied with no commanded motion, the displacement while the play settled and after it (m or rad), the verdict.","type":"object"}"#;
 
-/// Why a demonstration cannot be augmented.
+/// Why a demonstration's opening cannot be augmented.
 #[derive(Debug, thiserror::Error)]
 pub enum ContactDemoError {
-    #[error("{path}: no scene name in the metadata 'ec.session'; expected a file recorded by `ec demo record`")]
-    NoScene { path: PathBuf },
-    #[error("{path}: metadata 'ec.session' seed '{value}' is not a number")]
-    BadSeed { path: PathBuf, value: String },
-    #[error("{path}: no '{marker}' marker: the demonstration has no grasp")]
-    NoGrasp { path: PathBuf, marker: &'static str },
     #[error("{path}: the demonstrated opening has no segments ({reason})")]
     NoSegments { path: PathBuf, reason: String },
-    #[error("{path}: no joint state on {TOPIC_STATE} at the approach start")]
-    NoJointState { path: PathBuf },
 }
 
-/// What contact augmentation needs from a demonstration file (what a real robot recorded).
-#[derive(Debug, Clone)]
-pub struct ContactDemo {
-    pub path: PathBuf,
-    pub scene: String,
-    pub seed: u64,
-    /// Joint configuration at the approach start (kinesthetic teaching records it).
-    pub approach_q: JointVector,
-    /// Gripper opening during the approach (m).
-    pub open_width: f64,
-    /// TCP pose when the gripper closed, and the width it closed to.
-    pub grasp_pose: Isometry3<f64>,
-    pub grasp_width: f64,
-    pub segments: Vec<Segment>,
-    pub file: DemoFile,
-}
-
-impl ContactDemo {
-    pub fn grasp(&self) -> DemonstratedGrasp {
-        DemonstratedGrasp { approach_q: self.approach_q, open_width: self.open_width, pose: self.grasp_pose, width: self.grasp_width }
-    }
-
-    pub fn info(&self) -> DemoInfo {
-        DemoInfo { path: self.path.display().to_string(), scene: self.scene.clone(), seed: self.seed, grasp_pose: self.grasp_pose }
-    }
-}
-
-/// Reads a demonstration for contact augmentation.
-pub fn load_demo(path: &Path) -> anyhow::Result<ContactDemo> {
-    let file = demo_file::read(path)?;
-    if let Some(line) = &file.recovered {
-        tracing::warn!("{}: {line}", path.display());
-    }
-    let session = file.metadata.get("ec.session");
-    let scene = session.and_then(|m| m.get("scene")).cloned().ok_or_else(|| ContactDemoError::NoScene { path: path.into() })?;
-    let seed_text = session.and_then(|m| m.get("seed")).cloned().unwrap_or_else(|| "0".into());
-    let seed = seed_text.parse().map_err(|_| ContactDemoError::BadSeed { path: path.into(), value: seed_text.clone() })?;
-    let grasp_time = *file.markers.get(MARKER_GRASP_CLOSED).ok_or(ContactDemoError::NoGrasp { path: path.into(), marker: MARKER_GRASP_CLOSED })?;
-    let approach_time = *file.markers.get(MARKER_APPROACH_START).ok_or(ContactDemoError::NoGrasp { path: path.into(), marker: MARKER_APPROACH_START })?;
-    let at = |t: f64| file.all.samples.iter().find(|s| s.time >= t - 1e-9).or(file.all.samples.last());
-    let grasp = at(grasp_time).ok_or_else(|| ContactDemoError::NoGrasp { path: path.into(), marker: MARKER_GRASP_CLOSED })?;
-    let approach = at(approach_time).ok_or_else(|| ContactDemoError::NoGrasp { path: path.into(), marker: MARKER_APPROACH_START })?;
-    let segments = ec_augment::segment(&file.opening(), &SegmentationParams::default())
-        .map_err(|e| ContactDemoError::NoSegments { path: path.into(), reason: e.to_string() })?;
-    let approach_q = demo_file::joint_state_at(path, approach_time)?.ok_or_else(|| ContactDemoError::NoJointState { path: path.into() })?;
-    Ok(ContactDemo {
-        path: path.into(),
-        scene,
-        seed,
-        approach_q,
-        open_width: approach.gripper_width,
-        grasp_pose: grasp.pose,
-        grasp_width: grasp.gripper_width,
-        segments,
-        file,
-    })
+/// The demonstrated opening's segments.
+fn segments(demo: &DemoSource) -> Result<Vec<Segment>, ContactDemoError> {
+    ec_augment::segment(&demo.file.opening(), &SegmentationParams::default())
+        .map_err(|e| ContactDemoError::NoSegments { path: demo.path.clone(), reason: e.to_string() })
 }
 
 /// `ec augment contact` options.
@@ -147,8 +86,8 @@ fn summary_of(policy: &Policy, out: &Path, record: Option<PathBuf>, sim_time_s: 
 /// The baseline policy from the demonstration alone (no simulation).
 pub fn demonstration_policy(options: &AugmentOptions) -> anyhow::Result<AugmentSummary> {
     let wall = std::time::Instant::now();
-    let demo = load_demo(&options.demo)?;
-    let policy = ec_augment::baseline_policy(&demo.segments, &demo.info(), &options.params, &AdaptiveGains::default());
+    let demo = demonstration::read(&options.demo)?;
+    let policy = ec_augment::baseline_policy(&segments(&demo)?, &demo.info(), &options.params, &AdaptiveGains::default());
     policy.save(&options.out)?;
     Ok(summary_of(&policy, &options.out, None, 0.0, wall))
 }
@@ -156,7 +95,8 @@ pub fn demonstration_policy(options: &AugmentOptions) -> anyhow::Result<AugmentS
 /// Algorithm 1 through the real loop.
 pub fn augment(options: &AugmentOptions) -> anyhow::Result<AugmentSummary> {
     let wall = std::time::Instant::now();
-    let demo = load_demo(&options.demo)?;
+    let demo = demonstration::read(&options.demo)?;
+    let segments = segments(&demo)?;
     let robot = RobotFrames::load(&options.urdf)?;
     let session = SessionConfig { scene: demo.scene.clone(), seed: demo.seed, urdf: options.urdf.clone(), ..SessionConfig::default() };
     let mut recorder = match &options.record {
@@ -195,8 +135,8 @@ pub fn augment(options: &AugmentOptions) -> anyhow::Result<AugmentSummary> {
             Interrupt(format!("recording failed: {e}"))
         })
     };
-    let mut hand = take_demonstrated_grasp(sim, &robot.model, robot.end_effector(), &demo.grasp(), |p, c| observe(p, c, &Phase::Hold))?;
-    let policy = ec_augment::augment_contact(&mut hand, &demo.segments, &demo.info(), &options.params, &AdaptiveGains::default(), &mut observe);
+    let mut hand = take_demonstrated_grasp(sim, &robot.model, robot.end_effector(), demo.grasp(), |p, c| observe(p, c, &Phase::Hold))?;
+    let policy = ec_augment::augment_contact(&mut hand, &segments, &demo.info(), &options.params, &AdaptiveGains::default(), &mut observe);
     let sim_time = hand.state().time - t0;
     hand.into_inner().shutdown()?;
     let mut policy = policy.context("contact augmentation")?;

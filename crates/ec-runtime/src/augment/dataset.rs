@@ -17,7 +17,7 @@ use nalgebra::Isometry3;
 use serde::Serialize;
 use serde_json::json;
 
-use super::demonstration::GraspDemo;
+use super::demonstration::DemoSource;
 
 pub const TOPIC_LABEL: &str = "/dataset/label";
 pub const DATASET_FORMAT: &str = "ec-vision-dataset/1";
@@ -178,8 +178,8 @@ pub(crate) fn finish_dataset(
     Ok((path, counts))
 }
 
-pub(crate) fn dataset_meta(demo: &GraspDemo, kind: DatasetMethod, seed: u64, frame: &Intrinsics) -> BTreeMap<String, String> {
-    let p = &demo.grasp_pose;
+pub(crate) fn dataset_meta(demo: &DemoSource, kind: DatasetMethod, seed: u64, frame: &Intrinsics) -> BTreeMap<String, String> {
+    let p = &demo.grasp().pose;
     let (t, q) = (p.translation.vector, p.rotation.quaternion());
     BTreeMap::from([
         ("format".into(), DATASET_FORMAT.into()),
@@ -194,7 +194,7 @@ pub(crate) fn dataset_meta(demo: &GraspDemo, kind: DatasetMethod, seed: u64, fra
         ("cx".into(), frame.cx.to_string()),
         ("cy".into(), frame.cy.to_string()),
         ("depth_scale".into(), DEPTH_SCALE.to_string()),
-        ("grasp_width".into(), format!("{:.5}", demo.grasp_width)),
+        ("grasp_width".into(), format!("{:.5}", demo.grasp().width)),
         ("grasp_pose".into(), json!([t.x, t.y, t.z, q.w, q.i, q.j, q.k]).to_string()),
         ("seed".into(), seed.to_string()),
     ])

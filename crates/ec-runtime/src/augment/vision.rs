@@ -27,7 +27,7 @@ use ec_rig::rig::SimRig;
 use ec_rig::sidecar::{SessionConfig, SimSession};
 
 use super::dataset::{dataset_meta, finish_dataset, summary, DatasetMethod, DatasetSummary, DatasetWriter, Job};
-use super::demonstration::{load_grasp_demo, GraspDemo};
+use super::demonstration::{self, DemoSource};
 
 #[derive(Debug, thiserror::Error)]
 pub enum VisionDatasetError {
@@ -62,17 +62,17 @@ struct PriorSamples {
 }
 
 impl PriorSamples {
-    fn add(&mut self, look: &Look, label: &GraspLabel, demo: &GraspDemo) {
+    fn add(&mut self, look: &Look, label: &GraspLabel, demo: &DemoSource) {
         if !label.visible {
             return;
         }
         self.tried += 1;
-        let grasp = nalgebra::Point3::from(demo.grasp_pose.translation.vector);
-        if let Some(k) = knob_top(look, &grasp, demo.grasp_width, &DepthYawParams::default()) {
+        let grasp = nalgebra::Point3::from(demo.grasp().pose.translation.vector);
+        if let Some(k) = knob_top(look, &grasp, demo.grasp().width, &DepthYawParams::default()) {
             self.knobs.push((k.top, grasp));
         }
-        if let Some(m) = depth_yaw(look, &grasp, demo.grasp_width, &DepthYawParams::default()).filter(|m| m.believable) {
-            self.pairs.push((m.edge_yaw, finger_yaw(&(demo.grasp_pose.rotation * nalgebra::Vector3::y()))));
+        if let Some(m) = depth_yaw(look, &grasp, demo.grasp().width, &DepthYawParams::default()).filter(|m| m.believable) {
+            self.pairs.push((m.edge_yaw, finger_yaw(&(demo.grasp().pose.rotation * nalgebra::Vector3::y()))));
         }
     }
 
@@ -108,7 +108,7 @@ pub fn build_dataset(options: &VisionOptions) -> anyhow::Result<DatasetSummary> 
     if let Some(dir) = options.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         ec_rig::env::ensure_writable_dir(dir).with_context(|| format!("cannot write the dataset into {}", dir.display()))?;
     }
-    let demo = load_grasp_demo(&options.demo)?;
+    let demo = demonstration::read(&options.demo)?;
     let robot = RobotFrames::load(&options.urdf)?;
     match options.method {
         DatasetMethod::Augmented => augmented_dataset(options, &demo, &robot),
@@ -118,7 +118,7 @@ pub fn build_dataset(options: &VisionOptions) -> anyhow::Result<DatasetSummary> 
 
 /// Labels and writes the funnel's looks as they come.
 struct FunnelCapture<'d> {
-    demo: &'d GraspDemo,
+    demo: &'d DemoSource,
     margin: f64,
     writer: DatasetWriter,
     bar: indicatif::ProgressBar,
@@ -142,7 +142,7 @@ impl FunnelObserver<ArmEndEffector<'_, SimRig<'_>>> for FunnelCapture<'_> {
     fn look(&mut self, hand: &ArmEndEffector<SimRig>, index: usize, look: Look) -> Result<(), ec_control::Interrupt> {
         let demo = self.demo;
         let Some(frame) = hand.inner().last_frame() else { return Err(self.fail(anyhow::anyhow!("funnel frame {index}: no frame"))) };
-        let label = label_with_margin(&look.camera_pose, &look.intrinsics, &demo.grasp_pose, demo.grasp_width, Some(&look.depth), self.margin);
+        let label = label_with_margin(&look.camera_pose, &look.intrinsics, &demo.grasp().pose, demo.grasp().width, Some(&look.depth), self.margin);
         if label.visible {
             if let Some(offset) = surface_offset(&look, &label) {
                 self.offsets.push(offset);
@@ -173,21 +173,17 @@ impl FunnelCapture<'_> {
     }
 }
 
-fn augmented_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &RobotFrames) -> anyhow::Result<DatasetSummary> {
+fn augmented_dataset(options: &VisionOptions, demo: &DemoSource, robot: &RobotFrames) -> anyhow::Result<DatasetSummary> {
     let wall = Instant::now();
     let session = SessionConfig { scene: demo.scene.clone(), seed: demo.seed, urdf: options.urdf.clone(), ..SessionConfig::default() };
     let mut sim = SimSession::start(&session)?;
-    let open = demo.open_width.max(0.04);
-    if let Some(q) = demo.approach_q {
-        let dt = sim.dt();
-        run(&mut sim, &mut JointMove::new(q, 1.0, open), RunLimits::seconds(20.0, dt), |_, _| Ok(()))
-            .context("moving to the demonstration's approach start")?;
-    }
+    let open = demo.grasp().open_width.max(0.04);
+    let dt = sim.dt();
+    run(&mut sim, &mut JointMove::new(demo.approach_q(), 1.0, open), RunLimits::seconds(20.0, dt), |_, _| Ok(()))
+        .context("moving to the demonstration's approach start")?;
     let seeing = SimRig::new(sim).with_eyes(robot);
     let mut hand = ArmEndEffector::new(seeing, &robot.model, robot.end_effector(), ImpedanceGains::default());
-    if let Some(q) = demo.approach_q {
-        hand.set_posture(q);
-    }
+    hand.set_posture(demo.approach_q());
     let t0 = hand.state().time;
     // One look where we are: the intrinsics, and the camera's place on the hand.
     let first = look_now(&mut hand, open)?;
@@ -196,10 +192,10 @@ fn augmented_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &RobotFra
     // The grasp's depth below the part's visible top, from the demonstration's frames (when it
     // has any), sets the occlusion margin; else it is measured on the funnel's own frames.
     let demo_below =
-        demo_frames(demo, robot).ok().and_then(|(frames, _)| grasp_below_surface(frames.iter().map(|f| &f.look), &demo.grasp_pose, demo.grasp_width));
+        demo_frames(demo, robot).ok().and_then(|(frames, _)| grasp_below_surface(frames.iter().map(|f| &f.look), &demo.grasp().pose, demo.grasp().width));
     let margin = occlusion_margin(demo_below);
-    let params = FunnelParams { images: options.images, seed: options.seed, target_width: demo.grasp_width, ..FunnelParams::default() };
-    let points = funnel(&demo.grasp_pose, &camera_in_tcp, &intrinsics, &params)?;
+    let params = FunnelParams { images: options.images, seed: options.seed, target_width: demo.grasp().width, ..FunnelParams::default() };
+    let points = funnel(&demo.grasp().pose, &camera_in_tcp, &intrinsics, &params)?;
     let mut meta = dataset_meta(demo, DatasetMethod::Augmented, options.seed, &intrinsics);
     meta.insert("occlusion_margin".into(), format!("{margin:.4}"));
     meta.insert("grasp_below_surface".into(), demo_below.map(|b| format!("{b:.5}")).unwrap_or_else(|| "null".into()));
@@ -259,7 +255,7 @@ struct DemoFrame {
 
 /// The demonstration's camera frames (`/camera/wrist/*`), each with the camera pose from the
 /// joint state of the same tick.
-fn demo_frames(demo: &GraspDemo, robot: &RobotFrames) -> anyhow::Result<(Vec<DemoFrame>, Intrinsics)> {
+fn demo_frames(demo: &DemoSource, robot: &RobotFrames) -> anyhow::Result<(Vec<DemoFrame>, Intrinsics)> {
     let reader = ec_rig::recording::Reader::open(&demo.path)?;
     let b64 = base64::engine::general_purpose::STANDARD;
     let mut states: Vec<(f64, JointVector, f64)> = Vec::new();
@@ -311,10 +307,10 @@ fn demo_frames(demo: &GraspDemo, robot: &RobotFrames) -> anyhow::Result<(Vec<Dem
 }
 
 /// The demonstration's own approach frames, labelled the same way (the baseline dataset).
-fn demonstration_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &RobotFrames) -> anyhow::Result<DatasetSummary> {
+fn demonstration_dataset(options: &VisionOptions, demo: &DemoSource, robot: &RobotFrames) -> anyhow::Result<DatasetSummary> {
     let wall = Instant::now();
     let (frames, intrinsics) = demo_frames(demo, robot)?;
-    let below = grasp_below_surface(frames.iter().map(|f| &f.look), &demo.grasp_pose, demo.grasp_width);
+    let below = grasp_below_surface(frames.iter().map(|f| &f.look), &demo.grasp().pose, demo.grasp().width);
     let margin = occlusion_margin(below);
     let mut meta = dataset_meta(demo, DatasetMethod::Demonstration, options.seed, &intrinsics);
     meta.insert("occlusion_margin".into(), format!("{margin:.4}"));
@@ -330,7 +326,7 @@ fn demonstration_dataset(options: &VisionOptions, demo: &GraspDemo, robot: &Robo
     let mut priors = PriorSamples::default();
     for (index, frame) in frames.into_iter().take(options.images).enumerate() {
         let look = frame.look;
-        let label = label_with_margin(&look.camera_pose, &intrinsics, &demo.grasp_pose, demo.grasp_width, Some(&look.depth), margin);
+        let label = label_with_margin(&look.camera_pose, &intrinsics, &demo.grasp().pose, demo.grasp().width, Some(&look.depth), margin);
         priors.add(&look, &label, demo);
         writer.send(Job { index, time: frame.time, width, height, rgb: frame.rgb, depth: look.depth, label, camera_pose: look.camera_pose })?;
         bar.inc(1);
