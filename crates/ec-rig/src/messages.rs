@@ -215,6 +215,10 @@ pub struct Detections {
     pub yaw_sin2: [f32; MAX_DETECTIONS],
 }
 
+/// The JSON Schema of [`PrivilegedState`] in recordings (the demonstration's truth file, the
+/// trials' truth topic): the one description of the simulator's truth.
+pub const SCHEMA_PRIVILEGED_STATE: &str = r#"{"title":"ec.PrivilegedState","description":"Simulator truth, never seen by a policy: for the scripted demonstrator, the trial judges and checks. Mechanism joints (lock: lift, slide m; drawer: handle rad, drawer m), the travel of each that opening needs, base and true grasp poses in the robot base frame (x, y, z, qw, qx, qy, qz), the grasped part's width (m), the fraction of the last joint's travel that counts as open, kind (0 none, 1 lock, 2 drawer), finger contact bits (1 left, 2 right).","type":"object","properties":{"seq":{"type":"integer"},"step":{"type":"integer"},"time":{"type":"number"},"joint_positions":{"type":"array","items":{"type":"number"}},"travels":{"type":"array","items":{"type":"number"}},"base_pose":{"type":"array","items":{"type":"number"}},"grasp_pose":{"type":"array","items":{"type":"number"}},"grasp_width":{"type":"number"},"open_fraction":{"type":"number"},"kind":{"type":"integer"},"finger_contacts":{"type":"integer"}}}"#;
+
 /// Sidecar → runtime, on request: simulator truth. Only the scripted demonstrator and success
 /// evaluation read it; policies never see it (it is not part of [`RobotState`]).
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend, Serialize)]
@@ -279,6 +283,17 @@ impl From<&PrivilegedState> for MechanismTruth {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_truth_schema_names_every_field_recorded() {
+        let schema: serde_json::Value = serde_json::from_str(SCHEMA_PRIVILEGED_STATE).unwrap();
+        let mut described: Vec<&String> = schema["properties"].as_object().unwrap().keys().collect();
+        let value = serde_json::to_value(PrivilegedState::default()).unwrap();
+        let mut recorded: Vec<&String> = value.as_object().unwrap().keys().collect();
+        described.sort();
+        recorded.sort();
+        assert_eq!(described, recorded);
+    }
 
     #[test]
     fn the_truth_converts_to_the_domain_type() {

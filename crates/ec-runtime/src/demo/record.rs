@@ -15,7 +15,9 @@ use ec_rig::frames::RobotFrames;
 use ec_rig::recorder::Recorder;
 use ec_rig::sidecar::SessionConfig;
 
-use super::watch::{grasp, DemoError, Watch, SCHEMA_MARKER, SCHEMA_PRIVILEGED, TOPIC_PRIVILEGED};
+use ec_rig::messages::SCHEMA_PRIVILEGED_STATE;
+
+use super::watch::{grasp, DemoError, Watch, SCHEMA_MARKER, TOPIC_PRIVILEGED};
 
 #[derive(Debug, Clone)]
 pub struct DemoOptions {
@@ -89,7 +91,7 @@ pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
     meta.insert("demonstration".into(), options.out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
     let mut truth_recorder = Recorder::create(&truth_out, &meta)?;
     truth_recorder.add_topic(TOPIC_MARKER, "ec.Marker", SCHEMA_MARKER)?;
-    truth_recorder.add_topic(TOPIC_PRIVILEGED, "ec.PrivilegedState", SCHEMA_PRIVILEGED)?;
+    truth_recorder.add_topic(TOPIC_PRIVILEGED, "ec.PrivilegedState", SCHEMA_PRIVILEGED_STATE)?;
     let mut watch = Watch::new(&robot, Some((recorder, truth_recorder)));
     let settings = GraspSettings { approach_distance: options.approach_distance, approach_frames: options.approach_frames, bar_turns: true };
     let (mut hand, grasped) = grasp(&robot, &options.session, &mut watch, &mut rng, settings)?;

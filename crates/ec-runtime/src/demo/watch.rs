@@ -16,7 +16,6 @@ use ec_rig::sidecar::{SessionConfig, SimError, SimSession};
 
 pub const TOPIC_PRIVILEGED: &str = "/privileged/mechanism";
 pub(super) const SCHEMA_MARKER: &str = r#"{"title":"ec.Marker","description":"An event of a demonstration: approach_start, grasp_closed, opening_done.","type":"object","properties":{"timestamp":{"type":"object"},"name":{"type":"string"},"time":{"type":"number"}}}"#;
-pub(super) const SCHEMA_PRIVILEGED: &str = r#"{"title":"ec.PrivilegedState","description":"Simulator truth (never used by policies): mechanism joints, travels, base and true grasp poses, finger contacts.","type":"object"}"#;
 
 #[derive(Debug, thiserror::Error)]
 pub enum DemoError {

@@ -9,7 +9,9 @@ use ec_rig::recorder::RecordOptions;
 use ec_rig::recorder::{RecordError, Recorder};
 use ec_rig::session::Fnv;
 
-use super::types::{recording_path, Job, PolicyEntry, TrialsOptions, SCHEMA_TRUTH, TOPIC_TRUTH};
+use ec_rig::messages::SCHEMA_PRIVILEGED_STATE;
+
+use super::types::{recording_path, Job, PolicyEntry, TrialsOptions, TOPIC_TRUTH};
 
 /// The trial's recording (when `--record-every` is not 0), its truth topic and `topics` added:
 /// (topic, schema name, schema). `subject`: the metadata key of the trialled file.
@@ -36,7 +38,7 @@ pub(crate) fn trial_recorder(
         ("method".to_string(), entry.method.clone()),
     ]);
     let mut r = Recorder::create_with(&path, &meta, RecordOptions { overwrite: true })?;
-    r.add_topic(TOPIC_TRUTH, "ec.PrivilegedState", SCHEMA_TRUTH)?;
+    r.add_topic(TOPIC_TRUTH, "ec.PrivilegedState", SCHEMA_PRIVILEGED_STATE)?;
     for (topic, name, schema) in topics {
         r.add_topic(topic, name, schema)?;
     }

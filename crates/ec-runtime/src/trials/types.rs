@@ -11,7 +11,6 @@ use serde::{Deserialize, Serialize};
 
 pub const TOPIC_TRUTH: &str = "/trial/truth";
 pub const TOPIC_STEP: &str = "/trial/step";
-pub(crate) const SCHEMA_TRUTH: &str = r#"{"title":"ec.PrivilegedState","description":"Simulator truth for the judge (never seen by the policy): mechanism joints (lock: lift, slide m; drawer: handle rad, drawer m), travels, finger contacts.","type":"object"}"#;
 /// Which part of Table I a run measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
