@@ -33,8 +33,8 @@ pub const MOVE_DURATION_S: f64 = 3.0;
 /// The lift after closing (m): short, so a lock's knob stays in its vertical slot.
 pub const LIFT_M: f64 = 0.02;
 
-const SCHEMA_GRASP_PHASE: &str =
-    r#"{"title":"ec.GraspPhase","description":"The visual grasp's phase from this time on, and each estimate (base frame).","type":"object"}"#;
+const SCHEMA_GRASP_PHASE: &str = r#"{"title":"ec.GraspPhase","description":"The visual grasp's phase from this time on (observe, search, approach, descend, close, lift).","type":"object","properties":{"timestamp":{"type":"object"},"phase":{"type":"string"}}}"#;
+const SCHEMA_GRASP_ESTIMATE: &str = r#"{"title":"ec.GraspEstimate","description":"A grasp pose estimated from one look: the detection's score, the TCP position (m) and orientation (qw, qx, qy, qz) to grasp at, robot base frame.","type":"object","properties":{"timestamp":{"type":"object"},"score":{"type":"number"},"position":{"type":"array","items":{"type":"number"}},"orientation":{"type":"array","items":{"type":"number"}}}}"#;
 const TOPIC_ESTIMATE: &str = "/grasp/estimate";
 
 struct Watch<'a> {
@@ -169,7 +169,7 @@ pub(crate) fn run_grasp_trial(
         [rng.random_range(-MOVE_RANGE[0]..=MOVE_RANGE[0]), rng.random_range(-MOVE_RANGE[1]..=MOVE_RANGE[1]), rng.random_range(-MOVE_RANGE[2]..=MOVE_RANGE[2])];
     sim.move_base(moved[0], moved[1], moved[2], MOVE_DURATION_S)?;
 
-    let topics = [(TOPIC_STEP, "ec.GraspPhase", SCHEMA_GRASP_PHASE), (TOPIC_ESTIMATE, "ec.GraspEstimate", SCHEMA_GRASP_PHASE)];
+    let topics = [(TOPIC_STEP, "ec.GraspPhase", SCHEMA_GRASP_PHASE), (TOPIC_ESTIMATE, "ec.GraspEstimate", SCHEMA_GRASP_ESTIMATE)];
     let mut recorder = trial_recorder(options, entry, job, seed, "model", &topics)?;
     if let Some(r) = recorder.as_mut() {
         images::add_image_topics(r)?;
