@@ -20,8 +20,7 @@ fn fixture() -> &'static Fixture {
     static F: OnceLock<Fixture> = OnceLock::new();
     F.get_or_init(|| {
         let d = dir("contact", "fixture");
-        let lock_demo = d.join("lock1.mcap");
-        ok(ec(&["demo", "record", "--scene", "lock1", "--seed", "0", "--out", s(&lock_demo)]));
+        let lock_demo = record_demo(&d, "lock1", "lock1.mcap");
         let lock_policy = d.join("lock1-aug.json");
         let aug_record = d.join("lock1-aug.mcap");
         ok(ec(&["augment", "contact", "--demo", s(&lock_demo), "--out", s(&lock_policy), "--record", s(&aug_record)]));

@@ -10,7 +10,7 @@ use ec_augment::demonstrator::{Probe, SIDE_PUSH_FORCE};
 use ec_augment::segment::angle_between;
 use ec_rig::sidecar::SessionConfig;
 use ec_runtime::demo::{self, DemoOptions};
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+use nalgebra::Isometry3;
 
 fn scene(name: &str, seed: u64) -> SessionConfig {
     SessionConfig { scene: name.into(), seed, ..SessionConfig::default() }
@@ -60,15 +60,18 @@ fn mcap_messages(path: &Path) -> (Vec<(String, u64, serde_json::Value)>, Vec<Str
 }
 
 fn pose7(v: &serde_json::Value) -> Isometry3<f64> {
-    let a: Vec<f64> = serde_json::from_value(v.clone()).unwrap();
-    Isometry3::from_parts(Translation3::new(a[0], a[1], a[2]), UnitQuaternion::from_quaternion(Quaternion::new(a[3], a[4], a[5], a[6])))
+    ec_rig::messages::pose_from_wire(&serde_json::from_value(v.clone()).unwrap())
+}
+
+/// The probe on every lock (scene seed `seed`), one at a time.
+fn probe_each_lock(seed: u64, probe: Probe) -> Vec<(&'static str, demo::ProbeResult)> {
+    let _guard = serial();
+    LOCKS.iter().map(|lock| (*lock, demo::probe(&scene(lock, seed), probe).unwrap())).collect()
 }
 
 #[test]
 fn sliding_a_lock_before_lifting_does_not_open_it() {
-    let _guard = serial();
-    for lock in LOCKS {
-        let r = demo::probe(&scene(lock, 1), Probe::SlideBeforeLift).unwrap();
+    for (lock, r) in probe_each_lock(1, Probe::SlideBeforeLift) {
         let [lift, slide] = r.end.joint_positions;
         assert!(slide < 0.1 * r.end.travels[1], "{lock}: slid {slide} m of {} before lifting", r.end.travels[1]);
         assert!(lift < 0.005, "{lock}: lift {lift}");
@@ -81,9 +84,7 @@ fn sliding_a_lock_before_lifting_does_not_open_it() {
 
 #[test]
 fn lifting_a_lock_without_sideways_force_overshoots_the_channel() {
-    let _guard = serial();
-    for lock in LOCKS {
-        let r = demo::probe(&scene(lock, 2), Probe::LiftWithoutSideForce).unwrap();
+    for (lock, r) in probe_each_lock(2, Probe::LiftWithoutSideForce) {
         let [lift, slide] = r.after_first_motion.joint_positions;
         let junction = r.after_first_motion.travels[0];
         // The pin ends above the junction (beyond half the ≤ 1.5 mm clearance), not in the channel.

@@ -21,8 +21,7 @@ fn fixture() -> &'static Fixture {
     static FIXTURE: OnceLock<Fixture> = OnceLock::new();
     FIXTURE.get_or_init(|| {
         let d = dir("vision", "fixture");
-        let demo = d.join("lock1-demo.mcap");
-        ok(ec(&["demo", "record", "--scene", "lock1", "--seed", "0", "--out", s(&demo)]));
+        let demo = record_demo(&d, "lock1", "lock1-demo.mcap");
         let dataset = d.join("dataset.mcap");
         let out = ok(ec(&["augment", "vision", "--demo", s(&demo), "--out", s(&dataset), "--images", "120", "--json"]));
         Fixture { demo, dataset, summary: json(&out) }

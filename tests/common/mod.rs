@@ -75,6 +75,13 @@ pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `ec demo record` of `scene` (scene seed 0) into `dir/name`.
+pub fn record_demo(dir: &Path, scene: &str, name: &str) -> PathBuf {
+    let demo = dir.join(name);
+    ok(ec(&["demo", "record", "--scene", scene, "--seed", "0", "--out", s(&demo)]));
+    demo
+}
+
 /// Every file below `dir`.
 pub fn walk(dir: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();

@@ -99,7 +99,12 @@ mod tests {
                 let t = 0.1 * i as f64;
                 let z = if t < 1.0 { 0.2 - 0.1 * t } else { 0.1 - 0.004 * (t - 1.0).min(0.5) };
                 let width = if t < 1.0 { 0.08 } else { (0.08 - 0.1 * (t - 1.0)).max(0.03) };
-                DemoSample { time: t, pose: Isometry3::from_parts(Translation3::new(0.5, 0.0, z), UnitQuaternion::identity()), wrench: Vector6::zeros(), gripper_width: width }
+                DemoSample {
+                    time: t,
+                    pose: Isometry3::from_parts(Translation3::new(0.5, 0.0, z), UnitQuaternion::identity()),
+                    wrench: Vector6::zeros(),
+                    gripper_width: width,
+                }
             })
             .collect();
         let demo = Demonstration { samples };

@@ -164,7 +164,11 @@ fn runtime_error(e: &anyhow::Error) -> PyErr {
     let message = format!("{e:#}");
     if e.chain().any(|c| c.is::<ec_augment::PolicyError>()) {
         PolicyError::new_err(message)
-    } else if e.chain().any(|c| c.is::<::ec_runtime::augment::contact::ContactDemoError>() || c.is::<::ec_runtime::augment::demonstration::DemonstrationError>() || c.is::<::ec_rig::demo_file::DemoFileError>()) {
+    } else if e.chain().any(|c| {
+        c.is::<::ec_runtime::augment::contact::ContactDemoError>()
+            || c.is::<::ec_runtime::augment::demonstration::DemonstrationError>()
+            || c.is::<::ec_rig::demo_file::DemoFileError>()
+    }) {
         DemonstrationError::new_err(message)
     } else if e.chain().any(|c| c.is::<::ec_rig::sidecar::SimError>()) {
         SidecarError::new_err(message)

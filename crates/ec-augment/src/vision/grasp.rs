@@ -452,30 +452,29 @@ mod tests {
         assert_eq!(fusion.rejected, 0);
     }
 
+    /// A fusion fed `runs` of (yaw in degrees, edge ratio, how many looks); its last yaw.
+    fn fused(runs: &[(f64, f64, usize)]) -> (YawFusion, f64) {
+        let (mut fusion, params) = (YawFusion::default(), YawParams::default());
+        let mut yaw = 0.0;
+        for &(degrees, ratio, looks) in runs {
+            for _ in 0..looks {
+                yaw = fusion.add(deg(degrees), ratio, &params);
+            }
+        }
+        (fusion, yaw)
+    }
+
     #[test]
     fn a_run_of_weak_flipped_looks_does_not_turn_the_grasp() {
-        let (mut fusion, params) = (YawFusion::default(), YawParams::default());
-        for _ in 0..20 {
-            fusion.add(deg(10.0), 5.0, &params);
-        }
         // Close views cut by the image: 90° off, edge ratios just above the gate.
-        for _ in 0..8 {
-            fusion.add(deg(-80.0), 1.8, &params);
-        }
+        let (fusion, _) = fused(&[(10.0, 5.0, 20), (-80.0, 1.8, 8)]);
         assert!((fusion.yaw().unwrap() - deg(10.0)).abs() < 1e-9);
         assert_eq!(fusion.rejected, 8);
     }
 
     #[test]
     fn strong_agreeing_looks_win_over_a_faded_estimate() {
-        let (mut fusion, params) = (YawFusion::default(), YawParams::default());
-        for _ in 0..3 {
-            fusion.add(deg(10.0), 1.5, &params);
-        }
-        let mut yaw = 0.0;
-        for _ in 0..4 {
-            yaw = fusion.add(deg(-70.0), 6.0, &params);
-        }
+        let (_, yaw) = fused(&[(10.0, 1.5, 3), (-70.0, 6.0, 4)]);
         assert!(wrap_half_turn(yaw - deg(-70.0)).abs() < deg(1.0), "fused {:.1}°", yaw.to_degrees());
     }
 }

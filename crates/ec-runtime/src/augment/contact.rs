@@ -9,9 +9,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use ec_augment::{take_demonstrated_grasp, ContactParams, Phase, Policy, Segment, SegmentationParams};
-use ec_control::{
-    AdaptiveGains, ArmEndEffector, EeCommand, Interrupt, Plant,
-};
+use ec_control::{AdaptiveGains, ArmEndEffector, EeCommand, Interrupt, Plant};
 use serde::Serialize;
 use serde_json::json;
 

@@ -54,3 +54,14 @@ pub fn prepare_output(option: &str, path: &std::path::Path, force: bool) -> anyh
         Ok(_) => std::fs::remove_file(path).map_err(|e| anyhow::anyhow!("{option}: cannot replace {}: {e}", path.display())),
     }
 }
+
+/// Prints a command's summary: as JSON with `--json` (one object, for scripts), else the lines
+/// `text` prints for people.
+pub fn print_summary<T: serde::Serialize>(json: bool, summary: &T, text: impl FnOnce(&T)) -> anyhow::Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(summary)?);
+    } else {
+        text(summary);
+    }
+    Ok(())
+}

@@ -109,9 +109,7 @@ fn run_vision(demo: PathBuf, out: PathBuf, images: usize, method: Method, seed: 
     };
     let options = VisionOptions { demo, out, images, seed, urdf: ec_rig::env::default_urdf(), overwrite: force, method, progress: !json };
     let summary = vision::build_dataset(&options)?;
-    if json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
-    } else {
+    super::args::print_summary(json, &summary, |summary| {
         println!(
             "{} dataset: {} images ({} positives, {} out of view, {} occluded) → {}",
             summary.kind,
@@ -131,7 +129,7 @@ fn run_vision(demo: PathBuf, out: PathBuf, images: usize, method: Method, seed: 
         if summary.interrupted {
             println!("  interrupted: the dataset holds the frames captured until then");
         }
-    }
+    })?;
     Ok(if summary.interrupted { ExitCode::from(130) } else { ExitCode::SUCCESS })
 }
 
@@ -147,9 +145,7 @@ fn run_contact(demo: PathBuf, out: PathBuf, method: Method, record: Option<PathB
         Method::Augmented => contact::augment(&options)?,
         Method::Demonstration => contact::demonstration_policy(&options)?,
     };
-    if json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
-    } else {
+    super::args::print_summary(json, &summary, |summary| {
         println!("{} policy with {} steps → {}", summary.kind, summary.steps, summary.policy.display());
         for line in &summary.summary {
             println!("  {line}");
@@ -161,7 +157,7 @@ fn run_contact(demo: PathBuf, out: PathBuf, method: Method, record: Option<PathB
             println!("recording: {}", r.display());
         }
         println!("{:.1} s simulated in {:.1} s", summary.sim_time_s, summary.wall_time_s);
-    }
+    })?;
     Ok(ExitCode::SUCCESS)
 }
 

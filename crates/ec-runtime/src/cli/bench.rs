@@ -124,18 +124,28 @@ fn bench_scene(steps: u64, json: bool) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A fresh folder for a benchmark's files, removed when it is done.
+fn work_dir(what: &str) -> anyhow::Result<std::path::PathBuf> {
+    let dir = std::env::temp_dir().join(format!("ec-bench-{what}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
+}
+
+/// A demonstration of lock 1, scene seed 0, into `dir`, when the benchmark was given none.
+fn lock1_demonstration(dir: &std::path::Path) -> anyhow::Result<std::path::PathBuf> {
+    let session = ec_rig::sidecar::SessionConfig { scene: "lock1".into(), seed: 0, ..Default::default() };
+    let options = ec_runtime::demo::DemoOptions { session, out: dir.join("demo.mcap"), ..ec_runtime::demo::DemoOptions::default() };
+    Ok(ec_runtime::demo::record(&options)?.out)
+}
+
 fn bench_trials(policy: Option<std::path::PathBuf>, scene: &str, trials: u32, json: bool) -> anyhow::Result<()> {
     anyhow::ensure!(trials >= 2, "--trials: need at least 2, got {trials}");
-    let work = std::env::temp_dir().join(format!("ec-bench-trials-{}", std::process::id()));
-    std::fs::create_dir_all(&work)?;
+    let work = work_dir("trials")?;
     let policy = match policy {
         Some(p) => p,
         None => {
             progress("a lock 1 demonstration and its augmentation");
-            let demo = work.join("demo.mcap");
-            let mut options = ec_runtime::demo::DemoOptions { out: demo.clone(), ..Default::default() };
-            options.session.scene = "lock1".into();
-            ec_runtime::demo::record(&options)?;
+            let demo = lock1_demonstration(&work)?;
             let out = work.join("policy.json");
             let augment = ec_runtime::augment::contact::AugmentOptions {
                 demo,
@@ -171,15 +181,12 @@ fn bench_trials(policy: Option<std::path::PathBuf>, scene: &str, trials: u32, js
 
 fn bench_vision(demo: Option<std::path::PathBuf>, model: Option<std::path::PathBuf>, images: usize, trials: u32, json: bool) -> anyhow::Result<()> {
     anyhow::ensure!(images > 0, "--images must be at least 1 (got 0)");
-    let dir = std::env::temp_dir().join(format!("ec-bench-vision-{}", std::process::id()));
-    std::fs::create_dir_all(&dir)?;
+    let dir = work_dir("vision")?;
     let demo = match demo {
         Some(d) => d,
         None => {
             progress("a demonstration of lock 1 (scene seed 0)");
-            let session = ec_rig::sidecar::SessionConfig { scene: "lock1".into(), seed: 0, ..Default::default() };
-            let options = ec_runtime::demo::DemoOptions { session, out: dir.join("demo.mcap"), ..ec_runtime::demo::DemoOptions::default() };
-            ec_runtime::demo::record(&options)?.out
+            lock1_demonstration(&dir)?
         }
     };
     let result = ec_runtime::bench::run_vision(&demo, model.as_deref(), images, trials, &dir, progress)?;

@@ -66,9 +66,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
                 ..DemoOptions::default()
             };
             let summary = demo::record(&options)?;
-            if json {
-                println!("{}", serde_json::to_string(&summary)?);
-            } else {
+            super::args::print_summary(json, &summary, |summary| {
                 println!(
                     "{} seed {}: opened ({:.0} %), {} camera frames, opening took {:.1} s with applied force p95 {:.1} N (peak {:.1} N) -> {} (truth: {})",
                     summary.scene,
@@ -81,7 +79,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
                     summary.out.display(),
                     summary.truth.display()
                 );
-            }
+            })?;
         }
         Command::Segments { file, json } => {
             let demo = ec_rig::demo_file::read(&file)?;

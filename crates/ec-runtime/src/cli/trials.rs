@@ -54,6 +54,18 @@ pub struct Common {
     json: bool,
 }
 
+/// A figure of trial recordings: one row (or curve) per recording.
+#[derive(Debug, ClapArgs)]
+pub struct Figure {
+    #[arg(required = true)]
+    recordings: Vec<PathBuf>,
+    /// A label per recording (default: the file name).
+    #[arg(long = "label")]
+    labels: Vec<String>,
+    #[arg(long, value_name = "FILE.png")]
+    out: PathBuf,
+}
+
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Opening (Table I "Open"): the privileged planner grasps (the same for every method), the
@@ -78,34 +90,19 @@ pub enum Command {
     #[command(
         after_help = "Example:\n  ec trials plot runs/trials/recordings/aug-*/lock1/trial-000.mcap runs/trials/recordings/baseline-*/lock1/trial-000.mcap --label augmented --label baseline --out docs/images/open_trials.png"
     )]
-    Plot {
-        #[arg(required = true)]
-        recordings: Vec<PathBuf>,
-        /// A label per recording (default: the file name).
-        #[arg(long = "label")]
-        labels: Vec<String>,
-        #[arg(long, value_name = "FILE.png")]
-        out: PathBuf,
-    },
+    Plot(Figure),
     /// A strip of wrist-camera frames from grasp-trial recordings, one row each, with the
     /// detections drawn.
     #[command(
         after_help = "Example:\n  ec trials strip runs/grasp/recordings/aug-*/lock1/trial-000.mcap runs/grasp/recordings/baseline-*/lock1/trial-000.mcap --label augmented --label baseline --out docs/images/grasp_trials.png"
     )]
-    Strip {
-        #[arg(required = true)]
-        recordings: Vec<PathBuf>,
-        #[arg(long = "label")]
-        labels: Vec<String>,
-        #[arg(long, value_name = "FILE.png")]
-        out: PathBuf,
-    },
+    Strip(Figure),
 }
 
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     let mut grasp_params = None;
     let (experiment, policies, c) = match command {
-        Command::Strip { recordings, labels, out } => {
+        Command::Strip(Figure { recordings, labels, out }) => {
             let mut command = ec_rig::env::perception_module("detector")?;
             command.arg("strip").args(&recordings);
             for l in &labels {
@@ -119,7 +116,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
             grasp_params = a.grasp_params;
             (Experiment::Grasp, a.models, a.common)
         }
-        Command::Plot { recordings, labels, out } => {
+        Command::Plot(Figure { recordings, labels, out }) => {
             let trials: Vec<(String, PathBuf)> = recordings
                 .iter()
                 .enumerate()

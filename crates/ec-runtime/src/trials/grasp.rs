@@ -253,24 +253,17 @@ pub(crate) fn run_grasp_trial(
         timed_out: watch.trial.timed_out(),
     });
     Ok(TrialResult {
-        experiment: options.experiment,
-        method: entry.method.clone(),
-        policy: entry.path.display().to_string(),
-        scene: job.scene.clone(),
-        index: job.index,
-        scene_seed: seed,
         outcome: verdict.outcome(),
         reason: verdict.reason(),
         progress: final_truth.progress(),
         max_first_joint: truth.joint_positions[0],
         peak_force_n: watch.trial.peak_force,
         grasp_kept: final_truth.grasped(),
-        steps: Vec::new(),
-        aborted_by: None,
         sim_time_s: sim_time,
         wall_time_s: wall.elapsed().as_secs_f64(),
         recording,
         state_digest: watch.trial.digest(),
         grasp: Some(details),
+        ..TrialResult::of(options, entry, job)
     })
 }

@@ -79,12 +79,6 @@ pub(crate) fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &Po
         timed_out: watch.timed_out(),
     });
     Ok(TrialResult {
-        experiment: options.experiment,
-        method: entry.method.clone(),
-        policy: entry.path.display().to_string(),
-        scene: job.scene.clone(),
-        index: job.index,
-        scene_seed: seed,
         outcome: verdict.outcome(),
         reason: verdict.reason(),
         progress: truth.progress(),
@@ -97,7 +91,7 @@ pub(crate) fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &Po
         wall_time_s: wall.elapsed().as_secs_f64(),
         recording,
         state_digest: watch.digest(),
-        grasp: None,
+        ..TrialResult::of(options, entry, job)
     })
 }
 

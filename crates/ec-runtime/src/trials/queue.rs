@@ -17,7 +17,7 @@ use serde::Serialize;
 use super::grasp::{grasp_params, run_grasp_trial};
 use super::open::run_trial;
 use super::table::{cells, running_rates, write_tables, Cell};
-use super::types::{check_scenes, result_path, scene_seed, write_atomic, Experiment, Job, PolicyEntry, Subject, TrialResult, TrialsError, TrialsOptions};
+use super::types::{check_scenes, result_path, write_atomic, Experiment, Job, PolicyEntry, Subject, TrialResult, TrialsError, TrialsOptions};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct TrialsReport {
@@ -167,25 +167,5 @@ fn progress_bar(show: bool, total: u64) -> Option<indicatif::ProgressBar> {
 
 fn errored(options: &TrialsOptions, entry: &PolicyEntry, job: &Job, error: &anyhow::Error) -> TrialResult {
     tracing::warn!("trial {} {} #{}: errored: {error:#}", entry.id, job.scene, job.index);
-    TrialResult {
-        experiment: options.experiment,
-        method: entry.method.clone(),
-        policy: entry.path.display().to_string(),
-        scene: job.scene.clone(),
-        index: job.index,
-        scene_seed: scene_seed(options.seed, job.index),
-        outcome: Outcome::Errored,
-        reason: Some(format!("{error:#}")),
-        progress: 0.0,
-        max_first_joint: 0.0,
-        peak_force_n: 0.0,
-        grasp_kept: false,
-        steps: Vec::new(),
-        aborted_by: None,
-        sim_time_s: 0.0,
-        wall_time_s: 0.0,
-        recording: None,
-        state_digest: String::new(),
-        grasp: None,
-    }
+    TrialResult { outcome: Outcome::Errored, reason: Some(format!("{error:#}")), ..TrialResult::of(options, entry, job) }
 }

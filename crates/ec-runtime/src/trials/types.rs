@@ -97,6 +97,34 @@ pub struct TrialResult {
     pub grasp: Option<GraspDetails>,
 }
 
+impl TrialResult {
+    /// The result of `job` before it ran: who and what it is, nothing measured (errored until a
+    /// judge says otherwise).
+    pub(crate) fn of(options: &TrialsOptions, entry: &PolicyEntry, job: &Job) -> Self {
+        TrialResult {
+            experiment: options.experiment,
+            method: entry.method.clone(),
+            policy: entry.path.display().to_string(),
+            scene: job.scene.clone(),
+            index: job.index,
+            scene_seed: scene_seed(options.seed, job.index),
+            outcome: Outcome::Errored,
+            reason: None,
+            progress: 0.0,
+            max_first_joint: 0.0,
+            peak_force_n: 0.0,
+            grasp_kept: false,
+            steps: Vec::new(),
+            aborted_by: None,
+            sim_time_s: 0.0,
+            wall_time_s: 0.0,
+            recording: None,
+            state_digest: String::new(),
+            grasp: None,
+        }
+    }
+}
+
 /// The scene seed of trial `index`: the same for every method (paired comparison), far from
 /// the small seeds demonstrations use.
 pub fn scene_seed(seed: u64, index: u32) -> u64 {
