@@ -8,8 +8,7 @@
 //! drives a [`Plant`] of end-effector states; nothing privileged is reachable from here.
 
 use ec_control::{
-    run, AdaptiveCompliant, AdaptiveGains, AdaptiveTask, Direction, EeCommand, EeState, Event, EventThresholds, Hold, Interrupt, Plant, PoseMove, RunError,
-    RunLimits,
+    run, AdaptiveCompliant, AdaptiveGains, AdaptiveTask, Direction, EeCommand, EePlant, Event, EventThresholds, Hold, Interrupt, PoseMove, RunError, RunLimits,
 };
 use nalgebra::{Isometry3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -194,7 +193,7 @@ fn test_hypothesis<P>(
     observe: &mut Observer<P>,
 ) -> RunResult<HypothesisTest, P::Error>
 where
-    P: Plant<State = EeState, Command = EeCommand>,
+    P: EePlant,
 {
     let start = plant.state().pose;
     let linear = direction.is_linear();
@@ -263,7 +262,7 @@ where
 /// Runs the adaptive controller of one step; returns its record.
 fn run_step<P>(plant: &mut P, index: usize, task: AdaptiveTask, gains: &AdaptiveGains, observe: &mut Observer<P>) -> RunResult<StepRecord, P::Error>
 where
-    P: Plant<State = EeState, Command = EeCommand>,
+    P: EePlant,
 {
     let t0 = plant.state().time;
     let limits = limits_for(&task, plant.dt());
@@ -290,7 +289,7 @@ pub fn augment_contact<P>(
     observe: &mut Observer<P>,
 ) -> RunResult<Policy, P::Error>
 where
-    P: Plant<State = EeState, Command = EeCommand>,
+    P: EePlant,
 {
     let frame = canonical_grasp_frame(&plant.state().pose);
     let gravity = Vector3::from(params.gravity);
@@ -382,7 +381,7 @@ pub struct Execution {
 /// ends on an event not in its `end_on` aborts. Holds still for `final_hold_s` at the end.
 pub fn execute<P>(plant: &mut P, policy: &Policy, gripper_force: f64, final_hold_s: f64, observe: &mut Observer<P>) -> RunResult<Execution, P::Error>
 where
-    P: Plant<State = EeState, Command = EeCommand>,
+    P: EePlant,
 {
     let frame = canonical_grasp_frame(&plant.state().pose);
     let mut records = Vec::new();

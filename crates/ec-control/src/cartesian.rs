@@ -40,6 +40,12 @@ pub struct EeCommand {
     pub gripper_force: f64,
 }
 
+/// A plant of end-effector states and commands: what the behaviours (augmentation, policies, the
+/// visual grasp) drive, over the arm ([`ArmEndEffector`]) or a test plant.
+pub trait EePlant: Plant<State = EeState, Command = EeCommand> {}
+
+impl<P: Plant<State = EeState, Command = EeCommand>> EePlant for P {}
+
 impl EeCommand {
     /// Hold `pose` with the gripper at `gripper_width`.
     pub fn hold(pose: Isometry3<f64>, gripper_width: f64, gripper_force: f64) -> Self {

@@ -7,7 +7,7 @@
 use std::ffi::{c_void, CString};
 use std::time::{Duration, Instant};
 
-use ::ec_rig::ipc::{publisher, subscriber, Doorbell, Side};
+use ::ec_rig::ipc::{Doorbell, Session, Side};
 use ::ec_rig::messages::{
     command_flags, command_kind, scene_kind, state_status, CameraFrame, Detections, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF,
 };
@@ -137,12 +137,14 @@ impl SidecarLoop {
         let iox = |what: &'static str| move |e: &dyn std::fmt::Debug| PyRuntimeError::new_err(format!("iceoryx2 {what}: {e:?}"));
         let node = NodeBuilder::new().create::<ipc::Service>().map_err(|e| iox("node")(&e))?;
         let ipc_err = |e: ::ec_rig::ipc::IpcError| PyRuntimeError::new_err(e.to_string());
-        let commands = subscriber::<JointCommand>(&node, prefix, "command", None).map_err(ipc_err)?;
-        let states = publisher::<RobotState>(&node, prefix, "state", None).map_err(ipc_err)?;
-        let frames = publisher::<CameraFrame>(&node, prefix, "camera", None).map_err(ipc_err)?;
-        let privileged = publisher::<PrivilegedState>(&node, prefix, "privileged", None).map_err(ipc_err)?;
-        let detections = publisher::<Detections>(&node, prefix, ::ec_rig::messages::channel::DETECTIONS, None).map_err(ipc_err)?;
-        let scene = subscriber::<SceneCommand>(&node, prefix, "scene", None).map_err(ipc_err)?;
+        use ::ec_rig::messages::channel;
+        let session = Session { node: &node, prefix };
+        let commands = session.subscriber::<JointCommand>(channel::COMMAND, None).map_err(ipc_err)?;
+        let states = session.publisher::<RobotState>(channel::STATE, None).map_err(ipc_err)?;
+        let frames = session.publisher::<CameraFrame>(channel::CAMERA, None).map_err(ipc_err)?;
+        let privileged = session.publisher::<PrivilegedState>(channel::PRIVILEGED, None).map_err(ipc_err)?;
+        let detections = session.publisher::<Detections>(channel::DETECTIONS, None).map_err(ipc_err)?;
+        let scene = session.subscriber::<SceneCommand>(channel::SCENE, None).map_err(ipc_err)?;
         let bell = if doorbell_fd >= 0 { Some(Doorbell::from_fd(doorbell_fd).map_err(|e| PyOSError::new_err(format!("doorbell: {e}")))?) } else { None };
         let zero = JointCommand::default();
         Ok(Self {

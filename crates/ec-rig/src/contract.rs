@@ -119,26 +119,16 @@ fn group(field: &'static str, bits: bool, values: &[(&'static str, u32)]) -> Con
 
 /// Every constant carried in a message field, by group.
 pub fn constants() -> BTreeMap<&'static str, ConstantGroup> {
-    use command_flags as f;
-    use command_kind as k;
-    use mechanism_kind as m;
-    use state_status as s;
-    BTreeMap::from([
-        ("command_kind", group("ec::JointCommand.kind", false, &[("STEP", k::STEP), ("PING", k::PING), ("RESET", k::RESET), ("SHUTDOWN", k::SHUTDOWN)])),
-        ("command_flags", group("ec::JointCommand.flags", true, &[("RENDER", f::RENDER), ("PRIVILEGED", f::PRIVILEGED), ("DETECT", f::DETECT)])),
-        (
-            "detections_status",
-            group(
-                "ec::Detections.status",
-                false,
-                &[("OK", detections_status::OK), ("NO_MODEL", detections_status::NO_MODEL), ("FAILED", detections_status::FAILED)],
-            ),
-        ),
-        ("scene_kind", group("ec::SceneCommand.kind", false, &[("MOVE_BASE", scene_kind::MOVE_BASE)])),
-        ("mechanism_kind", group("ec::PrivilegedState.kind", false, &[("NONE", m::NONE), ("LOCK", m::LOCK), ("DRAWER", m::DRAWER)])),
-        ("finger_contact", group("ec::PrivilegedState.finger_contacts", true, &[("LEFT", finger_contact::LEFT), ("RIGHT", finger_contact::RIGHT)])),
-        ("state_status", group("ec::RobotState.status", false, &[("OK", s::OK), ("SIM_UNSTABLE", s::SIM_UNSTABLE), ("BAD_COMMAND", s::BAD_COMMAND)])),
-    ])
+    let groups = [
+        ("command_kind", command_kind::GROUP),
+        ("command_flags", command_flags::GROUP),
+        ("detections_status", detections_status::GROUP),
+        ("scene_kind", scene_kind::GROUP),
+        ("mechanism_kind", mechanism_kind::GROUP),
+        ("finger_contact", finger_contact::GROUP),
+        ("state_status", state_status::GROUP),
+    ];
+    groups.into_iter().map(|(name, (field, bits, values))| (name, group(field, bits, values))).collect()
 }
 
 /// The channels of the session named `prefix`.

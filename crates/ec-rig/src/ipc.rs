@@ -49,41 +49,41 @@ pub struct Ports {
     _node: Node<ipc::Service>,
 }
 
-/// The publish-subscribe service `<prefix>/<channel>` carrying `T`, opened or created; the
-/// creator's `buffer` sets how many samples each subscriber queues.
-fn service<T: core::fmt::Debug + ZeroCopySend + 'static>(
-    node: &Node<ipc::Service>,
-    prefix: &str,
-    channel: &str,
-    buffer: Option<usize>,
-) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, IpcError> {
-    let name: ServiceName = service_name(prefix, channel).as_str().try_into().map_err(iox("service name"))?;
-    let builder = node.service_builder(&name).publish_subscribe::<T>();
-    let builder = match buffer {
-        Some(n) => builder.subscriber_max_buffer_size(n),
-        None => builder,
-    };
-    builder.open_or_create().map_err(iox("open service"))
+/// The services of one session as one side sees them: the node its ports hang on, the prefix.
+pub struct Session<'a> {
+    pub node: &'a Node<ipc::Service>,
+    pub prefix: &'a str,
 }
 
-/// A publisher on `<prefix>/<channel>`.
-pub fn publisher<T: core::fmt::Debug + ZeroCopySend + 'static>(
-    node: &Node<ipc::Service>,
-    prefix: &str,
-    channel: &str,
-    buffer: Option<usize>,
-) -> Result<Publisher<ipc::Service, T, ()>, IpcError> {
-    service::<T>(node, prefix, channel, buffer)?.publisher_builder().create().map_err(iox("create publisher"))
-}
+/// What travels on a channel.
+pub trait Message: core::fmt::Debug + ZeroCopySend + 'static {}
 
-/// A subscriber on `<prefix>/<channel>`.
-pub fn subscriber<T: core::fmt::Debug + ZeroCopySend + 'static>(
-    node: &Node<ipc::Service>,
-    prefix: &str,
-    channel: &str,
-    buffer: Option<usize>,
-) -> Result<Subscriber<ipc::Service, T, ()>, IpcError> {
-    service::<T>(node, prefix, channel, buffer)?.subscriber_builder().create().map_err(iox("create subscriber"))
+impl<T: core::fmt::Debug + ZeroCopySend + 'static> Message for T {}
+
+type PortFactory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>;
+pub type Sender<T> = Publisher<ipc::Service, T, ()>;
+pub type Receiver<T> = Subscriber<ipc::Service, T, ()>;
+
+impl Session<'_> {
+    /// The publish-subscribe service `<prefix>/<channel>` carrying `T`, opened or created; the
+    /// creator's `buffer` sets how many samples each subscriber queues.
+    fn service<T: Message>(&self, channel: &str, buffer: Option<usize>) -> Result<PortFactory<T>, IpcError> {
+        let name: ServiceName = service_name(self.prefix, channel).as_str().try_into().map_err(iox("service name"))?;
+        let builder = self.node.service_builder(&name).publish_subscribe::<T>();
+        let builder = match buffer {
+            Some(n) => builder.subscriber_max_buffer_size(n),
+            None => builder,
+        };
+        builder.open_or_create().map_err(iox("open service"))
+    }
+
+    pub fn publisher<T: Message>(&self, channel: &str, buffer: Option<usize>) -> Result<Sender<T>, IpcError> {
+        self.service::<T>(channel, buffer)?.publisher_builder().create().map_err(iox("create publisher"))
+    }
+
+    pub fn subscriber<T: Message>(&self, channel: &str, buffer: Option<usize>) -> Result<Receiver<T>, IpcError> {
+        self.service::<T>(channel, buffer)?.subscriber_builder().create().map_err(iox("create subscriber"))
+    }
 }
 
 impl Ports {
@@ -92,17 +92,14 @@ impl Ports {
         let node = NodeBuilder::new().create::<ipc::Service>().map_err(iox("create node"))?;
         // Stale shared memory of crashed runs (dead nodes) is removed before we add our own.
         let _ = node.try_cleanup_dead_nodes();
-        Ok(Self {
-            prefix: prefix.to_string(),
-            commands: publisher::<JointCommand>(&node, prefix, channel::COMMAND, Some(4))?,
-            states: subscriber::<RobotState>(&node, prefix, channel::STATE, Some(4))?,
-            frames: subscriber::<CameraFrame>(&node, prefix, channel::CAMERA, Some(2))?,
-            scene: publisher::<SceneCommand>(&node, prefix, channel::SCENE, Some(8))?,
-            privileged: subscriber::<PrivilegedState>(&node, prefix, channel::PRIVILEGED, Some(2))?,
-            detections: subscriber::<Detections>(&node, prefix, channel::DETECTIONS, Some(2))?,
-            bell: Doorbell::create()?,
-            _node: node,
-        })
+        let session = Session { node: &node, prefix };
+        let commands = session.publisher::<JointCommand>(channel::COMMAND, Some(4))?;
+        let states = session.subscriber::<RobotState>(channel::STATE, Some(4))?;
+        let frames = session.subscriber::<CameraFrame>(channel::CAMERA, Some(2))?;
+        let scene = session.publisher::<SceneCommand>(channel::SCENE, Some(8))?;
+        let privileged = session.subscriber::<PrivilegedState>(channel::PRIVILEGED, Some(2))?;
+        let detections = session.subscriber::<Detections>(channel::DETECTIONS, Some(2))?;
+        Ok(Self { prefix: prefix.to_string(), commands, states, frames, scene, privileged, detections, bell: Doorbell::create()?, _node: node })
     }
 
     /// Sends a command and wakes the sidecar if it sleeps.

@@ -12,47 +12,68 @@ pub const ARM_DOF: usize = 7;
 pub const IMAGE_WIDTH: usize = 320;
 pub const IMAGE_HEIGHT: usize = 240;
 
-/// `JointCommand::kind` values.
-pub mod command_kind {
-    /// Apply the torques and advance the simulation one control period.
-    pub const STEP: u32 = 0;
-    /// Echo the state without stepping (round-trip measurement).
-    pub const PING: u32 = 1;
-    /// Reset the world to its initial state.
-    pub const RESET: u32 = 2;
-    /// Leave cleanly.
-    pub const SHUTDOWN: u32 = 3;
+/// A module of the constants one message field carries, and `GROUP`: the field, whether the values
+/// are bits, each name with its value (the message contract lists them from here).
+macro_rules! field_constants {
+    ($(#[$doc:meta])* $module:ident for $field:literal, bits: $bits:literal { $($(#[$cdoc:meta])* $name:ident = $value:literal,)* }) => {
+        $(#[$doc])*
+        pub mod $module {
+            $($(#[$cdoc])* pub const $name: u32 = $value;)*
+            /// The field, whether the values are bits, every (name, value).
+            pub const GROUP: (&str, bool, &[(&str, u32)]) = ($field, $bits, &[$((stringify!($name), $name)),*]);
+        }
+    };
 }
 
-/// `JointCommand::flags` bits.
-pub mod command_flags {
-    /// Render the wrist camera after the step and publish a `CameraFrame` before the state.
-    pub const RENDER: u32 = 1;
-    /// Publish the simulator's privileged truth (`PrivilegedState`) before the state.
-    pub const PRIVILEGED: u32 = 2;
-    /// The detect request (with `RENDER`): run the sidecar's detector on the frame it just
-    /// rendered and publish `Detections` before the state. The step waits for the detector
-    /// (lockstep), so results do not depend on CPU speed.
-    pub const DETECT: u32 = 4;
+field_constants! {
+    /// `JointCommand::kind` values.
+    command_kind for "ec::JointCommand.kind", bits: false {
+        /// Apply the torques and advance the simulation one control period.
+        STEP = 0,
+        /// Echo the state without stepping (round-trip measurement).
+        PING = 1,
+        /// Reset the world to its initial state.
+        RESET = 2,
+        /// Leave cleanly.
+        SHUTDOWN = 3,
+    }
 }
 
-/// `Detections::status` values.
-pub mod detections_status {
-    pub const OK: u32 = 0;
-    /// The sidecar was started without a model (`--model`).
-    pub const NO_MODEL: u32 = 1;
-    /// The detector raised; the sidecar's log says why.
-    pub const FAILED: u32 = 2;
+field_constants! {
+    /// `JointCommand::flags` bits.
+    command_flags for "ec::JointCommand.flags", bits: true {
+        /// Render the wrist camera after the step and publish a `CameraFrame` before the state.
+        RENDER = 1,
+        /// Publish the simulator's privileged truth (`PrivilegedState`) before the state.
+        PRIVILEGED = 2,
+        /// The detect request (with `RENDER`): run the sidecar's detector on the frame it just
+        /// rendered and publish `Detections` before the state. The step waits for the detector
+        /// (lockstep), so results do not depend on CPU speed.
+        DETECT = 4,
+    }
+}
+
+field_constants! {
+    /// `Detections::status` values.
+    detections_status for "ec::Detections.status", bits: false {
+        OK = 0,
+        /// The sidecar was started without a model (`--model`).
+        NO_MODEL = 1,
+        /// The detector raised; the sidecar's log says why.
+        FAILED = 2,
+    }
 }
 
 /// Most boxes one `Detections` carries (best score first).
 pub const MAX_DETECTIONS: usize = 8;
 
-/// `SceneCommand::kind` values.
-pub mod scene_kind {
-    /// Move the mechanism's base by (dx, dy, dyaw) over `duration` seconds of simulated time,
-    /// linearly, starting with the next step (a person nudging the lock while the robot approaches).
-    pub const MOVE_BASE: u32 = 1;
+field_constants! {
+    /// `SceneCommand::kind` values.
+    scene_kind for "ec::SceneCommand.kind", bits: false {
+        /// Move the mechanism's base by (dx, dy, dyaw) over `duration` seconds of simulated time,
+        /// linearly, starting with the next step (a person nudging the lock while the robot approaches).
+        MOVE_BASE = 1,
+    }
 }
 
 /// Channels of one session; the iceoryx2 service of a channel is `<prefix>/<channel>`
@@ -94,28 +115,34 @@ pub struct SceneCommand {
     pub duration: f64,
 }
 
-/// `PrivilegedState::kind` values.
-pub mod mechanism_kind {
-    pub const NONE: u32 = 0;
-    pub const LOCK: u32 = 1;
-    pub const DRAWER: u32 = 2;
+field_constants! {
+    /// `PrivilegedState::kind` values.
+    mechanism_kind for "ec::PrivilegedState.kind", bits: false {
+        NONE = 0,
+        LOCK = 1,
+        DRAWER = 2,
+    }
 }
 
-/// `PrivilegedState::finger_contacts` bits.
-pub mod finger_contact {
-    /// The left finger touches the grasped part.
-    pub const LEFT: u32 = 1;
-    /// The right finger touches the grasped part.
-    pub const RIGHT: u32 = 2;
+field_constants! {
+    /// `PrivilegedState::finger_contacts` bits.
+    finger_contact for "ec::PrivilegedState.finger_contacts", bits: true {
+        /// The left finger touches the grasped part.
+        LEFT = 1,
+        /// The right finger touches the grasped part.
+        RIGHT = 2,
+    }
 }
 
-/// `RobotState::status` values.
-pub mod state_status {
-    pub const OK: u32 = 0;
-    /// The simulation diverged (MuJoCo warning); the state is the last good one.
-    pub const SIM_UNSTABLE: u32 = 1;
-    /// The command could not be applied (non-finite torque reached the sidecar).
-    pub const BAD_COMMAND: u32 = 2;
+field_constants! {
+    /// `RobotState::status` values.
+    state_status for "ec::RobotState.status", bits: false {
+        OK = 0,
+        /// The simulation diverged (MuJoCo warning); the state is the last good one.
+        SIM_UNSTABLE = 1,
+        /// The command could not be applied (non-finite torque reached the sidecar).
+        BAD_COMMAND = 2,
+    }
 }
 
 /// Runtime → sidecar, once per control tick.

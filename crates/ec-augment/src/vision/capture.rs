@@ -1,7 +1,7 @@
 //! Driving the camera funnel: a pose move to its first point, then one set-point leg per point,
 //! each ending with a look on its last step, so frame `i` is rendered exactly at point `i`.
 
-use ec_control::{run, EeCommand, EeState, Eye, FollowSetpoint, Interrupt, Look, Plant, PoseMove, RunError, RunLimits};
+use ec_control::{run, EePlant, Eye, FollowSetpoint, Interrupt, Look, PoseMove, RunError, RunLimits};
 use nalgebra::Vector6;
 
 use super::funnel::FunnelPoint;
@@ -34,7 +34,7 @@ pub enum FunnelError<E: std::error::Error + 'static> {
 /// Moves along `points` with the fingers `opening` apart, a look at each.
 pub fn drive_funnel<P, O>(plant: &mut P, points: &[FunnelPoint], opening: f64, observer: &mut O) -> Result<(), FunnelError<P::Error>>
 where
-    P: Plant<State = EeState, Command = EeCommand> + Eye,
+    P: EePlant + Eye,
     O: FunnelObserver<P>,
 {
     let Some(first) = points.first() else { return Ok(()) };

@@ -6,7 +6,7 @@
 //! "nothing detected" is an outcome, not an error.
 
 use ec_control::{
-    run, CloseGripper, Controller, Detection, EeCommand, EeState, Event, Eye, Hold, Interrupt, Look, Pbvs, PbvsGains, Plant, PoseMove, RunError, RunLimits,
+    run, CloseGripper, Controller, Detection, EeCommand, EePlant, EeState, Event, Eye, Hold, Interrupt, Look, Pbvs, PbvsGains, PoseMove, RunError, RunLimits,
     RunOutcome,
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
@@ -146,7 +146,7 @@ impl YawFusion {
 
 impl<P, O> Session<'_, P, O>
 where
-    P: Plant<State = EeState, Command = EeCommand> + Eye,
+    P: EePlant + Eye,
     O: GraspObserver<P>,
 {
     fn now(&self) -> f64 {
@@ -408,7 +408,7 @@ pub fn estimate_grasp_with_yaw(look: &Look, detection: &Detection, params: &Gras
 /// Grasps what the detector finds; see the module docs.
 pub fn execute_grasp<P, O>(plant: &mut P, params: &GraspParams, observer: &mut O) -> Result<GraspOutcome, GraspError<P::Error>>
 where
-    P: Plant<State = EeState, Command = EeCommand> + Eye,
+    P: EePlant + Eye,
     O: GraspObserver<P>,
 {
     params.validate()?;
