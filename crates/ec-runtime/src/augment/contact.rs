@@ -126,7 +126,7 @@ pub fn augment(options: &AugmentOptions) -> anyhow::Result<AugmentSummary> {
                 rec.json(TOPIC_PHASE, raw.time, &phase_json(phase, raw.time))?;
                 last_phase = Some(phase.clone());
             }
-            rec.tick(&robot, raw.time - 0.001, &p.last_command, &p.last_safety, raw, None)
+            rec.tick(&robot, raw.time - p.dt(), &p.last_command, &p.last_safety, raw, None)
         })();
         result.map_err(|e| {
             failure = Some(e.to_string());

@@ -241,7 +241,7 @@ fn interrupted() -> Result<(), ec_control::Interrupt> {
 fn look_now(hand: &mut ArmEndEffector<SimRig>, width: f64) -> anyhow::Result<Look> {
     let pose = hand.state().pose;
     hand.inner_mut().request_look(false);
-    let mut hold = Hold::new(pose, 0.001, width, 20.0);
+    let mut hold = Hold::new(pose, hand.dt(), width, 20.0);
     run(hand, &mut hold, RunLimits { max_ticks: 1 }, |_, _| Ok(()))?;
     hand.inner_mut().take_look().context("the camera rendered no frame")
 }
