@@ -5,6 +5,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -43,6 +44,57 @@ def test_scenes_are_seeded():
     x, y, yaw = a.scene.placement
     assert scenes.LOCK_REGION["x"][0] <= x <= scenes.LOCK_REGION["x"][1]
     assert scenes.LOCK_REGION["y"][0] <= y <= scenes.LOCK_REGION["y"][1]
+
+
+def _appearance(world: World) -> dict[str, np.ndarray]:
+    """The table, floor (background) and light colours a scene's seed drew."""
+    m = world.model
+    table, floor = m.geom("table"), m.geom("floor")
+    out = {"table_rgba": table.rgba, "floor_rgba": floor.rgba, "ambient": m.vis.headlight.ambient}
+    if table.matid[0] >= 0:
+        mat = m.mat(table.matid[0])
+        tex = m.tex(mat.texid[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)])
+        out |= {"texrepeat": mat.texrepeat, "texture": m.tex_data[tex.adr[0] : tex.adr[0] + int(np.prod(tex.width) * np.prod(tex.height) * tex.nchannel[0])]}
+    for name in ("light0", "light1"):
+        light = m.light(name)
+        out |= {f"{name}_pos": light.pos, f"{name}_dir": light.dir, f"{name}_diffuse": light.diffuse}
+    return {k: np.array(v, copy=True) for k, v in out.items()}
+
+
+def test_background_scene_has_no_distractors_and_the_plain_placement():
+    plain, background = World.build("drawer1", 3), World.build("drawer1:background", 3)
+    assert background.scene.appearance and not background.scene.clutter
+    assert background.scene.distractors == []
+    bodies = [background.model.body(i).name for i in range(background.model.nbody)]
+    assert not [b for b in bodies if b.startswith("distractor")], bodies
+    assert background.model.nbody == plain.model.nbody and background.model.nq == plain.model.nq
+    assert background.scene.placement == plain.scene.placement
+    assert (background.data.qpos == plain.data.qpos).all()
+
+
+@pytest.mark.parametrize("seed", [3, 8])
+def test_background_scene_has_the_clutter_appearance(seed):
+    plain, clutter, background = (World.build(s, seed) for s in ("drawer1", "drawer1:clutter", "drawer1:background"))
+    assert clutter.scene.distractors and clutter.scene.appearance and clutter.scene.clutter
+    assert not plain.scene.appearance
+    got, want, base = _appearance(background), _appearance(clutter), _appearance(plain)
+    assert "texture" in got and got.keys() == want.keys()
+    for key in want:
+        np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+    for key in ("floor_rgba", "ambient", "light0_pos", "light1_pos", "light0_diffuse"):
+        assert not np.array_equal(got[key], base[key]), key
+    assert "texture" not in base
+    # Another seed draws another appearance.
+    other = _appearance(World.build("drawer1:background", seed + 1))
+    assert not np.array_equal(got["floor_rgba"], other["floor_rgba"])
+
+
+@pytest.mark.parametrize("scene", ["drawer1:night", "drawer1:background:clutter", "attic:background"])
+def test_unknown_scene_suffix_is_a_clear_error(scene):
+    with pytest.raises(scenes.UnknownSceneError, match=rf"unknown scene '{scene}'; available scenes: empty, .*':clutter'.*':background'"):
+        World.build(scene, 0)
+    with pytest.raises(scenes.UnknownSceneError):
+        scenes.parse(scene)
 
 
 LOCK_NAMES = [n for n, p in SPECS.items() if M.load_spec(p).kind == "lock"]

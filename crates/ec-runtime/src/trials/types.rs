@@ -170,7 +170,7 @@ pub fn available_mechanisms() -> Vec<String> {
 pub(crate) fn check_scenes(scenes: &[String]) -> Result<(), TrialsError> {
     let available = available_mechanisms();
     for scene in scenes {
-        let base = scene.strip_suffix(":clutter").unwrap_or(scene);
+        let base = scene.strip_suffix(":clutter").or_else(|| scene.strip_suffix(":background")).unwrap_or(scene);
         if !available.iter().any(|a| a == base) {
             return Err(TrialsError::UnknownScene { scene: scene.clone(), available: available.join(", ") });
         }

@@ -2,7 +2,7 @@
 scene randomisation, rendering, and the sidecar process that steps it for the runtime.
 
     world.py            the robot on its table, sensors, camera; World.build(scene, seed)
-    scenes.py           scene names, placement by seed, clutter
+    scenes.py           scene names, placement by seed, clutter, background
     mechanisms.py       build(spec, mechanism, pos, yaw); load_spec, available
       mechanism_spec.py   the spec types, reading and checking a spec file
       lock.py, drawer.py  the builders

@@ -1,9 +1,16 @@
 """Scenes: the table, lights and background, one mechanism placed by a seed, optional clutter.
 
 Scene names: ``empty`` or a mechanism spec name (``lock1`` … ``drawer2``, the files in
-``assets/mechanisms``), optionally followed by ``:clutter`` — distractor objects on the table and
-randomised table colour and texture, background and lighting. Every random choice comes from the
-seed, so a (scene, seed) pair always builds the same world.
+``assets/mechanisms``), optionally followed by
+
+* ``:clutter`` — distractor objects on the table and randomised table colour and texture,
+  background and lighting;
+* ``:background`` — the same randomised appearance (the same random stream: ``drawer1:background``
+  and ``drawer1:clutter`` with one seed have the same table, background and lights) but no
+  distractors, for trials whose approach a distractor would block (a drawer's horizontal grasp).
+
+Every random choice comes from the seed, so a (scene, seed) pair always builds the same world; the
+suffix changes neither the mechanism's placement nor the appearance a seed draws.
 
 Placement region (robot base frame, metres; the table top is z = 0):
 
@@ -34,6 +41,9 @@ LOCK_REGION = {"x": (0.45, 0.60), "y": (-0.15, 0.15), "yaw": (-math.pi / 3, math
 #: Drawers: "yaw" is absolute (the cabinet's −x, the pull direction, points at the robot near 0).
 DRAWER_REGION = {"x": (0.62, 0.70), "y": (-0.08, 0.08), "yaw": (-0.25, 0.25)}
 CLUTTER_SUFFIX = ":clutter"
+BACKGROUND_SUFFIX = ":background"
+#: Suffix → (randomised appearance, distractors).
+SUFFIXES = {CLUTTER_SUFFIX: (True, True), BACKGROUND_SUFFIX: (True, False)}
 N_DISTRACTORS = (4, 7)
 
 
@@ -45,7 +55,10 @@ class UnknownSceneError(ValueError):
 class SceneInfo:
     name: str
     seed: int
+    #: Distractor objects on the table (``:clutter``).
     clutter: bool
+    #: Randomised table, background and lights (``:clutter`` and ``:background``).
+    appearance: bool
     mechanism: mechanisms.Built | None
     #: Mechanism base pose on the table: x, y, yaw.
     placement: tuple[float, float, float] | None
@@ -57,14 +70,20 @@ def available() -> list[str]:
 
 
 def describe_available() -> str:
-    return f"{', '.join(available())} (append '{CLUTTER_SUFFIX}' for distractors and random appearance)"
+    return f"{', '.join(available())} (append '{CLUTTER_SUFFIX}' for distractors and random appearance, '{BACKGROUND_SUFFIX}' for random appearance only)"
 
 
-def parse(scene: str) -> tuple[str, bool]:
-    base, clutter = (scene[: -len(CLUTTER_SUFFIX)], True) if scene.endswith(CLUTTER_SUFFIX) else (scene, False)
+def parse(scene: str) -> tuple[str, bool, bool]:
+    """``scene`` → (base name, randomised appearance, distractors); unknown names raise
+    :class:`UnknownSceneError` listing what exists."""
+    base, appearance, clutter = scene, False, False
+    for suffix, (suffix_appearance, suffix_clutter) in SUFFIXES.items():
+        if scene.endswith(suffix):
+            base, appearance, clutter = scene[: -len(suffix)], suffix_appearance, suffix_clutter
+            break
     if base not in available():
         raise UnknownSceneError(f"unknown scene '{scene}'; available scenes: {describe_available()}")
-    return base, clutter
+    return base, appearance, clutter
 
 
 def _add_table(spec: mujoco.MjSpec, rng: np.random.Generator | None) -> None:
@@ -151,9 +170,9 @@ def _add_distractors(spec: mujoco.MjSpec, rng: np.random.Generator, keep_out: tu
 
 def apply(spec: mujoco.MjSpec, scene: str, seed: int) -> SceneInfo:
     """Adds table, lights, the scene's mechanism and clutter to ``spec`` (which holds the robot)."""
-    base, clutter = parse(scene)
+    base, appearance, clutter = parse(scene)
     rng = np.random.default_rng([seed, 0xEC])
-    appearance_rng = np.random.default_rng([seed, 0xEC, 1]) if clutter else None
+    appearance_rng = np.random.default_rng([seed, 0xEC, 1]) if appearance else None
     _add_table(spec, appearance_rng)
     built, placement = None, None
     if base != "empty":
@@ -163,4 +182,4 @@ def apply(spec: mujoco.MjSpec, scene: str, seed: int) -> SceneInfo:
         x, y, yaw = placement
         built = mechanisms.build(spec, mech, [x, y, 0.0], yaw)
     distractors = _add_distractors(spec, np.random.default_rng([seed, 0xEC, 2]), placement) if clutter else []
-    return SceneInfo(name=scene, seed=seed, clutter=clutter, mechanism=built, placement=placement, distractors=distractors)
+    return SceneInfo(name=scene, seed=seed, clutter=clutter, appearance=appearance, mechanism=built, placement=placement, distractors=distractors)
