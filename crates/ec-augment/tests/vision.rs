@@ -5,8 +5,8 @@
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use ec_augment::vision::{
-    execute_grasp, funnel, interpolate, label, wrap_half_turn, FunnelParams, GraspError, GraspEstimate, GraspObserver, GraspOutcome, GraspParams, GraspPhase,
-    SearchParams, VisionError,
+    execute_grasp, funnel, interpolate, label, lowest_point, roll_centre_within, wrap_half_turn, FunnelParams, GraspError, GraspEstimate, GraspObserver,
+    GraspOutcome, GraspParams, GraspPhase, SearchParams, VisionError,
 };
 use ec_control::testing::{FreeHand, Never};
 use ec_control::{Detection, EeCommand, EeState, Eye, Interrupt, Intrinsics, Look, Plant, RunError};
@@ -372,4 +372,70 @@ fn the_hand_closes_on_the_nearer_of_the_two_symmetric_grasps() {
     assert!(turn.max < FRAC_PI_2, "the hand turned {:.2} rad", turn.max);
     let (_, da) = grasp_error(&outcome.final_pose, &part);
     assert!(da < 0.05, "finger axis {da} rad off");
+}
+
+/// A level grasp like drawer 1's: the approach along +x toward a front 0.64 m out, the bar at
+/// 0.26 m above the table, the fingers vertical.
+fn level_grasp() -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(0.64, -0.04, 0.26),
+        UnitQuaternion::from_axis_angle(&Vector3::y_axis(), FRAC_PI_2) * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FRAC_PI_2),
+    )
+}
+
+#[test]
+fn a_level_funnel_keeps_the_hand_off_the_table_and_away_from_the_robot_and_still_covers_the_yaw() {
+    let k = intrinsics();
+    let g = level_grasp();
+    let approach = g.rotation * Vector3::z();
+    assert!((approach - Vector3::x()).norm() < 1e-12);
+    for seed in 0..4 {
+        let params = FunnelParams { seed, ..FunnelParams::default() };
+        let points = funnel(&g, &camera_in_tcp(), &k, &params).unwrap();
+        let mut yaws = [0usize; 6];
+        let mut positives = 0usize;
+        for (i, p) in points.iter().enumerate() {
+            // The hand's lowest point clears the floor (the table top and a margin).
+            let lowest = lowest_point(&p.tcp);
+            assert!(lowest >= params.floor - 1e-9, "seed {seed} frame {i}: the hand reaches down to {lowest:.3} m");
+            // Above the grasp along the approach (never into the drawer), no farther back than the
+            // robot's base allows.
+            let height = (g.translation.vector - p.tcp.translation.vector).dot(&approach);
+            assert!(height >= params.bottom - 1e-9, "seed {seed} frame {i}: {height:.3} m");
+            let on_axis = g.translation.vector - approach * height;
+            assert!(on_axis.xy().norm() >= params.base_clearance - 1e-6, "seed {seed} frame {i}: {on_axis:?}");
+            let l = label(&(p.tcp * camera_in_tcp()), &k, &g, params.target_width, None);
+            if l.visible {
+                positives += 1;
+                yaws[(((l.yaw + FRAC_PI_2) / PI * 6.0) as usize).min(5)] += 1;
+            }
+        }
+        // The top is shortened: 0.64 m out less the base clearance.
+        let first = (g.translation.vector - points[0].tcp.translation.vector).dot(&approach);
+        assert!((first - (0.64 - params.base_clearance)).abs() < 0.01 && first < params.top, "seed {seed}: top {first:.3}");
+        // The floor pulls low views in, but the image and every yaw are still covered.
+        assert!(positives as f64 > 0.7 * points.len() as f64, "seed {seed}: {positives} positives");
+        assert!(yaws.iter().all(|&c| c as f64 > 0.08 * positives as f64), "seed {seed}: yaw bins {yaws:?}");
+    }
+    // A lower floor would have been crossed: the limit binds.
+    let free = FunnelParams { floor: f64::NEG_INFINITY, ..FunnelParams::default() };
+    let unlimited = funnel(&g, &camera_in_tcp(), &k, &free).unwrap();
+    assert!(unlimited.iter().any(|p| lowest_point(&p.tcp) < FunnelParams::default().floor), "without the floor the sweep reaches the table");
+}
+
+#[test]
+fn the_funnel_turns_about_the_approach_where_the_wrist_has_room() {
+    // The Panda's joint 7: ±2.8973 rad. Room either side (a lock's grasp): no shift.
+    assert_eq!(roll_centre_within(0.8, -2.8973, 2.8973), 0.0);
+    // Drawer 1's demonstrated grasp holds it at 2.59 rad: the turn centres lower.
+    let centre = roll_centre_within(2.59, -2.8973, 2.8973);
+    let reach = 0.97 * FRAC_PI_2;
+    assert!(centre < 0.0 && 2.59 + centre + reach <= 2.8973 && 2.59 + centre - reach >= -2.8973, "centre {centre}");
+    // The pattern's turn follows the centre.
+    let params = FunnelParams { images: 400, roll_centre: centre, ..FunnelParams::default() };
+    let g = level_grasp();
+    let points = funnel(&g, &camera_in_tcp(), &intrinsics(), &params).unwrap();
+    let turns: Vec<f64> = points.iter().map(|p| (g.rotation.inverse() * p.tcp.rotation).euler_angles().2).collect();
+    let mean = turns.iter().sum::<f64>() / turns.len() as f64;
+    assert!((mean - centre).abs() < 0.4 && turns.iter().all(|t| (t - centre).abs() <= reach + params.max_tilt), "mean turn {mean} about {centre}");
 }

@@ -27,10 +27,14 @@ pub fn finger_yaw(finger: &Vector3<f64>) -> f64 {
     wrap_half_turn(finger.y.atan2(finger.x))
 }
 
-/// The yaw between two grasp frames' finger axes (y) on the table plane, modulo π (rad, ≥ 0).
+/// The angle Ψ between two grasp frames' finger axes (y) about `b`'s approach axis (z), modulo π
+/// (rad, ≥ 0): both axes projected onto the plane across the approach. For a grasp from above
+/// (`b`'s z straight down), the yaw on the table plane.
 pub fn finger_yaw_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> f64 {
-    let yaw = |p: &Isometry3<f64>| finger_yaw(&(p.rotation * Vector3::y()));
-    wrap_half_turn(yaw(a) - yaw(b)).abs()
+    let z = b.rotation * Vector3::z();
+    let across = |v: Vector3<f64>| v - z * v.dot(&z);
+    let (fa, fb) = (across(a.rotation * Vector3::y()), across(b.rotation * Vector3::y()));
+    wrap_half_turn(z.dot(&fb.cross(&fa)).atan2(fb.dot(&fa))).abs()
 }
 
 #[cfg(test)]
@@ -56,5 +60,13 @@ mod tests {
         assert!(finger_yaw_error(&a, &b) < 1e-12);
         let turned = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_euler_angles(PI, 0.0, 0.4 + 0.25));
         assert!((finger_yaw_error(&a, &turned) - 0.25).abs() < 1e-9);
+        // About a level approach: a turn about the approach counts, one about the fingers not.
+        let level = Isometry3::from_parts(Translation3::new(0.6, 0.0, 0.26), UnitQuaternion::from_euler_angles(0.0, FRAC_PI_2, 0.0));
+        let rolled = level * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3);
+        assert!((finger_yaw_error(&rolled, &level) - 0.3).abs() < 1e-9);
+        let about_fingers = level * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.4);
+        assert!(finger_yaw_error(&about_fingers, &level) < 1e-9);
+        let twin = Isometry3::from_parts(rolled.translation, half_turned(&rolled.rotation));
+        assert!((finger_yaw_error(&twin, &level) - 0.3).abs() < 1e-9);
     }
 }

@@ -243,13 +243,16 @@ fn run_trials(
 /// along the ray, and the yaw from the depth geometry around it where that is believable and a
 /// `prior_offset` (the model card's `yaw_prior.offset`) is given, else the yaw head's; with
 /// `below_top` (the card's `knob_prior.below_top`) the position moves onto the knob's top first.
+/// `cue` is the prior's cue (`"edges"`, the default, or `"part_axis"`); `grasp_pose` (the card's,
+/// x, y, z, qw, qx, qy, qz) sets the approach (straight down without it); `part_length` is the
+/// card's `knob_prior.length` (a bar's).
 /// `depth`: float32 little-endian bytes, row-major, metres along the optical axis; `intrinsics`:
 /// (fx, fy, cx, cy, width, height); `camera_pose`: (x, y, z, qw, qx, qy, qz) of the optical frame
 /// in the base frame. Returns a dict: `yaw` and `head_yaw` (camera frame, rad, modulo π, as the
 /// labels), `position` (base frame), `believable`, `edge_yaw`, `ratio`, `edge_cells`; None where
 /// the box has no depth.
 #[pyfunction]
-#[pyo3(signature = (depth, intrinsics, camera_pose, bbox, cos2, sin2, below_surface, grasp_width, prior_offset=None, below_top=None))]
+#[pyo3(signature = (depth, intrinsics, camera_pose, bbox, cos2, sin2, below_surface, grasp_width, prior_offset=None, below_top=None, cue=None, grasp_pose=None, part_length=None))]
 #[allow(clippy::too_many_arguments)]
 fn grasp_estimate(
     py: Python<'_>,
@@ -263,8 +266,16 @@ fn grasp_estimate(
     grasp_width: f64,
     prior_offset: Option<f64>,
     below_top: Option<f64>,
+    cue: Option<&str>,
+    grasp_pose: Option<[f64; 7]>,
+    part_length: Option<f64>,
 ) -> PyResult<Py<PyAny>> {
-    use ec_augment::vision::{estimate_grasp_with_yaw, image_yaw, GraspParams, KnobPrior, YawParams, YawPrior};
+    use ec_augment::vision::{estimate_grasp_with_yaw, image_yaw, GraspParams, KnobPrior, YawCue, YawParams, YawPrior};
+    let cue = match cue {
+        None | Some("edges") => YawCue::Edges,
+        Some("part_axis") => YawCue::PartAxis,
+        Some(other) => return Err(PyValueError::new_err(format!("cue: expected 'edges' or 'part_axis', got '{other}'"))),
+    };
     let (fx, fy, cx, cy, width, height) = intrinsics;
     if depth.len() != 4 * width * height {
         return Err(PyValueError::new_err(format!("depth: expected {} bytes (float32 × {width} × {height}), got {}", 4 * width * height, depth.len())));
@@ -284,9 +295,18 @@ fn grasp_estimate(
         detections: Vec::new(),
     };
     let detection = ec_control::Detection { bbox, score: 1.0, cos2, sin2 };
-    let prior = prior_offset.map(|offset| YawPrior { offset, spread: 0.0, frames: 0, agreement: 0.0 });
-    let knob_prior = below_top.map(|below_top| KnobPrior { below_top, frames: 0, centroid_error: 0.0 });
-    let params = GraspParams { below_surface, knob_prior, yaw: YawParams { prior, grasp_width, ..YawParams::default() }, ..GraspParams::default() };
+    let prior = prior_offset.map(|offset| YawPrior { cue, offset, spread: 0.0, frames: 0, agreement: 0.0 });
+    let knob_prior = below_top.map(|below_top| KnobPrior { below_top, frames: 0, centroid_error: 0.0, length: part_length });
+    let approach = grasp_pose.map_or(nalgebra::Vector3::new(0.0, 0.0, -1.0), |[_, _, _, qw, qx, qy, qz]| {
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz)) * nalgebra::Vector3::z()
+    });
+    let params = GraspParams {
+        below_surface,
+        knob_prior,
+        yaw: YawParams { prior, grasp_width, ..YawParams::default() },
+        approach: approach.into(),
+        ..GraspParams::default()
+    };
     let Some((estimate, measured)) = estimate_grasp_with_yaw(&look, &detection, &params) else { return Ok(py.None()) };
     let finger = estimate.pose.rotation * nalgebra::Vector3::y();
     let t = estimate.pose.translation.vector;

@@ -29,6 +29,13 @@ pub struct ModelCard {
     /// How far the grasp lies below the knob's top, learned likewise (absent: no refinement).
     #[serde(default)]
     pub knob_prior: Option<KnobPrior>,
+    /// The demonstrated grasp pose (base frame; x, y, z, qw, qx, qy, qz): its approach is the
+    /// grasp's (absent: straight down, as for cards made before drawers).
+    #[serde(default)]
+    pub grasp_pose: Option<[f64; 7]>,
+    /// The funnel's turn about the approach (rad, from the grasp's): the dataset's `roll_centre`.
+    #[serde(default)]
+    pub roll_centre: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -68,6 +75,8 @@ impl ModelCard {
             grasp_below_surface: number("grasp_below_surface")?,
             yaw_prior: meta.get("yaw_prior").and_then(|p| serde_json::from_str(p).ok()),
             knob_prior: meta.get("knob_prior").and_then(|p| serde_json::from_str(p).ok()),
+            grasp_pose: meta.get("grasp_pose").and_then(|p| serde_json::from_str(p).ok()),
+            roll_centre: meta.get("roll_centre").and_then(|p| p.parse().ok()).unwrap_or(0.0),
         };
         let path = Self::path_for(model);
         std::fs::write(&path, serde_json::to_string_pretty(&card)? + "\n").with_context(|| format!("writing {}", path.display()))?;

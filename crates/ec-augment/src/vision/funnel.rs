@@ -8,6 +8,12 @@
 //! The pattern is set in the image and the TCP solved for it, so coverage holds for any camera
 //! mount; every choice comes from a seeded RNG; speeds are bounded (the arm follows the path as
 //! captured, one point per frame).
+//!
+//! The same funnel serves any approach. For a level one (a drawer's handle) two limits bind that
+//! never do from above: the hand's lowest point stays above [`FunnelParams::floor`] (a view that
+//! would take it lower is pulled toward the approach axis until it clears: the sweep shrinks to
+//! the free space between the handle and the table), and the top is shortened so that the TCP
+//! keeps [`FunnelParams::base_clearance`] from the robot's own base.
 
 use std::f64::consts::{FRAC_PI_2, TAU};
 
@@ -17,7 +23,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::approach::cleared_backoff;
 use super::error::{check, VisionError};
+use super::hand::lowest_point;
 
 /// Parameters of [`funnel`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -41,6 +49,14 @@ pub struct FunnelParams {
     /// Bounds on the TCP's speed between frames (m/s, rad/s).
     pub max_speed: f64,
     pub max_angular_speed: f64,
+    /// The hand's lowest point stays above this base z (m): the table top (z = 0) and a margin.
+    pub floor: f64,
+    /// The top is lowered until the TCP on the approach axis keeps this horizontal distance (m)
+    /// from the robot's base axis (a level approach backs toward the robot).
+    pub base_clearance: f64,
+    /// The centre of the TCP's turn about the approach, relative to the grasp's (rad): any half
+    /// turn of it covers every label yaw, and [`roll_centre_within`] picks one the wrist can make.
+    pub roll_centre: f64,
 }
 
 impl Default for FunnelParams {
@@ -61,6 +77,9 @@ impl Default for FunnelParams {
             target_width: 0.03,
             max_speed: 0.25,
             max_angular_speed: 1.5,
+            floor: super::grasp_types::DEFAULT_FLOOR,
+            base_clearance: super::observation::BASE_CLEARANCE,
+            roll_centre: 0.0,
         }
     }
 }
@@ -184,7 +203,7 @@ impl<'a> Design<'a> {
             let margin = 0.78 * p.target_width / d;
             let inset = ((1.0 - margin * k.fx / half.0).max(0.1), (1.0 - margin * k.fy / half.1).max(0.1));
             let tilt = Vector3::new(phase[3].sin(), phase[4].sin(), 0.0) * (p.max_tilt / std::f64::consts::SQRT_2);
-            patterns.push(Pattern { sweep: (wave(phase[0]), wave(phase[1])), inset, clock, yaw: yaw_amplitude * wave(phase[2]), tilt });
+            patterns.push(Pattern { sweep: (wave(phase[0]), wave(phase[1])), inset, clock, yaw: p.roll_centre + yaw_amplitude * wave(phase[2]), tilt });
             let pace = depth(p.top) / d;
             let step = tau_step * pace;
             clock += step;
@@ -259,8 +278,9 @@ impl<'a> Design<'a> {
             if along < 0.05 * ray.norm() || lambda <= 0.0 {
                 return Err(VisionError::CameraGeometry);
             }
-            let position = self.grasp.translation.vector - z * h + (z * h - offset - ray * lambda);
-            let tcp = Isometry3::from_parts(Translation3::from(position), rotation);
+            let axis = self.grasp.translation.vector - z * h;
+            let sideways = z * h - offset - ray * lambda;
+            let tcp = off_the_floor(axis, sideways, rotation, self.params.floor);
             // Out of view as the label code sees it (to the last bit, at the image's edge).
             let centre = ((tcp * self.camera_in_tcp).inverse() * self.grasp).translation.vector;
             let negative = k.project(&centre).is_none_or(|(u, v)| !k.contains(u, v));
@@ -268,6 +288,43 @@ impl<'a> Design<'a> {
         }
         Ok(points)
     }
+}
+
+/// The funnel's turn about the approach reaches this far either side of its centre (rad), tilt
+/// included: `0.97 · π/2` and a margin.
+const ROLL_REACH: f64 = 0.97 * FRAC_PI_2 + 0.15;
+
+/// The [`FunnelParams::roll_centre`] nearest 0 at which the funnel's turn about the approach stays
+/// inside the range of the joint that turns the hand about it (the Panda's joint 7, whose axis is
+/// the approach), given that joint's position `at_grasp` at the grasp and its limits. A turn of
+/// the TCP about its z is a turn of that joint by as much. 0 where the grasp leaves room either
+/// side (a lock's, seen from above); the middle of the range where the range is too short.
+pub fn roll_centre_within(at_grasp: f64, lower: f64, upper: f64) -> f64 {
+    let (lo, hi) = (lower + ROLL_REACH - at_grasp, upper - ROLL_REACH - at_grasp);
+    if lo > hi {
+        return 0.5 * (lower + upper) - at_grasp;
+    }
+    0f64.clamp(lo, hi)
+}
+
+/// The TCP `sideways` of `axis`, pulled toward the axis as far as the hand's lowest point needs
+/// to clear `floor` (bisection on the share kept; the axis itself if nothing less will do).
+fn off_the_floor(axis: Vector3<f64>, sideways: Vector3<f64>, rotation: UnitQuaternion<f64>, floor: f64) -> Isometry3<f64> {
+    let at = |share: f64| Isometry3::from_parts(Translation3::from(axis + sideways * share), rotation);
+    let clears = |share: f64| lowest_point(&at(share)) >= floor;
+    if clears(1.0) {
+        return at(1.0);
+    }
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if clears(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    at(lo)
 }
 
 /// The shortest frame interval (s) at which `points` keep within the speed bounds.
@@ -281,10 +338,16 @@ fn fastest_interval(points: &[FunnelPoint], p: &FunnelParams) -> f64 {
 /// The funnel's frames; see the module docs. `grasp` is the grasp pose (z along the approach),
 /// `camera_in_tcp` the optical frame in the TCP frame.
 pub fn funnel(grasp: &Isometry3<f64>, camera_in_tcp: &Isometry3<f64>, intrinsics: &Intrinsics, params: &FunnelParams) -> Result<Vec<FunnelPoint>, VisionError> {
-    let p = params;
-    if p.images == 0 {
+    if params.images == 0 {
         return Err(VisionError::NoImages);
     }
+    check(params.base_clearance >= 0.0, "base_clearance", params.base_clearance, "must not be negative")?;
+    check(params.floor.is_finite(), "floor", params.floor, "must be a number")?;
+    let cleared = FunnelParams { top: cleared_backoff(grasp, params.top, params.base_clearance), ..*params };
+    if cleared.top < params.top {
+        check(cleared.top > params.bottom, "base_clearance", params.base_clearance, "leaves no room for the funnel between the grasp and the robot's base")?;
+    }
+    let p = &cleared;
     check(p.bottom > 0.0, "bottom", p.bottom, "the funnel must end above the grasp position")?;
     check(p.top > p.bottom, "top", p.top, "must lie above bottom")?;
     check((0.0..=0.35).contains(&p.negative_share), "negative_share", p.negative_share, "must lie in [0, 0.35]")?;

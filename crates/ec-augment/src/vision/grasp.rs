@@ -11,12 +11,16 @@ use ec_control::{
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use super::depth_yaw::{depth_yaw, DepthYaw};
+use super::approach::ApproachFrame;
+use super::depth_yaw::DepthYaw;
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
+use super::hand::lowest_point;
+use super::yaw_prior::YawCue;
 use crate::judge::GraspFailure;
 
 use super::grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams};
 use super::knob::knob_top;
+use super::part_axis::part_footprint;
 use ec_control::half_turn::wrap_half_turn;
 
 /// A failed phase ends the behaviour (an outcome); an error ends the program's run.
@@ -44,15 +48,28 @@ fn above(grasp: &Isometry3<f64>, height: f64) -> Isometry3<f64> {
     Translation3::from(-(grasp.rotation * Vector3::z()) * height) * grasp
 }
 
-/// `rotation` turned the least way so that its z axis points down (the base −z).
-fn level(rotation: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+/// `rotation` turned the least way so that its z axis points along `approach`.
+fn aligned(rotation: &UnitQuaternion<f64>, approach: &Vector3<f64>) -> UnitQuaternion<f64> {
     let z = rotation * Vector3::z();
-    UnitQuaternion::rotation_between(&z, &-Vector3::z()).unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)) * rotation
+    UnitQuaternion::rotation_between(&z, approach).unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)) * rotation
 }
 
-/// The search's stops: a serpentine over the region, from the stop nearest `from` on, cyclic.
-fn stops(search: &SearchParams, from: &Vector3<f64>) -> Vec<Vector3<f64>> {
+/// `pose` raised (base z) until the hand's lowest point clears `floor`.
+fn above_floor(pose: Isometry3<f64>, floor: f64) -> Isometry3<f64> {
+    let short = floor - lowest_point(&pose);
+    if short > 0.0 {
+        Translation3::new(0.0, 0.0, short) * pose
+    } else {
+        pose
+    }
+}
+
+/// The search's stops (approach frame): a serpentine over the region around `start`, `advance`
+/// closer to the surface, from the stop nearest `from` on, cyclic.
+fn stops(search: &SearchParams, start: &Vector3<f64>, from: &Vector3<f64>) -> Vec<Vector3<f64>> {
     let ((x0, x1), (y0, y1)) = search.region;
+    let ((x0, x1), (y0, y1)) = ((start.x + x0, start.x + x1), (start.y + y0, start.y + y1));
+    let height = start.z - search.advance;
     let grid = |a: f64, b: f64| {
         let n = ((b - a) / search.step).ceil().max(0.0) as usize + 1;
         (0..n).map(move |i| if n > 1 { a + (b - a) * i as f64 / (n - 1) as f64 } else { a }).collect::<Vec<_>>()
@@ -64,7 +81,7 @@ fn stops(search: &SearchParams, from: &Vector3<f64>) -> Vec<Vector3<f64>> {
         if i % 2 == 1 {
             row.reverse();
         }
-        all.extend(row.into_iter().map(|y| Vector3::new(*x, y, search.height)));
+        all.extend(row.into_iter().map(|y| Vector3::new(*x, y, height)));
     }
     let nearest = (0..all.len()).min_by(|&a, &b| (all[a] - from).norm().total_cmp(&(all[b] - from).norm())).unwrap_or(0);
     all.rotate_left(nearest);
@@ -82,6 +99,10 @@ struct Session<'a, P, O> {
     searched: bool,
     last: Option<Isometry3<f64>>,
     yaw: YawFusion,
+    /// The approach's frame: looks are read in it, estimates handed out in the base frame.
+    frame: ApproachFrame,
+    /// The latest estimates' positions (base frame), newest last, at most `steady_looks`.
+    recent: Vec<Vector3<f64>>,
 }
 
 /// The grasp yaw fused over the approach in the base frame (finger axis yaw modulo π), with the
@@ -172,34 +193,43 @@ where
     fn consider(&mut self, look: &Look) -> Step<Option<GraspEstimate>, P::Error> {
         self.looks += 1;
         let p = self.params;
-        let candidates = look
+        let frame = self.frame;
+        let work = frame.look(look);
+        let reference = self.last.map(|last| nalgebra::Point3::from(frame.pose_to_work(&last).translation.vector));
+        let bar = p.yaw.geometry_prior().is_some_and(|prior| prior.cue == YawCue::PartAxis);
+        let candidates = work
             .detections
             .iter()
-            .filter(|d| d.score >= p.score_threshold)
-            .filter_map(|d| estimate_grasp(look, d, p.below_surface))
-            .map(|e| refine(look, e, p));
-        let chosen = match self.last {
+            .filter(|d| d.score >= p.score_threshold.min(if bar { p.verified_score_threshold } else { f64::INFINITY }))
+            .filter_map(|d| estimate_grasp(&work, d, p.below_surface).map(|e| (d.score, e)))
+            .filter(|(score, e)| *score >= p.score_threshold || shows_a_bar(&work, e, p))
+            .map(|(_, e)| refine(&work, e, p, reference.as_ref()));
+        let chosen = match self.last.map(|last| frame.pose_to_work(&last)) {
             Some(last) => candidates.min_by(|a, b| {
                 let d = |e: &GraspEstimate| (e.pose.translation.vector - last.translation.vector).norm();
                 d(a).total_cmp(&d(b))
             }),
             None => candidates.max_by(|a, b| a.score.total_cmp(&b.score)),
         };
-        let chosen = chosen.map(|e| self.with_fused_yaw(look, e));
+        let chosen = chosen.map(|e| self.with_fused_yaw(&work, e)).map(|e| GraspEstimate { pose: frame.pose_to_base(&e.pose), ..e });
         if let Some(e) = chosen {
             self.estimates += 1;
             self.last = Some(e.pose);
+            self.recent.push(e.pose.translation.vector);
+            let excess = self.recent.len().saturating_sub(p.steady_looks.max(1));
+            self.recent.drain(..excess);
         }
         self.observer.look(self.plant, look, chosen.as_ref())?;
         Ok(chosen)
     }
 
     /// The estimate with the yaw fused so far from the depth geometry (the head's yaw where the
-    /// geometry is off or has not been believable yet).
+    /// geometry is off or has not been believable yet); `look` and `estimate` in the approach
+    /// frame.
     fn with_fused_yaw(&mut self, look: &Look, estimate: GraspEstimate) -> GraspEstimate {
         let y = &self.params.yaw;
         let Some(prior) = y.geometry_prior() else { return estimate };
-        let fused = match measure_yaw(look, &estimate, y).filter(|m| m.believable) {
+        let fused = match measure_yaw(look, &estimate, y, prior.cue).filter(|m| m.believable) {
             Some(m) => Some(self.yaw.add(prior.finger_yaw(m.edge_yaw), m.ratio, y)),
             None => {
                 self.yaw.unverified += 1;
@@ -210,6 +240,14 @@ where
             Some(yaw) => GraspEstimate { pose: with_finger_yaw(&estimate.pose, yaw), ..estimate },
             None => estimate,
         }
+    }
+
+    /// The part stands still: the last `steady_looks` estimates lie within `steady_tolerance` of
+    /// the newest.
+    fn steady(&self) -> bool {
+        let p = self.params;
+        let Some(newest) = self.recent.last() else { return false };
+        self.recent.len() >= p.steady_looks && self.recent.iter().all(|e| (e - newest).norm() <= p.steady_tolerance)
     }
 
     /// Holds still, then looks.
@@ -237,21 +275,24 @@ where
         Ok(())
     }
 
-    /// Rises and scans until a detection, the search's timeout (None) or the grasp's.
+    /// Moves along the approach and scans across it until a detection, the search's timeout
+    /// (None) or the grasp's.
     fn search(&mut self) -> Step<Option<GraspEstimate>, P::Error> {
-        let (p, s) = (self.params, self.params.search);
+        let (p, s, frame) = (self.params, self.params.search, self.frame);
         let t0 = self.now();
-        let hand = self.plant.state().pose;
-        let rotation = level(&hand.rotation);
-        let rise = Vector3::new(hand.translation.x, hand.translation.y, s.height);
-        for stop in std::iter::once(rise).chain(stops(&s, &rise).into_iter().cycle()) {
+        let hand = frame.pose_to_work(&self.plant.state().pose);
+        let rotation = frame.pose_to_base(&Isometry3::from_parts(Translation3::identity(), aligned(&hand.rotation, &-Vector3::z()))).rotation;
+        let start = hand.translation.vector;
+        let rise = Vector3::new(start.x, start.y, start.z - s.advance);
+        for stop in std::iter::once(rise).chain(stops(&s, &start, &rise).into_iter().cycle()) {
             if self.now() >= p.timeout {
                 return Err(Halt::Failed(GraspPhase::Search, GraspFailure::Timeout));
             }
             if self.now() - t0 >= s.timeout {
                 return Ok(None);
             }
-            self.move_to(Isometry3::from_parts(Translation3::from(stop), rotation))?;
+            let stop = frame.point_to_base(&nalgebra::Point3::from(stop));
+            self.move_to(above_floor(Isometry3::from_parts(Translation3::from(stop.coords), rotation), p.floor))?;
             if let Some(found) = self.observe()? {
                 return Ok(Some(found));
             }
@@ -294,11 +335,13 @@ where
                     }
                 }
                 if refreshing && self.now() - seen > p.lost_timeout {
-                    if !descending {
+                    let waiting = servo.error(&self.plant.state().pose).0 < p.pregrasp_tolerance;
+                    if !descending && !waiting {
                         return Err(Halt::Failed(self.phase, GraspFailure::LostTarget));
                     }
                     // Close above the target the camera's view is narrow and the target may
-                    // leave it: go on with the last estimate, as within `min_range`.
+                    // leave it (on the way down, or waiting at the pre-grasp pose for it to stand
+                    // still): go on with the last estimate, as within `min_range`.
                     refreshing = false;
                 }
             }
@@ -312,10 +355,17 @@ where
                 // The goal, not the estimate: of the two symmetric grasps it is the one the hand
                 // turned to (closing on the other would swing the hand half a turn).
                 Some(Event::Reached) if descending => return Ok(servo.goal().copied().unwrap_or(estimate)),
-                Some(Event::Reached) | None if !descending && (near || event.is_some()) => {
+                Some(Event::Reached) | None if !descending && (near || event.is_some()) && (self.steady() || !refreshing) => {
                     self.enter(GraspPhase::Descend)?;
                     servo.gains = p.pbvs;
                     servo.set_target(estimate);
+                }
+                // At the pre-grasp pose with the part still moving: hold a refresh period (the
+                // look asked for renders on its first step), then look again.
+                Some(Event::Reached) | None if !descending && (near || event.is_some()) => {
+                    let pose = self.plant.state().pose;
+                    let mut hold = Hold::new(pose, p.refresh_period, p.open_width, p.close_force);
+                    self.drive(&mut hold, chunk)?;
                 }
                 None => {}
                 Some(_) => return Err(Halt::Failed(self.phase, GraspFailure::Timeout)),
@@ -363,6 +413,10 @@ where
         // A look asked for on the servo's last step may have rendered since: nobody wants it.
         let _ = self.plant.take_look();
         self.enter(GraspPhase::Lift)?;
+        // A knob from above is lifted; a handle grasped level (a drawer's) cannot be.
+        if self.frame.downward() < LIFTS_ABOVE {
+            return Ok(());
+        }
         let hand = self.plant.state().pose;
         let mut lift = PoseMove::new(Translation3::new(0.0, 0.0, p.lift_height) * hand, p.speed, 0.0);
         lift.gripper_force = p.close_force;
@@ -371,20 +425,39 @@ where
     }
 }
 
-/// The depth geometry's dominant edge direction around `estimate` on `look`, if any.
-fn measure_yaw(look: &Look, estimate: &GraspEstimate, params: &YawParams) -> Option<DepthYaw> {
+/// The depth at `estimate` (approach frame) shows a part with an axis.
+fn shows_a_bar(look: &Look, estimate: &GraspEstimate, params: &GraspParams) -> bool {
+    let near = nalgebra::Point3::from(estimate.pose.translation.vector);
+    part_footprint(look, &near, params.yaw.grasp_width, &params.yaw.depth).is_some_and(|f| f.believable(&params.yaw.depth))
+}
+
+/// The grasp lifts after closing when its approach points down at least this much (its cosine
+/// to the base −z: within 45° of straight down).
+const LIFTS_ABOVE: f64 = std::f64::consts::FRAC_1_SQRT_2;
+
+/// The prior's yaw cue around `estimate` on `look` (both in the approach frame), if any.
+fn measure_yaw(look: &Look, estimate: &GraspEstimate, params: &YawParams, cue: YawCue) -> Option<DepthYaw> {
     let centre = nalgebra::Point3::from(estimate.pose.translation.vector);
-    depth_yaw(look, &centre, params.grasp_width, &params.depth)
+    cue.measure(look, &centre, params.grasp_width, &params.depth)
 }
 
 /// `estimate` moved onto the top of the part it lies on, the knob prior's depth below it (as is
-/// without a knob prior, with `refine_position` off, or where the depth shows no part).
-pub fn refine(look: &Look, estimate: GraspEstimate, params: &GraspParams) -> GraspEstimate {
+/// without a knob prior, with `refine_position` off, or where the depth shows no part): a knob's
+/// top ([`knob_top`]), or — where the yaw cue is the grasped part's own axis — the middle of the
+/// bar's footprint ([`part_footprint`]), whose middle along the bar comes from `reference` (an
+/// earlier estimate; this one without) where the view cuts both its ends off. `look`, `estimate`
+/// and `reference` in the approach frame.
+pub fn refine(look: &Look, estimate: GraspEstimate, params: &GraspParams, reference: Option<&nalgebra::Point3<f64>>) -> GraspEstimate {
     let Some(prior) = params.knob_prior.filter(|_| params.refine_position) else { return estimate };
     let near = nalgebra::Point3::from(estimate.pose.translation.vector);
-    match knob_top(look, &near, params.yaw.grasp_width, &params.yaw.depth) {
-        Some(k) => {
-            let position = Translation3::new(k.top.x, k.top.y, k.top.z - prior.below_top);
+    let (width, depth) = (params.yaw.grasp_width, &params.yaw.depth);
+    let top = match params.yaw.prior.map(|p| p.cue) {
+        Some(YawCue::PartAxis) => part_footprint(look, &near, width, depth).map(|f| f.grasp_point(reference.unwrap_or(&near), prior.length)),
+        _ => knob_top(look, &near, width, depth).map(|k| k.top),
+    };
+    match top {
+        Some(top) => {
+            let position = Translation3::new(top.x, top.y, top.z - prior.below_top);
             GraspEstimate { pose: Isometry3::from_parts(position, estimate.pose.rotation), ..estimate }
         }
         None => estimate,
@@ -392,17 +465,21 @@ pub fn refine(look: &Look, estimate: GraspEstimate, params: &GraspParams) -> Gra
 }
 
 /// One look's grasp estimate from `detection` as the grasp loop makes it, without fusion over
-/// looks: refined onto the knob's top ([`refine`]), its yaw from the depth geometry where that is
-/// believable and `params` has a yaw prior (else the yaw head's); and the geometry's measurement.
-/// For evaluations of single frames.
+/// looks: refined onto the knob's top ([`refine`]), its yaw from the prior's cue where that is
+/// believable and `params` has a yaw prior (else the yaw head's); and the cue's measurement (of
+/// the edges without a prior). The estimate is in the base frame, the measurement's yaw about
+/// the approach. For evaluations of single frames.
 pub fn estimate_grasp_with_yaw(look: &Look, detection: &Detection, params: &GraspParams) -> Option<(GraspEstimate, Option<DepthYaw>)> {
-    let estimate = refine(look, estimate_grasp(look, detection, params.below_surface)?, params);
-    let params = &params.yaw;
-    let measured = measure_yaw(look, &estimate, params);
-    match (measured.filter(|m| m.believable), params.geometry_prior()) {
-        (Some(m), Some(prior)) => Some((GraspEstimate { pose: with_finger_yaw(&estimate.pose, prior.finger_yaw(m.edge_yaw)), ..estimate }, Some(m))),
-        _ => Some((estimate, measured)),
-    }
+    let frame = params.frame();
+    let work = frame.look(look);
+    let estimate = refine(&work, estimate_grasp(&work, detection, params.below_surface)?, params, None);
+    let prior = params.yaw.geometry_prior();
+    let measured = measure_yaw(&work, &estimate, &params.yaw, prior.map_or(YawCue::Edges, |p| p.cue));
+    let estimate = match (measured.filter(|m| m.believable), prior) {
+        (Some(m), Some(prior)) => GraspEstimate { pose: with_finger_yaw(&estimate.pose, prior.finger_yaw(m.edge_yaw)), ..estimate },
+        _ => estimate,
+    };
+    Some((GraspEstimate { pose: frame.pose_to_base(&estimate.pose), ..estimate }, measured))
 }
 
 /// Grasps what the detector finds; see the module docs.
@@ -413,8 +490,21 @@ where
 {
     params.validate()?;
     let start = plant.state().time;
-    let mut session =
-        Session { plant, params, observer, start, phase: GraspPhase::Observe, looks: 0, estimates: 0, searched: false, last: None, yaw: YawFusion::default() };
+    let frame = params.frame();
+    let mut session = Session {
+        plant,
+        params,
+        observer,
+        start,
+        phase: GraspPhase::Observe,
+        looks: 0,
+        estimates: 0,
+        searched: false,
+        last: None,
+        yaw: YawFusion::default(),
+        frame,
+        recent: Vec::new(),
+    };
     match session.grasp() {
         Ok(()) => Ok(session.outcome(None)),
         Err(Halt::Failed(phase, reason)) => {

@@ -12,12 +12,17 @@ use super::height_map::DepthYawParams;
 use super::knob::KnobPrior;
 use super::yaw_prior::YawPrior;
 
-/// Where to scan when the first look finds nothing: a serpentine over `region` (base x range,
-/// y range) at TCP height `height` (base z), a look at each stop.
+/// Where to scan when the first look finds nothing: a serpentine over `region` in the plane
+/// across the approach, `advance` closer to the surface than where the search starts (the
+/// observation pose), a look at each stop; stops the hand would take below the
+/// [`GraspParams::floor`] are raised.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SearchParams {
-    pub height: f64,
+    /// How far the stops lie from the start along the approach (m).
+    pub advance: f64,
+    /// The stops' offsets from the start across the approach, in the approach frame (its x range,
+    /// y range; m): for a grasp from above, the base x and y.
     pub region: ((f64, f64), (f64, f64)),
     /// Spacing of the stops (m).
     pub step: f64,
@@ -26,12 +31,13 @@ pub struct SearchParams {
 }
 
 impl Default for SearchParams {
-    /// A Panda's table-top workspace in front of it. From a TCP 0.35 m above the table the camera
-    /// sees about 0.43 × 0.32 m of it, so 0.15 m stops overlap; a detector trained on one knob
-    /// finds other knobs far more often from there than from 0.5 m (lock 3's ball: ~50 % of the
-    /// views at 0.35–0.40 m of camera distance against none beyond 0.4 m).
+    /// A Panda's table-top workspace in front of it, from the observation pose 0.5 m above the
+    /// table (x 0.3–0.7 m, y ±0.3 m). From a TCP 0.35 m above the table the camera sees about
+    /// 0.43 × 0.32 m of it, so 0.15 m stops overlap; a detector trained on one knob finds other
+    /// knobs far more often from there than from 0.5 m (lock 3's ball: ~50 % of the views at
+    /// 0.35–0.40 m of camera distance against none beyond 0.4 m).
     fn default() -> Self {
-        Self { height: 0.35, region: ((0.3, 0.7), (-0.3, 0.3)), step: 0.15, timeout: 40.0 }
+        Self { advance: 0.15, region: ((-0.2, 0.2), (-0.3, 0.3)), step: 0.15, timeout: 40.0 }
     }
 }
 
@@ -89,6 +95,9 @@ impl Default for YawParams {
     }
 }
 
+/// The hand's lowest point stays this high above the table (m).
+pub const DEFAULT_FLOOR: f64 = 0.03;
+
 /// Parameters of [`super::execute_grasp`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -101,9 +110,18 @@ pub struct GraspParams {
     pub min_range: f64,
     /// The pre-grasp pose lies this far above the estimate, against the approach (m) …
     pub pregrasp_height: f64,
-    /// … and the descent starts once the TCP is this close to it (m).
+    /// … and the descent starts once the TCP is this close to it (m) …
     pub pregrasp_tolerance: f64,
+    /// … and the last `steady_looks` estimates lie within `steady_tolerance` (m) of the newest: a
+    /// part still being moved would leave the estimate frozen for the descent behind.
+    pub steady_looks: usize,
+    pub steady_tolerance: f64,
     pub score_threshold: f64,
+    /// Where the yaw cue is the grasped part's own axis (a bar), a detection from this score on
+    /// counts when the depth at it shows that axis: a box detector cannot tell a uniform bar's
+    /// middle from the rest of it, and scores it low (drawer 1's held-out funnel frames: top
+    /// box median 0.50, 97 % at 0.2 or more).
+    pub verified_score_threshold: f64,
     /// The grasp position below the surface seen at the box centre (the dataset's
     /// `grasp_below_surface`, m).
     pub below_surface: f64,
@@ -126,6 +144,19 @@ pub struct GraspParams {
     /// ([`super::knob_top`]): a detector may fire beside a knob it has never seen.
     pub knob_prior: Option<KnobPrior>,
     pub refine_position: bool,
+    /// The demonstrated grasp's approach direction (base frame): the grasp, its estimates and its
+    /// yaw Ψ live in its [`super::ApproachFrame`]. Straight down for a lock; level toward the front
+    /// for a drawer.
+    pub approach: [f64; 3],
+    /// The demonstrated grasp pose (base frame; x, y, z, qw, qx, qy, qz) from the model card, when
+    /// known: a level approach observes from it ([`super::observation_pose_for`]).
+    pub demonstrated_grasp: Option<[f64; 7]>,
+    /// The turn about the approach (rad, from the demonstrated grasp's) a level observation pose
+    /// takes: the funnel's roll centre, from the model card.
+    pub observation_roll: f64,
+    /// The lowest the hand may go (base z of its lowest point, m): the table top (z = 0) and a
+    /// margin. Search stops are raised above it.
+    pub floor: f64,
 }
 
 impl Default for GraspParams {
@@ -140,7 +171,10 @@ impl Default for GraspParams {
             min_range: 0.15,
             pregrasp_height: 0.10,
             pregrasp_tolerance: 0.01,
+            steady_looks: 6,
+            steady_tolerance: 0.003,
             score_threshold: 0.5,
+            verified_score_threshold: 0.2,
             below_surface: 0.0,
             lost_timeout: 1.0,
             search: SearchParams::default(),
@@ -153,19 +187,44 @@ impl Default for GraspParams {
             yaw: YawParams::default(),
             knob_prior: None,
             refine_position: true,
+            approach: [0.0, 0.0, -1.0],
+            demonstrated_grasp: None,
+            observation_roll: 0.0,
+            floor: DEFAULT_FLOOR,
         }
     }
 }
 
 impl GraspParams {
+    /// The observation pose grasps with these parameters start from.
+    pub fn observation_pose(&self) -> Isometry3<f64> {
+        match self.demonstrated_grasp {
+            Some([x, y, z, qw, qx, qy, qz]) => {
+                let rotation = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz));
+                super::observation_pose_for(&Isometry3::from_parts(nalgebra::Translation3::new(x, y, z), rotation), self.observation_roll)
+            }
+            None => super::observation_pose(),
+        }
+    }
+
+    /// The frame of [`Self::approach`].
+    pub fn frame(&self) -> super::ApproachFrame {
+        super::ApproachFrame::from_approach(&nalgebra::Vector3::from(self.approach))
+    }
+
     pub fn validate(&self) -> Result<(), VisionError> {
         check(self.observe_settle >= 0.0, "observe_settle", self.observe_settle, "must not be negative")?;
         check(self.refresh_period > 0.0, "refresh_period", self.refresh_period, "must be positive")?;
         check(self.min_range >= 0.0, "min_range", self.min_range, "must not be negative")?;
         check(self.pregrasp_height >= 0.0, "pregrasp_height", self.pregrasp_height, "must not be negative")?;
         check(self.pregrasp_tolerance > 0.0, "pregrasp_tolerance", self.pregrasp_tolerance, "must be positive")?;
+        check(self.steady_tolerance > 0.0, "steady_tolerance", self.steady_tolerance, "must be positive")?;
         check(self.lost_timeout > 0.0, "lost_timeout", self.lost_timeout, "must be positive")?;
         check(self.search.step > 0.0, "search.step", self.search.step, "must be positive")?;
+        check(self.search.advance.is_finite(), "search.advance", self.search.advance, "must be a number")?;
+        let norm = (self.approach[0].powi(2) + self.approach[1].powi(2) + self.approach[2].powi(2)).sqrt();
+        check(norm > 1e-6 && norm.is_finite(), "approach", norm, "must be a direction (a non-zero vector)")?;
+        check(self.floor.is_finite(), "floor", self.floor, "must be a number")?;
         let ((x0, x1), (y0, y1)) = self.search.region;
         check(x0 <= x1 && y0 <= y1, "search.region", x1 - x0, "ranges must be (low, high)")?;
         check(self.speed > 0.0, "speed", self.speed, "must be positive")?;

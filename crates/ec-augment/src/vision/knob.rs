@@ -65,6 +65,11 @@ pub struct KnobPrior {
     /// centroid from the labelled grasp position (how well the centroid finds the grasp).
     pub frames: usize,
     pub centroid_error: f64,
+    /// A bar's length along its axis (m), the median over the frames that showed it whole
+    /// ([`super::PartFootprint::length`]): its middle from the end in view when the other is cut
+    /// off. Absent for a knob.
+    #[serde(default)]
+    pub length: Option<f64>,
 }
 
 impl KnobPrior {
@@ -76,7 +81,7 @@ impl KnobPrior {
         };
         let below_top = median(pairs.iter().map(|(t, g)| t.z - g.z).collect())?;
         let centroid_error = median(pairs.iter().map(|(t, g)| (t.xy() - g.xy()).norm()).collect())?;
-        Some(Self { below_top, frames: pairs.len(), centroid_error })
+        Some(Self { below_top, frames: pairs.len(), centroid_error, length: None })
     }
 }
 

@@ -3,6 +3,7 @@
 //! from a detection and depth ([`estimate_grasp`]) and the grasp behaviour that looks, searches,
 //! servos and grasps ([`execute_grasp`]). Pure logic: the runtime renders, detects and records.
 
+mod approach;
 mod capture;
 mod depth_yaw;
 mod error;
@@ -10,22 +11,27 @@ mod estimate;
 mod funnel;
 mod grasp;
 mod grasp_types;
+mod hand;
 mod height_map;
 mod knob;
 mod label;
 mod observation;
+mod part_axis;
 mod yaw_prior;
 
+pub use approach::{cleared_backoff, ApproachFrame, TOP_DOWN_TOLERANCE};
 pub use capture::{drive_funnel, FunnelError, FunnelObserver};
 pub use depth_yaw::{depth_yaw, image_yaw, DepthYaw};
 pub use ec_control::half_turn::{finger_yaw, finger_yaw_error, wrap_half_turn};
 pub use error::VisionError;
 pub use estimate::{estimate_grasp, grasp_below_surface, surface_offset, upper_median, with_finger_yaw, GraspEstimate};
-pub use funnel::{funnel, interpolate, FunnelParams, FunnelPoint};
+pub use funnel::{funnel, interpolate, roll_centre_within, FunnelParams, FunnelPoint};
 pub use grasp::{estimate_grasp_with_yaw, execute_grasp, refine};
-pub use grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams, YawSource};
+pub use grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams, YawSource, DEFAULT_FLOOR};
+pub use hand::lowest_point;
 pub use height_map::DepthYawParams;
 pub use knob::{knob_top, KnobPrior, KnobTop};
 pub use label::{label, label_with_margin, occlusion_margin, GraspLabel, LabelReason, Timestamp, OCCLUSION_MARGIN};
-pub use observation::{observation_pose, observation_q, OBSERVATION_TCP};
-pub use yaw_prior::YawPrior;
+pub use observation::{observation_pose, observation_pose_for, observation_q, observation_q_at, BASE_CLEARANCE, LEVEL_BACKOFF, OBSERVATION_TCP};
+pub use part_axis::{part_axis, part_footprint, PartFootprint, MIN_ELONGATION};
+pub use yaw_prior::{YawCue, YawPrior};

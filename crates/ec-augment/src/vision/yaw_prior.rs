@@ -1,13 +1,44 @@
-//! Where the fingers sit relative to the part's dominant edges, learned from the demonstration's
-//! labelled frames: finger yaw = edge yaw + offset (modulo π).
+//! Where the fingers sit relative to a yaw cue in the depth, learned from the demonstration's
+//! labelled frames: finger yaw = cue yaw + offset (modulo π), about the approach.
 
 use ec_control::half_turn::wrap_half_turn;
+use ec_control::Look;
+use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
+
+use super::depth_yaw::{depth_yaw, DepthYaw};
+use super::height_map::DepthYawParams;
+use super::part_axis::part_axis;
+
+/// What in the depth around a grasp shows its yaw (approach frame).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum YawCue {
+    /// The dominant edge direction of the part the grasped knob sits on ([`depth_yaw`]): a lock's
+    /// knob may have any shape, its slot plate and housing show the mechanism's orientation.
+    #[default]
+    Edges,
+    /// The grasped part's own long axis ([`part_axis`]): a handle bar.
+    PartAxis,
+}
+
+impl YawCue {
+    /// The cue's direction around `centre` (approach frame) on `look` (approach frame).
+    pub fn measure(self, look: &Look, centre: &Point3<f64>, grasp_width: f64, params: &DepthYawParams) -> Option<DepthYaw> {
+        match self {
+            YawCue::Edges => depth_yaw(look, centre, grasp_width, params),
+            YawCue::PartAxis => part_axis(look, centre, grasp_width, params),
+        }
+    }
+}
 
 /// Where the finger axis lies relative to the dominant edge direction, learned from labelled
 /// frames: `finger yaw = edge yaw + offset` (mod π).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct YawPrior {
+    /// The cue the offset is relative to (absent in cards made before drawers: the edges).
+    #[serde(default)]
+    pub cue: YawCue,
     /// rad, in (−π/2, π/2].
     pub offset: f64,
     /// Circular standard deviation of the frames' offsets (rad, on the half-turn circle).
@@ -19,8 +50,8 @@ pub struct YawPrior {
 }
 
 impl YawPrior {
-    /// From pairs (edge yaw, true finger yaw) of believable estimates; None without any.
-    pub fn learn(pairs: &[(f64, f64)]) -> Option<Self> {
+    /// From pairs (cue yaw, true finger yaw) of believable measurements of `cue`; None without any.
+    pub fn learn(cue: YawCue, pairs: &[(f64, f64)]) -> Option<Self> {
         if pairs.is_empty() {
             return None;
         }
@@ -36,7 +67,7 @@ impl YawPrior {
         let (offset, _) = mean(Some((first, 15f64.to_radians())));
         let spread = 0.5 * (-2.0 * r.ln()).sqrt();
         let close = offsets.iter().filter(|d| wrap_half_turn(*d - offset).abs() < 10f64.to_radians()).count();
-        Some(Self { offset, spread, frames: offsets.len(), agreement: close as f64 / offsets.len() as f64 })
+        Some(Self { cue, offset, spread, frames: offsets.len(), agreement: close as f64 / offsets.len() as f64 })
     }
 
     /// The finger axis' yaw (base frame, mod π) for a dominant edge direction.
@@ -60,10 +91,10 @@ mod tests {
                 (wrap_half_turn(edge), wrap_half_turn(edge + truth + noise))
             })
             .collect();
-        let prior = YawPrior::learn(&pairs).unwrap();
+        let prior = YawPrior::learn(YawCue::Edges, &pairs).unwrap();
         assert!(error(prior.offset, truth).to_degrees() < 3.0, "{prior:?}");
         assert!(prior.agreement > 0.8 && prior.agreement < 0.9, "{prior:?}");
         assert!(error(prior.finger_yaw(0.2), 0.2 + prior.offset) < 1e-9);
-        assert!(YawPrior::learn(&[]).is_none());
+        assert!(YawPrior::learn(YawCue::Edges, &[]).is_none());
     }
 }

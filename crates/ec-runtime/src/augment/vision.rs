@@ -14,8 +14,8 @@ use std::time::Instant;
 use anyhow::Context;
 use base64::Engine;
 use ec_augment::vision::{
-    depth_yaw, drive_funnel, finger_yaw, funnel, grasp_below_surface, knob_top, label_with_margin, occlusion_margin, surface_offset, upper_median,
-    DepthYawParams, FunnelError, FunnelObserver, FunnelParams, GraspLabel, KnobPrior, YawPrior,
+    drive_funnel, finger_yaw, funnel, grasp_below_surface, knob_top, label_with_margin, occlusion_margin, part_footprint, roll_centre_within, surface_offset,
+    upper_median, ApproachFrame, DepthYawParams, FunnelError, FunnelObserver, FunnelParams, GraspLabel, KnobPrior, YawCue, YawPrior, MIN_ELONGATION,
 };
 use ec_control::{run, ArmEndEffector, Eye, Hold, ImpedanceGains, Intrinsics, JointMove, JointVector, Look, Plant, RunLimits};
 use serde_json::{json, Value};
@@ -51,37 +51,78 @@ pub struct VisionOptions {
     pub progress: bool,
 }
 
-/// Pairs (dominant edge yaw, demonstrated finger yaw) from the labelled frames, for the
-/// [`YawPrior`] the grasp's depth geometry needs: where the fingers sit relative to the part's
-/// edges is learned from the demonstration, not assumed.
-#[derive(Default)]
+/// Pairs (cue yaw, demonstrated finger yaw) from the labelled frames for each yaw cue, in the
+/// demonstrated approach's frame, for the [`YawPrior`] the grasp's depth geometry needs: which
+/// cue shows the grasp's yaw, and where the fingers sit relative to it, is learned from the
+/// demonstration, not assumed.
 struct PriorSamples {
-    pairs: Vec<(f64, f64)>,
+    frame: ApproachFrame,
+    edges: Vec<(f64, f64)>,
+    axes: Vec<(f64, f64)>,
+    /// The grasped part's elongation on every visible frame that showed it.
+    elongations: Vec<f64>,
+    /// (the knob's top, the labelled grasp) and (the middle of the part's footprint, the grasp).
     knobs: Vec<(nalgebra::Point3<f64>, nalgebra::Point3<f64>)>,
+    bars: Vec<(nalgebra::Point3<f64>, nalgebra::Point3<f64>)>,
+    /// The part's length on the frames that showed it whole.
+    lengths: Vec<f64>,
     tried: usize,
 }
 
 impl PriorSamples {
+    fn new(demo: &DemoSource) -> Self {
+        let frame = ApproachFrame::of_grasp(&demo.grasp().pose);
+        Self { frame, edges: Vec::new(), axes: Vec::new(), elongations: Vec::new(), knobs: Vec::new(), bars: Vec::new(), lengths: Vec::new(), tried: 0 }
+    }
+
     fn add(&mut self, look: &Look, label: &GraspLabel, demo: &DemoSource) {
         if !label.visible {
             return;
         }
         self.tried += 1;
-        let grasp = nalgebra::Point3::from(demo.grasp().pose.translation.vector);
-        if let Some(k) = knob_top(look, &grasp, demo.grasp().width, &DepthYawParams::default()) {
+        let look = self.frame.look(look);
+        let grasp_pose = self.frame.pose_to_work(&demo.grasp().pose);
+        let grasp = nalgebra::Point3::from(grasp_pose.translation.vector);
+        let (width, params) = (demo.grasp().width, DepthYawParams::default());
+        let finger = finger_yaw(&(grasp_pose.rotation * nalgebra::Vector3::y()));
+        if let Some(k) = knob_top(&look, &grasp, width, &params) {
             self.knobs.push((k.top, grasp));
         }
-        if let Some(m) = depth_yaw(look, &grasp, demo.grasp().width, &DepthYawParams::default()).filter(|m| m.believable) {
-            self.pairs.push((m.edge_yaw, finger_yaw(&(demo.grasp().pose.rotation * nalgebra::Vector3::y()))));
+        if let Some(f) = part_footprint(&look, &grasp, width, &params) {
+            self.bars.push((f.grasp_point(&grasp, None), grasp));
+            if !f.clipped {
+                self.lengths.push(f.length());
+            }
+            self.elongations.push(f.elongation);
+            if f.believable(&params) {
+                self.axes.push((f.axis_yaw, finger));
+            }
+        }
+        if let Some(m) = YawCue::Edges.measure(&look, &grasp, width, &params).filter(|m| m.believable) {
+            self.edges.push((m.edge_yaw, finger));
+        }
+    }
+
+    /// The cue: the grasped part's own axis where it has one on most frames (a handle bar), else
+    /// the edges around it (a knob on a lock).
+    fn cue(&self) -> YawCue {
+        let mut elongations = self.elongations.clone();
+        match upper_median(&mut elongations) {
+            Some(e) if e >= MIN_ELONGATION => YawCue::PartAxis,
+            _ => YawCue::Edges,
         }
     }
 
     /// Into the dataset's description: `yaw_prior` (JSON, or null) and how many frames it used.
     fn describe(&self, meta: &mut BTreeMap<String, String>) {
-        let prior = YawPrior::learn(&self.pairs);
+        let cue = self.cue();
+        let prior = YawPrior::learn(cue, if cue == YawCue::PartAxis { &self.axes } else { &self.edges });
         meta.insert("yaw_prior".into(), prior.map(|p| json!(p).to_string()).unwrap_or_else(|| "null".into()));
         meta.insert("yaw_prior_tried".into(), self.tried.to_string());
-        let knob = KnobPrior::learn(&self.knobs);
+        let knob = match cue {
+            YawCue::PartAxis => KnobPrior::learn(&self.bars).map(|k| KnobPrior { length: upper_median(&mut self.lengths.clone()), ..k }),
+            YawCue::Edges => KnobPrior::learn(&self.knobs),
+        };
         meta.insert("knob_prior".into(), knob.map(|p| json!(p).to_string()).unwrap_or_else(|| "null".into()));
     }
 }
@@ -134,7 +175,8 @@ struct FunnelCapture<'d> {
 impl FunnelObserver<ArmEndEffector<'_, SimRig<'_>>> for FunnelCapture<'_> {
     fn step(&mut self, hand: &ArmEndEffector<SimRig>, leg: Option<usize>) -> Result<(), ec_control::Interrupt> {
         if leg.is_some() {
-            self.max_force = self.max_force.max(hand.state().applied.fixed_rows::<3>(0).norm());
+            let f = hand.state().applied.fixed_rows::<3>(0).norm();
+            self.max_force = self.max_force.max(f);
         }
         interrupted()
     }
@@ -144,7 +186,7 @@ impl FunnelObserver<ArmEndEffector<'_, SimRig<'_>>> for FunnelCapture<'_> {
         let Some(frame) = hand.inner().last_frame() else { return Err(self.fail(anyhow::anyhow!("funnel frame {index}: no frame"))) };
         let label = label_with_margin(&look.camera_pose, &look.intrinsics, &demo.grasp().pose, demo.grasp().width, Some(&look.depth), self.margin);
         if label.visible {
-            if let Some(offset) = surface_offset(&look, &label) {
+            if let Some(offset) = surface_offset(&self.priors.frame.look(&look), &label) {
                 self.offsets.push(offset);
             }
         }
@@ -191,14 +233,17 @@ fn augmented_dataset(options: &VisionOptions, demo: &DemoSource, robot: &RobotFr
     let intrinsics = first.intrinsics;
     // The grasp's depth below the part's visible top, from the demonstration's frames (when it
     // has any), sets the occlusion margin; else it is measured on the funnel's own frames.
-    let demo_below =
-        demo_frames(demo, robot).ok().and_then(|(frames, _)| grasp_below_surface(frames.iter().map(|f| &f.look), &demo.grasp().pose, demo.grasp().width));
+    let demo_below = demo_frames(demo, robot).ok().and_then(|(frames, _)| below_surface(&frames, demo));
     let margin = occlusion_margin(demo_below);
-    let params = FunnelParams { images: options.images, seed: options.seed, target_width: demo.grasp().width, ..FunnelParams::default() };
+    // The wrist joint turns the hand about the approach: keep the funnel's turn inside its range.
+    let wrist = robot.model.joint_limits().last().context("the robot model has no joints")?;
+    let roll_centre = roll_centre_within(demo.approach_q()[demo.approach_q().len() - 1], wrist.lower, wrist.upper);
+    let params = FunnelParams { images: options.images, seed: options.seed, target_width: demo.grasp().width, roll_centre, ..FunnelParams::default() };
     let points = funnel(&demo.grasp().pose, &camera_in_tcp, &intrinsics, &params)?;
     let mut meta = dataset_meta(demo, DatasetMethod::Augmented, options.seed, &intrinsics);
     meta.insert("occlusion_margin".into(), format!("{margin:.4}"));
     meta.insert("grasp_below_surface".into(), demo_below.map(|b| format!("{b:.5}")).unwrap_or_else(|| "null".into()));
+    meta.insert("roll_centre".into(), format!("{roll_centre:.6}"));
     let mut session_meta = BTreeMap::from([("scene".to_string(), demo.scene.clone()), ("seed".to_string(), demo.seed.to_string())]);
     session_meta.insert("kind".into(), "vision_dataset".into());
     let writer = DatasetWriter::create(&options.out, &session_meta, &meta, options.overwrite, first.time, &intrinsics)?;
@@ -208,7 +253,7 @@ fn augmented_dataset(options: &VisionOptions, demo: &DemoSource, robot: &RobotFr
         writer,
         bar: progress_bar(options.progress, points.len(), "funnel"),
         offsets: Vec::new(),
-        priors: PriorSamples::default(),
+        priors: PriorSamples::new(demo),
         max_force: 0.0,
         error: None,
     };
@@ -306,11 +351,19 @@ fn demo_frames(demo: &DemoSource, robot: &RobotFrames) -> anyhow::Result<(Vec<De
     Ok((frames, intrinsics))
 }
 
+/// How far the grasp lies below the surface seen at the box centre on the demonstration's own
+/// frames, along its approach ([`grasp_below_surface`] in the approach frame).
+fn below_surface(frames: &[DemoFrame], demo: &DemoSource) -> Option<f64> {
+    let frame = ApproachFrame::of_grasp(&demo.grasp().pose);
+    let looks: Vec<Look> = frames.iter().map(|f| frame.look(&f.look)).collect();
+    grasp_below_surface(looks.iter(), &frame.pose_to_work(&demo.grasp().pose), demo.grasp().width)
+}
+
 /// The demonstration's own approach frames, labelled the same way (the baseline dataset).
 fn demonstration_dataset(options: &VisionOptions, demo: &DemoSource, robot: &RobotFrames) -> anyhow::Result<DatasetSummary> {
     let wall = Instant::now();
     let (frames, intrinsics) = demo_frames(demo, robot)?;
-    let below = grasp_below_surface(frames.iter().map(|f| &f.look), &demo.grasp().pose, demo.grasp().width);
+    let below = below_surface(&frames, demo);
     let margin = occlusion_margin(below);
     let mut meta = dataset_meta(demo, DatasetMethod::Demonstration, options.seed, &intrinsics);
     meta.insert("occlusion_margin".into(), format!("{margin:.4}"));
@@ -323,7 +376,7 @@ fn demonstration_dataset(options: &VisionOptions, demo: &DemoSource, robot: &Rob
     let mut writer = DatasetWriter::create(&options.out, &session_meta, &meta, options.overwrite, frames[0].time, &intrinsics)?;
     let bar = progress_bar(options.progress, frames.len().min(options.images), "demonstration frames");
     let (width, height) = (intrinsics.width as u32, intrinsics.height as u32);
-    let mut priors = PriorSamples::default();
+    let mut priors = PriorSamples::new(demo);
     for (index, frame) in frames.into_iter().take(options.images).enumerate() {
         let look = frame.look;
         let label = label_with_margin(&look.camera_pose, &intrinsics, &demo.grasp().pose, demo.grasp().width, Some(&look.depth), margin);

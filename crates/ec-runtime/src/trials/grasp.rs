@@ -7,9 +7,9 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use ec_augment::demonstrator::MechanismTruth;
+use ec_augment::demonstrator::{MechanismKind, MechanismTruth};
 use ec_augment::judge::{judge_grasp, GraspEvidence, GraspFailure};
-use ec_augment::vision::{execute_grasp, observation_q, GraspEstimate, GraspObserver, GraspOutcome, GraspParams, GraspPhase};
+use ec_augment::vision::{execute_grasp, observation_q_at, GraspEstimate, GraspObserver, GraspOutcome, GraspParams, GraspPhase};
 use ec_control::half_turn::finger_yaw_error;
 use ec_control::{run, ArmEndEffector, EeCommand, ImpedanceGains, Interrupt, JointMove, Look, Plant, RunLimits};
 use nalgebra::{Isometry3, Vector3};
@@ -27,8 +27,10 @@ use super::open::sim_hold_torque;
 use super::types::{scene_seed, GraspDetails, Job, PolicyEntry, TrialResult, TrialsOptions, TOPIC_STEP};
 use crate::model_card::ModelCard;
 
-/// The hook: the mechanism moves by up to this much (m, m, rad) during the first seconds.
+/// The hook: the mechanism moves by up to this much (m, m, rad) during the first seconds; a
+/// drawer's cabinet turns less (the paper's disturbance: a few cm and ±0.2 rad).
 pub const MOVE_RANGE: [f64; 3] = [0.04, 0.04, 0.35];
+pub const DRAWER_MOVE_RANGE: [f64; 3] = [0.04, 0.04, 0.2];
 pub const MOVE_DURATION_S: f64 = 3.0;
 /// The lift after closing (m): short, so a lock's knob stays in its vertical slot.
 pub const LIFT_M: f64 = 0.02;
@@ -129,6 +131,7 @@ fn merge(base: &mut serde_json::Value, patch: &serde_json::Value) {
 /// visible surface, the gripper width, the learned yaw prior).
 pub fn grasp_params(file: Option<&Path>, card: &ModelCard) -> Result<GraspParams, GraspParamsError> {
     let mut params = GraspParams { lift_height: LIFT_M, ..GraspParams::default() };
+    let mut advance_given = false;
     if let Some(path) = file {
         let text = std::fs::read_to_string(path).map_err(|e| GraspParamsError::Read { path: path.into(), message: e.to_string() })?;
         let invalid = |message: String| GraspParamsError::Invalid { path: path.into(), message };
@@ -136,10 +139,22 @@ pub fn grasp_params(file: Option<&Path>, card: &ModelCard) -> Result<GraspParams
         let mut value = serde_json::to_value(params).map_err(|e| invalid(e.to_string()))?;
         merge(&mut value, &patch);
         params = serde_json::from_value(value).map_err(|e| invalid(e.to_string()))?;
+        advance_given = patch.pointer("/search/advance").is_some();
     }
     params.below_surface = card.grasp_below_surface;
     params.yaw.prior = card.yaw_prior;
     params.knob_prior = card.knob_prior;
+    if let Some(pose) = card.grasp_pose {
+        let [_, _, _, qw, qx, qy, qz] = pose;
+        let approach = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz)) * Vector3::z();
+        params.approach = [approach.x, approach.y, approach.z];
+        params.demonstrated_grasp = Some(pose);
+        params.observation_roll = card.roll_centre;
+        // A level approach observes as close as the arm allows already: its search scans there.
+        if !params.frame().is_top_down() && !advance_given {
+            params.search.advance = 0.0;
+        }
+    }
     if card.grasp_width > 0.0 {
         params.yaw.grasp_width = card.grasp_width;
     }
@@ -158,15 +173,15 @@ pub(crate) fn run_grasp_trial(
     let seed = scene_seed(options.seed, job.index);
     let session = SessionConfig { scene: job.scene.clone(), seed, urdf: options.urdf.clone(), model: Some(entry.path.clone()), ..SessionConfig::default() };
     let mut sim = SimSession::start(&session)?;
-    let q_obs = observation_q(&robot.model, robot.tcp)?;
+    let q_obs = observation_q_at(&robot.model, robot.tcp, &params.observation_pose())?;
     let dt = sim.dt();
     run(&mut sim, &mut JointMove::new(q_obs, 1.0, 0.08), RunLimits::seconds(20.0, dt), |_, _| Ok(())).context("moving to the observation pose")?;
     sim.watch_truth(10);
     let (start_truth, _) = sim.step_privileged(&ec_control::ArmCommand { tau: sim_hold_torque(&sim), gripper_width: 0.08, gripper_force: 20.0 }, false)?;
     // The hook: seeded, the same for every method (paired comparison).
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x686f_6f6b);
-    let moved =
-        [rng.random_range(-MOVE_RANGE[0]..=MOVE_RANGE[0]), rng.random_range(-MOVE_RANGE[1]..=MOVE_RANGE[1]), rng.random_range(-MOVE_RANGE[2]..=MOVE_RANGE[2])];
+    let range = if MechanismTruth::from(&start_truth).kind == MechanismKind::Drawer { DRAWER_MOVE_RANGE } else { MOVE_RANGE };
+    let moved = range.map(|r| rng.random_range(-r..=r));
     sim.move_base(moved[0], moved[1], moved[2], MOVE_DURATION_S)?;
 
     let topics = [(TOPIC_STEP, "ec.GraspPhase", SCHEMA_GRASP_PHASE), (TOPIC_ESTIMATE, "ec.GraspEstimate", SCHEMA_GRASP_ESTIMATE)];

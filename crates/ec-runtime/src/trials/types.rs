@@ -140,6 +140,8 @@ pub(crate) struct PolicyEntry {
 }
 
 /// What a trial runs: an EC policy (open) or a grasp detector (grasp).
+// One per policy or model of a run, built once: their sizes do not matter.
+#[allow(clippy::large_enum_variant)]
 pub(crate) enum Subject {
     Policy(Policy),
     Detector(ec_augment::vision::GraspParams),

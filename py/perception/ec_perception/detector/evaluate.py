@@ -88,7 +88,10 @@ class LoopYaw:
     def __init__(self, card: dict[str, Any] | None, intrinsics: tuple[float, float, float, float, int, int]):
         prior = (card or {}).get("yaw_prior") or {}
         self.offset = prior.get("offset")
+        self.cue = prior.get("cue")
+        self.grasp_pose = (card or {}).get("grasp_pose")
         self.below_top = ((card or {}).get("knob_prior") or {}).get("below_top")
+        self.part_length = ((card or {}).get("knob_prior") or {}).get("length")
         self.below = float((card or {}).get("grasp_below_surface") or 0.0)
         self.width = float((card or {}).get("grasp_width") or 0.0)
         self.intrinsics = intrinsics
@@ -117,6 +120,9 @@ class LoopYaw:
             self.width,
             self.offset,
             self.below_top,
+            self.cue,
+            self.grasp_pose,
+            self.part_length,
         )
 
 
