@@ -417,10 +417,13 @@ fn a_level_funnel_keeps_the_hand_off_the_table_and_away_from_the_robot_and_still
         assert!(positives as f64 > 0.7 * points.len() as f64, "seed {seed}: {positives} positives");
         assert!(yaws.iter().all(|&c| c as f64 > 0.08 * positives as f64), "seed {seed}: yaw bins {yaws:?}");
     }
-    // A lower floor would have been crossed: the limit binds.
-    let free = FunnelParams { floor: f64::NEG_INFINITY, ..FunnelParams::default() };
-    let unlimited = funnel(&g, &camera_in_tcp(), &k, &free).unwrap();
-    assert!(unlimited.iter().any(|p| lowest_point(&p.tcp) < FunnelParams::default().floor), "without the floor the sweep reaches the table");
+    // From the full 0.45 m top (no base clearance) the sweep would reach the table: the floor
+    // binds, and holds.
+    let tall = FunnelParams { base_clearance: 0.0, ..FunnelParams::default() };
+    let floored = funnel(&g, &camera_in_tcp(), &k, &tall).unwrap();
+    assert!(floored.iter().all(|p| lowest_point(&p.tcp) >= tall.floor - 1e-9));
+    let unlimited = funnel(&g, &camera_in_tcp(), &k, &FunnelParams { floor: -10.0, ..tall }).unwrap();
+    assert!(unlimited.iter().any(|p| lowest_point(&p.tcp) < tall.floor), "without the floor the sweep reaches the table");
 }
 
 #[test]
@@ -432,10 +435,11 @@ fn the_funnel_turns_about_the_approach_where_the_wrist_has_room() {
     let reach = 0.97 * FRAC_PI_2;
     assert!(centre < 0.0 && 2.59 + centre + reach <= 2.8973 && 2.59 + centre - reach >= -2.8973, "centre {centre}");
     // The pattern's turn follows the centre.
-    let params = FunnelParams { images: 400, roll_centre: centre, ..FunnelParams::default() };
+    let params = FunnelParams { roll_centre: centre, ..FunnelParams::default() };
     let g = level_grasp();
     let points = funnel(&g, &camera_in_tcp(), &intrinsics(), &params).unwrap();
     let turns: Vec<f64> = points.iter().map(|p| (g.rotation.inverse() * p.tcp.rotation).euler_angles().2).collect();
-    let mean = turns.iter().sum::<f64>() / turns.len() as f64;
-    assert!((mean - centre).abs() < 0.4 && turns.iter().all(|t| (t - centre).abs() <= reach + params.max_tilt), "mean turn {mean} about {centre}");
+    let (low, high) = turns.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &t| (a.min(t), b.max(t)));
+    assert!((0.5 * (low + high) - centre).abs() < 0.2 && high - low > 2.0 * reach - 0.3, "turns {low:.2}…{high:.2} about {centre:.2}");
+    assert!(turns.iter().all(|t| (t - centre).abs() <= reach + params.max_tilt), "turns {low:.2}…{high:.2} about {centre:.2}");
 }

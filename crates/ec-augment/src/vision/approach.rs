@@ -102,10 +102,16 @@ pub fn cleared_backoff(grasp: &Isometry3<f64>, distance: f64, clearance: f64) ->
     if reach(distance) >= clearance {
         return distance;
     }
-    let (mut lo, mut hi) = (0.0, distance);
-    for _ in 0..40 {
+    last_holding(0.0, distance, 40, |h| reach(h) >= clearance)
+}
+
+/// Bisection: the end of the run of values from `lo` (where `holds` holds) toward `hi` (where it
+/// does not) on which it still holds, after `steps` halvings.
+pub(super) fn last_holding(lo: f64, hi: f64, steps: usize, holds: impl Fn(f64) -> bool) -> f64 {
+    let (mut lo, mut hi) = (lo, hi);
+    for _ in 0..steps {
         let mid = 0.5 * (lo + hi);
-        if reach(mid) >= clearance {
+        if holds(mid) {
             lo = mid;
         } else {
             hi = mid;

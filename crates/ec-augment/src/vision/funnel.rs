@@ -23,7 +23,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::approach::cleared_backoff;
+use super::approach::{cleared_backoff, last_holding};
 use super::error::{check, VisionError};
 use super::hand::lowest_point;
 
@@ -244,20 +244,12 @@ impl<'a> Design<'a> {
         let with = |threshold: f64| Excursions { period, phase: self.excursion.1, threshold };
         let count = |threshold: f64| self.patterns.iter().filter(|q| self.out_of_view(image_position(q, Some(&with(threshold))))).count();
         // Below `lo` the excursion never ends, above `hi` it never starts.
-        let (mut lo, mut hi) = (-0.5 * RISE - 1e-6, 1.0 + 0.5 * RISE + 1e-6);
+        let (lo, hi) = (-0.5 * RISE - 1e-6, 1.0 + 0.5 * RISE + 1e-6);
         if count(lo) < wanted {
             let share = self.params.negative_share;
             return Err(VisionError::Invalid { name: "negative_share", value: share, why: "more negatives than excursions of this camera's view give" });
         }
-        for _ in 0..50 {
-            let mid = 0.5 * (lo + hi);
-            if count(mid) >= wanted {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
-        Ok(with(lo))
+        Ok(with(last_holding(lo, hi, 50, |threshold| count(threshold) >= wanted)))
     }
 
     /// The TCP of every frame (times not set yet).
@@ -315,16 +307,7 @@ fn off_the_floor(axis: Vector3<f64>, sideways: Vector3<f64>, rotation: UnitQuate
     if clears(1.0) {
         return at(1.0);
     }
-    let (mut lo, mut hi) = (0.0, 1.0);
-    for _ in 0..30 {
-        let mid = 0.5 * (lo + hi);
-        if clears(mid) {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    at(lo)
+    at(last_holding(0.0, 1.0, 30, clears))
 }
 
 /// The shortest frame interval (s) at which `points` keep within the speed bounds.

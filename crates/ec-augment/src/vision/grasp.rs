@@ -64,8 +64,8 @@ fn above_floor(pose: Isometry3<f64>, floor: f64) -> Isometry3<f64> {
     }
 }
 
-/// The search's stops (approach frame): a serpentine over the region around `start`, `advance`
-/// closer to the surface, from the stop nearest `from` on, cyclic.
+/// The search's stops (approach frame): a serpentine over the region around `start` (the
+/// observation pose), `advance` closer to the surface, from the stop nearest `from` on, cyclic.
 fn stops(search: &SearchParams, start: &Vector3<f64>, from: &Vector3<f64>) -> Vec<Vector3<f64>> {
     let ((x0, x1), (y0, y1)) = search.region;
     let ((x0, x1), (y0, y1)) = ((start.x + x0, start.x + x1), (start.y + y0, start.y + y1));
@@ -282,9 +282,10 @@ where
         let t0 = self.now();
         let hand = frame.pose_to_work(&self.plant.state().pose);
         let rotation = frame.pose_to_base(&Isometry3::from_parts(Translation3::identity(), aligned(&hand.rotation, &-Vector3::z()))).rotation;
-        let start = hand.translation.vector;
-        let rise = Vector3::new(start.x, start.y, start.z - s.advance);
-        for stop in std::iter::once(rise).chain(stops(&s, &start, &rise).into_iter().cycle()) {
+        // The region lies around the observation pose, wherever the search starts.
+        let centre = frame.pose_to_work(&p.observation_pose()).translation.vector;
+        let rise = Vector3::new(hand.translation.x, hand.translation.y, centre.z - s.advance);
+        for stop in std::iter::once(rise).chain(stops(&s, &centre, &rise).into_iter().cycle()) {
             if self.now() >= p.timeout {
                 return Err(Halt::Failed(GraspPhase::Search, GraspFailure::Timeout));
             }

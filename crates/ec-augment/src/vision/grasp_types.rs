@@ -13,16 +13,16 @@ use super::knob::KnobPrior;
 use super::yaw_prior::YawPrior;
 
 /// Where to scan when the first look finds nothing: a serpentine over `region` in the plane
-/// across the approach, `advance` closer to the surface than where the search starts (the
-/// observation pose), a look at each stop; stops the hand would take below the
+/// across the approach around the observation pose ([`GraspParams::observation_pose`]), `advance`
+/// closer to the surface than it, a look at each stop; stops the hand would take below the
 /// [`GraspParams::floor`] are raised.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SearchParams {
-    /// How far the stops lie from the start along the approach (m).
+    /// How far the stops lie from the observation pose along the approach (m).
     pub advance: f64,
-    /// The stops' offsets from the start across the approach, in the approach frame (its x range,
-    /// y range; m): for a grasp from above, the base x and y.
+    /// The stops' offsets from the observation pose across the approach, in the approach frame
+    /// (its x range, y range; m): for a grasp from above, the base x and y.
     pub region: ((f64, f64), (f64, f64)),
     /// Spacing of the stops (m).
     pub step: f64,

@@ -1,9 +1,10 @@
 //! The observation pose every grasp trial starts from. From above (a lock): the TCP 0.5 m above
 //! the table in front of the robot, pointing down, fingers across the robot's x axis (the camera
 //! sees about 0.55 × 0.4 m of table). Level (a drawer): the demonstrated grasp backed off along
-//! its approach, at its height and roll, as far as the arm can hold a level hand there
+//! its approach, at its height, as far as the arm can hold a level hand there
 //! ([`BASE_CLEARANCE`]): 0.2 m on drawer 1, where the camera faces the handle from 0.26 m and
-//! the front from 0.31 m (it sees about 0.32 × 0.24 m of it).
+//! the front from 0.31 m (it sees about 0.32 × 0.24 m of it); turned about the approach to the
+//! funnel's roll centre, the view the detector saw most.
 
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 

@@ -31,7 +31,7 @@ pub struct GraspArgs {
 
 #[derive(Debug, ClapArgs)]
 pub struct Common {
-    /// Comma-separated scenes (mechanism names; `:clutter` appends distractors).
+    /// Comma-separated scenes (mechanism names; `:clutter` appends distractors, `:background` only the random appearance).
     #[arg(long, value_delimiter = ',', required = true)]
     scene: Vec<String>,
     /// Trials per cell (policy × scene).
