@@ -6,22 +6,19 @@
 //! "nothing detected" is an outcome, not an error.
 
 use ec_control::{
-    run, CloseGripper, Controller, Detection, EeCommand, EePlant, EeState, Event, Eye, Hold, Interrupt, Look, Pbvs, PbvsGains, PoseMove, RunError, RunLimits,
-    RunOutcome,
+    run, CloseGripper, Controller, EeCommand, EePlant, EeState, Event, Eye, Hold, Interrupt, Look, Pbvs, PbvsGains, PoseMove, RunError, RunLimits, RunOutcome,
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use super::approach::ApproachFrame;
-use super::depth_yaw::DepthYaw;
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
 use super::hand::lowest_point;
+use super::look_estimate::{measure_yaw, refine, shows_a_bar};
+use super::yaw_fusion::YawFusion;
 use super::yaw_prior::YawCue;
 use crate::judge::GraspFailure;
 
-use super::grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams};
-use super::knob::knob_top;
-use super::part_axis::part_footprint;
-use ec_control::half_turn::wrap_half_turn;
+use super::grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams};
 
 /// A failed phase ends the behaviour (an outcome); an error ends the program's run.
 enum Halt<E: std::error::Error + 'static> {
@@ -103,66 +100,6 @@ struct Session<'a, P, O> {
     frame: ApproachFrame,
     /// The latest estimates' positions (base frame), newest last, at most `steady_looks`.
     recent: Vec<Vector3<f64>>,
-}
-
-/// The grasp yaw fused over the approach in the base frame (finger axis yaw modulo π), with the
-/// evidence behind it: each believable look adds its edge ratio, and all evidence fades by a
-/// factor per look. A look far (beyond the jump gate) from the fused yaw starts or feeds a rival;
-/// the rival takes over only once its evidence exceeds the fused yaw's. A part turned by a hook
-/// moves a few degrees between looks; a yaw flipped by 90° comes from views with little of the
-/// part in them (a close view cut by the image's edge, the knob hiding the plate), whose ratios
-/// are low, while the views before them saw the whole part.
-#[derive(Debug, Default)]
-struct YawFusion {
-    fused: Option<(f64, f64)>,
-    rival: Option<(f64, f64)>,
-    believable: usize,
-    rejected: usize,
-    unverified: usize,
-}
-
-impl YawFusion {
-    /// Takes a believable measurement `yaw` with edge ratio `ratio`; returns the fused yaw.
-    fn add(&mut self, yaw: f64, ratio: f64, params: &YawParams) -> f64 {
-        self.believable += 1;
-        let fade = |h: &mut Option<(f64, f64)>| {
-            if let Some((_, e)) = h.as_mut() {
-                *e *= params.evidence_fade;
-            }
-        };
-        fade(&mut self.fused);
-        fade(&mut self.rival);
-        let (fused, evidence) = match self.fused {
-            None => (yaw, ratio),
-            Some((f, e)) => {
-                let d = wrap_half_turn(yaw - f);
-                if d.abs() <= params.jump_gate {
-                    (wrap_half_turn(f + params.fuse_weight * d), e + ratio)
-                } else {
-                    self.rejected += 1;
-                    let rival = match self.rival {
-                        Some((r, re)) if wrap_half_turn(yaw - r).abs() <= params.jump_gate => {
-                            (wrap_half_turn(r + params.fuse_weight * wrap_half_turn(yaw - r)), re + ratio)
-                        }
-                        _ => (yaw, ratio),
-                    };
-                    if rival.1 > e {
-                        self.rival = None;
-                        rival
-                    } else {
-                        self.rival = Some(rival);
-                        (f, e)
-                    }
-                }
-            }
-        };
-        self.fused = Some((fused, evidence));
-        fused
-    }
-
-    fn yaw(&self) -> Option<f64> {
-        self.fused.map(|(y, _)| y)
-    }
 }
 
 impl<P, O> Session<'_, P, O>
@@ -426,62 +363,9 @@ where
     }
 }
 
-/// The depth at `estimate` (approach frame) shows a part with an axis.
-fn shows_a_bar(look: &Look, estimate: &GraspEstimate, params: &GraspParams) -> bool {
-    let near = nalgebra::Point3::from(estimate.pose.translation.vector);
-    part_footprint(look, &near, params.yaw.grasp_width, &params.yaw.depth).is_some_and(|f| f.believable(&params.yaw.depth))
-}
-
 /// The grasp lifts after closing when its approach points down at least this much (its cosine
 /// to the base −z: within 45° of straight down).
 const LIFTS_ABOVE: f64 = std::f64::consts::FRAC_1_SQRT_2;
-
-/// The prior's yaw cue around `estimate` on `look` (both in the approach frame), if any.
-fn measure_yaw(look: &Look, estimate: &GraspEstimate, params: &YawParams, cue: YawCue) -> Option<DepthYaw> {
-    let centre = nalgebra::Point3::from(estimate.pose.translation.vector);
-    cue.measure(look, &centre, params.grasp_width, &params.depth)
-}
-
-/// `estimate` moved onto the top of the part it lies on, the knob prior's depth below it (as is
-/// without a knob prior, with `refine_position` off, or where the depth shows no part): a knob's
-/// top ([`knob_top`]), or — where the yaw cue is the grasped part's own axis — the middle of the
-/// bar's footprint ([`part_footprint`]), whose middle along the bar comes from `reference` (an
-/// earlier estimate; this one without) where the view cuts both its ends off. `look`, `estimate`
-/// and `reference` in the approach frame.
-pub fn refine(look: &Look, estimate: GraspEstimate, params: &GraspParams, reference: Option<&nalgebra::Point3<f64>>) -> GraspEstimate {
-    let Some(prior) = params.knob_prior.filter(|_| params.refine_position) else { return estimate };
-    let near = nalgebra::Point3::from(estimate.pose.translation.vector);
-    let (width, depth) = (params.yaw.grasp_width, &params.yaw.depth);
-    let top = match params.yaw.prior.map(|p| p.cue) {
-        Some(YawCue::PartAxis) => part_footprint(look, &near, width, depth).map(|f| f.grasp_point(reference.unwrap_or(&near), prior.length)),
-        _ => knob_top(look, &near, width, depth).map(|k| k.top),
-    };
-    match top {
-        Some(top) => {
-            let position = Translation3::new(top.x, top.y, top.z - prior.below_top);
-            GraspEstimate { pose: Isometry3::from_parts(position, estimate.pose.rotation), ..estimate }
-        }
-        None => estimate,
-    }
-}
-
-/// One look's grasp estimate from `detection` as the grasp loop makes it, without fusion over
-/// looks: refined onto the knob's top ([`refine`]), its yaw from the prior's cue where that is
-/// believable and `params` has a yaw prior (else the yaw head's); and the cue's measurement (of
-/// the edges without a prior). The estimate is in the base frame, the measurement's yaw about
-/// the approach. For evaluations of single frames.
-pub fn estimate_grasp_with_yaw(look: &Look, detection: &Detection, params: &GraspParams) -> Option<(GraspEstimate, Option<DepthYaw>)> {
-    let frame = params.frame();
-    let work = frame.look(look);
-    let estimate = refine(&work, estimate_grasp(&work, detection, params.below_surface)?, params, None);
-    let prior = params.yaw.geometry_prior();
-    let measured = measure_yaw(&work, &estimate, &params.yaw, prior.map_or(YawCue::Edges, |p| p.cue));
-    let estimate = match (measured.filter(|m| m.believable), prior) {
-        (Some(m), Some(prior)) => GraspEstimate { pose: with_finger_yaw(&estimate.pose, prior.finger_yaw(m.edge_yaw)), ..estimate },
-        _ => estimate,
-    };
-    Some((GraspEstimate { pose: frame.pose_to_base(&estimate.pose), ..estimate }, measured))
-}
 
 /// Grasps what the detector finds; see the module docs.
 pub fn execute_grasp<P, O>(plant: &mut P, params: &GraspParams, observer: &mut O) -> Result<GraspOutcome, GraspError<P::Error>>
@@ -521,51 +405,5 @@ where
             Ok(session.outcome(Some((phase, reason))))
         }
         Err(Halt::Error(e)) => Err(e),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn deg(d: f64) -> f64 {
-        d.to_radians()
-    }
-
-    #[test]
-    fn fusion_follows_a_part_the_hook_turns() {
-        let (mut fusion, params) = (YawFusion::default(), YawParams::default());
-        let mut yaw = 0.0;
-        for i in 0..30 {
-            yaw = fusion.add(deg(2.0 * i as f64), 5.0, &params);
-        }
-        assert!((yaw - deg(58.0)).abs() < deg(3.0), "fused {:.1}°", yaw.to_degrees());
-        assert_eq!(fusion.rejected, 0);
-    }
-
-    /// A fusion fed `runs` of (yaw in degrees, edge ratio, how many looks); its last yaw.
-    fn fused(runs: &[(f64, f64, usize)]) -> (YawFusion, f64) {
-        let (mut fusion, params) = (YawFusion::default(), YawParams::default());
-        let mut yaw = 0.0;
-        for &(degrees, ratio, looks) in runs {
-            for _ in 0..looks {
-                yaw = fusion.add(deg(degrees), ratio, &params);
-            }
-        }
-        (fusion, yaw)
-    }
-
-    #[test]
-    fn a_run_of_weak_flipped_looks_does_not_turn_the_grasp() {
-        // Close views cut by the image: 90° off, edge ratios just above the gate.
-        let (fusion, _) = fused(&[(10.0, 5.0, 20), (-80.0, 1.8, 8)]);
-        assert!((fusion.yaw().unwrap() - deg(10.0)).abs() < 1e-9);
-        assert_eq!(fusion.rejected, 8);
-    }
-
-    #[test]
-    fn strong_agreeing_looks_win_over_a_faded_estimate() {
-        let (_, yaw) = fused(&[(10.0, 1.5, 3), (-70.0, 6.0, 4)]);
-        assert!(wrap_half_turn(yaw - deg(-70.0)).abs() < deg(1.0), "fused {:.1}°", yaw.to_degrees());
     }
 }
