@@ -390,13 +390,13 @@ def _batch(ds, idx, input="rgb"):
     return images, targets
 
 
-@pytest.mark.parametrize("input", ["rgb", "rgbd"])
+@pytest.mark.parametrize("input", ["rgb", "rgbd", "rgbd-relief"])
 def test_the_fast_model_trains_with_a_yaw_loss(dataset_path, input):
     torch.manual_seed(0)
     ds = load_dataset(dataset_path)
     model = build_model("fast", input).train()
     images, targets = _batch(ds, [0, 5, len(ds) - 1], input)
-    assert images[0].shape == (4 if input == "rgbd" else 3, H, W)
+    assert images[0].shape == ({"rgb": 3, "rgbd": 4, "rgbd-relief": 5}[input], H, W)
     losses = model(images, targets)
     assert set(losses) == {"loss_objectness", "loss_rpn_box_reg", "loss_classifier", "loss_box_reg", "loss_yaw"}
     assert all(torch.isfinite(v) for v in losses.values()) and losses["loss_yaw"] > 0

@@ -9,7 +9,7 @@ use ec_augment::vision::{
     GraspOutcome, GraspParams, GraspPhase, SearchParams, VisionError,
 };
 use ec_control::testing::{FreeHand, Never};
-use ec_control::{Detection, EeCommand, EeState, Eye, Interrupt, Intrinsics, Look, Plant, RunError};
+use ec_control::{ArmReach, Detection, EeCommand, EeState, Eye, IkSolution, Interrupt, Intrinsics, JointVector, Look, Plant, RunError};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 fn intrinsics() -> Intrinsics {
@@ -117,6 +117,15 @@ impl Plant for Rig {
     fn dt(&self) -> f64 {
         self.hand.dt()
     }
+}
+
+/// A point-mass hand reaches every pose, with no joints to choose.
+impl ArmReach for Rig {
+    fn joints_for(&self, _pose: &Isometry3<f64>) -> Option<IkSolution> {
+        Some(IkSolution { q: JointVector::zeros(), position_error: 0.0, orientation_error: 0.0, limit_margin: f64::INFINITY })
+    }
+
+    fn aim_posture(&mut self, _q: JointVector) {}
 }
 
 impl Eye for Rig {

@@ -10,8 +10,9 @@
 use nalgebra::{Isometry3, Vector3, Vector6};
 
 use crate::control_loop::{CheckedCommand, Plant};
+use crate::ik::IkSolution;
 use crate::impedance::{CartesianImpedance, ImpedanceGains};
-use crate::robot::{FrameId, RobotModel};
+use crate::robot::{FrameId, JointVector, RobotModel};
 use crate::safety::{SafetyFlags, TorqueGuard};
 use crate::wrench::ToolLoad;
 use crate::{ArmCommand, ArmState};
@@ -163,6 +164,34 @@ where
     /// this adapter's Cartesian state current and shares its torque-rate history.
     pub fn joint_space(&mut self) -> JointSpace<'_, 'm, P> {
         JointSpace { hand: self }
+    }
+}
+
+/// What a redundant arm can still reach from its joints, and which joints it heads for.
+pub trait ArmReach {
+    /// Joints that hold the TCP at `pose`, solved from the arm's current ones (so on their
+    /// branch, pulled toward mid-range), or None where the solver finds none within a millimetre
+    /// and 0.01 rad.
+    fn joints_for(&self, pose: &Isometry3<f64>) -> Option<IkSolution>;
+    /// Heads the nullspace posture for `q`.
+    fn aim_posture(&mut self, q: JointVector);
+}
+
+/// IK within these (m, rad) holds the pose: a posture need not be exact.
+const REACH_TOLERANCE: (f64, f64) = (1e-3, 1e-2);
+
+impl<P> ArmReach for ArmEndEffector<'_, P>
+where
+    P: Plant<State = ArmState, Command = ArmCommand>,
+{
+    fn joints_for(&self, pose: &Isometry3<f64>) -> Option<IkSolution> {
+        let arm = self.plant.state();
+        let solution = self.model.inverse_kinematics(&arm.q, self.frames.tcp, pose, 0.5 * arm.gripper_width);
+        (solution.position_error < REACH_TOLERANCE.0 && solution.orientation_error < REACH_TOLERANCE.1).then_some(solution)
+    }
+
+    fn aim_posture(&mut self, q: JointVector) {
+        self.set_posture(q);
     }
 }
 

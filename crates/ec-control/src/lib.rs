@@ -26,7 +26,7 @@ pub mod wrench;
 
 pub use adaptive::{AdaptiveCompliant, AdaptiveGains, AdaptiveTask, Direction};
 pub use arm::{ArmCommand, ArmState};
-pub use cartesian::{ArmEndEffector, EeCommand, EePlant, EeState, EndEffectorFrames, JointSpace};
+pub use cartesian::{ArmEndEffector, ArmReach, EeCommand, EePlant, EeState, EndEffectorFrames, JointSpace};
 pub use control_loop::{run, run_quiet, CheckedCommand, Control, Controller, Interrupt, Plant, RunError, RunLimits, RunOutcome};
 pub use events::{Event, EventMonitor, EventThresholds};
 pub use grasp::{plan_grasp, GraspPlan, GraspRequest};

@@ -7,8 +7,8 @@ use std::path::Path;
 
 use ec_control::testing::UnitInertiaArm;
 use ec_control::{
-    run, run_quiet, ArmEndEffector, EndEffectorFrames, Event, FollowSetpoint, FrameId, ImpedanceGains, JointMove, JointVector, MinJerkPose, Plant,
-    ReachController, RobotModel, RunLimits, ToolLoad, TorqueGuard,
+    run, run_quiet, ArmEndEffector, ArmReach, EndEffectorFrames, Event, FollowSetpoint, FrameId, ImpedanceGains, JointMove, JointVector, MinJerkPose, Plant,
+    PoseMove, ReachController, RobotModel, RunLimits, ToolLoad, TorqueGuard,
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
@@ -139,4 +139,26 @@ fn guard_pushes_back_near_joint_limits() {
     q[3] = -0.0698 - 0.01; // beyond the upper limit of joint 4
     let (out, flags) = guard.apply(&JointVector::zeros(), &q, &JointVector::zeros());
     assert!(flags.joint_limit && out[3] < 0.0, "{out}");
+}
+
+#[test]
+fn the_arm_reaches_poses_on_its_branch_and_heads_for_the_aimed_joints() {
+    let model = panda();
+    let mut hand = hand(&model);
+    let start = hand.state().pose;
+    // 10 cm over and turned a little: reached from the arm's joints, close to them.
+    let near = Translation3::new(0.0, 0.1, -0.05) * start * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3);
+    let solution = hand.joints_for(&near).expect("a pose in front of the arm");
+    let tcp = hand.frames().tcp;
+    let at = model.forward_kinematics(&solution.q, tcp, 0.5 * hand.state().gripper_width);
+    assert!((at.translation.vector - near.translation.vector).norm() < 1e-3 && at.rotation.angle_to(&near.rotation) < 1e-2);
+    assert!((solution.q - hand.inner().state().q).amax() < 1.0, "on the arm's branch: {:?}", solution.q);
+    // Beyond the arm's reach: none.
+    assert!(hand.joints_for(&(Translation3::new(1.5, 0.0, 0.0) * start)).is_none());
+    // A Cartesian move to `near` with the posture aimed there ends in those joints.
+    hand.aim_posture(solution.q);
+    let mut motion = PoseMove::new(near, 0.1, 0.08);
+    run(&mut hand, &mut motion, RunLimits::seconds(10.0, 0.001), |_, _| Ok(())).unwrap();
+    let q = hand.inner().state().q;
+    assert!((q - solution.q).amax() < 0.05, "{:?} vs {:?}", q, solution.q);
 }

@@ -100,11 +100,14 @@ pub struct SessionConfig {
     pub stepping: Stepping,
     /// Grasp detector the sidecar loads for detect requests (`ec train detector`'s file).
     pub model: Option<PathBuf>,
+    /// Where the model finds nothing, the sidecar adds bar proposals (raised parts of the
+    /// demonstrated bar's length) for a model of a bar handle (`ec_perception.detector.proposals`).
+    pub bar_proposals: bool,
 }
 
 impl Default for SessionConfig {
     fn default() -> Self {
-        Self { scene: "empty".into(), seed: 0, urdf: env::default_urdf(), stepping: Stepping::default(), model: None }
+        Self { scene: "empty".into(), seed: 0, urdf: env::default_urdf(), stepping: Stepping::default(), model: None, bar_proposals: true }
     }
 }
 
@@ -243,6 +246,7 @@ impl SimSession {
             .args(["--expect-iceoryx2", env::ICEORYX2_VERSION])
             .args(["--stepping", config.stepping.as_arg()])
             .args(config.model.iter().flat_map(|m| [std::ffi::OsStr::new("--model"), m.as_os_str()]))
+            .args((!config.bar_proposals).then_some("--no-bar-proposals"))
             // torch's OpenMP busy-waits by default: beside the runtime on 2 cores that made it 6×
             // slower (DESIGN §9).
             .env("OMP_WAIT_POLICY", "PASSIVE")

@@ -93,6 +93,32 @@ impl ApproachFrame {
     }
 }
 
+/// A level approach turns to face the surface it grasps from by at most this much (rad) about
+/// the vertical: a drawer's placement and a push turn its cabinet by up to 0.45 rad together.
+pub const MAX_FACING: f64 = 0.6;
+
+/// The turn (rad) about the base vertical that takes `frame`'s approach, in the horizontal
+/// plane, onto the one into a surface of unit normal `normal` (approach frame, toward the camera
+/// side), within ±[`MAX_FACING`]; 0 for a top-down frame (a table faces up) or a surface seen
+/// edge-on.
+pub fn facing_turn(frame: &ApproachFrame, normal: &Vector3<f64>) -> f64 {
+    if frame.is_top_down() {
+        return 0.0;
+    }
+    let into = frame.point_to_base(&Point3::from(-normal)).coords;
+    let approach = frame.approach();
+    let (a, b) = (Vector3::new(approach.x, approach.y, 0.0), Vector3::new(into.x, into.y, 0.0));
+    if a.norm() < 1e-6 || b.norm() < 1e-6 {
+        return 0.0;
+    }
+    a.cross(&b).z.atan2(a.dot(&b)).clamp(-MAX_FACING, MAX_FACING)
+}
+
+/// `pose` (base frame) turned by `angle` about the vertical through its origin.
+pub fn turned_about_vertical(pose: &Isometry3<f64>, angle: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(pose.translation, UnitQuaternion::from_axis_angle(&Vector3::z_axis(), angle) * pose.rotation)
+}
+
 /// The farthest (m, at most `distance`) a TCP may back off from `grasp` along its approach axis
 /// and keep `clearance` horizontally from the robot's base axis (bisection; a top-down approach
 /// keeps its distance to the axis all the way).
@@ -124,6 +150,25 @@ pub(super) fn last_holding(lo: f64, hi: f64, steps: usize, holds: impl Fn(f64) -
 mod tests {
     use super::*;
     use std::f64::consts::PI;
+
+    #[test]
+    fn a_level_approach_turns_to_face_the_surface_and_a_top_down_one_never() {
+        let frame = ApproachFrame::from_approach(&Vector3::new(1.0, 0.0, 0.0));
+        for turn in [-0.4, -0.1, 0.0, 0.25] {
+            // A front turned by `turn` about the vertical: its normal (toward the robot) in base.
+            let normal_base = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), turn) * -Vector3::x();
+            let normal_work = frame.point_to_work(&Point3::from(normal_base)).coords;
+            assert!((facing_turn(&frame, &normal_work) - turn).abs() < 1e-9, "{turn}");
+            // Turning the demonstrated approach by it points it into the front.
+            let grasp = Isometry3::from_parts(Translation3::new(0.6, 0.0, 0.26), UnitQuaternion::rotation_between(&Vector3::z(), &Vector3::x()).unwrap());
+            let faced = turned_about_vertical(&grasp, facing_turn(&frame, &normal_work));
+            assert!((faced.rotation * Vector3::z() + normal_base).norm() < 1e-9);
+            assert_eq!(faced.translation, grasp.translation);
+        }
+        let steep = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 1.2) * -Vector3::x();
+        assert_eq!(facing_turn(&frame, &frame.point_to_work(&Point3::from(steep)).coords), MAX_FACING);
+        assert_eq!(facing_turn(&ApproachFrame::top_down(), &Vector3::new(0.3, 0.0, 1.0).normalize()), 0.0);
+    }
 
     #[test]
     fn a_top_down_approach_is_the_base_frame_exactly() {

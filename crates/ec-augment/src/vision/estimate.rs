@@ -14,6 +14,9 @@ pub struct GraspEstimate {
     pub pose: Isometry3<f64>,
     /// The detection's score.
     pub score: f64,
+    /// A level grasp's turn (rad) about the base vertical from the demonstrated approach to the
+    /// one facing the surface the part stands on ([`super::facing_turn`]); 0 where not measured.
+    pub facing: f64,
 }
 
 /// Rays this close to horizontal (the cosine to the vertical) meet the table too obliquely for a
@@ -95,7 +98,7 @@ pub fn estimate_grasp(look: &Look, detection: &Detection, below_surface: f64) ->
     let finger = finger.try_normalize(1e-9)?;
     let finger = if (rotation.inverse() * finger).dot(&in_image) < 0.0 { -finger } else { finger };
     let pose = Isometry3::from_parts(Translation3::from(position.coords), grasp_rotation(&finger));
-    Some(GraspEstimate { pose, score: detection.score })
+    Some(GraspEstimate { pose, score: detection.score, facing: 0.0 })
 }
 
 /// The grasp frame's rotation for a finger axis `finger` (unit, horizontal): z (approach)

@@ -6,11 +6,12 @@
 //! "nothing detected" is an outcome, not an error.
 
 use ec_control::{
-    run, CloseGripper, Controller, EeCommand, EePlant, EeState, Event, Eye, Hold, Interrupt, Look, Pbvs, PbvsGains, PoseMove, RunError, RunLimits, RunOutcome,
+    run, ArmReach, CloseGripper, Controller, EeCommand, EePlant, EeState, Event, Eye, Hold, Interrupt, Look, Pbvs, PbvsGains, PoseMove, RunError, RunLimits,
+    RunOutcome,
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use super::approach::ApproachFrame;
+use super::approach::{turned_about_vertical, ApproachFrame};
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
 use super::hand::lowest_point;
 use super::look_estimate::{measure_yaw, refine, shows_a_bar};
@@ -100,11 +101,13 @@ struct Session<'a, P, O> {
     frame: ApproachFrame,
     /// The latest estimates' positions (base frame), newest last, at most `steady_looks`.
     recent: Vec<Vector3<f64>>,
+    /// The estimate the grasp's turn was last chosen for, and the turn.
+    aimed: Option<(Isometry3<f64>, f64)>,
 }
 
 impl<P, O> Session<'_, P, O>
 where
-    P: EePlant + Eye,
+    P: EePlant + Eye + ArmReach,
     O: GraspObserver<P>,
 {
     fn now(&self) -> f64 {
@@ -148,7 +151,8 @@ where
             }),
             None => candidates.max_by(|a, b| a.score.total_cmp(&b.score)),
         };
-        let chosen = chosen.map(|e| self.with_fused_yaw(&work, e)).map(|e| GraspEstimate { pose: frame.pose_to_base(&e.pose), ..e });
+        let chosen =
+            chosen.map(|e| self.with_fused_yaw(&work, e)).map(|e| GraspEstimate { pose: turned_about_vertical(&frame.pose_to_base(&e.pose), e.facing), ..e });
         if let Some(e) = chosen {
             self.estimates += 1;
             self.last = Some(e.pose);
@@ -238,11 +242,55 @@ where
         Ok(None)
     }
 
+    /// The grasp to servo to for `estimate` (base frame), with the arm's posture aimed at its
+    /// joints. A bar is held as well turned about the finger axis (the pads stay on its faces), and
+    /// a level hand at a drawer's handle is near the Panda's reach: a handle 13–17 cm to the side
+    /// of the demonstrated one could not be reached with the demonstrated approach from the arm's
+    /// branch (joint 5 at its limit; 5 of 50 drawer 1 trials pushed into the cabinet). So of the
+    /// turns in [`BAR_TURNS`] the least that the arm reaches from its joints with
+    /// [`GOOD_MARGIN`] to the limits wins, else the one with the most; a knob keeps its grasp.
+    /// Chosen again once the estimate has moved by [`AIM_AGAIN`].
+    fn reachable(&mut self, estimate: &Isometry3<f64>) -> Isometry3<f64> {
+        let moved = |(last, _): &(Isometry3<f64>, f64)| {
+            (last.translation.vector - estimate.translation.vector).norm() > AIM_AGAIN.0 || last.rotation.angle_to(&estimate.rotation) > AIM_AGAIN.1
+        };
+        let turned = |turn: f64| estimate * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), turn);
+        if let Some((_, turn)) = self.aimed.filter(|a| !moved(a)) {
+            return turned(turn);
+        }
+        let bar = self.params.yaw.geometry_prior().is_some_and(|prior| prior.cue == YawCue::PartAxis);
+        let turns: &[f64] = if bar { &BAR_TURNS } else { &[0.0] };
+        let flip = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
+        let mut best: Option<(f64, ec_control::IkSolution)> = None;
+        for &turn in turns {
+            let grasp = turned(turn);
+            // Either symmetric twin: the servo turns to the nearer.
+            let solution = [grasp, grasp * flip].iter().filter_map(|g| self.plant.joints_for(g)).max_by(|a, b| a.limit_margin.total_cmp(&b.limit_margin));
+            let Some(solution) = solution else { continue };
+            if best.as_ref().is_none_or(|(_, b)| solution.limit_margin > b.limit_margin) {
+                let good = solution.limit_margin >= GOOD_MARGIN;
+                best = Some((turn, solution));
+                if good {
+                    break;
+                }
+            }
+        }
+        let turn = match best {
+            Some((turn, solution)) => {
+                self.plant.aim_posture(solution.q);
+                turn
+            }
+            None => 0.0,
+        };
+        self.aimed = Some((*estimate, turn));
+        turned(turn)
+    }
+
     /// PBVS to the pre-grasp pose, then down to the grasp; returns the grasp pose reached.
     fn servo(&mut self, first: GraspEstimate) -> Step<Isometry3<f64>, P::Error> {
         let p = self.params;
         self.enter(GraspPhase::Approach)?;
-        let mut estimate = first.pose;
+        let mut estimate = self.reachable(&first.pose);
         let approach = PbvsGains { reached_distance: p.pregrasp_tolerance.max(p.pbvs.reached_distance), ..p.pbvs };
         let mut servo = Pbvs::new(above(&estimate, p.pregrasp_height), approach, p.open_width);
         servo.gripper_force = p.close_force;
@@ -266,7 +314,7 @@ where
                 }
                 if let Some(look) = self.plant.take_look() {
                     if let Some(e) = self.consider(&look)? {
-                        estimate = e.pose;
+                        estimate = self.reachable(&e.pose);
                         seen = self.now();
                         servo.set_target(target(&estimate));
                         refreshing = (look.camera_pose.translation.vector - estimate.translation.vector).norm() >= p.min_range;
@@ -367,10 +415,17 @@ where
 /// to the base −z: within 45° of straight down).
 const LIFTS_ABOVE: f64 = std::f64::consts::FRAC_1_SQRT_2;
 
+/// A grasp's turn is chosen again when its estimate has moved this far (m, rad).
+const AIM_AGAIN: (f64, f64) = (0.01, 0.05);
+/// The turns (rad) about the finger axis a bar may be grasped with, least first.
+const BAR_TURNS: [f64; 7] = [0.0, 0.15, -0.15, 0.3, -0.3, 0.45, -0.45];
+/// A grasp whose joints keep this far (rad) from every limit needs no other turn.
+const GOOD_MARGIN: f64 = 0.15;
+
 /// Grasps what the detector finds; see the module docs.
 pub fn execute_grasp<P, O>(plant: &mut P, params: &GraspParams, observer: &mut O) -> Result<GraspOutcome, GraspError<P::Error>>
 where
-    P: EePlant + Eye,
+    P: EePlant + Eye + ArmReach,
     O: GraspObserver<P>,
 {
     params.validate()?;
@@ -389,6 +444,7 @@ where
         yaw: YawFusion::default(),
         frame,
         recent: Vec::new(),
+        aimed: None,
     };
     match session.grasp() {
         Ok(()) => Ok(session.outcome(None)),

@@ -122,6 +122,10 @@ pub struct GraspParams {
     /// middle from the rest of it, and scores it low (drawer 1's held-out funnel frames: top
     /// box median 0.50, 97 % at 0.2 or more).
     pub verified_score_threshold: f64,
+    /// For a bar handle, the sidecar proposes raised bar-shaped parts where the model finds
+    /// nothing (at a score between the two thresholds, so each is checked like any low-score
+    /// bar detection).
+    pub bar_proposals: bool,
     /// The grasp position below the surface seen at the box centre (the dataset's
     /// `grasp_below_surface`, m).
     pub below_surface: f64,
@@ -175,6 +179,7 @@ impl Default for GraspParams {
             steady_tolerance: 0.003,
             score_threshold: 0.5,
             verified_score_threshold: 0.2,
+            bar_proposals: true,
             below_surface: 0.0,
             lost_timeout: 1.0,
             search: SearchParams::default(),
@@ -196,13 +201,17 @@ impl Default for GraspParams {
 }
 
 impl GraspParams {
+    /// [`Self::demonstrated_grasp`] as a pose.
+    pub fn demonstrated_grasp_pose(&self) -> Option<Isometry3<f64>> {
+        self.demonstrated_grasp.map(|[x, y, z, qw, qx, qy, qz]| {
+            Isometry3::from_parts(nalgebra::Translation3::new(x, y, z), nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz)))
+        })
+    }
+
     /// The observation pose grasps with these parameters start from.
     pub fn observation_pose(&self) -> Isometry3<f64> {
-        match self.demonstrated_grasp {
-            Some([x, y, z, qw, qx, qy, qz]) => {
-                let rotation = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz));
-                super::observation_pose_for(&Isometry3::from_parts(nalgebra::Translation3::new(x, y, z), rotation), self.observation_roll)
-            }
+        match self.demonstrated_grasp_pose() {
+            Some(grasp) => super::observation_pose_for(&grasp, self.observation_roll),
             None => super::observation_pose(),
         }
     }

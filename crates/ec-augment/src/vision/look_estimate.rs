@@ -4,6 +4,7 @@
 use ec_control::{Detection, Look};
 use nalgebra::{Isometry3, Translation3};
 
+use super::approach::{facing_turn, turned_about_vertical};
 use super::depth_yaw::DepthYaw;
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
 use super::grasp_types::{GraspParams, YawParams};
@@ -33,14 +34,16 @@ pub fn refine(look: &Look, estimate: GraspEstimate, params: &GraspParams, refere
     let Some(prior) = params.knob_prior.filter(|_| params.refine_position) else { return estimate };
     let near = nalgebra::Point3::from(estimate.pose.translation.vector);
     let (width, depth) = (params.yaw.grasp_width, &params.yaw.depth);
+    // A bar's footprint also gives the surface it stands on, which a level grasp turns to face.
     let top = match params.yaw.prior.map(|p| p.cue) {
-        Some(YawCue::PartAxis) => part_footprint(look, &near, width, depth).map(|f| f.grasp_point(reference.unwrap_or(&near), prior.length)),
-        _ => knob_top(look, &near, width, depth).map(|k| k.top),
+        Some(YawCue::PartAxis) => part_footprint(look, &near, width, depth)
+            .map(|f| (f.grasp_point(reference.unwrap_or(&near), prior.length), facing_turn(&params.frame(), &f.surface_normal()))),
+        _ => knob_top(look, &near, width, depth).map(|k| (k.top, 0.0)),
     };
     match top {
-        Some(top) => {
+        Some((top, facing)) => {
             let position = Translation3::new(top.x, top.y, top.z - prior.below_top);
-            GraspEstimate { pose: Isometry3::from_parts(position, estimate.pose.rotation), ..estimate }
+            GraspEstimate { pose: Isometry3::from_parts(position, estimate.pose.rotation), facing, ..estimate }
         }
         None => estimate,
     }
@@ -61,5 +64,5 @@ pub fn estimate_grasp_with_yaw(look: &Look, detection: &Detection, params: &Gras
         (Some(m), Some(prior)) => GraspEstimate { pose: with_finger_yaw(&estimate.pose, prior.finger_yaw(m.edge_yaw)), ..estimate },
         _ => estimate,
     };
-    Some((GraspEstimate { pose: frame.pose_to_base(&estimate.pose), ..estimate }, measured))
+    Some((GraspEstimate { pose: turned_about_vertical(&frame.pose_to_base(&estimate.pose), estimate.facing), ..estimate }, measured))
 }

@@ -21,7 +21,7 @@ mod part_axis;
 mod yaw_fusion;
 mod yaw_prior;
 
-pub use approach::{cleared_backoff, ApproachFrame, TOP_DOWN_TOLERANCE};
+pub use approach::{cleared_backoff, facing_turn, turned_about_vertical, ApproachFrame, MAX_FACING, TOP_DOWN_TOLERANCE};
 pub use capture::{drive_funnel, FunnelError, FunnelObserver};
 pub use depth_yaw::{depth_yaw, image_yaw, DepthYaw};
 pub use ec_control::half_turn::{finger_yaw, finger_yaw_error, wrap_half_turn};

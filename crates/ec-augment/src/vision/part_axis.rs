@@ -49,9 +49,17 @@ pub struct PartFootprint {
     /// Along the axis from `centre` (m): where the footprint ends, and whether that end is cut
     /// off (by the image's rim or the window).
     pub ends: [(f64, bool); 2],
+    /// The surface the part stands on, `z = a x + b y + c` (approach frame): (a, b, c).
+    pub surface: Vector3<f64>,
 }
 
 impl PartFootprint {
+    /// The unit normal of the surface the part stands on, toward the camera's side (approach
+    /// frame).
+    pub fn surface_normal(&self) -> Vector3<f64> {
+        Vector3::new(-self.surface.x, -self.surface.y, 1.0).normalize()
+    }
+
     /// The footprint's length along its axis (m).
     pub fn length(&self) -> f64 {
         self.ends[1].0 - self.ends[0].0
@@ -196,7 +204,7 @@ pub fn part_footprint(look: &Look, near: &Point3<f64>, grasp_width: f64, params:
     let (low, high) = along.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &t| (a.min(t), b.max(t)));
     let cut_near = |end: f64| along.iter().zip(&cut).any(|(t, &c)| c && (t - end).abs() <= 2.0 * map.cell);
     let ends = [(low, cut_near(low)), (high, cut_near(high))];
-    Some(PartFootprint { centre: Point3::new(mx, my, top), axis_yaw, elongation: (major / minor).sqrt(), cells: cells.len(), clipped, ends })
+    Some(PartFootprint { centre: Point3::new(mx, my, top), axis_yaw, elongation: (major / minor).sqrt(), cells: cells.len(), clipped, ends, surface: plane })
 }
 
 /// The long axis of the part at `centre` (the estimated grasp position, approach frame): its yaw

@@ -22,6 +22,12 @@ pub enum Input {
     Rgb,
     /// Colour plus depth as a fourth channel (a shape cue).
     Rgbd,
+    /// Colour, depth, and the depth's relief as a fifth channel: how far each pixel stands out
+    /// of the surface around it (a bar on a front, a knob on its housing, whatever their colours).
+    RgbdRelief,
+    /// By the dataset's grasped part: rgbd-relief for a bar handle (its yaw cue is the bar's own
+    /// axis), else rgbd.
+    Auto,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -32,6 +38,11 @@ pub enum Photometric {
     /// Colour, plus a random colour (dark ones included) for the part nearest the camera in the
     /// box: the demonstrated knob's colour is not another knob's.
     Knob,
+    /// Whole raised parts (found by their relief) in random colours, by chance also the plane
+    /// they stand on, and 30 % of the images without colour (depth and relief alone).
+    Surface,
+    /// By the dataset's grasped part: surface for a bar handle, else knob.
+    Auto,
     /// Colour, plus channel shuffles, pasted flat blobs of random colours, erasing, background
     /// blends outside the box and depth noise.
     Scene,
@@ -60,10 +71,14 @@ pub enum TrainCommand {
         /// Stop after this many iterations (tests, quick checks).
         #[arg(long)]
         iterations: Option<u64>,
-        #[arg(long, value_enum, default_value_t = Input::Rgbd)]
+        /// What the network sees. `auto` (the default): rgbd-relief for a bar handle's dataset,
+        /// rgbd for a knob's (each measured best on mechanisms it never saw).
+        #[arg(long, value_enum, default_value_t = Input::Auto)]
         input: Input,
-        /// Appearance augmentation. `knob` (the default) measured best on locks it never saw.
-        #[arg(long, value_enum, default_value_t = Photometric::Knob)]
+        /// Appearance augmentation. `auto` (the default): surface for a bar handle's dataset
+        /// (drawer 2's bar found in 15 of 20 trials, 0 with knob), knob for a knob's (best on
+        /// locks it never saw).
+        #[arg(long, value_enum, default_value_t = Photometric::Auto)]
         photometric: Photometric,
         /// In-plane rotation about the principal point (a roll of the camera; the label's yaw and
         /// box turn with it): every yaw at every distance, whatever the funnel's path.

@@ -171,7 +171,14 @@ pub(crate) fn run_grasp_trial(
 ) -> anyhow::Result<TrialResult> {
     let wall = Instant::now();
     let seed = scene_seed(options.seed, job.index);
-    let session = SessionConfig { scene: job.scene.clone(), seed, urdf: options.urdf.clone(), model: Some(entry.path.clone()), ..SessionConfig::default() };
+    let session = SessionConfig {
+        scene: job.scene.clone(),
+        seed,
+        urdf: options.urdf.clone(),
+        model: Some(entry.path.clone()),
+        bar_proposals: params.bar_proposals,
+        ..SessionConfig::default()
+    };
     let mut sim = SimSession::start(&session)?;
     let q_obs = observation_q_at(&robot.model, robot.tcp, &params.observation_pose())?;
     let dt = sim.dt();

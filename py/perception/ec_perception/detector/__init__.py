@@ -1,7 +1,8 @@
 """The grasp detector: a torchvision Faster R-CNN with a yaw head (model), the dataset MCAP
 reader, training, evaluation and inference for the sidecar.
 
-    model.py     build_model(config, input): "fast" | "r50fpn", "rgb" | "rgbd"; YawRoIHeads
+    model.py     build_model(config, input): "fast" | "r50fpn", "rgb" | "rgbd" | "rgbd-relief"; YawRoIHeads
+    relief.py    relief(depth): how far each pixel stands out of the surface around it
     dataset.py   load_dataset(path), export_coco, contact_sheet; DatasetError
     augment.py   flips with the yaw fix, photometric jitter (switchable)
     train.py     train(dataset_path, config, out, minutes, ...): the model file

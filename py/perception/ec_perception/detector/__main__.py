@@ -86,13 +86,18 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--out", required=True, metavar="M", help="model file to write (e.g. runs/models/knob.pt)")
     t.add_argument("--minutes", type=_positive_float, default=10.0, help="wall-clock training budget (default 10)")
     t.add_argument("--iterations", type=_positive_int, default=None, metavar="N", help="stop after N iterations if that comes before the budget")
-    t.add_argument("--input", choices=("rgb", "rgbd"), default="rgb", help="rgb, or rgbd with depth as a 4th channel (default rgb)")
+    t.add_argument(
+        "--input",
+        choices=("rgb", "rgbd", "rgbd-relief", "auto"),
+        default="rgb",
+        help="rgb; rgbd with depth as a 4th channel; rgbd-relief with also the depth's relief as a 5th; auto: rgbd-relief for a bar handle's dataset, else rgbd (default rgb)",
+    )
     t.add_argument(
         "--photometric",
-        choices=("none", "colour", "knob", "scene"),
+        choices=("none", "colour", "knob", "surface", "scene", "auto"),
         default="none",
-        help="colour: hue, saturation, grayscale, brightness/contrast, blur (slows the yaw head's learning a lot); knob: colour plus a random colour for the part in the box; scene: colour plus "
-        "channel shuffles, pasted raised blobs, erasing, background blends and depth noise; default none",
+        help="colour: hue, saturation, grayscale, brightness/contrast, blur (slows the yaw head's learning a lot); knob: colour plus a random colour for the part in the box; surface: knob plus, by chance, a random colour for the plane the part stands on; scene: colour plus "
+        "channel shuffles, pasted raised blobs, erasing, background blends and depth noise; auto: surface for a bar handle's dataset, else knob; default none",
     )
     t.add_argument("--rotate", action="store_true", help="in-plane rotation about the principal point (a camera roll; the yaw turns with it)")
     t.add_argument("--seed", type=int, default=0, help="seed of the split, the augmentation and the initialisation (default 0)")

@@ -26,6 +26,16 @@ time the part around it (what rises above the table in a window four boxes wide)
 Lock 1's knob is red on grey; lock 3's is black on brass, which no hue, saturation or brightness
 change of red on grey reaches.
 
+``surface`` repaints whole parts, found by their relief (``relief.py``), not the box's pixels:
+a bar is longer than the gripper-width label square, and ``knob`` painted a square of it (a
+patch that no real bar has). Half the time, every raised region that the box holds some of gets
+a random colour (dark ones included), and then half the time the plane it stands on does too,
+over the whole image (fitted to the flat ring around the part, depth within 5 mm of it): a
+drawer's front, or a lock's housing or table. Drawer 1's silver bar on oak and drawer 2's gold
+bar on grey swap which of the two is the lighter. And 30 % of the samples lose their colour image
+altogether (mid-grey; ``COLOUR_DROPOUT``): the colour path alone found drawer 2's bar in none of
+its views, so the model must also learn to find the part from depth and relief.
+
 In-plane rotation (``rotate``): turning colour and depth about the principal point is a roll of the
 camera about its optical axis, exact for any tilt when fx = fy (the wrist camera's): the finger
 axis in the camera frame turns by the same angle, ψ → ψ + θ, and the label square's projected
@@ -43,8 +53,12 @@ import cv2
 import numpy as np
 
 from ..half_turn import wrap_half_turn
+from .relief import relief
 
-PHOTOMETRIC = ("none", "colour", "knob", "scene")
+PHOTOMETRIC = ("none", "colour", "knob", "surface", "scene")
+#: ``surface``: the share of samples whose colour image is blanked (mid-grey), so that the
+#: model also learns to find the part from depth and relief alone.
+COLOUR_DROPOUT = 0.3
 
 
 @dataclass
@@ -137,6 +151,48 @@ def recolour_part(s: Sample, rng: np.random.Generator) -> Sample:
                 tone = g[part] / max(float(g[part].mean()), 1.0)
                 region[part] = np.clip(tone[:, None] * rng.uniform(20, 255, 3)[None, :], 0, 255)
                 rgb[wy1:wy2, wx1:wx2] = region.astype(np.uint8)
+    return Sample(rgb, s.depth, s.box, s.yaw, s.corners)
+
+
+def _repaint(rgb: np.ndarray, mask: np.ndarray, colour: np.ndarray) -> None:
+    """``mask``'s pixels in ``colour``, their shading (grey level over the mask's mean) kept."""
+    f = rgb[mask].astype(np.float32)
+    tone = f.mean(axis=1) / max(float(f.mean()), 1.0)
+    rgb[mask] = np.clip(tone[:, None] * colour[None, :], 0, 255).astype(np.uint8)
+
+
+def recolour_surface(s: Sample, rng: np.random.Generator) -> Sample:
+    """The ``surface`` part (module docs): the raised part through the box and, by chance, the
+    plane it stands on, each repainted over the whole image, shading kept."""
+    if s.box is None:
+        return s
+    h, w = s.depth.shape
+    x1, y1 = int(max(0, math.floor(s.box[0]))), int(max(0, math.floor(s.box[1])))
+    x2, y2 = int(min(w, math.ceil(s.box[2]))), int(min(h, math.ceil(s.box[3])))
+    if x2 <= x1 or y2 <= y1:
+        return s
+    r = relief(s.depth)
+    # The part: every raised (≥ 1 cm) region that the box holds some of: the whole bar, not
+    # the square of it that the label's box covers.
+    count, labels = cv2.connectedComponents((r > 0.2).astype(np.uint8), connectivity=8)
+    inside = np.unique(labels[y1:y2, x1:x2])
+    part = np.isin(labels, inside[inside > 0])
+    if not part.any():
+        return s
+    rgb = np.array(s.rgb, dtype=np.uint8, copy=True)
+    _repaint(rgb, part, rng.uniform(0, 40, 3) if rng.random() < 0.3 else rng.uniform(0, 255, 3))
+    if rng.random() < 0.5:
+        # The surface under it: flat cells in a ring around the part, fitted as a plane (depth is
+        # affine in u, v for a plane) and extended to every pixel within 5 mm of it.
+        ring = cv2.dilate(part.astype(np.uint8), np.ones((15, 15), np.uint8)).astype(bool) & ~part & (r < 0.05) & (s.depth > 0)
+        if ring.sum() >= 20:
+            vv, uu = np.nonzero(ring)
+            a = np.stack([uu, vv, np.ones_like(uu)], axis=1).astype(np.float64)
+            coef = np.linalg.lstsq(a, s.depth[vv, uu].astype(np.float64), rcond=None)[0]
+            gv, gu = np.mgrid[0:h, 0:w]
+            on = (s.depth > 0) & ~part & (np.abs(s.depth - (coef[0] * gu + coef[1] * gv + coef[2])) < 0.005)
+            if on.any():
+                _repaint(rgb, on, rng.uniform(20, 255, 3))
     return Sample(rgb, s.depth, s.box, s.yaw, s.corners)
 
 
@@ -236,8 +292,12 @@ def augment(s: Sample, rng: np.random.Generator, photometric: str = "none", flip
         s = scene_jitter(s, rng)
     if photometric == "knob" and rng.random() < 0.5:
         s = recolour_part(s, rng)
-    rgb = colour_jitter(s.rgb, rng) if photometric in ("colour", "knob", "scene") else s.rgb
+    if photometric == "surface" and rng.random() < 0.5:
+        s = recolour_surface(s, rng)
+    rgb = colour_jitter(s.rgb, rng) if photometric != "none" else s.rgb
+    if photometric == "surface" and rng.random() < COLOUR_DROPOUT:
+        rgb = np.full_like(rgb, 128)
     return Sample(np.ascontiguousarray(rgb), np.ascontiguousarray(s.depth), s.box, s.yaw, s.corners)
 
 
-__all__ = ["PHOTOMETRIC", "Sample", "augment", "colour_jitter", "hflip", "recolour_part", "rotate", "scene_jitter", "vflip"]
+__all__ = ["PHOTOMETRIC", "Sample", "augment", "colour_jitter", "hflip", "recolour_part", "recolour_surface", "rotate", "scene_jitter", "vflip"]

@@ -8,7 +8,9 @@ Two configurations, both trained from scratch (no pretrained weights can be down
 
 Both run at the camera's native 320×240 (``min_size``/``max_size``): torchvision's defaults would
 upsample to 1066×800 and run 8× slower. ``input="rgbd"`` adds depth as a 4th channel so that we can
-measure whether a shape cue transfers across knob appearances better than colour alone.
+measure whether a shape cue transfers across knob appearances better than colour alone;
+``"rgbd-relief"`` adds as a 5th the depth's relief (``relief.py``: how far a pixel stands out of
+the surface around it), the same for a bar on any front at any distance.
 
 The yaw head regresses ``(cos 2ψ, sin 2ψ)``, never a raw angle: a parallel gripper is symmetric
 under ψ → ψ + π, and the double angle makes both grasps the same target.
@@ -27,10 +29,13 @@ from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHe
 from torchvision.models.detection.roi_heads import RoIHeads, fastrcnn_loss
 from torchvision.ops import MultiScaleRoIAlign
 
+from .relief import relief
 from .roi_align import SparseRoIAlign
 
 CONFIGS = ("fast", "r50fpn")
-INPUTS = ("rgb", "rgbd")
+INPUTS = ("rgb", "rgbd", "rgbd-relief")
+#: Channels of each input: colour, depth, and the relief of the depth (``relief.py``).
+INPUT_CHANNELS = {"rgb": 3, "rgbd": 4, "rgbd-relief": 5}
 #: The camera's native size (DESIGN §7); the model is built for it.
 IMAGE_SIZE = (240, 320)  # (height, width)
 #: Depth is clipped to this range (m) and scaled to [0, 1]; the wrist camera sees a handle from
@@ -38,6 +43,7 @@ IMAGE_SIZE = (240, 320)  # (height, width)
 DEPTH_MAX_M = 1.5
 _RGB_MEAN, _RGB_STD = [0.485, 0.456, 0.406], [0.229, 0.224, 0.225]
 _DEPTH_MEAN, _DEPTH_STD = 0.3, 0.2
+_RELIEF_MEAN, _RELIEF_STD = 0.15, 0.3
 
 
 def _conv(cin: int, cout: int, stride: int = 1, dilation: int = 1) -> nn.Sequential:
@@ -123,20 +129,20 @@ def _yaw_mlp(in_features: int) -> nn.Sequential:
     return nn.Sequential(nn.Linear(in_features, 128), nn.ReLU(inplace=True), nn.Linear(128, 2))
 
 
-def _four_channel_stem(conv: nn.Conv2d) -> nn.Conv2d:
-    return nn.Conv2d(4, conv.out_channels, conv.kernel_size, stride=conv.stride, padding=conv.padding, bias=conv.bias is not None)
+def _wider_stem(conv: nn.Conv2d, channels: int) -> nn.Conv2d:
+    return nn.Conv2d(channels, conv.out_channels, conv.kernel_size, stride=conv.stride, padding=conv.padding, bias=conv.bias is not None)
 
 
 def build_model(config: str, input: str = "rgb") -> FasterRCNN:
     """A fresh (randomly initialised) detector of ``config`` (``fast`` | ``r50fpn``) for ``input``
-    (``rgb`` | ``rgbd``); the model file stores only its ``state_dict``, and this rebuilds it."""
+    (``rgb`` | ``rgbd`` | ``rgbd-relief``); the model file stores only its ``state_dict``, and this rebuilds it."""
     if config not in CONFIGS:
         raise ValueError(f"unknown detector config '{config}' (expected one of {', '.join(CONFIGS)})")
     if input not in INPUTS:
         raise ValueError(f"unknown detector input '{input}' (expected one of {', '.join(INPUTS)})")
-    channels = 4 if input == "rgbd" else 3
-    mean = _RGB_MEAN + ([_DEPTH_MEAN] if channels == 4 else [])
-    std = _RGB_STD + ([_DEPTH_STD] if channels == 4 else [])
+    channels = INPUT_CHANNELS[input]
+    mean = (_RGB_MEAN + [_DEPTH_MEAN, _RELIEF_MEAN])[:channels]
+    std = (_RGB_STD + [_DEPTH_STD, _RELIEF_STD])[:channels]
     h, w = IMAGE_SIZE
     common = dict(
         min_size=min(h, w),
@@ -157,8 +163,8 @@ def build_model(config: str, input: str = "rgb") -> FasterRCNN:
         common["size_divisible"] = 16  # one stride-16 map: 240 needs no padding to 256
     else:
         backbone = resnet_fpn_backbone(backbone_name="resnet50", weights=None, norm_layer=nn.BatchNorm2d, trainable_layers=5)
-        if channels == 4:
-            backbone.body.conv1 = _four_channel_stem(backbone.body.conv1)
+        if channels != 3:
+            backbone.body.conv1 = _wider_stem(backbone.body.conv1, channels)
         # One size per level ('0'..'3' at stride 4..32 and 'pool' at 64): 16–256 px boxes.
         anchors = AnchorGenerator(sizes=((16,), (32,), (64,), (128,), (256,)), aspect_ratios=((0.5, 1.0, 2.0),) * 5)
         pool = MultiScaleRoIAlign(["0", "1", "2", "3"], 7, 2)
@@ -192,18 +198,21 @@ def build_model(config: str, input: str = "rgb") -> FasterRCNN:
 
 def to_input(rgb: np.ndarray, depth: np.ndarray | None, input: str) -> torch.Tensor:
     """The C×H×W float tensor the model takes: RGB in [0, 1] (normalised by the model's
-    transform), and for ``rgbd`` depth clipped to [0, DEPTH_MAX_M] m and scaled to [0, 1]."""
+    transform), for ``rgbd`` depth clipped to [0, DEPTH_MAX_M] m and scaled to [0, 1], for
+    ``rgbd-relief`` also the relief in [0, 1]."""
     if not rgb.flags.writeable:  # e.g. a view of a read-only buffer: torch wants a writable one
         rgb = np.array(rgb)
     x = torch.from_numpy(rgb).permute(2, 0, 1).to(torch.float32).div_(255.0)
-    if input != "rgbd":
+    if input == "rgb":
         return x
     if depth is None:
         raise ValueError("an rgbd model needs the depth image")
     if not depth.flags.writeable:
         depth = np.array(depth)
     d = torch.from_numpy(depth).to(torch.float32).nan_to_num(0.0, 0.0, 0.0).clamp_(0.0, DEPTH_MAX_M).div_(DEPTH_MAX_M)
-    return torch.cat((x, d.unsqueeze(0)), dim=0)
+    if input == "rgbd":
+        return torch.cat((x, d.unsqueeze(0)), dim=0)
+    return torch.cat((x, d.unsqueeze(0), torch.from_numpy(relief(depth)).unsqueeze(0)), dim=0)
 
 
 def state_dict_of(model: nn.Module) -> dict[str, torch.Tensor]:
@@ -211,4 +220,4 @@ def state_dict_of(model: nn.Module) -> dict[str, torch.Tensor]:
     return {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
 
 
-__all__ = ["CONFIGS", "DEPTH_MAX_M", "IMAGE_SIZE", "INPUTS", "FastBackbone", "YawRoIHeads", "build_model", "state_dict_of", "to_input"]
+__all__ = ["CONFIGS", "DEPTH_MAX_M", "IMAGE_SIZE", "INPUTS", "INPUT_CHANNELS", "FastBackbone", "YawRoIHeads", "build_model", "state_dict_of", "to_input"]

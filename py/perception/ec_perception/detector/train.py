@@ -10,6 +10,7 @@ atomically at least every 2 minutes and on Ctrl-C, so an interrupted run leaves 
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
@@ -174,6 +175,19 @@ class _Progress:
             print(file=sys.stderr)
 
 
+def auto_recipe(metadata: dict[str, str]) -> tuple[str, str]:
+    """The input and photometric augmentation measured best for the dataset's grasped part: for a
+    bar handle (the dataset learned to read the yaw from the part's own axis) ``rgbd-relief`` and
+    ``surface`` — with ``rgbd``/``knob``, a detector trained on drawer 1 found drawer 2's bar in 0
+    of 20 grasp trials, with these in 15 — else (a knob) ``rgbd`` and ``knob``, as measured on the
+    locks."""
+    try:
+        cue = json.loads(metadata.get("yaw_prior") or "{}").get("cue")
+    except (ValueError, AttributeError):
+        cue = None
+    return ("rgbd-relief", "surface") if cue == "part_axis" else ("rgbd", "knob")
+
+
 def train(
     dataset_path: os.PathLike | str,
     config: str,
@@ -194,17 +208,21 @@ def train(
 ) -> dict[str, Any]:
     """Trains ``config`` on the dataset for ``minutes`` of wall-clock (or ``iterations``, if that
     comes first) and writes the model file to ``out``; returns its ``meta``. On Ctrl-C the model
-    so far is written, a line on stderr says where, and KeyboardInterrupt propagates."""
+    so far is written, a line on stderr says where, and KeyboardInterrupt propagates.
+
+    ``input``/``photometric`` ``"auto"`` choose by the dataset's grasped part (:func:`auto_recipe`)."""
     if config not in CONFIGS:
         raise ValueError(f"unknown config '{config}' (expected one of {', '.join(CONFIGS)})")
-    if input not in INPUTS:
-        raise ValueError(f"unknown input '{input}' (expected one of {', '.join(INPUTS)})")
-    if photometric not in PHOTOMETRIC:
-        raise ValueError(f"unknown photometric augmentation '{photometric}' (expected one of {', '.join(PHOTOMETRIC)})")
+    if input not in (*INPUTS, "auto"):
+        raise ValueError(f"unknown input '{input}' (expected one of {', '.join(INPUTS)} or auto)")
+    if photometric not in (*PHOTOMETRIC, "auto"):
+        raise ValueError(f"unknown photometric augmentation '{photometric}' (expected one of {', '.join(PHOTOMETRIC)} or auto)")
     if not minutes > 0 or (iterations is not None and iterations < 1) or batch < 1:
         raise ValueError(f"minutes must be > 0, iterations and batch >= 1 (got {minutes}, {iterations}, {batch})")
     out = Path(out)
     ds: Dataset = load_dataset(dataset_path)
+    recipe = auto_recipe(ds.metadata)
+    input, photometric = (recipe[0] if input == "auto" else input), (recipe[1] if photometric == "auto" else photometric)
     if (ds.height, ds.width) != IMAGE_SIZE:
         raise DatasetError(f"{ds.path}: images of another size: {ds.width}x{ds.height}, the detector is built for {IMAGE_SIZE[1]}x{IMAGE_SIZE[0]}")
     torch.manual_seed(seed)

@@ -53,7 +53,9 @@ class Sidecar:
     """The world, its fixed message buffers and what each request does to them: step, render,
     detect, truth, reset. The loops (``loops.py``) receive the commands and send the answers."""
 
-    def __init__(self, prefix: str, scene: str, seed: int, urdf: str | None, parent_pid: int, doorbell_fd: int = -1, model: str | None = None):
+    def __init__(
+        self, prefix: str, scene: str, seed: int, urdf: str | None, parent_pid: int, doorbell_fd: int = -1, model: str | None = None, bar_proposals: bool = True
+    ):
         import iceoryx2 as iox2
         import mujoco
 
@@ -102,7 +104,7 @@ class Sidecar:
         self.frame_rgb = np.frombuffer(self.frame.rgb, dtype=np.uint8).reshape(IMAGE_HEIGHT, IMAGE_WIDTH, 3)
         self.frame_depth = np.frombuffer(self.frame.depth, dtype=np.float32).reshape(IMAGE_HEIGHT, IMAGE_WIDTH)
         self.frame_seq = 0
-        self.detector_host = DetectorHost(model)
+        self.detector_host = DetectorHost(model, bar_proposals)
         self.truth = MechanismTruth(self.world)
         self.base_motion = BaseMotion(self.world)
         self.renderer = None
@@ -275,6 +277,7 @@ def main(argv: list[str] | None = None) -> int:
         help="answer step commands in the native loop of ec_runtime (default) or in Python",
     )
     parser.add_argument("--model", default=None, help="grasp detector file (ec train detector) for detect requests")
+    parser.add_argument("--no-bar-proposals", action="store_true", help="never add bar proposals where a bar handle's model finds nothing")
     args = parser.parse_args(argv)
     if args.expect_iceoryx2:
         from importlib.metadata import PackageNotFoundError, version
@@ -298,7 +301,7 @@ def main(argv: list[str] | None = None) -> int:
     from .world import UnknownSceneError
 
     try:
-        sidecar = Sidecar(args.prefix, args.scene, args.seed, args.urdf, args.parent_pid, args.doorbell_fd, args.model)
+        sidecar = Sidecar(args.prefix, args.scene, args.seed, args.urdf, args.parent_pid, args.doorbell_fd, args.model, not args.no_bar_proposals)
     except (UnknownSceneError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
