@@ -248,21 +248,24 @@ where
     /// of the demonstrated one could not be reached with the demonstrated approach from the arm's
     /// branch (joint 5 at its limit; 5 of 50 drawer 1 trials pushed into the cabinet). So of the
     /// turns in [`BAR_TURNS`] the least that the arm reaches from its joints with
-    /// [`GOOD_MARGIN`] to the limits wins, else the one with the most; a knob keeps its grasp.
+    /// [`GOOD_MARGIN`] to the limits wins, else the one with the most; a knob keeps its grasp
+    /// (and the observation's joints as posture).
     /// Chosen again once the estimate has moved by [`AIM_AGAIN`].
     fn reachable(&mut self, estimate: &Isometry3<f64>) -> Isometry3<f64> {
         let moved = |(last, _): &(Isometry3<f64>, f64)| {
             (last.translation.vector - estimate.translation.vector).norm() > AIM_AGAIN.0 || last.rotation.angle_to(&estimate.rotation) > AIM_AGAIN.1
         };
         let turned = |turn: f64| estimate * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), turn);
+        let bar = self.params.yaw.geometry_prior().is_some_and(|prior| prior.cue == YawCue::PartAxis);
+        if !bar {
+            return *estimate;
+        }
         if let Some((_, turn)) = self.aimed.filter(|a| !moved(a)) {
             return turned(turn);
         }
-        let bar = self.params.yaw.geometry_prior().is_some_and(|prior| prior.cue == YawCue::PartAxis);
-        let turns: &[f64] = if bar { &BAR_TURNS } else { &[0.0] };
         let flip = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
         let mut best: Option<(f64, ec_control::IkSolution)> = None;
-        for &turn in turns {
+        for turn in BAR_TURNS {
             let grasp = turned(turn);
             // Either symmetric twin: the servo turns to the nearer.
             let solution = [grasp, grasp * flip].iter().filter_map(|g| self.plant.joints_for(g)).max_by(|a, b| a.limit_margin.total_cmp(&b.limit_margin));

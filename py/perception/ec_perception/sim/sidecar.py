@@ -53,9 +53,7 @@ class Sidecar:
     """The world, its fixed message buffers and what each request does to them: step, render,
     detect, truth, reset. The loops (``loops.py``) receive the commands and send the answers."""
 
-    def __init__(
-        self, prefix: str, scene: str, seed: int, urdf: str | None, parent_pid: int, doorbell_fd: int = -1, model: str | None = None, bar_proposals: bool = True
-    ):
+    def __init__(self, prefix: str, scene: str, seed: int, urdf: str | None, parent_pid: int, doorbell_fd: int = -1, model: str | None = None, bar_proposals: bool = True):
         import iceoryx2 as iox2
         import mujoco
 
