@@ -17,6 +17,8 @@ pub struct GraspEstimate {
     /// A level grasp's turn (rad) about the base vertical from the demonstrated approach to the
     /// one facing the surface the part stands on ([`super::facing_turn`]); 0 where not measured.
     pub facing: f64,
+    /// A bar's length (m) where this look showed it whole ([`super::PartFootprint::length`]).
+    pub whole_length: Option<f64>,
 }
 
 /// Rays this close to horizontal (the cosine to the vertical) meet the table too obliquely for a
@@ -98,7 +100,7 @@ pub fn estimate_grasp(look: &Look, detection: &Detection, below_surface: f64) ->
     let finger = finger.try_normalize(1e-9)?;
     let finger = if (rotation.inverse() * finger).dot(&in_image) < 0.0 { -finger } else { finger };
     let pose = Isometry3::from_parts(Translation3::from(position.coords), grasp_rotation(&finger));
-    Some(GraspEstimate { pose, score: detection.score, facing: 0.0 })
+    Some(GraspEstimate { pose, score: detection.score, facing: 0.0, whole_length: None })
 }
 
 /// The grasp frame's rotation for a finger axis `finger` (unit, horizontal): z (approach)

@@ -101,6 +101,8 @@ struct Session<'a, P, O> {
     frame: ApproachFrame,
     /// The latest estimates' positions (base frame), newest last, at most `steady_looks`.
     recent: Vec<Vector3<f64>>,
+    /// The bar's length (m) as the latest look that showed it whole measured it.
+    bar_length: Option<f64>,
     /// The estimate the grasp's turn was last chosen for, and the turn.
     aimed: Option<(Isometry3<f64>, f64)>,
 }
@@ -143,7 +145,7 @@ where
             .filter(|d| d.score >= p.score_threshold.min(if bar { p.verified_score_threshold } else { f64::INFINITY }))
             .filter_map(|d| estimate_grasp(&work, d, p.below_surface).map(|e| (d.score, e)))
             .filter(|(score, e)| *score >= p.score_threshold || shows_a_bar(&work, e, p))
-            .map(|(_, e)| refine(&work, e, p, reference.as_ref()));
+            .map(|(_, e)| refine(&work, e, p, reference.as_ref(), self.bar_length));
         let chosen = match self.last.map(|last| frame.pose_to_work(&last)) {
             Some(last) => candidates.min_by(|a, b| {
                 let d = |e: &GraspEstimate| (e.pose.translation.vector - last.translation.vector).norm();
@@ -154,6 +156,7 @@ where
         let chosen =
             chosen.map(|e| self.with_fused_yaw(&work, e)).map(|e| GraspEstimate { pose: turned_about_vertical(&frame.pose_to_base(&e.pose), e.facing), ..e });
         if let Some(e) = chosen {
+            self.bar_length = e.whole_length.or(self.bar_length);
             self.estimates += 1;
             self.last = Some(e.pose);
             self.recent.push(e.pose.translation.vector);
@@ -447,6 +450,7 @@ where
         yaw: YawFusion::default(),
         frame,
         recent: Vec::new(),
+        bar_length: None,
         aimed: None,
     };
     match session.grasp() {

@@ -30,20 +30,31 @@ pub(super) fn measure_yaw(look: &Look, estimate: &GraspEstimate, params: &YawPar
 /// bar's footprint ([`part_footprint`]), whose middle along the bar comes from `reference` (an
 /// earlier estimate; this one without) where the view cuts both its ends off. `look`, `estimate`
 /// and `reference` in the approach frame.
-pub fn refine(look: &Look, estimate: GraspEstimate, params: &GraspParams, reference: Option<&nalgebra::Point3<f64>>) -> GraspEstimate {
+pub fn refine(
+    look: &Look,
+    estimate: GraspEstimate,
+    params: &GraspParams,
+    reference: Option<&nalgebra::Point3<f64>>,
+    seen_length: Option<f64>,
+) -> GraspEstimate {
     let Some(prior) = params.knob_prior.filter(|_| params.refine_position) else { return estimate };
     let near = nalgebra::Point3::from(estimate.pose.translation.vector);
     let (width, depth) = (params.yaw.grasp_width, &params.yaw.depth);
     // A bar's footprint also gives the surface it stands on, which a level grasp turns to face.
+    // Where the image cuts one end off, the middle is half a length from the other: this bar's
+    // own, as an earlier look saw it whole, before the learned one (drawer 2's bar is 100 mm,
+    // drawer 1's 120: half the learned length put 6 of 50 grasps 12 mm along the bar).
     let top = match params.yaw.prior.map(|p| p.cue) {
-        Some(YawCue::PartAxis) => part_footprint(look, &near, width, depth)
-            .map(|f| (f.grasp_point(reference.unwrap_or(&near), prior.length), facing_turn(&params.frame(), &f.surface_normal()))),
-        _ => knob_top(look, &near, width, depth).map(|k| (k.top, 0.0)),
+        Some(YawCue::PartAxis) => part_footprint(look, &near, width, depth).map(|f| {
+            let whole = (!f.clipped).then(|| f.length());
+            (f.grasp_point(reference.unwrap_or(&near), seen_length.or(prior.length)), facing_turn(&params.frame(), &f.surface_normal()), whole)
+        }),
+        _ => knob_top(look, &near, width, depth).map(|k| (k.top, 0.0, None)),
     };
     match top {
-        Some((top, facing)) => {
+        Some((top, facing, whole_length)) => {
             let position = Translation3::new(top.x, top.y, top.z - prior.below_top);
-            GraspEstimate { pose: Isometry3::from_parts(position, estimate.pose.rotation), facing, ..estimate }
+            GraspEstimate { pose: Isometry3::from_parts(position, estimate.pose.rotation), facing, whole_length, ..estimate }
         }
         None => estimate,
     }
@@ -57,7 +68,7 @@ pub fn refine(look: &Look, estimate: GraspEstimate, params: &GraspParams, refere
 pub fn estimate_grasp_with_yaw(look: &Look, detection: &Detection, params: &GraspParams) -> Option<(GraspEstimate, Option<DepthYaw>)> {
     let frame = params.frame();
     let work = frame.look(look);
-    let estimate = refine(&work, estimate_grasp(&work, detection, params.below_surface)?, params, None);
+    let estimate = refine(&work, estimate_grasp(&work, detection, params.below_surface)?, params, None, None);
     let prior = params.yaw.geometry_prior();
     let measured = measure_yaw(&work, &estimate, &params.yaw, prior.map_or(YawCue::Edges, |p| p.cue));
     let estimate = match (measured.filter(|m| m.believable), prior) {
