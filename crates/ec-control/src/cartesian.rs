@@ -177,9 +177,6 @@ pub trait ArmReach {
     fn aim_posture(&mut self, q: JointVector);
 }
 
-/// IK within these (m, rad) holds the pose: a posture need not be exact.
-const REACH_TOLERANCE: (f64, f64) = (1e-3, 1e-2);
-
 impl<P> ArmReach for ArmEndEffector<'_, P>
 where
     P: Plant<State = ArmState, Command = ArmCommand>,
@@ -187,7 +184,8 @@ where
     fn joints_for(&self, pose: &Isometry3<f64>) -> Option<IkSolution> {
         let arm = self.plant.state();
         let solution = self.model.inverse_kinematics(&arm.q, self.frames.tcp, pose, 0.5 * arm.gripper_width);
-        (solution.position_error < REACH_TOLERANCE.0 && solution.orientation_error < REACH_TOLERANCE.1).then_some(solution)
+        // Reached as a grasp plan counts it reached: what the impedance controller tracks.
+        (solution.position_error < crate::grasp::REACHED_M && solution.orientation_error < crate::grasp::REACHED_RAD).then_some(solution)
     }
 
     fn aim_posture(&mut self, q: JointVector) {

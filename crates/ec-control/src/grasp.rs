@@ -77,8 +77,8 @@ const BRANCH_JUMP: f64 = 0.5;
 /// above the 1e-4 m the solver's nullspace term leaves at some poses. (The strict
 /// [`IkSolution::converged`] made almost every drawer plan "unreached", and the choice between them
 /// one of residuals instead of margins.)
-const REACHED_M: f64 = 1e-3;
-const REACHED_RAD: f64 = 1e-2;
+pub(crate) const REACHED_M: f64 = 1e-3;
+pub(crate) const REACHED_RAD: f64 = 1e-2;
 
 fn score_of(sol: &IkSolution) -> f64 {
     let reached = sol.position_error < REACHED_M && sol.orientation_error < REACHED_RAD;

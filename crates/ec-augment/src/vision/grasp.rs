@@ -11,10 +11,10 @@ use ec_control::{
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use super::approach::{turned_about_vertical, ApproachFrame};
+use super::approach::ApproachFrame;
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
 use super::hand::lowest_point;
-use super::look_estimate::{measure_yaw, refine, shows_a_bar};
+use super::look_estimate::{in_base, measure_yaw, refine, shows_a_bar};
 use super::yaw_fusion::YawFusion;
 use super::yaw_prior::YawCue;
 use crate::judge::GraspFailure;
@@ -153,8 +153,7 @@ where
             }),
             None => candidates.max_by(|a, b| a.score.total_cmp(&b.score)),
         };
-        let chosen =
-            chosen.map(|e| self.with_fused_yaw(&work, e)).map(|e| GraspEstimate { pose: turned_about_vertical(&frame.pose_to_base(&e.pose), e.facing), ..e });
+        let chosen = chosen.map(|e| in_base(&frame, self.with_fused_yaw(&work, e)));
         if let Some(e) = chosen {
             self.bar_length = e.whole_length.or(self.bar_length);
             self.estimates += 1;

@@ -4,13 +4,18 @@
 use ec_control::{Detection, Look};
 use nalgebra::{Isometry3, Translation3};
 
-use super::approach::{facing_turn, turned_about_vertical};
+use super::approach::{facing_turn, turned_about_vertical, ApproachFrame};
 use super::depth_yaw::DepthYaw;
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
 use super::grasp_types::{GraspParams, YawParams};
 use super::knob::knob_top;
 use super::part_axis::part_footprint;
 use super::yaw_prior::YawCue;
+
+/// `estimate` (approach frame) in the base frame, turned to face the surface it measured.
+pub(super) fn in_base(frame: &ApproachFrame, estimate: GraspEstimate) -> GraspEstimate {
+    GraspEstimate { pose: turned_about_vertical(&frame.pose_to_base(&estimate.pose), estimate.facing), ..estimate }
+}
 
 /// The depth at `estimate` (approach frame) shows a part with an axis.
 pub(super) fn shows_a_bar(look: &Look, estimate: &GraspEstimate, params: &GraspParams) -> bool {
@@ -75,5 +80,5 @@ pub fn estimate_grasp_with_yaw(look: &Look, detection: &Detection, params: &Gras
         (Some(m), Some(prior)) => GraspEstimate { pose: with_finger_yaw(&estimate.pose, prior.finger_yaw(m.edge_yaw)), ..estimate },
         _ => estimate,
     };
-    Some((GraspEstimate { pose: turned_about_vertical(&frame.pose_to_base(&estimate.pose), estimate.facing), ..estimate }, measured))
+    Some((in_base(&frame, estimate), measured))
 }
