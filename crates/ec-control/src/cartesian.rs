@@ -86,6 +86,8 @@ pub struct ArmEndEffector<'m, P> {
     pub last_safety: SafetyFlags,
     /// The last joint command sent.
     pub last_command: ArmCommand,
+    /// The joints the hand started from: [`ArmReach::joints_for`] also solves from them.
+    start_q: crate::JointVector,
 }
 
 impl<'m, P> ArmEndEffector<'m, P>
@@ -97,7 +99,18 @@ where
         let impedance = CartesianImpedance::new(gains, frames.tcp, arm.q);
         let guard = TorqueGuard::new(model, plant.dt());
         let state = Self::measure(model, &frames, &arm);
-        Self { plant, model, frames, impedance, guard, state, posture_follows: true, last_safety: SafetyFlags::default(), last_command: ArmCommand::default() }
+        Self {
+            plant,
+            model,
+            frames,
+            impedance,
+            guard,
+            state,
+            posture_follows: true,
+            last_safety: SafetyFlags::default(),
+            last_command: ArmCommand::default(),
+            start_q: arm.q,
+        }
     }
 
     /// Cartesian state of `arm`.
@@ -169,9 +182,9 @@ where
 
 /// What a redundant arm can still reach from its joints, and which joints it heads for.
 pub trait ArmReach {
-    /// Joints that hold the TCP at `pose`, solved from the arm's current ones (so on their
-    /// branch, pulled toward mid-range), or None where the solver finds none within a millimetre
-    /// and 0.01 rad.
+    /// Joints that hold the TCP at `pose`, solved from the arm's current ones and from those it
+    /// started at (so on their branch, pulled toward mid-range), the farther from the limits; or
+    /// None where the solver finds none within a millimetre and 0.01 rad.
     fn joints_for(&self, pose: &Isometry3<f64>) -> Option<IkSolution>;
     /// Heads the nullspace posture for `q`.
     fn aim_posture(&mut self, q: JointVector);
@@ -183,9 +196,15 @@ where
 {
     fn joints_for(&self, pose: &Isometry3<f64>) -> Option<IkSolution> {
         let arm = self.plant.state();
-        let solution = self.model.inverse_kinematics(&arm.q, self.frames.tcp, pose, 0.5 * arm.gripper_width);
-        // Reached as a grasp plan counts it reached: what the impedance controller tracks.
-        (solution.position_error < crate::grasp::REACHED_M && solution.orientation_error < crate::grasp::REACHED_RAD).then_some(solution)
+        // A servoing arm drifts along its self-motion, and the solver started from there settles
+        // nearer the limits than from the start (a level hand at a drawer: joint 5's margin 0.07
+        // rad from the current joints, 0.5 from the start).
+        [arm.q, self.start_q]
+            .iter()
+            .map(|q| self.model.inverse_kinematics(q, self.frames.tcp, pose, 0.5 * arm.gripper_width))
+            // Reached as a grasp plan counts it reached: what the impedance controller tracks.
+            .filter(|s| s.position_error < crate::grasp::REACHED_M && s.orientation_error < crate::grasp::REACHED_RAD)
+            .max_by(|a, b| a.limit_margin.total_cmp(&b.limit_margin))
     }
 
     fn aim_posture(&mut self, q: JointVector) {

@@ -314,6 +314,7 @@ fn grasp_estimate(
         "yaw": image_yaw(&camera, &finger),
         "head_yaw": detection.yaw(),
         "position": [t.x, t.y, t.z],
+        "whole_length": estimate.whole_length,
         "believable": measured.is_some_and(|m| m.believable),
         "edge_yaw": measured.map(|m| m.edge_yaw),
         "ratio": measured.map(|m| m.ratio),

@@ -251,7 +251,9 @@ where
     /// branch (joint 5 at its limit; 5 of 50 drawer 1 trials pushed into the cabinet). So of the
     /// turns in [`BAR_TURNS`] the least that the arm reaches from its joints with
     /// [`GOOD_MARGIN`] to the limits wins, else the one with the most; a knob keeps its grasp
-    /// (and the observation's joints as posture).
+    /// (and the observation's joints as posture). Each turn is judged for the symmetric twin the
+    /// servo will turn to, the nearer the hand (the posture aimed at the other twin's joints pulls
+    /// the wrist the other way).
     /// Chosen again once the estimate has moved by [`AIM_AGAIN`].
     fn reachable(&mut self, estimate: &Isometry3<f64>) -> Isometry3<f64> {
         let moved = |(last, _): &(Isometry3<f64>, f64)| {
@@ -265,13 +267,13 @@ where
         if let Some((_, turn)) = self.aimed.filter(|a| !moved(a)) {
             return turned(turn);
         }
-        let flip = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
+        let hand = self.plant.state().pose.rotation;
         let mut best: Option<(f64, ec_control::IkSolution)> = None;
         for turn in BAR_TURNS {
             let grasp = turned(turn);
-            // Either symmetric twin: the servo turns to the nearer.
-            let solution = [grasp, grasp * flip].iter().filter_map(|g| self.plant.joints_for(g)).max_by(|a, b| a.limit_margin.total_cmp(&b.limit_margin));
-            let Some(solution) = solution else { continue };
+            // The symmetric twin the servo will turn to: the nearer the hand.
+            let twin = Isometry3::from_parts(grasp.translation, ec_control::symmetric_goal(&hand, &grasp.rotation, None));
+            let Some(solution) = self.plant.joints_for(&twin) else { continue };
             if best.as_ref().is_none_or(|(_, b)| solution.limit_margin > b.limit_margin) {
                 let good = solution.limit_margin >= GOOD_MARGIN;
                 best = Some((turn, solution));
@@ -422,8 +424,10 @@ const LIFTS_ABOVE: f64 = std::f64::consts::FRAC_1_SQRT_2;
 
 /// A grasp's turn is chosen again when its estimate has moved this far (m, rad).
 const AIM_AGAIN: (f64, f64) = (0.01, 0.05);
-/// The turns (rad) about the finger axis a bar may be grasped with, least first.
-const BAR_TURNS: [f64; 7] = [0.0, 0.15, -0.15, 0.3, -0.3, 0.45, -0.45];
+/// The turns (rad) about the finger axis a bar may be grasped with, least first. A cabinet 3–4 cm
+/// to the side and turned 0.15 rad away needed 0.6 (drawer 1: 3 of 50 trials stalled on joint 5
+/// with ±0.45 at most).
+const BAR_TURNS: [f64; 11] = [0.0, 0.15, -0.15, 0.3, -0.3, 0.45, -0.45, 0.6, -0.6, 0.75, -0.75];
 /// A grasp whose joints keep this far (rad) from every limit needs no other turn.
 const GOOD_MARGIN: f64 = 0.15;
 

@@ -68,7 +68,9 @@ impl PartFootprint {
     /// Where along the part to grasp (approach frame): the middle of the footprint; for a
     /// footprint cut off at one end, half the part's `length` (when known) from the end in view;
     /// else the point of its axis nearest `reference` (an earlier estimate, or this look's). Across
-    /// the axis and in height a clipped footprint is whole.
+    /// the axis a clipped footprint is whole; its height follows the surface's slope from the
+    /// visible middle (the bar stands parallel to its front: on a cabinet turned by 0.15 rad the
+    /// middle of a half-seen bar stood 10 mm off the visible middle's height).
     pub fn grasp_point(&self, reference: &Point3<f64>, length: Option<f64>) -> Point3<f64> {
         if !self.clipped {
             return self.centre;
@@ -79,7 +81,8 @@ impl PartFootprint {
             ([(_, true), (high, false)], Some(l)) => high - 0.5 * l,
             _ => (reference - self.centre).dot(&axis),
         };
-        self.centre + axis * along
+        let rise = along * (self.surface.x * axis.x + self.surface.y * axis.y);
+        self.centre + axis * along + Vector3::z() * rise
     }
 
     /// The footprint has an axis to read Ψ from.
@@ -134,11 +137,52 @@ const PLANE_TRIES: usize = 64;
 /// The raised part nearest `near` (an estimate, approach frame) on `look` (approach frame): the
 /// cells more than [`RAISED`] above the surface plane, connected, the component nearest the
 /// estimate within a grasp width and a half. None where the window holds no such part.
+///
+/// A detector fires anywhere along a bar, and from a box near one end the other lies beyond the
+/// window: the window is then moved to the part's visible middle and widened to hold it (at most
+/// [`RECENTRE`] times), so only the image's rim cuts a footprint off.
 pub fn part_footprint(look: &Look, near: &Point3<f64>, grasp_width: f64, params: &DepthYawParams) -> Option<PartFootprint> {
     if !(grasp_width.is_finite() && grasp_width > 0.0 && near.coords.iter().all(|v| v.is_finite())) {
         return None;
     }
-    let mut map = height_map(look, near, 0.5 * WINDOW_FACTOR * grasp_width, params)?;
+    let half = 0.5 * WINDOW_FACTOR * grasp_width;
+    let (mut footprint, mut window_cut) = footprint_in_window(look, near, half, near, grasp_width, params)?;
+    for _ in 0..RECENTRE {
+        if !window_cut {
+            break;
+        }
+        let centre = Point3::new(footprint.centre.x, footprint.centre.y, near.z);
+        let wider = half.max(0.5 * footprint.length() + 2.0 * grasp_width);
+        match footprint_in_window(look, &centre, wider, near, grasp_width, params) {
+            // The same part: its middle moved less than a grasp width off the axis.
+            Some((f, cut)) if axis_offset(&footprint, &f.centre) < grasp_width => (footprint, window_cut) = (f, cut),
+            _ => break,
+        }
+    }
+    Some(footprint)
+}
+
+/// Re-centrings of the window on a part it cut off.
+const RECENTRE: usize = 2;
+
+/// How far (m) `point` lies from `footprint`'s axis, across it.
+fn axis_offset(footprint: &PartFootprint, point: &Point3<f64>) -> f64 {
+    let (dx, dy) = (point.x - footprint.centre.x, point.y - footprint.centre.y);
+    (-dx * footprint.axis_yaw.sin() + dy * footprint.axis_yaw.cos()).abs()
+}
+
+/// [`part_footprint`] in the window `half` (m) across each way about `window` (approach frame), the
+/// part chosen near `window` and reaching up to `near`'s height; and whether the window's border
+/// cut it off.
+fn footprint_in_window(
+    look: &Look,
+    window: &Point3<f64>,
+    half: f64,
+    near: &Point3<f64>,
+    grasp_width: f64,
+    params: &DepthYawParams,
+) -> Option<(PartFootprint, bool)> {
+    let mut map = height_map(look, window, half, params)?;
     map.fill(1, f64::max);
     let n = map.n;
     // The surface lies below the part: the cells under the estimate less the knob cut.
@@ -174,12 +218,13 @@ pub fn part_footprint(look: &Look, near: &Point3<f64>, grasp_width: f64, params:
         let p = to_camera * Point3::new(x, y, z);
         k.project(&p.coords).is_none_or(|(u, v)| u < EDGE_PX || v < EDGE_PX || u > k.width as f64 - EDGE_PX || v > k.height as f64 - EDGE_PX)
     };
+    let on_border: Vec<bool> = cells.iter().map(|&c| [c % n, c / n].iter().any(|&i| i == 0 || i == last)).collect();
     let cut: Vec<bool> = cells
         .iter()
-        .map(|&c| {
-            let (i, j) = (c % n, c / n);
-            let (x, y) = map.cell_centre(i, j);
-            i == 0 || j == 0 || i == last || j == last || on_rim(x, y, map.height[c])
+        .zip(&on_border)
+        .map(|(&c, &border)| {
+            let (x, y) = map.cell_centre(c % n, c / n);
+            border || on_rim(x, y, map.height[c])
         })
         .collect();
     let clipped = cut.iter().any(|&c| c);
@@ -204,7 +249,8 @@ pub fn part_footprint(look: &Look, near: &Point3<f64>, grasp_width: f64, params:
     let (low, high) = along.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &t| (a.min(t), b.max(t)));
     let cut_near = |end: f64| along.iter().zip(&cut).any(|(t, &c)| c && (t - end).abs() <= 2.0 * map.cell);
     let ends = [(low, cut_near(low)), (high, cut_near(high))];
-    Some(PartFootprint { centre: Point3::new(mx, my, top), axis_yaw, elongation: (major / minor).sqrt(), cells: cells.len(), clipped, ends, surface: plane })
+    let footprint = PartFootprint { centre: Point3::new(mx, my, top), axis_yaw, elongation: (major / minor).sqrt(), cells: cells.len(), clipped, ends, surface: plane };
+    Some((footprint, on_border.iter().any(|&b| b)))
 }
 
 /// The long axis of the part at `centre` (the estimated grasp position, approach frame): its yaw
@@ -270,6 +316,41 @@ mod tests {
             let error = wrap_half_turn(f.axis_yaw - axis.y.atan2(axis.x)).abs().to_degrees();
             assert!(error < 3.0 && f.elongation > MIN_ELONGATION, "bar {bar_yaw}, tilt {tilt}: axis {error:.1}° off ({f:?})");
         }
+    }
+
+    #[test]
+    fn a_detection_near_one_end_of_a_long_bar_still_finds_the_whole_bar() {
+        // A 16 cm bar seen whole; the estimate 6 cm from its middle, so the bar's far end lies
+        // 14 cm off, beyond the window's 8.8 cm half-width.
+        let grasp = Vector3::new(0.0, 0.0, 0.051);
+        for bar_yaw in [0.0, 0.7, -1.2] {
+            let camera = camera_looking_at(grasp, Vector3::new(0.02, 0.01, 0.4), 0.3);
+            let depth = render(&camera, &intrinsics(), &bar_on_front(0.16, 0.022, bar_yaw), Vector3::zeros(), 0.0);
+            let near = Point3::new(0.06 * f64::cos(bar_yaw), 0.06 * f64::sin(bar_yaw), 0.051);
+            let f = part_footprint(&look(camera, depth), &near, 0.022, &DepthYawParams::default()).unwrap();
+            assert!(!f.clipped, "bar {bar_yaw}: the whole bar is in view ({f:?})");
+            assert!(f.centre.coords.xy().norm() < 0.004 && (f.length() - 0.16).abs() < 0.008, "bar {bar_yaw}: {f:?}");
+        }
+    }
+
+    #[test]
+    fn a_half_seen_bar_on_a_turned_front_is_grasped_at_its_middle_height() {
+        // The front rises 0.3 m per m along x; the bar (0.12 m) is cut off beyond x = 0.03.
+        let slope = 0.3;
+        let f = PartFootprint {
+            centre: Point3::new(0.0, 0.0, 0.05),
+            axis_yaw: 0.0,
+            elongation: 4.0,
+            cells: 200,
+            clipped: true,
+            ends: [(-0.03, false), (0.03, true)],
+            surface: Vector3::new(slope, 0.0, 0.01),
+        };
+        let p = f.grasp_point(&Point3::origin(), Some(0.12));
+        assert!((p.x - 0.03).abs() < 1e-12 && p.y.abs() < 1e-12, "{p:?}");
+        assert!((p.z - (0.05 + slope * 0.03)).abs() < 1e-12, "the bar's face at its middle: {p:?}");
+        // Whole in view, the middle is the footprint's.
+        assert_eq!(PartFootprint { clipped: false, ..f }.grasp_point(&Point3::origin(), Some(0.12)), f.centre);
     }
 
     #[test]
