@@ -249,7 +249,8 @@ fn footprint_in_window(
     let (low, high) = along.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &t| (a.min(t), b.max(t)));
     let cut_near = |end: f64| along.iter().zip(&cut).any(|(t, &c)| c && (t - end).abs() <= 2.0 * map.cell);
     let ends = [(low, cut_near(low)), (high, cut_near(high))];
-    let footprint = PartFootprint { centre: Point3::new(mx, my, top), axis_yaw, elongation: (major / minor).sqrt(), cells: cells.len(), clipped, ends, surface: plane };
+    let footprint =
+        PartFootprint { centre: Point3::new(mx, my, top), axis_yaw, elongation: (major / minor).sqrt(), cells: cells.len(), clipped, ends, surface: plane };
     Some((footprint, on_border.iter().any(|&b| b)))
 }
 
