@@ -40,8 +40,9 @@ fn the_level_funnel_touches_neither_the_table_nor_the_drawer() {
     // Two scenes: drawer 1 as demonstrated, drawer 2 (another cabinet, its bar tilted 30°) at
     // another placement. The hand's 0.2 m body rolls about a level approach 0.26 m above the
     // table: a sweep that ignored the table or the wrist's range read 10–89 N here. (Both
-    // demonstrations hold the bar square; one that holds it turned about the fingers — drawer
-    // scene seeds 1 and 3 — still brings the hand against the front: issue 13's note.)
+    // demonstrations hold the bar square. Drawer 2 at scene seed 3 holds it turned about the
+    // fingers, 40° oblique to the front: its 2500-frame funnel read 55 N, 3.7 N with the front
+    // kept clear, but a 150-frame one still meets the cabinet at 37 N: issue 13's note.)
     for f in [drawer1(), &funnel_of("drawer2", "2")] {
         let summary = &f.summary;
         assert_eq!(summary["images"], 150, "{summary}");

@@ -5,8 +5,8 @@
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use ec_augment::vision::{
-    execute_grasp, funnel, interpolate, label, lowest_point, roll_centre_within, wrap_half_turn, FunnelParams, GraspError, GraspEstimate, GraspObserver,
-    GraspOutcome, GraspParams, GraspPhase, SearchParams, VisionError,
+    clearance_from, execute_grasp, funnel, interpolate, label, lowest_point, roll_centre_within, wrap_half_turn, FunnelParams, GraspError, GraspEstimate,
+    GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, SurfacePlane, VisionError,
 };
 use ec_control::testing::{FreeHand, Never};
 use ec_control::{ArmReach, Detection, EeCommand, EeState, Eye, IkSolution, Interrupt, Intrinsics, JointVector, Look, Plant, RunError};
@@ -433,6 +433,27 @@ fn a_level_funnel_keeps_the_hand_off_the_table_and_away_from_the_robot_and_still
     assert!(floored.iter().all(|p| lowest_point(&p.tcp) >= tall.floor - 1e-9));
     let unlimited = funnel(&g, &camera_in_tcp(), &k, &FunnelParams { floor: -10.0, ..tall }).unwrap();
     assert!(unlimited.iter().any(|p| lowest_point(&p.tcp) < tall.floor), "without the floor the sweep reaches the table");
+}
+
+#[test]
+fn a_funnel_along_an_approach_oblique_to_the_front_keeps_the_hand_off_the_front() {
+    // A bar held turned 0.7 rad about the (vertical) fingers: the approach meets the front, 3 cm
+    // behind the bar's middle, at 40°. Turned about that approach the hand's 0.2 m body reaches
+    // toward the front (drawer 2 scene seed 3's demonstration: 55 N on the wrist).
+    let k = intrinsics();
+    let g = level_grasp() * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.7);
+    let front = SurfacePlane { normal: [-1.0, 0.0, 0.0], point: [0.67, 0.0, 0.0] };
+    let params = FunnelParams { images: 600, front: Some(front), ..FunnelParams::default() };
+    let points = funnel(&g, &camera_in_tcp(), &k, &params).unwrap();
+    for (i, p) in points.iter().enumerate() {
+        let clear = clearance_from(&p.tcp, &front);
+        assert!(clear >= params.front_clearance - 1e-6, "frame {i}: the hand {clear:.3} m from the front");
+    }
+    let positives = points.iter().filter(|p| label(&(p.tcp * camera_in_tcp()), &k, &g, params.target_width, None).visible).count();
+    assert!(positives as f64 > 0.6 * points.len() as f64, "{positives} positives");
+    let unaware = funnel(&g, &camera_in_tcp(), &k, &FunnelParams { front: None, ..params }).unwrap();
+    let least = unaware.iter().map(|p| clearance_from(&p.tcp, &front)).fold(f64::INFINITY, f64::min);
+    assert!(least < 0.5 * params.front_clearance, "without the front the hand comes within {least:.3} m of it");
 }
 
 #[test]

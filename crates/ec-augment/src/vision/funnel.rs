@@ -25,7 +25,8 @@ use serde::{Deserialize, Serialize};
 
 use super::approach::{cleared_backoff, last_holding};
 use super::error::{check, VisionError};
-use super::hand::lowest_point;
+use super::hand::{clearance_from, lowest_point};
+use super::part_axis::SurfacePlane;
 
 /// Parameters of [`funnel`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -57,6 +58,12 @@ pub struct FunnelParams {
     /// The centre of the TCP's turn about the approach, relative to the grasp's (rad): any half
     /// turn of it covers every label yaw, and [`roll_centre_within`] picks one the wrist can make.
     pub roll_centre: f64,
+    /// The surface the grasped part stands on ([`super::grasped_surface`]: a drawer's front), if
+    /// known: a view is backed off along the approach until the hand keeps `front_clearance` (m)
+    /// in front of it. A demonstration that holds a bar turned about the fingers has an approach
+    /// oblique to the front, and the hand turned about that approach reaches into it.
+    pub front: Option<SurfacePlane>,
+    pub front_clearance: f64,
 }
 
 impl Default for FunnelParams {
@@ -80,6 +87,8 @@ impl Default for FunnelParams {
             floor: super::grasp_types::DEFAULT_FLOOR,
             base_clearance: super::observation::BASE_CLEARANCE,
             roll_centre: 0.0,
+            front: None,
+            front_clearance: 0.02,
         }
     }
 }
@@ -273,6 +282,10 @@ impl<'a> Design<'a> {
             let axis = self.grasp.translation.vector - z * h;
             let sideways = z * h - offset - ray * lambda;
             let tcp = off_the_floor(axis, sideways, rotation, self.params.floor);
+            let tcp = match &self.params.front {
+                Some(front) => off_the_front(tcp, z, front, self.params.front_clearance),
+                None => tcp,
+            };
             // Out of view as the label code sees it (to the last bit, at the image's edge).
             let centre = ((tcp * self.camera_in_tcp).inverse() * self.grasp).translation.vector;
             let negative = k.project(&centre).is_none_or(|(u, v)| !k.contains(u, v));
@@ -308,6 +321,29 @@ fn off_the_floor(axis: Vector3<f64>, sideways: Vector3<f64>, rotation: UnitQuate
         return at(1.0);
     }
     at(last_holding(0.0, 1.0, 30, clears))
+}
+
+/// The farthest a view is backed off from a surface (m).
+const MAX_BACK_OFF: f64 = 0.3;
+
+/// `tcp` backed off along the approach `z` (unit, base frame) by the least that keeps the hand
+/// `clearance` in front of `front` (bisection; [`MAX_BACK_OFF`] if nothing less will do).
+fn off_the_front(tcp: Isometry3<f64>, z: Vector3<f64>, front: &SurfacePlane, clearance: f64) -> Isometry3<f64> {
+    let at = |back: f64| Translation3::from(-z * back) * tcp;
+    let clears = |back: f64| clearance_from(&at(back), front) >= clearance;
+    if clears(0.0) {
+        return tcp;
+    }
+    let (mut lo, mut hi) = (0.0, MAX_BACK_OFF);
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if clears(mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    at(hi)
 }
 
 /// The shortest frame interval (s) at which `points` keep within the speed bounds.

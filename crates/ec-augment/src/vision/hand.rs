@@ -1,7 +1,10 @@
-//! The hand's extent, so that the camera moves (the funnel, a search) keep it off the table: a
-//! level hand (a drawer's approach) rolled about its axis reaches 10 cm below its TCP.
+//! The hand's extent, so that the camera moves (the funnel, a search) keep it off the table and off
+//! the surface the grasped part stands on: a level hand (a drawer's approach) rolled about its axis
+//! reaches 10 cm below its TCP, and one turned about its fingers reaches forward.
 
 use nalgebra::{Isometry3, Point3};
+
+use super::part_axis::SurfacePlane;
 
 /// Corners of the Franka Hand's collision boxes in the TCP frame (`assets/robots/panda/panda.urdf`):
 /// the hand body (0.05 × 0.2 × 0.05 m, 0.0484–0.0984 m behind the TCP), both fingers fully open
@@ -13,17 +16,23 @@ const CORNERS: [(f64, f64, f64, f64, f64, f64); 3] = [
     (0.0125, 0.045, 0.066, 0.0, -0.091, -0.066),
 ];
 
+/// The corners of the hand's collision boxes with its TCP at `tcp` (base frame).
+fn corners(tcp: &Isometry3<f64>) -> impl Iterator<Item = Point3<f64>> + '_ {
+    CORNERS.into_iter().flat_map(move |(hx, hy, cx, cy, z0, z1)| {
+        [(-1.0, -1.0, z0), (-1.0, 1.0, z0), (1.0, -1.0, z0), (1.0, 1.0, z0), (-1.0, -1.0, z1), (-1.0, 1.0, z1), (1.0, -1.0, z1), (1.0, 1.0, z1)]
+            .map(|(sx, sy, z)| tcp * Point3::new(cx + sx * hx, cy + sy * hy, z))
+    })
+}
+
 /// The base z of the hand's lowest point with its TCP at `tcp`.
 pub fn lowest_point(tcp: &Isometry3<f64>) -> f64 {
-    let mut lowest = f64::INFINITY;
-    for (hx, hy, cx, cy, z0, z1) in CORNERS {
-        for (sx, sy, z) in
-            [(-1.0, -1.0, z0), (-1.0, 1.0, z0), (1.0, -1.0, z0), (1.0, 1.0, z0), (-1.0, -1.0, z1), (-1.0, 1.0, z1), (1.0, -1.0, z1), (1.0, 1.0, z1)]
-        {
-            lowest = lowest.min((tcp * Point3::new(cx + sx * hx, cy + sy * hy, z)).z);
-        }
-    }
-    lowest
+    corners(tcp).map(|c| c.z).fold(f64::INFINITY, f64::min)
+}
+
+/// How far (m) the hand's nearest point lies in front of `plane` with its TCP at `tcp`
+/// (negative: through it).
+pub fn clearance_from(tcp: &Isometry3<f64>, plane: &SurfacePlane) -> f64 {
+    corners(tcp).map(|c| plane.distance(&c)).fold(f64::INFINITY, f64::min)
 }
 
 #[cfg(test)]
@@ -40,5 +49,12 @@ mod tests {
         let level = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), FRAC_PI_2) * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FRAC_PI_2);
         let pose = Isometry3::from_parts(Translation3::new(0.4, 0.0, 0.26), level);
         assert!((lowest_point(&pose) - (0.26 - 0.1)).abs() < 1e-9, "{}", lowest_point(&pose));
+        // A front 0.15 m beyond that TCP, facing it: the open fingertips (9 mm past the TCP) are
+        // nearest; turned by 0.5 rad about the fingers, the body's far end (0.1 m out) is.
+        let front = SurfacePlane { normal: [-1.0, 0.0, 0.0], point: [0.55, 0.0, 0.26] };
+        assert!((clearance_from(&pose, &front) - (0.15 - 0.009)).abs() < 1e-9, "{}", clearance_from(&pose, &front));
+        let turned = Isometry3::from_parts(pose.translation, UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.5) * level);
+        let body = 0.15 - (0.1 * 0.5f64.sin() - 0.0484 * 0.5f64.cos());
+        assert!(clearance_from(&turned, &front) < body + 1e-9 && clearance_from(&turned, &front) > body - 0.03, "{}", clearance_from(&turned, &front));
     }
 }

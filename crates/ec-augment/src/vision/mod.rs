@@ -30,11 +30,11 @@ pub use estimate::{estimate_grasp, grasp_below_surface, surface_offset, upper_me
 pub use funnel::{funnel, interpolate, roll_centre_within, FunnelParams, FunnelPoint};
 pub use grasp::execute_grasp;
 pub use grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams, YawSource, DEFAULT_FLOOR};
-pub use hand::lowest_point;
+pub use hand::{clearance_from, lowest_point};
 pub use height_map::DepthYawParams;
 pub use knob::{knob_top, KnobPrior, KnobTop};
 pub use label::{label, label_with_margin, occlusion_margin, GraspLabel, LabelReason, Timestamp, OCCLUSION_MARGIN};
 pub use look_estimate::{estimate_grasp_with_yaw, refine};
 pub use observation::{observation_pose, observation_pose_for, observation_q, observation_q_at, BASE_CLEARANCE, LEVEL_BACKOFF, OBSERVATION_TCP};
-pub use part_axis::{part_axis, part_footprint, PartFootprint, MIN_ELONGATION};
+pub use part_axis::{grasped_surface, part_axis, part_footprint, PartFootprint, SurfacePlane, MIN_ELONGATION};
 pub use yaw_prior::{YawCue, YawPrior};

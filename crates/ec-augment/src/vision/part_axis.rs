@@ -11,10 +11,12 @@
 
 use ec_control::half_turn::wrap_half_turn;
 use ec_control::Look;
-use nalgebra::{Matrix3, Point3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
+use super::approach::ApproachFrame;
 use super::depth_yaw::DepthYaw;
 use super::height_map::{components, from_centre, height_map, DepthYawParams};
 
@@ -89,6 +91,54 @@ impl PartFootprint {
     pub fn believable(&self, params: &DepthYawParams) -> bool {
         self.elongation >= MIN_ELONGATION && self.cells >= params.min_edge_cells
     }
+}
+
+/// A plane in the base frame: its unit normal, toward the side the camera sees it from, and a
+/// point of it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SurfacePlane {
+    pub normal: [f64; 3],
+    pub point: [f64; 3],
+}
+
+impl SurfacePlane {
+    /// Signed distance (m) of `p` from the plane, positive on the normal's side.
+    pub fn distance(&self, p: &Point3<f64>) -> f64 {
+        Vector3::from(self.normal).dot(&(p - Point3::from(self.point)))
+    }
+}
+
+/// The surface the grasped part stands on (a drawer's front), from `looks` at it (base frame): in
+/// each, the plane under the part's footprint at `grasp` (in the grasp's approach frame); the
+/// median normal and the median distance of the grasp from it. None where no look shows the part.
+pub fn grasped_surface<'a>(
+    looks: impl IntoIterator<Item = &'a Look>,
+    grasp: &Isometry3<f64>,
+    grasp_width: f64,
+    params: &DepthYawParams,
+) -> Option<SurfacePlane> {
+    let frame = ApproachFrame::of_grasp(grasp);
+    let at = frame.point_to_work(&Point3::from(grasp.translation.vector));
+    let (normals, mut depths): (Vec<Vector3<f64>>, Vec<f64>) = looks
+        .into_iter()
+        .filter_map(|look| part_footprint(&frame.look(look), &at, grasp_width, params))
+        .map(|f| {
+            let normal = frame.point_to_base(&Point3::from(f.surface_normal())).coords;
+            let under = frame.point_to_base(&Point3::new(at.x, at.y, f.surface.x * at.x + f.surface.y * at.y + f.surface.z));
+            (normal, normal.dot(&(grasp.translation.vector - under.coords)))
+        })
+        .unzip();
+    if normals.is_empty() {
+        return None;
+    }
+    let median = |values: &mut Vec<f64>| {
+        values.sort_by(f64::total_cmp);
+        values[values.len() / 2]
+    };
+    let normal = Vector3::from_fn(|i, _| median(&mut normals.iter().map(|n| n[i]).collect())).try_normalize(1e-9)?;
+    let depth = median(&mut depths);
+    let point = grasp.translation.vector - normal * depth;
+    Some(SurfacePlane { normal: normal.into(), point: point.into() })
 }
 
 /// The surface the part stands on as a plane `z = a x + b y + c`: the plane most cells below the

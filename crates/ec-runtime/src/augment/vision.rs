@@ -14,8 +14,9 @@ use std::time::Instant;
 use anyhow::Context;
 use base64::Engine;
 use ec_augment::vision::{
-    drive_funnel, finger_yaw, funnel, grasp_below_surface, knob_top, label_with_margin, occlusion_margin, part_footprint, roll_centre_within, surface_offset,
-    upper_median, ApproachFrame, DepthYawParams, FunnelError, FunnelObserver, FunnelParams, GraspLabel, KnobPrior, YawCue, YawPrior, MIN_ELONGATION,
+    drive_funnel, finger_yaw, funnel, grasp_below_surface, grasped_surface, knob_top, label_with_margin, occlusion_margin, part_footprint, roll_centre_within,
+    surface_offset, upper_median, ApproachFrame, DepthYawParams, FunnelError, FunnelObserver, FunnelParams, GraspLabel, KnobPrior, YawCue, YawPrior,
+    MIN_ELONGATION,
 };
 use ec_control::{run, ArmEndEffector, Eye, Hold, ImpedanceGains, Intrinsics, JointMove, JointVector, Look, Plant, RunLimits};
 use serde_json::{json, Value};
@@ -233,17 +234,27 @@ fn augmented_dataset(options: &VisionOptions, demo: &DemoSource, robot: &RobotFr
     let intrinsics = first.intrinsics;
     // The grasp's depth below the part's visible top, from the demonstration's frames (when it
     // has any), sets the occlusion margin; else it is measured on the funnel's own frames.
-    let demo_below = demo_frames(demo, robot).ok().and_then(|(frames, _)| below_surface(&frames, demo));
+    let frames = demo_frames(demo, robot).ok().map(|(frames, _)| frames).unwrap_or_default();
+    let demo_below = below_surface(&frames, demo);
     let margin = occlusion_margin(demo_below);
+    // A level grasp's views keep the hand off the front the part stands on, as the demonstration's
+    // frames show it (from above, the floor keeps it off the table).
+    let grasp = demo.grasp();
+    let front = if ApproachFrame::of_grasp(&grasp.pose).is_top_down() {
+        None
+    } else {
+        grasped_surface(frames.iter().map(|f| &f.look), &grasp.pose, grasp.width, &DepthYawParams::default())
+    };
     // The wrist joint turns the hand about the approach: keep the funnel's turn inside its range.
     let wrist = robot.model.joint_limits().last().context("the robot model has no joints")?;
     let roll_centre = roll_centre_within(demo.approach_q()[demo.approach_q().len() - 1], wrist.lower, wrist.upper);
-    let params = FunnelParams { images: options.images, seed: options.seed, target_width: demo.grasp().width, roll_centre, ..FunnelParams::default() };
+    let params = FunnelParams { images: options.images, seed: options.seed, target_width: grasp.width, roll_centre, front, ..FunnelParams::default() };
     let points = funnel(&demo.grasp().pose, &camera_in_tcp, &intrinsics, &params)?;
     let mut meta = dataset_meta(demo, DatasetMethod::Augmented, options.seed, &intrinsics);
     meta.insert("occlusion_margin".into(), format!("{margin:.4}"));
     meta.insert("grasp_below_surface".into(), demo_below.map(|b| format!("{b:.5}")).unwrap_or_else(|| "null".into()));
     meta.insert("roll_centre".into(), format!("{roll_centre:.6}"));
+    meta.insert("front".into(), serde_json::to_string(&front)?);
     let mut session_meta = BTreeMap::from([("scene".to_string(), demo.scene.clone()), ("seed".to_string(), demo.seed.to_string())]);
     session_meta.insert("kind".into(), "vision_dataset".into());
     let writer = DatasetWriter::create(&options.out, &session_meta, &meta, options.overwrite, first.time, &intrinsics)?;
