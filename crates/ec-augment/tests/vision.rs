@@ -473,3 +473,26 @@ fn the_funnel_turns_about_the_approach_where_the_wrist_has_room() {
     assert!((0.5 * (low + high) - centre).abs() < 0.2 && high - low > 2.0 * reach - 0.3, "turns {low:.2}…{high:.2} about {centre:.2}");
     assert!(turns.iter().all(|t| (t - centre).abs() <= reach + params.max_tilt), "turns {low:.2}…{high:.2} about {centre:.2}");
 }
+
+#[test]
+fn a_funnel_keeps_the_open_fingers_off_a_handle_that_stands_proud_of_its_front() {
+    // A square level grasp of a bar whose top stands 2.1 cm in front of the grasp position, on a
+    // front 3 cm behind it: tilted and turned near the funnel's bottom (5 cm), an open finger
+    // reaches the bar's plane (drawer 2 seed 3's 150-image funnel: 37 N, the left finger on the bar).
+    let k = intrinsics();
+    let g = level_grasp();
+    let z = g.rotation * Vector3::z();
+    let front = SurfacePlane { normal: (-z).into(), point: (g.translation.vector + z * 0.03).into() };
+    let top = SurfacePlane { normal: front.normal, point: (g.translation.vector - z * 0.021).into() };
+    let params = FunnelParams { images: 600, front: Some(front), part_top: Some(0.021), ..FunnelParams::default() };
+    let points = funnel(&g, &camera_in_tcp(), &k, &params).unwrap();
+    for (i, p) in points.iter().enumerate() {
+        let clear = clearance_from(&p.tcp, &top);
+        assert!(clear >= params.front_clearance - 1e-6, "frame {i}: the hand {clear:.3} m from the handle's top");
+    }
+    let positives = points.iter().filter(|p| label(&(p.tcp * camera_in_tcp()), &k, &g, params.target_width, None).visible).count();
+    assert!(positives as f64 > 0.6 * points.len() as f64, "{positives} positives");
+    let unaware = funnel(&g, &camera_in_tcp(), &k, &FunnelParams { part_top: None, ..params }).unwrap();
+    let least = unaware.iter().map(|p| clearance_from(&p.tcp, &top)).fold(f64::INFINITY, f64::min);
+    assert!(least < 0.75 * params.front_clearance, "with the front alone the hand comes within {least:.3} m of the handle's top");
+}

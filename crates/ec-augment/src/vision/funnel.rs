@@ -64,6 +64,12 @@ pub struct FunnelParams {
     /// oblique to the front, and the hand turned about that approach reaches into it.
     pub front: Option<SurfacePlane>,
     pub front_clearance: f64,
+    /// How far (m) the grasped part's visible top stands in front of the grasp position along the
+    /// approach ([`super::grasp_below_surface`]), if known. With a `front`, the hand also keeps
+    /// `front_clearance` from the plane parallel to the front through that top: a handle stands
+    /// proud of its front, and a view tilted and turned near the funnel's bottom put an open
+    /// finger on it (37 N).
+    pub part_top: Option<f64>,
 }
 
 impl Default for FunnelParams {
@@ -89,6 +95,7 @@ impl Default for FunnelParams {
             roll_centre: 0.0,
             front: None,
             front_clearance: 0.02,
+            part_top: None,
         }
     }
 }
@@ -244,6 +251,16 @@ impl<'a> Design<'a> {
         }
     }
 
+    /// The front, and the plane parallel to it through the part's top where that is known.
+    fn surfaces(&self, front: &SurfacePlane) -> Vec<SurfacePlane> {
+        let z = self.grasp.rotation * Vector3::z();
+        let top = self.params.part_top.map(|above| {
+            let point = self.grasp.translation.vector - z * above;
+            SurfacePlane { normal: front.normal, point: point.into() }
+        });
+        std::iter::once(*front).chain(top).collect()
+    }
+
     fn out_of_view(&self, (a, b): (f64, f64)) -> bool {
         !self.k.contains(self.k.cx + a * self.half.0, self.k.cy + b * self.half.1)
     }
@@ -283,7 +300,7 @@ impl<'a> Design<'a> {
             let sideways = z * h - offset - ray * lambda;
             let tcp = off_the_floor(axis, sideways, rotation, self.params.floor);
             let tcp = match &self.params.front {
-                Some(front) => off_the_front(tcp, z, front, self.params.front_clearance),
+                Some(front) => off_the_front(tcp, z, &self.surfaces(front), self.params.front_clearance),
                 None => tcp,
             };
             // Out of view as the label code sees it (to the last bit, at the image's edge).
@@ -327,10 +344,10 @@ fn off_the_floor(axis: Vector3<f64>, sideways: Vector3<f64>, rotation: UnitQuate
 const MAX_BACK_OFF: f64 = 0.3;
 
 /// `tcp` backed off along the approach `z` (unit, base frame) by the least that keeps the hand
-/// `clearance` in front of `front` (bisection; [`MAX_BACK_OFF`] if nothing less will do).
-fn off_the_front(tcp: Isometry3<f64>, z: Vector3<f64>, front: &SurfacePlane, clearance: f64) -> Isometry3<f64> {
+/// `clearance` in front of each of `surfaces` (bisection; [`MAX_BACK_OFF`] if nothing less will do).
+fn off_the_front(tcp: Isometry3<f64>, z: Vector3<f64>, surfaces: &[SurfacePlane], clearance: f64) -> Isometry3<f64> {
     let at = |back: f64| Translation3::from(-z * back) * tcp;
-    let clears = |back: f64| clearance_from(&at(back), front) >= clearance;
+    let clears = |back: f64| surfaces.iter().all(|s| clearance_from(&at(back), s) >= clearance);
     if clears(0.0) {
         return tcp;
     }

@@ -169,6 +169,7 @@ struct FunnelCapture<'d> {
     priors: PriorSamples,
     /// Largest applied force along the funnel (N): it touches nothing.
     max_force: f64,
+    front: Option<ec_augment::vision::SurfacePlane>,
     /// Writing the dataset failed.
     error: Option<anyhow::Error>,
 }
@@ -177,6 +178,12 @@ impl FunnelObserver<ArmEndEffector<'_, SimRig<'_>>> for FunnelCapture<'_> {
     fn step(&mut self, hand: &ArmEndEffector<SimRig>, leg: Option<usize>) -> Result<(), ec_control::Interrupt> {
         if leg.is_some() {
             let f = hand.state().applied.fixed_rows::<3>(0).norm();
+            if f > self.max_force {
+                let p = hand.state().pose.translation.vector;
+                let c = self.front.as_ref().map(|fr| ec_augment::vision::clearance_from(&hand.state().pose, fr));
+                let l = ec_augment::vision::lowest_point(&hand.state().pose);
+                tracing::debug!(leg, force_n = f, x = p.x, y = p.y, z = p.z, ?c, l, "funnel: largest wrist force so far");
+            }
             self.max_force = self.max_force.max(f);
         }
         interrupted()
@@ -248,7 +255,15 @@ fn augmented_dataset(options: &VisionOptions, demo: &DemoSource, robot: &RobotFr
     // The wrist joint turns the hand about the approach: keep the funnel's turn inside its range.
     let wrist = robot.model.joint_limits().last().context("the robot model has no joints")?;
     let roll_centre = roll_centre_within(demo.approach_q()[demo.approach_q().len() - 1], wrist.lower, wrist.upper);
-    let params = FunnelParams { images: options.images, seed: options.seed, target_width: grasp.width, roll_centre, front, ..FunnelParams::default() };
+    let params = FunnelParams {
+        images: options.images,
+        seed: options.seed,
+        target_width: grasp.width,
+        roll_centre,
+        front,
+        part_top: demo_below,
+        ..FunnelParams::default()
+    };
     let points = funnel(&demo.grasp().pose, &camera_in_tcp, &intrinsics, &params)?;
     let mut meta = dataset_meta(demo, DatasetMethod::Augmented, options.seed, &intrinsics);
     meta.insert("occlusion_margin".into(), format!("{margin:.4}"));
@@ -266,6 +281,7 @@ fn augmented_dataset(options: &VisionOptions, demo: &DemoSource, robot: &RobotFr
         offsets: Vec::new(),
         priors: PriorSamples::new(demo),
         max_force: 0.0,
+        front: front.clone(),
         error: None,
     };
     let stopped = match drive_funnel(&mut hand, &points, open, &mut capture) {
