@@ -89,6 +89,8 @@ pub struct DemoInfo {
     pub seed: u64,
     /// TCP pose when the gripper closed (defines the demonstration's canonical grasp frame).
     pub grasp_pose: Isometry3<f64>,
+    /// The mechanism's kind (`lock`, `drawer`), where its spec is known.
+    pub mechanism: Option<String>,
 }
 
 fn same_axis(a: &Direction, b: &Direction, tolerance: f64) -> bool {
@@ -293,8 +295,14 @@ where
 {
     let frame = canonical_grasp_frame(&plant.state().pose);
     let gravity = Vector3::from(params.gravity);
-    let mut provenance =
-        Provenance { demonstration: demo.path.clone(), scene: demo.scene.clone(), seed: demo.seed, segments: segments.len(), ..Provenance::default() };
+    let mut provenance = Provenance {
+        demonstration: demo.path.clone(),
+        scene: demo.scene.clone(),
+        seed: demo.seed,
+        segments: segments.len(),
+        mechanism: demo.mechanism.clone(),
+        ..Provenance::default()
+    };
     let mut steps = Vec::new();
     for (i, segment) in segments.iter().enumerate() {
         let mut tests = Vec::new();
@@ -355,6 +363,7 @@ pub fn baseline_policy(segments: &[Segment], demo: &DemoInfo, params: &ContactPa
         scene: demo.scene.clone(),
         seed: demo.seed,
         segments: segments.len(),
+        mechanism: demo.mechanism.clone(),
         summary: segments
             .iter()
             .enumerate()

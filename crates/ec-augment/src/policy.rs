@@ -8,7 +8,7 @@
 
 use std::path::Path;
 
-use ec_control::{AdaptiveGains, Direction, Event, EventThresholds};
+use ec_control::{AdaptiveGains, Direction, Event, EventThresholds, LimitError, RUNTIME_LIMITS};
 use nalgebra::{Isometry3, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -113,6 +113,10 @@ pub struct Provenance {
     pub summary: Vec<String>,
     #[serde(default)]
     pub augmentation_record: Option<String>,
+    /// The kind of mechanism the demonstration opened (`lock`, `drawer`: its spec's `kind`); a
+    /// policy is refused on another kind. Absent in files written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mechanism: Option<String>,
 }
 
 /// The whole policy file.
@@ -193,6 +197,8 @@ impl Policy {
         if self.steps.is_empty() {
             return invalid("steps".into(), "a policy needs at least one step".into());
         }
+        let beyond = |prefix: &str, e: LimitError| PolicyError::Invalid { path: path.into(), field: format!("{prefix}{}", e.field), message: e.reason() };
+        RUNTIME_LIMITS.check_gains(&self.gains).map_err(|e| beyond("gains.", e))?;
         for (i, step) in self.steps.iter().enumerate() {
             let field = |name: &str| format!("steps[{i}].{name}");
             if step.controller != Self::CONTROLLER {
@@ -218,6 +224,14 @@ impl Policy {
             if step.end_on.is_empty() {
                 return invalid(field("end_on"), "needs at least one event".into());
             }
+            if step.end_on.contains(&Event::ForceLimit) {
+                return invalid(field("end_on"), "'force_limit' is the runtime's safety stop: it aborts a policy and cannot end a step".into());
+            }
+            let step_field = format!("steps[{i}].");
+            RUNTIME_LIMITS
+                .check_step(step.motion.is_linear(), step.speed, step.force.is_none_or(|f| f.is_linear()), step.force_magnitude)
+                .map_err(|e| beyond(&step_field, e))?;
+            RUNTIME_LIMITS.check_thresholds(&step.thresholds).map_err(|e| beyond(&step_field, e))?;
         }
         Ok(())
     }

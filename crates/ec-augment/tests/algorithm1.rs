@@ -64,7 +64,7 @@ fn augmentation_finds_the_channel_direction_and_the_policy_opens_larger_and_smal
         let (demo, grasp) = demonstration(&frame(), lean);
         let segments = segment(&demo, &SegmentationParams::default()).unwrap();
         assert_eq!(segments.len(), 2);
-        let info = DemoInfo { path: "synthetic".into(), scene: "passage".into(), seed: 0, grasp_pose: grasp };
+        let info = DemoInfo { path: "synthetic".into(), scene: "passage".into(), seed: 0, grasp_pose: grasp, mechanism: None };
         let mut p = plant(PassageGeometry::default());
         let policy = augment_contact(&mut p, &segments, &info, &params, &gains, &mut quiet()).unwrap();
         println!("lean {lean} N: {}", policy.describe());

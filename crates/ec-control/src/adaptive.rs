@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use crate::cartesian::{EeCommand, EeState};
 use crate::control_loop::{Control, Controller};
 use crate::events::{displacement_along, Event, EventMonitor, EventThresholds, MonitorInput};
+use crate::safety::RUNTIME_LIMITS;
 
 /// A direction of motion or force: linear (translation / force) or angular (rotation / torque
 /// about an axis), as a unit vector.
@@ -212,6 +213,10 @@ impl AdaptiveCompliant {
         let integral = p * (self.integral.fixed_rows::<3>(block).into_owned() + e * dt);
         self.integral.fixed_rows_mut::<3>(block).copy_from(&integral);
         let v_f = p * (e * alpha + integral * beta);
+        // The runtime bounds how fast the force loop moves the set point: the speed at which the
+        // hand meets a wall or a stop, whatever force the task asks for.
+        let bound = if linear { RUNTIME_LIMITS.force_loop_speed } else { RUNTIME_LIMITS.force_loop_angular_speed };
+        let v_f = if v_f.norm() > bound { v_f * (bound / v_f.norm()) } else { v_f };
         let mut v_ref = -v_f;
         if self.task.motion.is_some_and(|m| m.is_linear() == linear) {
             v_ref += self.estimate * speed;

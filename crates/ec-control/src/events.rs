@@ -8,6 +8,7 @@
 
 use std::collections::VecDeque;
 
+use crate::safety::RUNTIME_LIMITS;
 use nalgebra::{Isometry3, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
@@ -79,6 +80,11 @@ where
 {
     pub fn new(tau: f64) -> Self {
         Self { tau, value: None }
+    }
+
+    /// Starting from `value` instead of the first sample.
+    pub fn starting_at(tau: f64, value: T) -> Self {
+        Self { tau, value: Some(value) }
     }
 
     pub fn update(&mut self, sample: T, dt: f64) -> T {
@@ -220,6 +226,9 @@ pub struct EventMonitor {
     pub thresholds: EventThresholds,
     start_time: Option<f64>,
     force_filter: LowPass<Vector6<f64>>,
+    /// The runtime's own guard ([`crate::safety::RUNTIME_LIMITS`]): its filter, whatever the
+    /// thresholds say.
+    guard_filter: LowPass<Vector6<f64>>,
     force_level: Hysteresis,
     torque_level: Hysteresis,
     contact_level: Option<Hysteresis>,
@@ -250,6 +259,8 @@ impl EventMonitor {
             torque_level: Hysteresis::new(thresholds.torque_limit_nm, 0.8 * thresholds.torque_limit_nm, d),
             contact_level: thresholds.contact.map(|c| Hysteresis::new(c.gain_n, c.lose_n, d)),
             force_filter: LowPass::new(thresholds.force_filter_s),
+            // From zero: an impact at the first tick is a spike, not a sustained force.
+            guard_filter: LowPass::starting_at(RUNTIME_LIMITS.filter_s, Vector6::zeros()),
             thresholds,
             start_time: None,
             reference: None,
@@ -291,7 +302,10 @@ impl EventMonitor {
         let force = filtered.fixed_rows::<3>(0).norm();
         let torque = filtered.fixed_rows::<3>(3).norm();
         self.peak_force = self.peak_force.max(force);
-        if self.force_level.update(force, dt) || self.torque_level.update(torque, dt) {
+        // The runtime's limit holds at once, the thresholds' (lower) ones after their duration.
+        let guarded = self.guard_filter.update(*input.applied, dt);
+        let over_limit = guarded.fixed_rows::<3>(0).norm() > RUNTIME_LIMITS.force_n || guarded.fixed_rows::<3>(3).norm() > RUNTIME_LIMITS.torque_nm;
+        if self.force_level.update(force, dt) | self.torque_level.update(torque, dt) || over_limit {
             return Some(Event::ForceLimit);
         }
         if let (Some(watch), Some(level)) = (self.thresholds.contact, self.contact_level.as_mut()) {
@@ -396,6 +410,17 @@ mod tests {
         assert_eq!(event, Event::ForceLimit);
         let after = ((t - 2.0) * 1e3).round() as u32;
         assert!((30..120).contains(&after), "fired after {after} ms");
+    }
+
+    #[test]
+    fn the_runtimes_force_limit_holds_whatever_the_thresholds_say() {
+        let lax = EventThresholds { force_limit_n: 1e6, torque_limit_nm: 1e6, min_duration_s: 5.0, ..EventThresholds::default() };
+        let mut m = EventMonitor::new(lax);
+        // A push rising at 200 N/s: stopped once the filtered force passes 30 N, long before 5 s.
+        let (event, t) = events(&mut m, 0..2000, Task::default(), |t| (at(0.0, 0.0), wrench(0.0, 200.0 * t))).next().expect("the guard fires");
+        assert_eq!(event, Event::ForceLimit);
+        assert!((0.15..0.2).contains(&t), "fired at {t:.3} s");
+        assert!(m.peak_force < 33.0, "{:.1} N", m.peak_force);
     }
 
     #[test]

@@ -36,7 +36,7 @@ pub use motion::{min_jerk_path, CloseGripper, FollowSetpoint, Hold, JointMove, P
 pub use pbvs::{symmetric_goal, Pbvs, PbvsGains};
 pub use reach::{Reach, ReachController, ReachStatus};
 pub use robot::{FrameId, Jacobian, JointVector, ModelError, RobotModel, ARM_DOF};
-pub use safety::{SafetyFlags, TorqueGuard};
+pub use safety::{LimitError, RuntimeLimits, SafetyFlags, TorqueGuard, RUNTIME_LIMITS};
 pub use setpoint::MinJerkPose;
 pub use vision::{Detection, Eye, Intrinsics, Look};
 pub use wrench::ToolLoad;

@@ -133,3 +133,27 @@ fn pushing_into_a_wall_is_no_motion_after_the_play() {
     let outcome = run_quiet(&mut plant, &mut controller, RunLimits::seconds(5.0, 0.001)).unwrap();
     assert_eq!(outcome.event, Event::ConstraintChange);
 }
+
+#[test]
+fn at_the_runtimes_gain_and_speed_bounds_the_controller_still_enters_the_passage_and_holds_a_wall() {
+    use ec_control::RUNTIME_LIMITS;
+    let bounds = RUNTIME_LIMITS.gains;
+    // The lift into the narrow passage, at the largest gains and speed a file may ask for.
+    let frame = Isometry3::from_parts(Translation3::new(0.55, -0.05, 0.1), UnitQuaternion::from_euler_angles(0.0, 0.0, 0.7));
+    let mut plant = PassagePlant::new(frame, PassageGeometry::default());
+    let (up, along) = (frame.rotation * Vector3::z(), frame.rotation * Vector3::x());
+    let lift = task(Some(Direction::linear(up)), RUNTIME_LIMITS.linear_speed, Some(Direction::linear(along)), 5.0);
+    let mut controller = AdaptiveCompliant::new(AdaptiveTask { max_length: 0.06, ..lift }, bounds);
+    let outcome = run_quiet(&mut plant, &mut controller, RunLimits::seconds(10.0, 0.001)).unwrap();
+    assert_eq!(outcome.event, Event::ConstraintChange, "pin at {:?}", plant.pin);
+    assert!(plant.in_channel(), "pin at {:?}", plant.pin);
+    assert!(controller.monitor().peak_force < RUNTIME_LIMITS.force_n, "peak {:.1} N", controller.monitor().peak_force);
+    // The largest force a file may ask for, against the slot's wall: regulated, no runaway.
+    let mut plant = PassagePlant::new(frame, PassageGeometry::default());
+    let push = task(None, 0.0, Some(Direction::linear(along)), 0.8 * RUNTIME_LIMITS.force_n);
+    let mut controller = AdaptiveCompliant::new(AdaptiveTask { max_duration: 2.0, ..push }, bounds);
+    let outcome = run_quiet(&mut plant, &mut controller, RunLimits::seconds(5.0, 0.001)).unwrap();
+    assert_eq!(outcome.event, Event::Timeout);
+    let applied = plant.state().applied.fixed_rows::<3>(0).dot(&along);
+    assert!((applied - 0.8 * RUNTIME_LIMITS.force_n).abs() < 1.5, "regulated to {applied:.1} N");
+}

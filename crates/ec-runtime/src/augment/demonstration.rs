@@ -45,7 +45,13 @@ impl DemoSource {
 
     /// What a policy records of where it came from.
     pub fn info(&self) -> DemoInfo {
-        DemoInfo { path: self.path.display().to_string(), scene: self.scene.clone(), seed: self.seed, grasp_pose: self.grasp.pose }
+        DemoInfo {
+            path: self.path.display().to_string(),
+            scene: self.scene.clone(),
+            seed: self.seed,
+            grasp_pose: self.grasp.pose,
+            mechanism: crate::trials::mechanism_kind(&self.scene),
+        }
     }
 }
 

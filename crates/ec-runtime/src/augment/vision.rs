@@ -281,7 +281,7 @@ fn augmented_dataset(options: &VisionOptions, demo: &DemoSource, robot: &RobotFr
         offsets: Vec::new(),
         priors: PriorSamples::new(demo),
         max_force: 0.0,
-        front: front.clone(),
+        front,
         error: None,
     };
     let stopped = match drive_funnel(&mut hand, &points, open, &mut capture) {

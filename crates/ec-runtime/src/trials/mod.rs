@@ -23,4 +23,4 @@ pub use bench::{bench, TrialsBench};
 pub use grasp::{grasp_params, GraspParamsError};
 pub use queue::{run_trials, TrialsReport};
 pub use table::{csv, markdown, wilson, Cell};
-pub use types::{available_mechanisms, scene_seed, Experiment, GraspDetails, TrialResult, TrialsError, TrialsOptions, TOPIC_STEP, TOPIC_TRUTH};
+pub use types::{available_mechanisms, mechanism_kind, scene_seed, Experiment, GraspDetails, TrialResult, TrialsError, TrialsOptions, TOPIC_STEP, TOPIC_TRUTH};

@@ -17,7 +17,7 @@ use serde::Serialize;
 use super::grasp::{grasp_params, run_grasp_trial};
 use super::open::run_trial;
 use super::table::{cells, running_rates, write_tables, Cell};
-use super::types::{check_scenes, result_path, write_atomic, Experiment, Job, PolicyEntry, Subject, TrialResult, TrialsError, TrialsOptions};
+use super::types::{check_scenes, mechanism_kind, result_path, write_atomic, Experiment, Job, PolicyEntry, Subject, TrialResult, TrialsError, TrialsOptions};
 
 #[derive(Debug, Clone, Serialize)]
 pub struct TrialsReport {
@@ -49,13 +49,16 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
     if options.policies.is_empty() {
         return Err(TrialsError::NoPolicies.into());
     }
+    // A scene or a policy named twice is run once (one row, one set of files).
+    let options = &TrialsOptions { scenes: unique(&options.scenes), policies: unique(&options.policies), ..options.clone() };
     check_scenes(&options.scenes)?;
-    let mut policies = Vec::new();
+    let mut policies: Vec<PolicyEntry> = Vec::new();
     for path in &options.policies {
         policies.push(match options.experiment {
             Experiment::Open => {
                 let text = std::fs::read_to_string(path).with_context(|| format!("--policy: cannot read {}", path.display()))?;
                 let policy = Policy::parse(&text, &path.display().to_string())?;
+                check_mechanism(path, &policy, &options.scenes)?;
                 PolicyEntry { path: path.clone(), id: policy_id(path, &text), method: policy.kind.name().into(), subject: Subject::Policy(policy) }
             }
             Experiment::Grasp => {
@@ -67,10 +70,17 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
                 PolicyEntry { path: path.clone(), id: policy_id(path, &digest), method: card.method.clone(), subject: Subject::Detector(params) }
             }
         });
+        if let Some(entry) = policies.pop() {
+            match policies.iter().find(|e| e.id == entry.id) {
+                Some(same) => tracing::warn!("{} is the same as {}: its trials run once", entry.path.display(), same.path.display()),
+                None => policies.push(entry),
+            }
+        }
     }
     std::fs::create_dir_all(&options.out).map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;
     ec_rig::env::ensure_writable_dir(&options.out).map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;
 
+    let _lock = lock_out(&options.out)?;
     // What is done already (resume), what is left.
     let mut results: BTreeMap<(usize, String, u32), TrialResult> = BTreeMap::new();
     let mut jobs = VecDeque::new();
@@ -154,6 +164,40 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
     let report = TrialsReport { cells, wall_s: wall.elapsed().as_secs_f64(), ran, skipped, interrupted, out: options.out.clone() };
     write_atomic(&options.out.join("summary.json"), &(serde_json::to_string_pretty(&report)? + "\n"))?;
     Ok(report)
+}
+
+fn unique<T: PartialEq + Clone>(items: &[T]) -> Vec<T> {
+    let mut out: Vec<T> = Vec::new();
+    for item in items {
+        if !out.contains(item) {
+            out.push(item.clone());
+        }
+    }
+    out
+}
+
+/// Holds `out/.lock` for the run: a second run on the same directory would run every trial again.
+fn lock_out(out: &std::path::Path) -> anyhow::Result<std::fs::File> {
+    let path = out.join(".lock");
+    let file = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(&path).with_context(|| format!("cannot open {}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(TrialsError::Busy { out: out.to_path_buf() }.into()),
+        Err(std::fs::TryLockError::Error(e)) => Err(anyhow::Error::new(e).context(format!("cannot lock {}", path.display()))),
+    }
+}
+
+/// A policy opens the kind of mechanism it was made from: a lock's lift-and-slide pushes a
+/// drawer's handle about, and the reverse.
+fn check_mechanism(path: &std::path::Path, policy: &Policy, scenes: &[String]) -> Result<(), TrialsError> {
+    let from = &policy.provenance.scene;
+    let Some(made) = policy.provenance.mechanism.clone().or_else(|| mechanism_kind(from)) else { return Ok(()) };
+    for scene in scenes {
+        if let Some(kind) = mechanism_kind(scene).filter(|k| *k != made) {
+            return Err(TrialsError::WrongMechanism { policy: path.display().to_string(), made, from: from.clone(), kind, scene: scene.clone() });
+        }
+    }
+    Ok(())
 }
 
 fn progress_bar(show: bool, total: u64) -> Option<indicatif::ProgressBar> {

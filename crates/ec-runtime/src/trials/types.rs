@@ -60,6 +60,10 @@ pub enum TrialsError {
     NoWorkers,
     #[error("--policy: give at least one policy file")]
     NoPolicies,
+    #[error("{out} is in use by another trials run (it holds {out}/.lock); wait for it, or choose another --out")]
+    Busy { out: PathBuf },
+    #[error("--policy {policy}: made from a {made} demonstration ({from}); it cannot open the {kind} of scene '{scene}'")]
+    WrongMechanism { policy: String, made: String, from: String, kind: String, scene: String },
     #[error("--scene: unknown scene '{scene}'; mechanisms available: {available}")]
     UnknownScene { scene: String, available: String },
     #[error("--out: cannot write to {path}: {message}")]
@@ -154,9 +158,25 @@ pub(crate) struct Job {
     pub index: u32,
 }
 
+fn mechanisms_dir() -> PathBuf {
+    std::env::var_os("EC_MECHANISMS_DIR").map(PathBuf::from).unwrap_or_else(|| ec_rig::env::project_root().join("assets").join("mechanisms"))
+}
+
+/// The mechanism of a scene name without its `:clutter`/`:background` suffix.
+pub fn mechanism_of(scene: &str) -> &str {
+    scene.split(':').next().unwrap_or(scene)
+}
+
+/// A scene's mechanism kind (`lock`, `drawer`): its spec file's `kind`; None without a readable spec.
+pub fn mechanism_kind(scene: &str) -> Option<String> {
+    let text = std::fs::read_to_string(mechanisms_dir().join(format!("{}.toml", mechanism_of(scene)))).ok()?;
+    let spec: toml::Table = text.parse().ok()?;
+    spec.get("kind")?.as_str().map(str::to_string)
+}
+
 /// Mechanism scene names available (spec files), for validating `--scene`.
 pub fn available_mechanisms() -> Vec<String> {
-    let dir = std::env::var_os("EC_MECHANISMS_DIR").map(PathBuf::from).unwrap_or_else(|| ec_rig::env::project_root().join("assets").join("mechanisms"));
+    let dir = mechanisms_dir();
     let mut names: Vec<String> = std::fs::read_dir(&dir)
         .map(|entries| {
             entries
