@@ -95,7 +95,23 @@ fn a_scene_or_policy_named_twice_runs_once_and_a_busy_output_folder_is_refused()
     let d = dir("reliability", "twice");
     let out = d.join("out");
     let p = s(lock_policy());
-    let r = json(&ok(ec(&["trials", "open", "--policy", p, "--policy", p, "--scene", "lock1,lock1", "--n", "1", "--out", s(&out), "--record-every", "0", "--json"])));
+    let r = json(&ok(ec(&[
+        "trials",
+        "open",
+        "--policy",
+        p,
+        "--policy",
+        p,
+        "--scene",
+        "lock1,lock1",
+        "--n",
+        "1",
+        "--out",
+        s(&out),
+        "--record-every",
+        "0",
+        "--json",
+    ])));
     let cells = r["cells"].as_array().unwrap();
     assert_eq!(cells.len(), 1, "one row: {r}");
     assert_eq!(cells[0]["n"], 1, "{r}");

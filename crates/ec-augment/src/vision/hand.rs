@@ -8,12 +8,16 @@ use super::part_axis::SurfacePlane;
 
 /// Corners of the Franka Hand's collision boxes in the TCP frame (`assets/robots/panda/panda.urdf`):
 /// the hand body (0.05 × 0.2 × 0.05 m, 0.0484–0.0984 m behind the TCP), both fingers fully open
-/// (0.02 × 0.016 × 0.054 m, 40 mm out) and the camera housing (0.025 × 0.09 × 0.025 m).
-const CORNERS: [(f64, f64, f64, f64, f64, f64); 3] = [
+/// (0.02 × 0.016 × 0.054 m, 40 mm out), the camera housing (0.025 × 0.09 × 0.025 m) and the
+/// square around link 7's cylinder (r = 0.045 m, 0.1 m long, ending 0.11 m behind the TCP): a
+/// level view tilted up lowers it toward the table (drawer 2 seed 6's funnel: link 7 on the table,
+/// 15 N).
+const CORNERS: [(f64, f64, f64, f64, f64, f64); 4] = [
     // (x half, y half, x centre, y centre, z low, z high)
     (0.025, 0.1, 0.0, 0.0, -0.0984, -0.0484),
     (0.01, 0.056, 0.0, 0.0, -0.045, 0.009),
     (0.0125, 0.045, 0.066, 0.0, -0.091, -0.066),
+    (0.045, 0.045, 0.0, 0.0, -0.2104, -0.1104),
 ];
 
 /// The corners of the hand's collision boxes with its TCP at `tcp` (base frame).
@@ -40,6 +44,17 @@ mod tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion, Vector3};
     use std::f64::consts::{FRAC_PI_2, PI};
+
+    #[test]
+    fn a_level_hand_tilted_up_reaches_lowest_with_link_7_behind_it() {
+        // Approach along +x, fingers along +y, then the approach tilted 0.3 rad up: link 7's
+        // cylinder, 0.11–0.21 m behind the TCP, drops below the hand (drawer 2 seed 6: on the table).
+        let level = nalgebra::Rotation3::from_basis_unchecked(&[Vector3::new(0.0, 0.0, -1.0), Vector3::y(), Vector3::x()]);
+        let tilted = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -0.3) * UnitQuaternion::from_rotation_matrix(&level);
+        let pose = Isometry3::from_parts(Translation3::new(0.5, 0.0, 0.2), tilted);
+        let expected = 0.2 - (0.2104 * 0.3f64.sin() + 0.045 * 0.3f64.cos());
+        assert!((lowest_point(&pose) - expected).abs() < 1e-9, "{} vs {expected}", lowest_point(&pose));
+    }
 
     #[test]
     fn a_hand_pointing_down_ends_at_its_fingertips_and_a_level_one_reaches_down_its_width() {
