@@ -348,3 +348,34 @@ fn a_reach_that_does_not_settle_exits_non_zero() {
     // Holding still has nothing to settle.
     assert!(ec(&["run", "--duration", "0.1"]).status.success());
 }
+
+#[test]
+fn a_bad_argument_exits_2_and_a_missing_or_bad_file_exits_1() {
+    let d = std::env::temp_dir().join(format!("ec-cli-codes-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let code = |args: &[&str], expected: i32, needles: &[&str]| {
+        let out = ec(args);
+        assert_error_last_line(&out, needles);
+        assert_eq!(out.status.code(), Some(expected), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    };
+    code(&["kin", "fk", "--q", "0,0,0"], 2, &["--q"]);
+    code(&["kin", "fk", "--q", READY, "--finger", "-5"], 2, &["--finger", "0.04"]);
+    code(&["run", "--target", "0.4,0.1", "--duration", "0.1"], 2, &["--target"]);
+    code(&["run", "--target", "2.0,0,0.3", "--duration", "0.1"], 2, &["out of reach"]);
+    code(&["run", "--move-base", "1,2", "--duration", "0.1"], 2, &["--move-base"]);
+    code(&["run", "--scene", "kitchen", "--duration", "0.1"], 2, &["unknown scene 'kitchen'"]);
+    code(&["trials", "open", "--policy", "p.json", "--scene", "lock1", "--n", "0"], 2, &["--n", "0"]);
+    code(&["trials", "open", "--policy", "p.json", "--scene", "lock1", "--workers", "0"], 2, &["--workers", "0"]);
+    code(&["trials", "open", "--policy", "p.json", "--scene", "lock9", "--n", "1", "--out", d.join("t").to_str().unwrap()], 2, &["lock9"]);
+    code(&["augment", "vision", "--demo", "d.mcap", "--out", "x.mcap", "--images", "0"], 2, &["--images"]);
+    code(&["augment", "vision", "--demo", "d.mcap", "--out", "x.mcap", "--images", "99999999999"], 2, &["--images", "at most"]);
+    code(&["train", "detector", "--dataset", "d.mcap", "--out", "m.pt", "--minutes", "0"], 2, &["--minutes"]);
+    code(&["scene", "render", "--scene", "lock1", "--out", d.to_str().unwrap()], 2, &["--out", "is a directory"]);
+    // Files: missing or not what they should be.
+    code(&["demo", "segments", d.join("nowhere.mcap").to_str().unwrap()], 1, &["nowhere.mcap"]);
+    code(&["dataset", "show", d.join("nowhere.mcap").to_str().unwrap(), "--out", d.join("s.png").to_str().unwrap()], 1, &["nowhere.mcap"]);
+    code(&["eval", "detector", "--model", d.join("none.pt").to_str().unwrap(), "--dataset", "d.mcap"], 1, &["none.pt"]);
+    let garbage = d.join("garbage.mcap");
+    std::fs::write(&garbage, b"not a recording").unwrap();
+    code(&["dataset", "export", garbage.to_str().unwrap(), "--coco", d.join("coco").to_str().unwrap()], 1, &["garbage.mcap"]);
+}

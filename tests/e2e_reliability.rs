@@ -125,3 +125,56 @@ fn a_scene_or_policy_named_twice_runs_once_and_a_busy_output_folder_is_refused()
     drop(lock);
     ok(ec(&["trials", "open", "--policy", p, "--scene", "lock2", "--n", "1", "--out", s(&out), "--record-every", "0"]));
 }
+
+fn sigint_after(args: &[&str], after: std::time::Duration) -> std::process::Output {
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_ec"))
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(after);
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn force_never_loses_the_old_file_when_the_new_run_fails_or_is_interrupted() {
+    let d = dir("reliability", "force");
+    let demo = record_demo(&d, "lock1", "demo.mcap");
+    let truth = d.join("demo.truth.mcap");
+    let (demo_bytes, truth_bytes) = (std::fs::read(&demo).unwrap(), std::fs::read(&truth).unwrap());
+    let unchanged = || {
+        assert_eq!(std::fs::read(&demo).unwrap(), demo_bytes, "the demonstration is untouched");
+        assert_eq!(std::fs::read(&truth).unwrap(), truth_bytes, "its truth file too");
+    };
+    // An unknown scene, forced: refused, the old pair stays.
+    assert_error_last_line(&ec(&["demo", "record", "--scene", "kitchen", "--out", s(&demo), "--force"]), &["kitchen"]);
+    unchanged();
+    // Interrupted halfway through a forced recording: the old pair stays.
+    let out = sigint_after(&["demo", "record", "--scene", "lock2", "--out", s(&demo), "--force"], std::time::Duration::from_millis(2500));
+    assert_eq!(out.status.code(), Some(130), "{}", String::from_utf8_lossy(&out.stderr));
+    unchanged();
+    // A policy replaced by a failing augmentation stays too.
+    let policy = d.join("policy.json");
+    ok(ec(&["augment", "contact", "--demo", s(&demo), "--method", "demonstration", "--out", s(&policy)]));
+    let policy_bytes = std::fs::read(&policy).unwrap();
+    let not_a_demo = d.join("reach.mcap");
+    ok(ec(&["run", "--duration", "0.1", "--record", s(&not_a_demo)]));
+    assert!(!ec(&["augment", "contact", "--demo", s(&not_a_demo), "--out", s(&policy), "--force"]).status.success());
+    assert_eq!(std::fs::read(&policy).unwrap(), policy_bytes, "the policy is untouched");
+    // A finished forced run does replace them.
+    ok(ec(&["demo", "record", "--scene", "lock1", "--seed", "1", "--out", s(&demo), "--force"]));
+    assert_ne!(std::fs::read(&demo).unwrap(), demo_bytes);
+}
+
+#[test]
+fn ctrl_c_right_after_the_start_of_a_recording_leaves_nothing_that_blocks_the_rerun() {
+    let d = dir("reliability", "early");
+    let demo = d.join("early.mcap");
+    let out = sigint_after(&["demo", "record", "--scene", "lock1", "--out", s(&demo)], std::time::Duration::from_millis(200));
+    assert!(!out.status.success());
+    assert!(!demo.exists() && !d.join("early.truth.mcap").exists(), "{:?}", walk(&d));
+    // The rerun needs no --force.
+    ok(ec(&["demo", "record", "--scene", "lock1", "--out", s(&demo)]));
+}

@@ -121,6 +121,19 @@ fn the_detector_answers_detect_requests_in_the_loop_and_trials_record_them() {
     let below_top = card["knob_prior"]["below_top"].as_f64().unwrap_or(f64::NAN);
     assert!((0.005..0.02).contains(&below_top), "lock 1's grasp lies about half its 25 mm knob below the top: {card}");
     assert_eq!(card["config"], "fast");
+    // The output is checked before any training: an existing model needs --force, a directory or
+    // a folder that cannot be written is refused at once, and nothing is left behind.
+    let train = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["train", "detector", "--dataset", s(&f.dataset), "--out", s(out), "--iterations", "1", "--minutes", "1"];
+        args.extend_from_slice(extra);
+        ec(&args)
+    };
+    let before = std::fs::read(&model).unwrap();
+    assert_error_last_line(&train(&model, &[]), &["--out", "tiny.pt", "exists", "--force"]);
+    assert_eq!(std::fs::read(&model).unwrap(), before, "the model is untouched");
+    assert_error_last_line(&train(&d, &[]), &["--out", "is a directory"]);
+    assert_error_last_line(&train(Path::new("/proc/ec-nowhere/m.pt"), &[]), &["--out", "/proc/ec-nowhere"]);
+    assert!(!walk(&d).iter().any(|p| p.to_string_lossy().ends_with(".partial")), "no partial left");
     let trials = d.join("trials");
     let report = json(&ok(ec(&["trials", "grasp", "--model", s(&model), "--scene", "lock1", "--n", "1", "--workers", "1", "--out", s(&trials), "--json"])));
     let cell = &report["cells"][0];
@@ -166,5 +179,10 @@ fn bad_input_gets_one_clear_line() {
     std::fs::write(&negative, r#"{"refresh_period": -1}"#).unwrap();
     assert_error_last_line(&trial(&negative), &["--grasp-params", "refresh_period", "-1"]);
     assert_error_last_line(&trial(&d.join("none.json")), &["--grasp-params", "none.json"]);
+    // A model file the sidecar would refuse (pickled code, here): refused before the first trial.
+    std::fs::write(&model, b"cos\nsystem\n(S'echo owned'\ntR.").unwrap();
+    let out = ec(&["trials", "grasp", "--model", s(&model), "--scene", "lock1", "--n", "1", "--out", s(&d.join("t"))]);
+    assert_error_last_line(&out, &["--model", "m.pt", "unpickling of code"]);
+    assert_eq!(out.status.code(), Some(1));
     assert!(!d.join("t").join("results").exists(), "no trial ran");
 }

@@ -22,7 +22,7 @@ from torchvision.ops import MultiScaleRoIAlign
 
 from conftest import ROOT
 from ec_perception.detector.augment import Sample, augment, hflip, recolour_part, rotate, scene_jitter, vflip
-from ec_perception.detector.dataset import DatasetError, contact_sheet, export_coco, load_dataset
+from ec_perception.detector.dataset import DatasetError, InterruptedDatasetWarning, contact_sheet, export_coco, load_dataset
 from ec_perception.detector.evaluate import KEYS, RolledFrame, evaluate, evaluate_frames, format_table, frame_camera_pose, iou, rotation_matrix, yaw_error_deg
 from ec_perception.detector.infer import Detection, Detector, ModelFileError
 from ec_perception.detector.model import build_model, to_input
@@ -82,12 +82,34 @@ def png(img: np.ndarray) -> str:
     return base64.b64encode(data.tobytes()).decode()
 
 
-def write_dataset(path, *, labels: bool = True, odd_size_frame: int | None = None, drop_topic: tuple[int, str] | None = None, metadata: bool = True) -> list[dict]:
-    """A dataset MCAP as `ec augment vision` writes it (docs/vision-dataset.md); returns the labels."""
+def dataset_meta(n: int, **extra) -> dict:
+    meta = {
+        "format": "ec-vision-dataset/1",
+        "kind": "augmented",
+        "demo": "demo.mcap",
+        "scene": "knob",
+        "scene_seed": "1",
+        "width": str(W),
+        "height": str(H),
+        "fx": "300",
+        "fy": "300",
+        "cx": "160",
+        "cy": "120",
+    }
+    meta.update(depth_scale="0.001", grasp_width="0.03", grasp_pose="[0.5, 0, 0.3, 1, 0, 0, 0]", grasp_below_surface="0.01", images=str(n), positives=str(len(POSITIVES)), seed="7")
+    meta.update(extra)
+    return meta
+
+
+def write_dataset(path, *, labels: bool = True, odd_size_frame: int | None = None, drop_topic: tuple[int, str] | None = None, metadata: bool = True, provisional: bool = False) -> list[dict]:
+    """A dataset MCAP as `ec augment vision` writes it (docs/vision-dataset.md); returns the labels.
+    `provisional`: the metadata first, marked interrupted, as the writer does before the frames."""
     written = []
     with open(path, "wb") as f:
         w = Writer(f)
         w.start()
+        if provisional:
+            w.add_metadata("dataset", dataset_meta(len(POSITIVES) + NEGATIVES, interrupted="true"))
         schema = {}
         for name in ("foxglove.CompressedImage", "foxglove.CameraCalibration", "foxglove.ImageAnnotations", "foxglove.PoseInFrame", "ec.GraspLabel"):
             schema[name] = w.register_schema(name, "jsonschema", b'{"type":"object"}')
@@ -142,21 +164,7 @@ def write_dataset(path, *, labels: bool = True, odd_size_frame: int | None = Non
                 w.add_message(ch[topic], t, json.dumps(body).encode(), t)
             written.append(label)
         if metadata:
-            meta = {
-                "format": "ec-vision-dataset/1",
-                "kind": "augmented",
-                "demo": "demo.mcap",
-                "scene": "knob",
-                "scene_seed": "1",
-                "width": str(W),
-                "height": str(H),
-                "fx": "300",
-                "fy": "300",
-                "cx": "160",
-                "cy": "120",
-            }
-            meta.update(depth_scale="0.001", grasp_width="0.03", grasp_pose="[0.5, 0, 0.3, 1, 0, 0, 0]", grasp_below_surface="0.01", images=str(n), positives=str(len(POSITIVES)), seed="7")
-            w.add_metadata("dataset", meta)
+            w.add_metadata("dataset", dataset_meta(n))
         w.finish()
     return written
 
@@ -230,6 +238,21 @@ def test_other_broken_datasets_get_one_line_reasons(dataset_path, tmp_path):
         load_dataset(text)
     with pytest.raises(DatasetError, match="no such file"):
         load_dataset(tmp_path / "absent.mcap")
+
+
+def test_a_dataset_cut_off_by_kill_9_is_recovered_with_a_warning(tmp_path):
+    # As `ec augment vision` leaves it when killed: provisional metadata first, frames, no end.
+    whole = tmp_path / "whole.mcap"
+    write_dataset(whole, metadata=False, provisional=True)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(whole.read_bytes()[: whole.stat().st_size * 2 // 3])
+    with pytest.warns(InterruptedDatasetWarning, match="cut off"):
+        ds = load_dataset(cut)
+    assert 0 < len(ds) < len(POSITIVES) + NEGATIVES and not ds.complete
+    for command in (("show", str(cut), "--out", str(tmp_path / "sheet.png")), ("export", str(cut), "--coco", str(tmp_path / "coco"))):
+        r = _cli(*command)
+        assert r.returncode == 0, r.stderr
+        assert "cut off" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_export_coco_and_the_contact_sheet(dataset_path, tmp_path):
@@ -502,6 +525,11 @@ def test_load_refuses_corrupt_foreign_and_code_files(trained, tmp_path):
     junk.write_text("hello\n")
     with pytest.raises(ModelFileError, match="not a model file"):
         Detector.load(junk)
+    # Random bytes whose first opcodes read as a call (REDUCE) before they stop being a pickle.
+    noise = tmp_path / "noise.pt"
+    noise.write_bytes(np.random.default_rng(21).bytes(4096))
+    with pytest.raises(ModelFileError, match="not a model file"):
+        Detector.load(noise)
     empty = tmp_path / "empty.pt"
     empty.write_bytes(b"")
     with pytest.raises(ModelFileError, match="not a model file"):
@@ -590,15 +618,45 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "ec_perception.detector", *args], capture_output=True, text=True, env=env, timeout=120)
 
 
-def test_cli_mistakes_are_one_line_and_exit_2(dataset_path, tmp_path):
+def test_cli_mistakes_are_one_line_exit_2_and_bad_files_exit_1(dataset_path, tmp_path):
     r = _cli("train", "--dataset", str(dataset_path), "--config", "fast", "--out", str(tmp_path / "m.pt"), "--minutes", "0")
     assert r.returncode == 2 and r.stderr.startswith("error: ") and len(r.stderr.strip().splitlines()) == 1 and "--minutes" in r.stderr
     r = _cli("eval", "--model", str(tmp_path / "absent.pt"), "--dataset", str(dataset_path))
-    assert r.returncode == 2 and r.stderr.strip().splitlines() == [f"error: {tmp_path / 'absent.pt'}: no such file"]
+    assert r.returncode == 1 and r.stderr.strip().splitlines() == [f"error: {tmp_path / 'absent.pt'}: no such file"]
     r = _cli("show", str(tmp_path / "absent.mcap"), "--out", str(tmp_path / "s.png"))
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "no such file" in r.stderr
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1 and "no such file" in r.stderr
+    garbage = tmp_path / "garbage.mcap"
+    garbage.write_bytes(b"not a recording")
+    r = _cli("export", str(garbage), "--coco", str(tmp_path / "coco"))
+    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1 and "garbage.mcap" in r.stderr
+    evil = tmp_path / "evil.pt"
+    evil.write_bytes(b"cos\nsystem\n(S'echo owned'\ntR.")
+    r = _cli("check", "--model", str(evil))
+    assert r.returncode == 1 and r.stderr.strip().splitlines() == [f"error: {evil}: refused: the file would need unpickling of code; only plain weights files are loaded"]
     r = _cli("train", "--help")
     assert r.returncode == 0 and "examples:" in r.stdout and "--photometric" in r.stdout
+
+
+def test_image_outputs_and_strip_inputs_get_one_line_errors(dataset_path, tmp_path):
+    def one_line(r, *needles):
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 1 and len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+        for needle in needles:
+            assert needle in lines[0], r.stderr
+
+    one_line(_cli("show", str(dataset_path), "--out", str(tmp_path)), "is a directory")
+    one_line(_cli("show", str(dataset_path), "--out", str(tmp_path / "x.txt")), ".png", "'.txt'")
+    one_line(_cli("strip", str(tmp_path / "absent.mcap"), "--out", str(tmp_path / "s.png")), "absent.mcap", "no such file")
+    # A recording without camera images, as an opening trial leaves.
+    opening = tmp_path / "opening.mcap"
+    with open(opening, "wb") as f:
+        w = Writer(f)
+        w.start()
+        channel = w.register_channel("/trial/step", "json", w.register_schema("ec.Step", "jsonschema", b"{}"))
+        w.add_message(channel, 0, b'{"phase": "step"}', 0)
+        w.finish()
+    one_line(_cli("strip", str(opening), "--out", str(tmp_path / "s.png")), "opening.mcap", "opening trials record no camera")
+    assert not (tmp_path / "s.png").exists()
 
 
 def test_cli_eval_prints_json_or_a_table(trained, dataset_path):

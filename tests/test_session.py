@@ -80,10 +80,37 @@ def test_a_recorded_session_reads_back_with_python_mcap(tmp_path):
 
 
 def test_run_session_rejects_bad_input():
-    with pytest.raises(ValueError, match="expected"):
+    # Every mistake is an ec_runtime.EcError naming the Python argument, not a CLI flag.
+    with pytest.raises(ec_runtime.ArgumentError, match="^target: expected"):
         ec_runtime.run_session(target=(0.4, 0.1))
-    with pytest.raises(RuntimeError, match="unknown scene 'nowhere'"):
+    with pytest.raises(ec_runtime.ArgumentError, match="^target: .*out of reach"):
+        ec_runtime.run_session(target=(2.0, 0.0, 0.3))
+    with pytest.raises(ec_runtime.ArgumentError, match="^duration: must be a positive number") as e:
+        ec_runtime.run_session(duration=-1)
+    assert "--" not in str(e.value)
+    with pytest.raises(ec_runtime.ArgumentError, match="unknown scene 'nowhere'"):
         ec_runtime.run_session(scene="nowhere", duration=0.1)
+    # A folder nobody may write into (root included).
+    with pytest.raises(ec_runtime.EcError, match="/proc/ec-nowhere"):
+        ec_runtime.run_session(duration=0.1, record="/proc/ec-nowhere/x.mcap")
+
+
+def test_ctrl_c_stops_a_session_without_a_recording_at_once():
+    script = "import ec_runtime\ntry:\n    ec_runtime.run_session(duration=300)\n    print('finished')\nexcept KeyboardInterrupt:\n    print('KeyboardInterrupt')\n"
+    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
+    try:
+        deadline = time.time() + 60
+        while not children(proc.pid) and time.time() < deadline:  # the sidecar runs: the session is on
+            time.sleep(0.1)
+        time.sleep(1.0)
+        started = time.time()
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+        assert time.time() - started < 5, "Ctrl-C took effect late"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert out.strip() == "KeyboardInterrupt", (out, err)
 
 
 def children(pid: int) -> list[int]:

@@ -131,14 +131,18 @@ fn run_session(
     let target = match target {
         None => None,
         Some(v) if v.len() == 3 || v.len() == 4 => Some(Target { position: [v[0], v[1], v[2]], yaw: v.get(3).copied().unwrap_or(0.0) }),
-        Some(v) => return Err(PyValueError::new_err(format!("target: expected (x, y, z) or (x, y, z, yaw), got {} values", v.len()))),
+        Some(v) => return Err(ArgumentError::new_err(format!("target: expected (x, y, z) or (x, y, z, yaw), got {} values", v.len()))),
     };
-    if let Some(path) = &record {
-        if path.exists() {
-            if !overwrite {
-                return Err(PyFileExistsError::new_err(format!("record: {} exists; pass overwrite=True to replace it", path.display())));
-            }
-            std::fs::remove_file(path).map_err(|e| PyRuntimeError::new_err(format!("record: cannot replace {}: {e}", path.display())))?;
+    // Checked here, naming the Python arguments (the runtime's messages name the CLI's flags).
+    if let Some(t) = &target {
+        t.validate().map_err(|e| ArgumentError::new_err(format!("target: {e}")))?;
+    }
+    if !(duration.is_finite() && duration > 0.0) {
+        return Err(ArgumentError::new_err(format!("duration: must be a positive number of seconds, got {duration}")));
+    }
+    if let Some(path) = record.as_ref().filter(|p| p.exists()) {
+        if !overwrite {
+            return Err(PyFileExistsError::new_err(format!("record: {} exists; pass overwrite=True to replace it", path.display())));
         }
     }
     let options = RunOptions {
@@ -146,15 +150,17 @@ fn run_session(
         target,
         duration,
         record,
+        overwrite,
         render_every,
         ..RunOptions::default()
     };
     let outcome = interruptible(py, || session::run(&options))?;
-    let summary = outcome.map_err(|e| PyRuntimeError::new_err(format!("{e:#}")))?;
+    let summary = outcome.map_err(|e| runtime_error(&e))?;
     to_python_json(py, &summary)
 }
 
 pyo3::create_exception!(ec_runtime, EcError, PyRuntimeError, "An ec_runtime operation failed; the message names the file, field or value.");
+pyo3::create_exception!(ec_runtime, ArgumentError, EcError, "An argument is out of range or malformed; the message names the argument.");
 pyo3::create_exception!(ec_runtime, PolicyError, EcError, "A policy file cannot be read or is not a valid EC policy.");
 pyo3::create_exception!(ec_runtime, DemonstrationError, EcError, "A demonstration file cannot be augmented.");
 pyo3::create_exception!(ec_runtime, SidecarError, EcError, "The MuJoCo sidecar died, hung or failed.");
@@ -170,6 +176,8 @@ fn runtime_error(e: &anyhow::Error) -> PyErr {
             || c.is::<::ec_rig::demo_file::DemoFileError>()
     }) {
         DemonstrationError::new_err(message)
+    } else if e.chain().any(|c| c.downcast_ref::<::ec_rig::sidecar::SimError>().is_some_and(|s| s.is_bad_argument())) {
+        ArgumentError::new_err(message)
     } else if e.chain().any(|c| c.is::<::ec_rig::sidecar::SimError>()) {
         SidecarError::new_err(message)
     } else if e.chain().any(|c| c.is::<::ec_runtime::trials::TrialsError>()) {
@@ -343,6 +351,7 @@ fn ec_runtime_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(grasp_estimate, m)?)?;
     m.add("EcError", m.py().get_type::<EcError>())?;
     m.add("PolicyError", m.py().get_type::<PolicyError>())?;
+    m.add("ArgumentError", m.py().get_type::<ArgumentError>())?;
     m.add("DemonstrationError", m.py().get_type::<DemonstrationError>())?;
     m.add("SidecarError", m.py().get_type::<SidecarError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

@@ -73,6 +73,32 @@ fn temp_path_for(path: &Path) -> PathBuf {
     path.with_file_name(format!("{name}.{}-{n}.partial", std::process::id()))
 }
 
+/// The `.partial` files of earlier recordings of `path` (`<name>.<pid>-<n>.partial`): those whose
+/// process is gone (killed, or an early end that kept an older file) are removed, the others
+/// mentioned; a warning names each with its size.
+fn clean_stale_partials(path: &Path) {
+    let Some(name) = path.file_name().map(|n| n.to_string_lossy().into_owned()) else { return };
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let prefix = format!("{name}.");
+    for entry in entries.flatten() {
+        let file = entry.file_name().to_string_lossy().into_owned();
+        let Some(pid) = file.strip_prefix(&prefix).and_then(|rest| rest.strip_suffix(".partial")).and_then(|rest| rest.split('-').next()?.parse::<i32>().ok())
+        else {
+            continue;
+        };
+        let megabytes = entry.metadata().map(|m| m.len() as f64 / 1e6).unwrap_or(0.0);
+        // kill(pid, 0) probes without signalling; ESRCH: no such process.
+        let gone =
+            pid as u32 != std::process::id() && unsafe { libc::kill(pid, 0) } != 0 && std::io::Error::last_os_error().raw_os_error() == Some(libc::ESRCH);
+        if gone && std::fs::remove_file(entry.path()).is_ok() {
+            tracing::warn!("removed {} ({megabytes:.1} MB): an unfinished recording of {} whose process {pid} is gone", entry.path().display(), path.display());
+        } else if pid as u32 != std::process::id() {
+            tracing::warn!("{} ({megabytes:.1} MB) is an unfinished recording of {} by process {pid}, still running", entry.path().display(), path.display());
+        }
+    }
+}
+
 const TIME_SCHEMA: &str = r#"{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0}}}"#;
 
 fn schema_frame_transform() -> String {
@@ -146,6 +172,7 @@ impl Recorder {
         if path.is_dir() {
             return Err(create_err(std::io::Error::new(std::io::ErrorKind::IsADirectory, "it is a directory")));
         }
+        clean_stale_partials(path);
         let temp = temp_path_for(path);
         let file = File::options().write(true).create_new(true).open(&temp).map_err(create_err)?;
         let (writer, channels) = match Self::start(path, file, metadata) {
@@ -223,7 +250,7 @@ impl Recorder {
     fn writer(&mut self) -> Result<&mut mcap::Writer<BufWriter<File>>, RecordError> {
         if let Some(signal) = (self.interrupted)() {
             if self.writer.is_some() {
-                self.finish_in_place(&format!("interrupted by {}", interrupt::signal_name(signal)))?;
+                self.finish_in_place(&format!("interrupted by {}", interrupt::signal_name(signal)), false)?;
             }
             return Err(RecordError::Interrupted { path: self.path.clone(), signal, messages: self.messages, time_s: self.last_time });
         }
@@ -234,8 +261,15 @@ impl Recorder {
     }
 
     /// Writes the `ec.recording` metadata and the summary, then renames the file into place.
-    fn finish_in_place(&mut self, ended: &str) -> Result<(), RecordError> {
+    /// A recording that ended early (`finished` false) never replaces a file already at the path,
+    /// and leaves nothing where it holds no message.
+    fn finish_in_place(&mut self, ended: &str, finished: bool) -> Result<(), RecordError> {
         let Some(mut writer) = self.writer.take() else { return Ok(()) };
+        if !finished && self.messages == 0 {
+            drop(writer);
+            let _ = std::fs::remove_file(&self.temp);
+            return Ok(());
+        }
         let ferr = |message: String| RecordError::Finish { path: self.path.clone(), temp: self.temp.clone(), message };
         let meta = BTreeMap::from([("ended".to_string(), ended.to_string())]);
         writer
@@ -243,6 +277,10 @@ impl Recorder {
             .and_then(|_| writer.finish())
             .map_err(|e| ferr(e.to_string()))?;
         writer.into_inner().into_inner().map_err(|e| ferr(e.error().to_string()))?;
+        if !finished && std::fs::symlink_metadata(&self.path).is_ok() {
+            tracing::warn!("kept {}: this recording ended early ({ended}) and stays at {}", self.path.display(), self.temp.display());
+            return Ok(());
+        }
         if self.overwrite {
             return std::fs::rename(&self.temp, &self.path).map_err(|e| ferr(format!("renaming {} onto it: {e}", self.temp.display())));
         }
@@ -393,8 +431,16 @@ impl Recorder {
     /// Writes the summary and index and renames the file into place; the file is complete only
     /// after this. Returns the path.
     pub fn finish(mut self) -> Result<PathBuf, RecordError> {
-        self.finish_in_place("finished")?;
+        self.finish_in_place("finished", true)?;
         Ok(std::mem::take(&mut self.path))
+    }
+
+    /// Finishes a recording that ended early (`ended` says how): it is renamed into place only
+    /// where no file is there yet, else it stays at its temporary name. Returns where it is.
+    pub fn finish_early(mut self, ended: &str) -> Result<PathBuf, RecordError> {
+        self.finish_in_place(ended, false)?;
+        let kept = std::mem::take(&mut self.temp);
+        Ok(if kept.exists() { kept } else { std::mem::take(&mut self.path) })
     }
 }
 
@@ -413,7 +459,7 @@ impl Drop for Recorder {
             Some(signal) => format!("interrupted by {}", interrupt::signal_name(signal)),
             None => "dropped before finish()".to_string(),
         };
-        match self.finish_in_place(&ended) {
+        match self.finish_in_place(&ended, false) {
             Ok(()) => tracing::warn!(
                 "recording {} ended early ({ended}); finished it with {} messages up to t = {:.3} s",
                 self.path.display(),

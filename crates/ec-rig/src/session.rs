@@ -11,7 +11,7 @@ use ec_control::{ImpedanceGains, Interrupt, Plant, ReachController, ReachStatus,
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
-use crate::recorder::Recorder;
+use crate::recorder::{RecordOptions, Recorder};
 use crate::rig::{BaseMove, RenderSchedule, SimRig};
 use crate::sidecar::{SessionConfig, SimSession};
 
@@ -68,6 +68,9 @@ pub struct RunOptions {
     pub target: Option<Target>,
     pub duration: f64,
     pub record: Option<PathBuf>,
+    /// Replace `record` if it exists — only with a finished recording: one that ends early keeps
+    /// the old file.
+    pub overwrite: bool,
     /// Render the wrist camera every this many ticks when recording (0 = never).
     pub render_every: u64,
     pub gains: ImpedanceGains,
@@ -82,6 +85,7 @@ impl Default for RunOptions {
             target: None,
             duration: 2.0,
             record: None,
+            overwrite: false,
             render_every: 33,
             gains: ImpedanceGains::default(),
             move_base: None,
@@ -132,7 +136,7 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
             meta.insert("urdf".into(), options.session.urdf.display().to_string());
             meta.insert("target".into(), serde_json::to_string(&options.target)?);
             meta.insert("duration_s".into(), options.duration.to_string());
-            Some(Recorder::create(path, &meta)?)
+            Some(Recorder::create_with(path, &meta, RecordOptions { overwrite: options.overwrite })?)
         }
         None => None,
     };
@@ -159,6 +163,10 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
     let mut controller = reach.controller(&robot.model, |s| status.set(Some(*s)));
     let outcome = ec_control::run(&mut rig, &mut controller, RunLimits { max_ticks: ticks }, |rig, command| {
         let status = status.get().expect("the reach reports every tick");
+        // Ctrl-C ends a session without a recording too (a recording's writer checks it itself).
+        if recorder.is_none() {
+            crate::interrupt::check().map_err(|e| Interrupt(e.to_string()))?;
+        }
         let time = rig.command_time();
         if status.safety.torque_clamped {
             clamped += 1;
@@ -190,7 +198,13 @@ pub fn run(options: &RunOptions) -> anyhow::Result<RunSummary> {
     match outcome {
         Ok(_) => {}
         Err(RunError::Plant(e)) => return Err(e.into()),
-        Err(RunError::Interrupted(i)) => return Err(record_error.map_or_else(|| anyhow::anyhow!(i.0), anyhow::Error::from)),
+        Err(RunError::Interrupted(i)) => {
+            return Err(match (record_error, crate::interrupt::check()) {
+                (Some(e), _) => e.into(),
+                (None, Err(signal)) => signal.into(),
+                (None, Ok(())) => anyhow::anyhow!(i.0),
+            })
+        }
         Err(e) => return Err(e.into()),
     }
     let sim = rig.into_sim();

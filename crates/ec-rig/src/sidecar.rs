@@ -60,6 +60,13 @@ pub enum SimError {
     Ipc(#[from] IpcError),
 }
 
+impl SimError {
+    /// The sidecar refused its arguments (it exits 2 for an unknown scene only): a usage mistake.
+    pub fn is_bad_argument(&self) -> bool {
+        matches!(self, SimError::Died { status, .. } if status == "exit status: 2")
+    }
+}
+
 fn format_log(log: &[String]) -> String {
     // A sidecar that printed `error: ...` said what is wrong: show just that line.
     if let Some(line) = log.iter().rev().find(|l| l.starts_with("error: ")) {

@@ -88,7 +88,11 @@ fn main() -> ExitCode {
         (Err(err), None) => {
             // One line, the whole cause chain: "error: context: cause".
             let _ = writeln!(stderr, "error: {err:#}");
-            ExitCode::FAILURE
+            if cli::args::is_usage(&err) {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

@@ -97,3 +97,55 @@ fn an_interrupt_finishes_the_file_and_stops_writes() {
     drop(rec);
     assert!(partials(&dir).is_empty());
 }
+
+#[test]
+fn a_forced_recording_that_ends_early_keeps_the_old_file() {
+    let dir = temp_dir("forced-early");
+    let path = dir.join("a.mcap");
+    record(&path, RecordOptions::default(), 9).unwrap().finish().unwrap();
+    let forced = RecordOptions { overwrite: true };
+    // Interrupted: the old file stays, the new one is complete at its temporary name.
+    let mut rec = record(&path, forced, 4).unwrap();
+    let temp = rec.temp_path().to_path_buf();
+    rec.interrupted = || Some(interrupt::SIGTERM);
+    assert!(matches!(rec.json("/test/value", 1.0, &json!({})).unwrap_err(), RecordError::Interrupted { .. }));
+    drop(rec);
+    assert_eq!(crate::recording::read(&path).unwrap().messages.len(), 9, "the old file is untouched");
+    assert_eq!(crate::recording::read(&temp).unwrap().messages.len(), 4);
+    std::fs::remove_file(&temp).unwrap();
+    // Dropped by an error, and finished early on purpose: the same.
+    drop(record(&path, forced, 3).unwrap());
+    assert_eq!(crate::recording::read(&path).unwrap().messages.len(), 9);
+    let kept = record(&path, forced, 2).unwrap().finish_early("interrupted").unwrap();
+    assert_ne!(kept, path);
+    assert_eq!(crate::recording::read(&path).unwrap().messages.len(), 9);
+    // An interrupt before the first message leaves nothing, however it ends.
+    let mut rec = record(&dir.join("b.mcap"), RecordOptions::default(), 0).unwrap();
+    rec.interrupted = || Some(interrupt::SIGINT);
+    assert!(rec.add_topic("/test/more", "ec.Test", r#"{"type":"object"}"#).is_err());
+    drop(rec);
+    assert!(!dir.join("b.mcap").exists());
+    // A finished one replaces it.
+    record(&path, forced, 5).unwrap().finish().unwrap();
+    assert_eq!(crate::recording::read(&path).unwrap().messages.len(), 5);
+}
+
+#[test]
+fn a_partial_left_by_a_process_that_is_gone_is_removed_when_the_path_is_recorded_again() {
+    let dir = temp_dir("stale");
+    let path = dir.join("a.mcap");
+    // A child that has exited: its pid is gone.
+    let mut child = std::process::Command::new("true").spawn().unwrap();
+    let gone = child.id();
+    child.wait().unwrap();
+    let stale = dir.join(format!("a.mcap.{gone}-0.partial"));
+    std::fs::write(&stale, vec![0u8; 1000]).unwrap();
+    // One of a process still running (this one's parent) stays.
+    let alive = dir.join(format!("a.mcap.{}-0.partial", std::os::unix::process::parent_id()));
+    std::fs::write(&alive, b"x").unwrap();
+    let other = dir.join(format!("b.mcap.{gone}-0.partial"));
+    std::fs::write(&other, b"x").unwrap();
+    record(&path, RecordOptions::default(), 2).unwrap().finish().unwrap();
+    assert!(!stale.exists(), "the stale partial is removed");
+    assert!(alive.exists() && other.exists(), "a running writer's and another path's stay");
+}

@@ -174,7 +174,7 @@ pub(crate) fn finish_dataset(
     meta.insert("grasp_below_surface".into(), below.map(|b| format!("{b:.5}")).unwrap_or_else(|| "null".into()));
     meta.insert("interrupted".into(), interrupted.to_string());
     recorder.metadata("dataset", &meta)?;
-    let path = recorder.finish()?;
+    let path = if interrupted { recorder.finish_early("interrupted")? } else { recorder.finish()? };
     Ok((path, counts))
 }
 

@@ -22,6 +22,38 @@ pub fn seed(text: &str) -> Result<u64, String> {
     text.trim().parse::<u64>().map_err(|_| "a seed is a whole number >= 0".to_string())
 }
 
+/// A mistake on the command line that only shows after parsing (a list of numbers, an unknown
+/// scene): the binary exits 2 for it, as for clap's own errors, and 1 for every other error.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct UsageError(pub String);
+
+/// `e` as a [`UsageError`], its whole cause chain in one line.
+pub fn usage(e: anyhow::Error) -> anyhow::Error {
+    UsageError(format!("{e:#}")).into()
+}
+
+/// Whether `e` is a mistake in the arguments (exit 2).
+pub fn is_usage(e: &anyhow::Error) -> bool {
+    use ec_runtime::trials::TrialsError;
+    e.chain().any(|c| {
+        c.is::<UsageError>()
+            || c.downcast_ref::<ec_rig::sidecar::SimError>().is_some_and(|s| s.is_bad_argument())
+            || matches!(
+                c.downcast_ref::<TrialsError>(),
+                Some(TrialsError::NoTrials | TrialsError::NoWorkers | TrialsError::NoPolicies | TrialsError::UnknownScene { .. })
+            )
+    })
+}
+
+/// A positive count: a whole number ≥ 1.
+pub fn positive_count(text: &str) -> Result<u64, String> {
+    match text.trim().parse::<u64>() {
+        Ok(v) if v >= 1 => Ok(v),
+        _ => Err("expected a whole number >= 1".to_string()),
+    }
+}
+
 /// A count: a whole number ≥ 0.
 pub fn count(text: &str) -> Result<u64, String> {
     text.trim().parse::<u64>().map_err(|_| "expected a whole number >= 0".to_string())
@@ -36,6 +68,15 @@ pub fn finite(text: &str) -> Result<f64, String> {
     }
 }
 
+/// A positive number (finite, > 0).
+pub fn positive(text: &str) -> Result<f64, String> {
+    match finite(text) {
+        Ok(v) if v > 0.0 => Ok(v),
+        Ok(_) => Err("expected a number > 0".to_string()),
+        Err(e) => Err(format!("{e} (expected a number > 0)")),
+    }
+}
+
 /// A duration in seconds: finite and > 0.
 pub fn positive_seconds(text: &str) -> Result<f64, String> {
     match finite(text) {
@@ -45,13 +86,15 @@ pub fn positive_seconds(text: &str) -> Result<f64, String> {
     }
 }
 
-/// Before recording to `path`: refuse an existing file unless `force`, which removes it.
-pub fn prepare_output(option: &str, path: &std::path::Path, force: bool) -> anyhow::Result<()> {
+/// Before writing `path`: refuse a directory, and an existing file unless `force`. The file is
+/// not touched here: the writer replaces it by renaming a finished new one onto it, so a command
+/// that fails or is interrupted leaves the old file as it was.
+pub fn check_output(option: &str, path: &std::path::Path, force: bool) -> anyhow::Result<()> {
     match std::fs::symlink_metadata(path) {
         Err(_) => Ok(()),
         Ok(meta) if meta.is_dir() => anyhow::bail!("{option}: {} is a directory", path.display()),
         Ok(_) if !force => anyhow::bail!("{option}: {} exists; pass --force to overwrite it", path.display()),
-        Ok(_) => std::fs::remove_file(path).map_err(|e| anyhow::anyhow!("{option}: cannot replace {}: {e}", path.display())),
+        Ok(_) => Ok(()),
     }
 }
 

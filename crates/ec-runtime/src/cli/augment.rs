@@ -71,7 +71,7 @@ pub enum Command {
         #[arg(long, value_name = "FILE.mcap")]
         out: PathBuf,
         /// Images to capture (the demonstration method: at most this many of its frames).
-        #[arg(long, default_value_t = 2500)]
+        #[arg(long, default_value_t = 2500, allow_negative_numbers = true, value_parser = parse_images)]
         images: usize,
         #[arg(long, value_enum, default_value_t = Method::Augmented)]
         method: Method,
@@ -134,10 +134,10 @@ fn run_vision(demo: PathBuf, out: PathBuf, images: usize, method: Method, seed: 
 }
 
 fn run_contact(demo: PathBuf, out: PathBuf, method: Method, record: Option<PathBuf>, force: bool, json: bool) -> anyhow::Result<ExitCode> {
-    super::args::prepare_output("--out", &out, force)?;
+    super::args::check_output("--out", &out, force)?;
     if let Some(path) = &record {
         anyhow::ensure!(method == Method::Augmented, "--record: the demonstration method does not interact; nothing to record");
-        super::args::prepare_output("--record", path, force)?;
+        super::args::check_output("--record", path, force)?;
     }
     check_writable("--out", &out)?;
     let options = AugmentOptions { demo, out, record, overwrite: force, params: Default::default(), urdf: ec_rig::env::default_urdf() };
@@ -172,3 +172,12 @@ fn check_writable(option: &str, path: &std::path::Path) -> anyhow::Result<()> {
     }
     ec_rig::env::ensure_writable_dir(&dir).map_err(|e| anyhow::anyhow!("{option}: cannot write to {}: {e}", dir.display()))
 }
+
+/// `--images`: ≥ 1, and at most [`MAX_IMAGES`].
+fn parse_images(text: &str) -> Result<usize, String> {
+    let n = super::args::positive_count(text)?;
+    usize::try_from(n).ok().filter(|&n| n <= MAX_IMAGES).ok_or_else(|| format!("at most {MAX_IMAGES} images (a funnel of 2500 takes ~100 MB)"))
+}
+
+/// The most images one dataset may hold: 100 000 frames are ~4 GB on disk.
+const MAX_IMAGES: usize = 100_000;

@@ -57,12 +57,13 @@ pub enum Command {
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     match command {
         Command::Record { scene, seed, demonstrator_seed, out, force, json } => {
-            super::args::prepare_output("--out", &out, force)?;
-            super::args::prepare_output("--out (its truth file)", &demo::truth_path(&out), force)?;
+            super::args::check_output("--out", &out, force)?;
+            super::args::check_output("--out (its truth file)", &demo::truth_path(&out), force)?;
             let options = DemoOptions {
                 session: SessionConfig { scene, seed, ..SessionConfig::default() },
                 out,
                 demonstrator_seed: demonstrator_seed.unwrap_or(seed),
+                overwrite: force,
                 ..DemoOptions::default()
             };
             let summary = demo::record(&options)?;

@@ -65,8 +65,11 @@ pub enum TrainCommand {
         config: Config,
         #[arg(long, value_name = "FILE.pt")]
         out: PathBuf,
+        /// Replace --out (and its model card) if they exist
+        #[arg(long)]
+        force: bool,
         /// Training time budget (wall clock); the learning-rate schedule spans it.
-        #[arg(long, default_value_t = 10.0)]
+        #[arg(long, default_value_t = 10.0, allow_negative_numbers = true, value_parser = super::args::positive)]
         minutes: f64,
         /// Stop after this many iterations (tests, quick checks).
         #[arg(long)]
@@ -133,8 +136,14 @@ fn name<T: ValueEnum>(value: T) -> String {
 }
 
 pub fn train(command: TrainCommand) -> anyhow::Result<ExitCode> {
-    let TrainCommand::Detector { dataset, config, out, minutes, iterations, input, photometric, rotate, seed } = command;
+    let TrainCommand::Detector { dataset, config, out, force, minutes, iterations, input, photometric, rotate, seed } = command;
     anyhow::ensure!(minutes > 0.0 && minutes.is_finite(), "--minutes must be positive (got {minutes})");
+    // Before any work: where the model, its checkpoints and its card go.
+    super::args::check_output("--out", &out, force)?;
+    super::args::check_output("--out (its model card)", &ec_runtime::model_card::ModelCard::path_for(&out), force)?;
+    if let Some(dir) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        ec_rig::env::ensure_writable_dir(dir).with_context(|| format!("--out: cannot write the model into {}", dir.display()))?;
+    }
     let mut args: Vec<OsString> =
         vec!["train".into(), "--dataset".into(), dataset.clone().into(), "--config".into(), name(config).into(), "--out".into(), out.clone().into()];
     args.extend(["--minutes".into(), minutes.to_string().into(), "--input".into(), name(input).into(), "--photometric".into(), name(photometric).into()]);

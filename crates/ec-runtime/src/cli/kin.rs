@@ -33,8 +33,8 @@ pub struct KinArgs {
     /// Frame (URDF link) name.
     #[arg(long, default_value = "panda_hand_tcp")]
     frame: String,
-    /// Finger joint position (m, half the gripper width); matters only for finger frames.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = super::args::finite)]
+    /// Finger joint position (m, half the gripper width, 0 to 0.04); matters only for finger frames.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true, value_parser = finger_position)]
     finger: f64,
     /// URDF file (default: assets/robots/panda/panda.urdf).
     #[arg(long)]
@@ -69,9 +69,17 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
 }
 
 fn prepare(args: &KinArgs) -> anyhow::Result<(RobotModel, ec_control::JointVector, ec_control::FrameId)> {
-    let values = super::args::parse_numbers("--q", &args.q)?;
+    let values = super::args::parse_numbers("--q", &args.q).map_err(super::args::usage)?;
     let model = load(args.urdf.clone())?;
-    let q = model.joint_vector(&values).map_err(|e| anyhow::anyhow!("--q: {e} (one angle per arm joint, in radians)"))?;
-    let frame = model.frame(&args.frame).map_err(|e| anyhow::anyhow!("--frame: {e}"))?;
+    let q = model.joint_vector(&values).map_err(|e| super::args::usage(anyhow::anyhow!("--q: {e} (one angle per arm joint, in radians)")))?;
+    let frame = model.frame(&args.frame).map_err(|e| super::args::usage(anyhow::anyhow!("--frame: {e}")))?;
     Ok((model, q, frame))
+}
+
+/// A finger joint position within the Franka Hand's travel (0–0.04 m per finger).
+fn finger_position(text: &str) -> Result<f64, String> {
+    match super::args::finite(text)? {
+        v if (0.0..=0.04).contains(&v) => Ok(v),
+        v => Err(format!("{v} m is outside the finger's travel (0 to 0.04 m)")),
+    }
 }

@@ -1,6 +1,6 @@
 //! Subcommands of `ec`.
 
-mod args;
+pub(crate) mod args;
 mod augment;
 mod bench;
 mod demo;

@@ -58,10 +58,13 @@ fn parse_move(text: &str) -> anyhow::Result<BaseMove> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let target = args.target.as_deref().map(parse_target).transpose()?;
-    let move_base = args.move_base.as_deref().map(parse_move).transpose()?;
+    let target = args.target.as_deref().map(parse_target).transpose().map_err(super::args::usage)?;
+    let move_base = args.move_base.as_deref().map(parse_move).transpose().map_err(super::args::usage)?;
+    if let Some(t) = &target {
+        t.validate().map_err(|e| super::args::usage(anyhow::Error::msg(e)))?;
+    }
     if let Some(path) = &args.record {
-        super::args::prepare_output("--record", path, args.force)?;
+        super::args::check_output("--record", path, args.force)?;
     }
     let mut session_config = SessionConfig { scene: args.scene, seed: args.seed, ..SessionConfig::default() };
     if let Some(urdf) = args.urdf {
@@ -72,6 +75,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         target,
         duration: args.duration,
         record: args.record,
+        overwrite: args.force,
         render_every: args.render_every,
         move_base,
         ..RunOptions::default()

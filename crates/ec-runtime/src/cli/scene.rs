@@ -28,6 +28,18 @@ pub enum Command {
 
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     let Command::Render { scene, seed, camera, out } = command;
+    // The output first, before seconds of scene building.
+    if out.is_dir() {
+        return Err(super::args::usage(anyhow::anyhow!(
+            "--out: {} is a directory, expected an image file (e.g. {})",
+            out.display(),
+            out.join("scene.png").display()
+        )));
+    }
+    let extension = out.extension().map(|e| e.to_string_lossy().to_lowercase());
+    if !matches!(extension.as_deref(), Some("png" | "jpg" | "jpeg")) {
+        return Err(super::args::usage(anyhow::anyhow!("--out: {}: expected a .png (or .jpg) file name", out.display())));
+    }
     let python = env::python();
     anyhow::ensure!(python.exists(), "Python not found at {}: {}", python.display(), env::SETUP_HINT);
     let output = Process::new(&python)
@@ -40,7 +52,8 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     if !output.status.success() {
         let stderr = String::from_utf8_lossy(&output.stderr);
         let line = stderr.lines().rev().find(|l| l.starts_with("error: ")).map(|l| l.trim_start_matches("error: ").to_string());
-        anyhow::bail!(line.unwrap_or_else(|| format!("rendering failed: {}", stderr.lines().last().unwrap_or(""))));
+        let last = stderr.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("no message (the renderer exited without one)");
+        anyhow::bail!(line.unwrap_or_else(|| format!("rendering failed: {last}")));
     }
     println!("{}", out.display());
     Ok(ExitCode::SUCCESS)

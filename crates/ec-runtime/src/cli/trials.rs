@@ -35,13 +35,13 @@ pub struct Common {
     #[arg(long, value_delimiter = ',', required = true)]
     scene: Vec<String>,
     /// Trials per cell (policy × scene).
-    #[arg(long, default_value_t = 50, allow_negative_numbers = true, value_parser = super::args::count)]
+    #[arg(long, default_value_t = 50, allow_negative_numbers = true, value_parser = super::args::positive_count)]
     n: u64,
     /// Seeds every trial's scene (the same scenes for every policy).
     #[arg(long, default_value_t = 0, allow_negative_numbers = true, value_parser = super::args::seed)]
     seed: u64,
     /// Parallel sidecars (default: the number of CPU cores, at most 4).
-    #[arg(long, allow_negative_numbers = true, value_parser = super::args::count)]
+    #[arg(long, allow_negative_numbers = true, value_parser = super::args::positive_count)]
     workers: Option<u64>,
     /// Results, recordings and tables; rerunning with the same directory resumes.
     #[arg(long, default_value = "runs/trials")]

@@ -12,7 +12,7 @@ use serde::Serialize;
 
 use ec_rig::demo_file::TOPIC_MARKER;
 use ec_rig::frames::RobotFrames;
-use ec_rig::recorder::Recorder;
+use ec_rig::recorder::{RecordOptions, Recorder};
 use ec_rig::sidecar::SessionConfig;
 
 use ec_rig::messages::SCHEMA_PRIVILEGED_STATE;
@@ -32,11 +32,20 @@ pub struct DemoOptions {
     /// Seed of the demonstrator's own randomness (speeds, wobble, force noise); the scene's seed
     /// only places the mechanism. Two demonstrator seeds = two people demonstrating one lock.
     pub demonstrator_seed: u64,
+    /// Replace `out` and its truth file if they exist — only with a finished demonstration.
+    pub overwrite: bool,
 }
 
 impl Default for DemoOptions {
     fn default() -> Self {
-        Self { session: SessionConfig::default(), out: PathBuf::from("demo.mcap"), approach_distance: 0.22, approach_frames: 50, demonstrator_seed: 0 }
+        Self {
+            session: SessionConfig::default(),
+            out: PathBuf::from("demo.mcap"),
+            approach_distance: 0.22,
+            approach_frames: 50,
+            demonstrator_seed: 0,
+            overwrite: false,
+        }
     }
 }
 
@@ -84,12 +93,13 @@ pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
     meta.insert("seed".into(), options.session.seed.to_string());
     meta.insert("kind".into(), "demonstration".into());
     meta.insert("demonstrator_seed".into(), options.demonstrator_seed.to_string());
-    let mut recorder = Recorder::create(&options.out, &meta)?;
+    let overwrite = RecordOptions { overwrite: options.overwrite };
+    let mut recorder = Recorder::create_with(&options.out, &meta, overwrite)?;
     recorder.add_topic(TOPIC_MARKER, "ec.Marker", SCHEMA_MARKER)?;
     let truth_out = truth_path(&options.out);
     meta.insert("kind".into(), "truth".into());
     meta.insert("demonstration".into(), options.out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default());
-    let mut truth_recorder = Recorder::create(&truth_out, &meta)?;
+    let mut truth_recorder = Recorder::create_with(&truth_out, &meta, overwrite)?;
     truth_recorder.add_topic(TOPIC_MARKER, "ec.Marker", SCHEMA_MARKER)?;
     truth_recorder.add_topic(TOPIC_PRIVILEGED, "ec.PrivilegedState", SCHEMA_PRIVILEGED_STATE)?;
     let mut watch = Watch::new(&robot, Some((recorder, truth_recorder)));

@@ -65,6 +65,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
                 let bytes = std::fs::read(path).with_context(|| format!("--model: cannot read {}", path.display()))?;
                 let card = crate::model_card::ModelCard::read_for(path)?;
                 let params = grasp_params(options.grasp_params.as_deref(), &card)?;
+                check_model(path)?;
                 // The loop's parameters are part of what is trialled: other parameters, other results.
                 let digest = format!("{}{}", String::from_utf8_lossy(&bytes), serde_json::to_string(&params)?);
                 PolicyEntry { path: path.clone(), id: policy_id(path, &digest), method: card.method.clone(), subject: Subject::Detector(params) }
@@ -164,6 +165,19 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
     let report = TrialsReport { cells, wall_s: wall.elapsed().as_secs_f64(), ran, skipped, interrupted, out: options.out.clone() };
     write_atomic(&options.out.join("summary.json"), &(serde_json::to_string_pretty(&report)? + "\n"))?;
     Ok(report)
+}
+
+/// Loads `model` once as the sidecar will (`python -m ec_perception.detector check`): a file the
+/// sidecar refuses would error every trial.
+fn check_model(model: &std::path::Path) -> anyhow::Result<()> {
+    let mut command = ec_rig::env::perception_module("detector")?;
+    let out = command.arg("check").arg("--model").arg(model).output().context("starting python -m ec_perception.detector check")?;
+    if out.status.success() {
+        return Ok(());
+    }
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let reason = stderr.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("the model cannot be loaded");
+    anyhow::bail!("--model: {}", reason.trim_start_matches("error: "))
 }
 
 fn unique<T: PartialEq + Clone>(items: &[T]) -> Vec<T> {

@@ -17,9 +17,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NoReturn
 
-from .errors import DatasetError, ModelFileError
+from ..recording import RecordingError
+from .errors import DatasetError, ModelFileError, OutputError, check_image_out
 
 EXIT_USAGE = 2
+#: A missing, corrupt or refused input file, or an output that cannot be written (the README's 1).
+EXIT_ERROR = 1
 
 
 class _Parser(argparse.ArgumentParser):
@@ -62,7 +65,7 @@ def parser() -> argparse.ArgumentParser:
         "  python -m ec_perception.detector export runs/vision/knob.mcap --coco runs/coco/knob\n"
         "  python -m ec_perception.detector show runs/vision/knob.mcap --out knob-sheet.png",
     )
-    sub = p.add_subparsers(dest="command", required=True, metavar="train|eval|export|show")
+    sub = p.add_subparsers(dest="command", required=True, metavar="train|eval|check|export|show")
 
     def command(name: str, help: str, examples: list[str], description: str | None = None) -> argparse.ArgumentParser:
         """A subcommand whose --help ends with its example command lines."""
@@ -148,6 +151,14 @@ def parser() -> argparse.ArgumentParser:
     st.add_argument("--label", action="append", default=[], help="one per recording")
     st.add_argument("--out", required=True, metavar="PNG", help="image to write")
 
+    c = command(
+        "check",
+        "load a model file as the sidecar does and say whether it can be used",
+        ["--model runs/models/knob.pt"],
+        "Reads the file with the weights-only loader and builds its network; exits 1 with one line if it cannot be used.\n`ec trials grasp` runs this once per model before its first trial.",
+    )
+    c.add_argument("--model", required=True, metavar="M", help="model file written by train")
+
     b = command(
         "bench",
         "training images/s and inference ms per frame of both configurations",
@@ -187,6 +198,11 @@ def _run(args: argparse.Namespace) -> int:
             if h.get("yaw_error_deg_median") is not None:
                 line += f", median yaw error {h['yaw_error_deg_median']:.1f} deg"
         print(line)
+    elif args.command == "check":
+        from .infer import Detector
+
+        detector = Detector.load(args.model)
+        print(f"{args.model}: a '{detector.config}' model, input '{detector.input}'")
     elif args.command == "eval":
         from .evaluate import evaluate, format_table
 
@@ -230,16 +246,18 @@ def main(argv: list[str] | None = None) -> int:
     for path in (getattr(args, k, None) for k in ("dataset", "model")):
         if path is not None and not Path(path).exists():  # answered before torch's seconds of import
             print(f"error: {path}: no such file", file=sys.stderr)
-            return EXIT_USAGE
+            return EXIT_ERROR
     try:
+        if getattr(args, "out", None) is not None and args.command in ("show", "strip"):
+            check_image_out(args.out)
         return _run(args)
-    except (DatasetError, ModelFileError) as e:
+    except (DatasetError, ModelFileError, OutputError, RecordingError) as e:
         print(f"error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)
-        return EXIT_USAGE
+        return EXIT_ERROR
     except OSError as e:  # e.g. an output folder that cannot be written
         where = f"{e.filename}: " if e.filename else ""
         print(f"error: {where}{e.strerror or e}", file=sys.stderr)
-        return EXIT_USAGE
+        return EXIT_ERROR
     except KeyboardInterrupt:
         return 128 + (_received[-1] if _received else signal.SIGINT)
 

@@ -19,6 +19,7 @@ import json
 import math
 import os
 import struct
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,7 +28,7 @@ import cv2
 import numpy as np
 
 from ..recording import RecordingError, read_recording
-from .errors import DatasetError
+from .errors import DatasetError, check_image_out
 
 FORMAT = "ec-vision-dataset/1"
 IMAGE, DEPTH, CALIBRATION, ANNOTATIONS, POSE, LABEL = (
@@ -133,6 +134,10 @@ def _number(path: Path, meta: dict[str, str], key: str) -> float:
         raise DatasetError(f"{path}: the dataset metadata's '{key}' is '{meta[key]}', expected a number") from None
 
 
+class InterruptedDatasetWarning(UserWarning):
+    """The dataset's capture was interrupted (Ctrl-C) or cut off (kill -9): it holds fewer frames."""
+
+
 def load_dataset(path: os.PathLike | str) -> Dataset:
     """Reads and checks a dataset MCAP; images stay PNG-compressed until a frame's ``rgb`` /
     ``depth`` is read. Raises :class:`DatasetError` with a one-line reason."""
@@ -165,7 +170,12 @@ def load_dataset(path: os.PathLike | str) -> Dataset:
                 raise DatasetError(f"{path}: two '{m.topic}' messages at log time {m.log_time} ns (expected one per frame)")
             topics[m.topic] = m
     frames: list[Frame] = []
-    for order, t in enumerate(sorted(groups)):
+    times = sorted(groups)
+    if not rec.complete:
+        # A file cut off (kill -9, a full disk) mid-frame: its last frames lack some messages.
+        while times and any(topic not in groups[times[-1]] for topic in FRAME_TOPICS):
+            times.pop()
+    for order, t in enumerate(times):
         topics = groups[t]
         label = topics[LABEL].json() if LABEL in topics else None
         n = int(label.get("index", order)) if isinstance(label, dict) else order
@@ -190,6 +200,9 @@ def load_dataset(path: os.PathLike | str) -> Dataset:
                 raise DatasetError(f"{path}: frame {n}: the {what} PNG is {b}-bit colour type {c}, expected {expected}")
         frames.append(Frame(n, t, label, color, depth, depth_scale, topics[POSE].json()))
     calibration = rec.by_topic[CALIBRATION][0].json() if rec.by_topic.get(CALIBRATION) else None
+    if str(meta.get("interrupted", "false")).lower() == "true":
+        how = "cut off" if not rec.complete else "interrupted"
+        warnings.warn(f"{path}: the capture was {how}: {len(frames)} whole frames, fewer than asked for (rerun `ec augment vision` for the full set)", InterruptedDatasetWarning, stacklevel=2)
     return Dataset(path, dict(meta), frames, width, height, depth_scale, calibration, rec.complete)
 
 
@@ -284,6 +297,7 @@ def contact_sheet(dataset: Dataset, out_png: os.PathLike | str, columns: int = 8
         y0, x0 = gap + r * (h + gap), gap + c * (w + gap)
         sheet[y0 : y0 + h, x0 : x0 + w] = tile
     out = Path(out_png)
+    check_image_out(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), sheet):
         raise OSError(f"{out}: cv2 could not write the PNG")

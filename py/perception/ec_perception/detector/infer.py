@@ -31,12 +31,14 @@ _CODE_OPS = {"GLOBAL", "STACK_GLOBAL", "INST", "OBJ", "REDUCE", "NEWOBJ", "NEWOB
 
 
 def _needs_code(path: Path) -> bool:
-    """Whether a plain (non-zip) pickle would import or call something when unpickled."""
+    """Whether a plain (non-zip) pickle would import or call something when unpickled. The whole
+    stream must parse as a pickle: random bytes can hold a code opcode before they stop making sense."""
     try:
         with open(path, "rb") as f:
-            return any(op.name in _CODE_OPS for op, _, _ in pickletools.genops(f))
+            names = {op.name for op, _, _ in pickletools.genops(f)}
     except Exception:  # not a pickle at all, or cut off: not "code" as far as we can tell
         return False
+    return bool(names & _CODE_OPS)
 
 
 def _read(path: Path) -> Any:

@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 
 from ..recording import read_recording
+from .errors import DatasetError, check_image_out
 
 
 def _frames(path: Path) -> list[tuple[float, np.ndarray, dict]]:
@@ -37,11 +38,16 @@ def _draw(bgr: np.ndarray, annotations: dict) -> np.ndarray:
 
 
 def trial_strip(recordings: list[str], labels: list[str], out: str, columns: int = 6) -> Path:
+    check_image_out(out)
     rows = []
     for i, path in enumerate(recordings):
+        if not Path(path).is_file():
+            raise DatasetError(f"{path}: no such file (expected a grasp-trial recording, runs/…/recordings/…/trial-000.mcap)")
         frames = _frames(Path(path))
         if not frames:
-            raise ValueError(f"{path}: no camera images (record the trial with --record-every > 0)")
+            raise DatasetError(
+                f"{path}: no camera images: a strip is drawn from grasp-trial recordings (`ec trials grasp`); opening trials record no camera, and a grasp trial with --record-every 0 records nothing"
+            )
         picks = np.linspace(0, len(frames) - 1, columns).round().astype(int)
         tiles = []
         for k in picks:
@@ -57,5 +63,6 @@ def trial_strip(recordings: list[str], labels: list[str], out: str, columns: int
     width = max(r.shape[1] for r in rows)
     rows = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0))) for r in rows]
     Path(out).parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(out, np.vstack(rows))
+    if not cv2.imwrite(out, np.vstack(rows)):
+        raise OSError(f"{out}: cv2 could not write the image")
     return Path(out)

@@ -300,9 +300,12 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         sidecar = Sidecar(args.prefix, args.scene, args.seed, args.urdf, args.parent_pid, args.doorbell_fd, args.model, not args.no_bar_proposals)
-    except (UnknownSceneError, FileNotFoundError, ValueError) as e:
+    except UnknownSceneError as e:
         print(f"error: {e}", file=sys.stderr)
-        return 2
+        return 2  # a usage mistake: `ec` exits 2 too
+    except (FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     log.info("ready: scene=%s seed=%d prefix=%s", args.scene, args.seed, args.prefix)
     try:
         code = sidecar.run(args.stepping)
