@@ -87,6 +87,17 @@ def test_a_cut_off_file_yields_what_it_holds_and_warns(sample, tmp_path):
         list(make_reader(f).iter_messages())
 
 
+def test_bytes_appended_after_a_whole_file_are_named_as_such(sample, tmp_path):
+    appended = tmp_path / "appended.mcap"
+    appended.write_bytes(sample.read_bytes() + b"GARBAGE" * 3)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rec = read_recording(appended)
+    assert rec.complete and len(rec.by_topic["/test/value"]) == N
+    messages = [str(w.message) for w in caught if issubclass(w.category, CutOffWarning)]
+    assert len(messages) == 1 and "21 bytes after the recording's end" in messages[0] and "cut off" not in messages[0], messages
+
+
 def test_a_flipped_byte_in_a_chunk_names_the_file(sample, tmp_path):
     with open(sample, "rb") as f:
         chunk = make_reader(f).get_summary().chunk_indexes[2]

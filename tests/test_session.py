@@ -95,14 +95,16 @@ def test_run_session_rejects_bad_input():
         ec_runtime.run_session(duration=0.1, record="/proc/ec-nowhere/x.mcap")
 
 
-def test_ctrl_c_stops_a_session_without_a_recording_at_once():
-    script = "import ec_runtime\ntry:\n    ec_runtime.run_session(duration=300)\n    print('finished')\nexcept KeyboardInterrupt:\n    print('KeyboardInterrupt')\n"
+def interrupted_session(arguments: str, ready) -> tuple[str, str]:
+    """Runs `ec_runtime.run_session(arguments)` in a child Python, sends SIGINT once `ready(proc)`
+    returns, and returns what it printed: `KeyboardInterrupt` when the session stopped (at most
+    5 s after the signal)."""
+    script = f"import ec_runtime\ntry:\n    ec_runtime.run_session({arguments})\n    print('finished')\nexcept KeyboardInterrupt:\n    print('KeyboardInterrupt')\n"
+    # SIGINT back to its default in the child: a test run started in the background (`./test.sh &`)
+    # inherits it ignored, and Python then never raises KeyboardInterrupt.
     proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
     try:
-        deadline = time.time() + 60
-        while not children(proc.pid) and time.time() < deadline:  # the sidecar runs: the session is on
-            time.sleep(0.1)
-        time.sleep(1.0)
+        ready(proc)
         started = time.time()
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
@@ -110,6 +112,17 @@ def test_ctrl_c_stops_a_session_without_a_recording_at_once():
     finally:
         if proc.poll() is None:
             proc.kill()
+    return out, err
+
+
+def test_ctrl_c_stops_a_session_without_a_recording_at_once():
+    def sidecar_running(proc):
+        deadline = time.time() + 60
+        while not children(proc.pid) and time.time() < deadline:
+            time.sleep(0.1)
+        time.sleep(1.0)
+
+    out, err = interrupted_session("duration=300", sidecar_running)
     assert out.strip() == "KeyboardInterrupt", (out, err)
 
 
@@ -173,21 +186,7 @@ def test_the_sidecar_leaves_when_the_runtime_is_killed():
 
 def test_ctrl_c_in_run_session_finishes_the_recording_then_raises(tmp_path):
     path = tmp_path / "interrupted.mcap"
-    script = (
-        f"import ec_runtime\ntry:\n    ec_runtime.run_session(duration=300, record={str(path)!r}, render_every=0)\n    print('finished')\nexcept KeyboardInterrupt:\n    print('KeyboardInterrupt')\n"
-    )
-    # SIGINT back to its default in the child: a test run started in the background (`./test.sh &`)
-    # inherits it ignored, and Python then never raises KeyboardInterrupt.
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
-    try:
-        wait_for_recording(proc, tmp_path, "interrupted.mcap")
-        started = time.time()
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=20)
-        assert time.time() - started < 5, "Ctrl-C took effect late"
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    out, err = interrupted_session(f"duration=300, record={str(path)!r}, render_every=0", lambda proc: wait_for_recording(proc, tmp_path, "interrupted.mcap"))
     assert out.strip() == "KeyboardInterrupt", (out, err)
     assert_finished_after_sigint(path, tmp_path)
 

@@ -45,11 +45,14 @@ struct Rig {
     look: Option<Look>,
     /// The fingers closed on the part: it goes where the hand goes.
     held: bool,
+    /// Where the detector fires instead of on the part, when it does (a part of the scene it
+    /// takes for the target).
+    decoy: Box<dyn Fn(f64) -> Option<Isometry3<f64>>>,
 }
 
 impl Rig {
     fn new(start: Isometry3<f64>, table: f64, part: impl Fn(f64) -> Option<Isometry3<f64>> + 'static) -> Self {
-        Self { hand: FreeHand::at(start).with_floor(table), part: Box::new(part), pending: None, look: None, held: false }
+        Self { hand: FreeHand::at(start).with_floor(table), part: Box::new(part), pending: None, look: None, held: false, decoy: Box::new(|_| None) }
     }
 
     /// The hand high above a part that stays at `part`, on a table [`TABLE_BELOW`] its grasp.
@@ -76,7 +79,7 @@ impl Rig {
                 }
             }
         }
-        let detections = match part.filter(|_| detect) {
+        let detections = match part.filter(|_| detect).map(|g| (self.decoy)(self.hand.state().time).unwrap_or(g)) {
             Some(g) => {
                 let l = label(&camera, &k, &g, WIDTH, Some(&depth));
                 l.bbox
@@ -210,6 +213,26 @@ fn follows_a_target_that_moves_during_the_approach() {
     let (dp, da) = grasp_error(&outcome.final_estimate.unwrap(), &end);
     assert!(dp < 0.002 && da < 2f64.to_radians(), "estimate off by {dp} m, {da} rad");
     assert!((outcome.gripper_width - WIDTH).abs() < 1e-9, "did not close on the part: {}", outcome.gripper_width);
+}
+
+#[test]
+fn a_detection_far_from_a_steady_estimate_is_dropped() {
+    // From 2 s on the detector fires 7 cm beside the part (on the table there) for the rest of
+    // the approach: the estimate, steady by then, keeps to the part.
+    let part = grasp_at(0.5, 0.05, 0.10, 0.4);
+    let mut rig = Rig::over(part);
+    rig.decoy = Box::new(|t| (t > 2.0).then(|| grasp_at(0.5, 0.12, 0.10, 0.4)));
+    let outcome = grasp(&mut rig, &mut ());
+    assert!(outcome.position_jumps_rejected > 3, "{outcome:?}");
+    let (dp, _) = grasp_error(&outcome.final_estimate.unwrap(), &part);
+    assert!(dp < 0.002, "estimate off by {dp} m");
+    // Without the gate the decoy becomes the target.
+    let mut rig = Rig::over(part);
+    rig.decoy = Box::new(|t| (t > 2.0).then(|| grasp_at(0.5, 0.12, 0.10, 0.4)));
+    let open = GraspParams { position_gate: 10.0, ..params() };
+    let outcome = execute_grasp(&mut rig, &open, &mut ()).unwrap();
+    let (dp, _) = grasp_error(&outcome.final_estimate.unwrap(), &part);
+    assert!(dp > 0.05, "the decoy was not taken without the gate: {dp} m");
 }
 
 #[test]

@@ -182,7 +182,13 @@ class _Reader:
                         raise self._corrupt(start, f"data section CRC mismatch (stored {stored:08x}, computed {crc:08x}): a byte outside the chunks changed")
                     self.report.complete = True
                     if not ends_with_magic:
-                        warnings.warn(f"{self.path}: all {self.report.messages} messages read, but the summary after them is cut off", CutOffWarning, stacklevel=3)
+                        rest = f.read()
+                        end = rest.rfind(MAGIC)
+                        if end >= 0:  # a whole file, and bytes someone appended after its end
+                            extra = len(rest) - end - len(MAGIC)
+                            warnings.warn(f"{self.path}: {extra} bytes after the recording's end are not MCAP (appended to it?); ignored", CutOffWarning, stacklevel=3)
+                        else:
+                            warnings.warn(f"{self.path}: all {self.report.messages} messages read, but the summary after them is cut off", CutOffWarning, stacklevel=3)
                     return
                 crc = zlib.crc32(body, zlib.crc32(header, crc))
                 stream = ReadDataStream(io.BytesIO(body))

@@ -105,6 +105,11 @@ struct Session<'a, P, O> {
     bar_length: Option<f64>,
     /// The estimate the grasp's turn was last chosen for, and the turn.
     aimed: Option<(Isometry3<f64>, f64)>,
+    /// When the last estimate was accepted (s since the start), and whether the estimate has
+    /// been steady once (from then on the position gate holds).
+    accepted_at: f64,
+    converged: bool,
+    position_rejected: usize,
 }
 
 impl<P, O> Session<'_, P, O>
@@ -154,13 +159,24 @@ where
             None => candidates.max_by(|a, b| a.score.total_cmp(&b.score)),
         };
         let chosen = chosen.map(|e| in_base(&frame, self.with_fused_yaw(&work, e)));
+        let gate = p.position_gate + p.part_speed * (self.now() - self.accepted_at).min(1.0);
+        let outlier = |e: &GraspEstimate, last: &Isometry3<f64>| (e.pose.translation.vector - last.translation.vector).norm() > gate;
+        let chosen = match (chosen, self.last) {
+            (Some(e), Some(last)) if self.converged && outlier(&e, &last) => {
+                self.position_rejected += 1;
+                None
+            }
+            (chosen, _) => chosen,
+        };
         if let Some(e) = chosen {
+            self.accepted_at = self.now();
             self.bar_length = e.whole_length.or(self.bar_length);
             self.estimates += 1;
             self.last = Some(e.pose);
             self.recent.push(e.pose.translation.vector);
             let excess = self.recent.len().saturating_sub(p.steady_looks.max(1));
             self.recent.drain(..excess);
+            self.converged |= self.steady();
         }
         self.observer.look(self.plant, look, chosen.as_ref())?;
         Ok(chosen)
@@ -377,6 +393,7 @@ where
             searched: self.searched,
             yaw_believable: self.yaw.believable,
             yaw_jumps_rejected: self.yaw.rejected,
+            position_jumps_rejected: self.position_rejected,
             yaw_unverified: self.yaw.unverified,
             final_estimate: self.last,
             final_pose: state.pose,
@@ -455,6 +472,9 @@ where
         recent: Vec::new(),
         bar_length: None,
         aimed: None,
+        accepted_at: 0.0,
+        converged: false,
+        position_rejected: 0,
     };
     match session.grasp() {
         Ok(()) => Ok(session.outcome(None)),

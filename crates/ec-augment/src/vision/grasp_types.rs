@@ -116,6 +116,13 @@ pub struct GraspParams {
     /// part still being moved would leave the estimate frozen for the descent behind.
     pub steady_looks: usize,
     pub steady_tolerance: f64,
+    /// Once the estimate has been steady, a look's estimate farther than `position_gate` (m) plus
+    /// `part_speed` (m/s) times the time since the last accepted one (at most 1 s of it) is an
+    /// outlier and is dropped: close to a bar a detection may fire on another part of the cabinet
+    /// (drawer 2: 3 of 4 failures, an estimate 4–16 cm off late in the approach, taken as the
+    /// target). A hook moves a part by a few cm/s.
+    pub position_gate: f64,
+    pub part_speed: f64,
     pub score_threshold: f64,
     /// Where the yaw cue is the grasped part's own axis (a bar), a detection from this score on
     /// counts when the depth at it shows that axis: a box detector cannot tell a uniform bar's
@@ -177,6 +184,8 @@ impl Default for GraspParams {
             pregrasp_tolerance: 0.01,
             steady_looks: 6,
             steady_tolerance: 0.003,
+            position_gate: 0.03,
+            part_speed: 0.03,
             score_threshold: 0.5,
             verified_score_threshold: 0.2,
             bar_proposals: true,
@@ -228,6 +237,8 @@ impl GraspParams {
         check(self.pregrasp_height >= 0.0, "pregrasp_height", self.pregrasp_height, "must not be negative")?;
         check(self.pregrasp_tolerance > 0.0, "pregrasp_tolerance", self.pregrasp_tolerance, "must be positive")?;
         check(self.steady_tolerance > 0.0, "steady_tolerance", self.steady_tolerance, "must be positive")?;
+        check(self.position_gate > 0.0, "position_gate", self.position_gate, "must be positive")?;
+        check(self.part_speed >= 0.0, "part_speed", self.part_speed, "must not be negative")?;
         check(self.lost_timeout > 0.0, "lost_timeout", self.lost_timeout, "must be positive")?;
         check(self.search.step > 0.0, "search.step", self.search.step, "must be positive")?;
         check(self.search.advance.is_finite(), "search.advance", self.search.advance, "must be a number")?;
@@ -295,6 +306,9 @@ pub struct GraspOutcome {
     /// one without the next look agreeing, and those with an estimate but no believable yaw.
     pub yaw_believable: usize,
     pub yaw_jumps_rejected: usize,
+    /// Looks whose estimate lay beyond the position gate of a steady estimate (dropped).
+    #[serde(default)]
+    pub position_jumps_rejected: usize,
     pub yaw_unverified: usize,
     /// The estimate the grasp went to (the last one).
     pub final_estimate: Option<Isometry3<f64>>,

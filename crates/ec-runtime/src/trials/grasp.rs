@@ -214,6 +214,7 @@ pub(crate) fn run_grasp_trial(
             searched: false,
             yaw_believable: 0,
             yaw_jumps_rejected: 0,
+            position_jumps_rejected: 0,
             yaw_unverified: 0,
             final_estimate: None,
             final_pose: hand.state().pose,
@@ -262,6 +263,7 @@ pub(crate) fn run_grasp_trial(
         mean_inference_ms: if detect_requests > 0 { inference_us as f64 / detect_requests as f64 / 1000.0 } else { 0.0 },
         yaw_believable: outcome.yaw_believable,
         yaw_jumps_rejected: outcome.yaw_jumps_rejected,
+        position_jumps_rejected: outcome.position_jumps_rejected,
         yaw_unverified: outcome.yaw_unverified,
         params: Some(*params),
     };

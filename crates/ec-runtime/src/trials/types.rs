@@ -244,6 +244,8 @@ pub struct GraspDetails {
     #[serde(default)]
     pub yaw_jumps_rejected: usize,
     #[serde(default)]
+    pub position_jumps_rejected: usize,
+    #[serde(default)]
     pub yaw_unverified: usize,
     /// The parameters the grasp ran with.
     #[serde(default)]
