@@ -374,8 +374,8 @@ fn a_bad_argument_exits_2_and_a_missing_or_bad_file_exits_1() {
     // Files: missing or not what they should be.
     code(&["demo", "segments", d.join("nowhere.mcap").to_str().unwrap()], 1, &["nowhere.mcap"]);
     code(&["dataset", "show", d.join("nowhere.mcap").to_str().unwrap(), "--out", d.join("s.png").to_str().unwrap()], 1, &["nowhere.mcap"]);
-    code(&["eval", "detector", "--model", d.join("none.pt").to_str().unwrap(), "--dataset", "d.mcap"], 1, &["none.pt"]);
     let garbage = d.join("garbage.mcap");
     std::fs::write(&garbage, b"not a recording").unwrap();
+    code(&["eval", "detector", "--model", d.join("none.pt").to_str().unwrap(), "--dataset", garbage.to_str().unwrap()], 1, &["none.pt"]);
     code(&["dataset", "export", garbage.to_str().unwrap(), "--coco", d.join("coco").to_str().unwrap()], 1, &["garbage.mcap"]);
 }
