@@ -122,7 +122,8 @@ def test_ctrl_c_stops_a_session_without_a_recording_at_once():
             time.sleep(0.1)
         time.sleep(1.0)
 
-    out, err = interrupted_session("duration=300", sidecar_running)
+    # Without a recording the loop runs at ~80 000 steps/s: 3000 s of simulated time take ~40 s.
+    out, err = interrupted_session("duration=3000", sidecar_running)
     assert out.strip() == "KeyboardInterrupt", (out, err)
 
 

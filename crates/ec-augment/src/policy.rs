@@ -8,7 +8,8 @@
 
 use std::path::Path;
 
-use ec_control::{AdaptiveGains, Direction, Event, EventThresholds, LimitError, RUNTIME_LIMITS};
+use ec_control::limits::within;
+use ec_control::{AdaptiveGains, Direction, Event, EventThresholds, LimitError, RuntimeLimits, RUNTIME_LIMITS};
 use nalgebra::{Isometry3, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -198,7 +199,7 @@ impl Policy {
             return invalid("steps".into(), "a policy needs at least one step".into());
         }
         let beyond = |prefix: &str, e: LimitError| PolicyError::Invalid { path: path.into(), field: format!("{prefix}{}", e.field), message: e.reason() };
-        RUNTIME_LIMITS.check_gains(&self.gains).map_err(|e| beyond("gains.", e))?;
+        self.gains.check_within_bounds().map_err(|e| beyond("gains.", e))?;
         for (i, step) in self.steps.iter().enumerate() {
             let field = |name: &str| format!("steps[{i}].{name}");
             if step.controller != Self::CONTROLLER {
@@ -231,7 +232,7 @@ impl Policy {
             RUNTIME_LIMITS
                 .check_step(step.motion.is_linear(), step.speed, step.force.is_none_or(|f| f.is_linear()), step.force_magnitude)
                 .map_err(|e| beyond(&step_field, e))?;
-            RUNTIME_LIMITS.check_thresholds(&step.thresholds).map_err(|e| beyond(&step_field, e))?;
+            check_thresholds(&step.thresholds, &RUNTIME_LIMITS).map_err(|e| beyond(&step_field, e))?;
         }
         Ok(())
     }
@@ -302,6 +303,26 @@ pub fn canonical_grasp_frame(tcp: &Isometry3<f64>) -> Isometry3<f64> {
     } else {
         flipped
     }
+}
+
+/// A step's event thresholds within `limits` (and its contact watch's levels): a file may only
+/// lower the safety ones.
+fn check_thresholds(t: &EventThresholds, limits: &RuntimeLimits) -> Result<(), LimitError> {
+    within("thresholds.force_limit_n", t.force_limit_n, limits.force_n, "N", false)?;
+    within("thresholds.torque_limit_nm", t.torque_limit_nm, limits.torque_nm, "N·m", false)?;
+    for (name, value) in [
+        ("thresholds.force_filter_s", t.force_filter_s),
+        ("thresholds.min_duration_s", t.min_duration_s),
+        ("thresholds.settle_s", t.settle_s),
+        ("thresholds.stall_window_s", t.stall_window_s),
+    ] {
+        within(name, value, 10.0, "s", true)?;
+    }
+    if let Some(c) = &t.contact {
+        within("thresholds.contact.gain_n", c.gain_n, limits.force_n, "N", true)?;
+        within("thresholds.contact.lose_n", c.lose_n, limits.force_n, "N", true)?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use crate::cartesian::{EeCommand, EeState};
 use crate::control_loop::{Control, Controller};
 use crate::events::{displacement_along, Event, EventMonitor, EventThresholds, MonitorInput};
-use crate::safety::RUNTIME_LIMITS;
+use crate::limits::{within, LimitError, RUNTIME_LIMITS};
 
 /// A direction of motion or force: linear (translation / force) or angular (rotation / torque
 /// about an axis), as a unit vector.
@@ -134,6 +134,45 @@ impl Default for AdaptiveGains {
             max_offset_rad: 0.25,
             rotation_follows: true,
         }
+    }
+}
+
+/// The largest adaptive gains a file may ask for: 5× the tuned ones, a set-point lead that the
+/// impedance turns into at most the force and torque limits (1500 N/m × 20 mm = 30 N;
+/// 80 N·m/rad × 0.05 rad = 4 N·m). Shown stable on the test plants (`tests/adaptive.rs`).
+pub const MAX_GAINS: AdaptiveGains = AdaptiveGains {
+    alpha: 0.02,
+    beta: 0.02,
+    gamma: 10_000.0,
+    alpha_rot: 1.5,
+    beta_rot: 1.0,
+    gamma_rot: 100.0,
+    max_lead_m: 0.02,
+    max_lead_rad: 0.05,
+    max_offset_m: 0.05,
+    max_offset_rad: 0.5,
+    rotation_follows: true,
+};
+
+impl AdaptiveGains {
+    /// Each gain in [0, its [`MAX_GAINS`] bound].
+    pub fn check_within_bounds(&self) -> Result<(), LimitError> {
+        let b = &MAX_GAINS;
+        for (name, value, max, unit) in [
+            ("alpha", self.alpha, b.alpha, "m/(s·N)"),
+            ("beta", self.beta, b.beta, "m/(s²·N)"),
+            ("gamma", self.gamma, b.gamma, "1/m"),
+            ("alpha_rot", self.alpha_rot, b.alpha_rot, "rad/(s·N·m)"),
+            ("beta_rot", self.beta_rot, b.beta_rot, "rad/(s²·N·m)"),
+            ("gamma_rot", self.gamma_rot, b.gamma_rot, "1/rad"),
+            ("max_lead_m", self.max_lead_m, b.max_lead_m, "m"),
+            ("max_lead_rad", self.max_lead_rad, b.max_lead_rad, "rad"),
+            ("max_offset_m", self.max_offset_m, b.max_offset_m, "m"),
+            ("max_offset_rad", self.max_offset_rad, b.max_offset_rad, "rad"),
+        ] {
+            within(name, value, max, unit, true)?;
+        }
+        Ok(())
     }
 }
 

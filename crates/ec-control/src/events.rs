@@ -8,7 +8,7 @@
 
 use std::collections::VecDeque;
 
-use crate::safety::RUNTIME_LIMITS;
+use crate::limits::RUNTIME_LIMITS;
 use nalgebra::{Isometry3, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
 
@@ -226,7 +226,7 @@ pub struct EventMonitor {
     pub thresholds: EventThresholds,
     start_time: Option<f64>,
     force_filter: LowPass<Vector6<f64>>,
-    /// The runtime's own guard ([`crate::safety::RUNTIME_LIMITS`]): its filter, whatever the
+    /// The runtime's own guard ([`crate::limits::RUNTIME_LIMITS`]): its filter, whatever the
     /// thresholds say.
     guard_filter: LowPass<Vector6<f64>>,
     force_level: Hysteresis,

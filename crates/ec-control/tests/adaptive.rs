@@ -136,8 +136,8 @@ fn pushing_into_a_wall_is_no_motion_after_the_play() {
 
 #[test]
 fn at_the_runtimes_gain_and_speed_bounds_the_controller_still_enters_the_passage_and_holds_a_wall() {
-    use ec_control::RUNTIME_LIMITS;
-    let bounds = RUNTIME_LIMITS.gains;
+    use ec_control::{adaptive::MAX_GAINS, RUNTIME_LIMITS};
+    let bounds = MAX_GAINS;
     // The lift into the narrow passage, at the largest gains and speed a file may ask for.
     let frame = Isometry3::from_parts(Translation3::new(0.55, -0.05, 0.1), UnitQuaternion::from_euler_angles(0.0, 0.0, 0.7));
     let mut plant = PassagePlant::new(frame, PassageGeometry::default());
