@@ -378,4 +378,12 @@ fn a_bad_argument_exits_2_and_a_missing_or_bad_file_exits_1() {
     std::fs::write(&garbage, b"not a recording").unwrap();
     code(&["eval", "detector", "--model", d.join("none.pt").to_str().unwrap(), "--dataset", garbage.to_str().unwrap()], 1, &["none.pt"]);
     code(&["dataset", "export", garbage.to_str().unwrap(), "--coco", d.join("coco").to_str().unwrap()], 1, &["garbage.mcap"]);
+    // An OS error is said once, not once per error type that carries it.
+    for args in
+        [&["run", "--duration", "0.1", "--record", "/proc/ec-nowhere/x.mcap"][..], &["policy", "show", "/ec-nowhere.json"], &["demo", "segments", "/etc"]]
+    {
+        let out = ec(args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(stderr.matches("(os error").count(), 1, "{args:?}: {stderr}");
+    }
 }

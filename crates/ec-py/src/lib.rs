@@ -167,7 +167,7 @@ pyo3::create_exception!(ec_runtime, SidecarError, EcError, "The MuJoCo sidecar d
 
 /// The most specific exception class for an error of the runtime.
 fn runtime_error(e: &anyhow::Error) -> PyErr {
-    let message = format!("{e:#}");
+    let message = ::ec_runtime::error_line(e);
     if e.chain().any(|c| c.is::<ec_augment::PolicyError>()) {
         PolicyError::new_err(message)
     } else if e.chain().any(|c| {

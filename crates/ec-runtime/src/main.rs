@@ -77,7 +77,7 @@ fn main() -> ExitCode {
             ExitCode::from(interrupt::exit_code().unwrap_or(130))
         }
         (Err(err), Some(signal)) => {
-            let text = format!("{err:#}");
+            let text = ec_runtime::error_line(&err);
             let _ = if text.contains("interrupted by") {
                 writeln!(stderr, "error: {text}")
             } else {
@@ -87,7 +87,7 @@ fn main() -> ExitCode {
         }
         (Err(err), None) => {
             // One line, the whole cause chain: "error: context: cause".
-            let _ = writeln!(stderr, "error: {err:#}");
+            let _ = writeln!(stderr, "error: {}", ec_runtime::error_line(&err));
             if cli::args::is_usage(&err) {
                 ExitCode::from(2)
             } else {

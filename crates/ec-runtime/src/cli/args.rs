@@ -30,7 +30,7 @@ pub struct UsageError(pub String);
 
 /// `e` as a [`UsageError`], its whole cause chain in one line.
 pub fn usage(e: anyhow::Error) -> anyhow::Error {
-    UsageError(format!("{e:#}")).into()
+    UsageError(ec_runtime::error_line(&e)).into()
 }
 
 /// Whether `e` is a mistake in the arguments (exit 2).
