@@ -83,3 +83,15 @@ def test_bad_input_raises_specific_exceptions(lock_demo, tmp_path):
     with pytest.raises(ec_runtime.DemonstrationError):
         ec_runtime.augment_contact(str(tmp_path / "missing.mcap"), str(tmp_path / "p.json"), method="demonstration")
     assert issubclass(ec_runtime.PolicyError, ec_runtime.EcError)
+
+
+def test_a_policy_above_the_runtimes_limits_is_refused_from_python_too(lock_demo, tmp_path):
+    policy = tmp_path / "p.json"
+    ec_runtime.augment_contact(str(lock_demo), str(policy), method="demonstration")
+    edited = json.loads(policy.read_text())
+    edited["steps"][0]["thresholds"]["force_limit_n"] = 1000.0
+    raised = tmp_path / "raised.json"
+    raised.write_text(json.dumps(edited))
+    with pytest.raises(ec_runtime.PolicyError, match=r"raised.json: steps\[0\]\.thresholds\.force_limit_n: 1000 is outside the runtime's limit \(above 0 to 30 N\)"):
+        ec_runtime.run_trials([str(raised)], ["lock1"], n=1, out=str(tmp_path / "t"))
+    assert not (tmp_path / "t" / "results").exists()

@@ -73,6 +73,22 @@ fn temp_path_for(path: &Path) -> PathBuf {
     path.with_file_name(format!("{name}.{}-{n}.partial", std::process::id()))
 }
 
+/// An MCAP writer's error with the OS error under it: the mcap crate's own message ("I/O error
+/// from writing …") hides that the disk is full. A full disk is said so.
+fn describe(e: &mcap::McapError) -> String {
+    let mut source = std::error::Error::source(e);
+    while let Some(cause) = source {
+        if let Some(io) = cause.downcast_ref::<std::io::Error>() {
+            return match io.kind() {
+                std::io::ErrorKind::StorageFull => format!("no space left on the disk ({io})"),
+                _ => io.to_string(),
+            };
+        }
+        source = cause.source();
+    }
+    e.to_string()
+}
+
 /// The `.partial` files of earlier recordings of `path` (`<name>.<pid>-<n>.partial`): those whose
 /// process is gone (killed, or an early end that kept an older file) are removed, the others
 /// mentioned; a warning names each with its size.
@@ -203,7 +219,7 @@ impl Recorder {
         file: File,
         metadata: &BTreeMap<String, String>,
     ) -> Result<(mcap::Writer<BufWriter<File>>, BTreeMap<&'static str, Channel>), RecordError> {
-        let werr = |e: mcap::McapError| RecordError::Write { path: path.into(), message: e.to_string() };
+        let werr = |e: mcap::McapError| RecordError::Write { path: path.into(), message: describe(&e) };
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .chunk_size(Some(CHUNK_SIZE))
@@ -275,7 +291,7 @@ impl Recorder {
         writer
             .write_metadata(&mcap::records::Metadata { name: "ec.recording".into(), metadata: meta })
             .and_then(|_| writer.finish())
-            .map_err(|e| ferr(e.to_string()))?;
+            .map_err(|e| ferr(describe(&e)))?;
         writer.into_inner().into_inner().map_err(|e| ferr(e.error().to_string()))?;
         if !finished && std::fs::symlink_metadata(&self.path).is_ok() {
             tracing::warn!("kept {}: this recording ended early ({ended}) and stays at {}", self.path.display(), self.temp.display());
@@ -305,7 +321,7 @@ impl Recorder {
         let data = serde_json::to_vec(value).expect("JSON values serialize");
         let path = &self.path;
         let writer = self.writer.as_mut().expect("checked by writer()");
-        writer.write_to_known_channel(&header, &data).map_err(|e| RecordError::Write { path: path.clone(), message: e.to_string() })?;
+        writer.write_to_known_channel(&header, &data).map_err(|e| RecordError::Write { path: path.clone(), message: describe(&e) })?;
         self.messages += 1;
         self.last_time = self.last_time.max(time);
         Ok(())
@@ -414,13 +430,13 @@ impl Recorder {
         let writer = self.writer()?;
         writer
             .write_metadata(&mcap::records::Metadata { name: name.into(), metadata: values.clone() })
-            .map_err(|e| RecordError::Write { path, message: e.to_string() })
+            .map_err(|e| RecordError::Write { path, message: describe(&e) })
     }
 
     /// Registers a further JSON topic with its schema.
     pub fn add_topic(&mut self, topic: &'static str, schema_name: &str, schema: &str) -> Result<(), RecordError> {
         let path = self.path.clone();
-        let werr = |e: mcap::McapError| RecordError::Write { path, message: e.to_string() };
+        let werr = |e: mcap::McapError| RecordError::Write { path, message: describe(&e) };
         let writer = self.writer()?;
         let schema_id = writer.add_schema(schema_name, "jsonschema", schema.as_bytes()).map_err(werr.clone())?;
         let id = writer.add_channel(schema_id, topic, "json", &BTreeMap::new()).map_err(werr)?;

@@ -149,3 +149,13 @@ fn a_partial_left_by_a_process_that_is_gone_is_removed_when_the_path_is_recorded
     assert!(!stale.exists(), "the stale partial is removed");
     assert!(alive.exists() && other.exists(), "a running writer's and another path's stay");
 }
+
+#[test]
+fn a_full_disk_is_said_so() {
+    // What the mcap crate returns when a write hits ENOSPC (a 200 kB tmpfs, by hand: `ec run
+    // --record` then reads "no space left on the disk (No space left on device (os error 28))").
+    let full = mcap::McapError::Io(std::io::Error::from(std::io::ErrorKind::StorageFull));
+    assert!(describe(&full).starts_with("no space left on the disk"), "{}", describe(&full));
+    let other = mcap::McapError::Io(std::io::Error::from(std::io::ErrorKind::PermissionDenied));
+    assert!(describe(&other).contains("ermission denied"), "{}", describe(&other));
+}
