@@ -467,8 +467,7 @@ impl Drop for Recorder {
         }
         if self.messages == 0 {
             // Nothing recorded (the session failed before its first tick): leave nothing behind.
-            self.writer = None;
-            let _ = std::fs::remove_file(&self.temp);
+            let _ = self.finish_in_place("", false);
             return;
         }
         let ended = match (self.interrupted)() {
