@@ -277,3 +277,68 @@ fn two_sessions_with_the_camera_beside_a_cpu_bound_process_finish_without_timeou
     }
     assert!(t.elapsed() < Duration::from_secs(30), "took {:?}", t.elapsed());
 }
+
+/// A fixed 0.6 s run through `sim`: a joint-space wiggle, the gripper closing, a base nudge,
+/// truth every 50 steps and a render every 100. Returns a digest of every state, truth and image.
+fn scripted_run(sim: &mut SimSession) -> u64 {
+    use std::hash::Hasher;
+    let mut digest = session::Fnv::default();
+    sim.move_base(0.01, -0.005, 0.02, 0.3).unwrap();
+    for k in 0..600u32 {
+        let t = f64::from(k) * 1e-3;
+        let wiggle = ec_control::JointVector::from_fn(|i, _| 2.0 * (5.0 * t + i as f64).sin());
+        let command = ArmCommand { tau: sim.state().coriolis + wiggle, gripper_width: 0.02, gripper_force: 20.0 };
+        if k % 100 == 99 {
+            let frame = sim.step_rendered(&command).unwrap().expect("a frame");
+            digest.write(&frame.rgb);
+            digest.write(bytemuck_f32(&frame.depth));
+        } else if k % 50 == 49 {
+            let (truth, _) = sim.step_privileged(&command, false).unwrap();
+            for v in truth.joint_positions.iter().chain(&truth.base_pose).chain(&truth.grasp_pose) {
+                digest.write_u64(v.to_bits());
+            }
+        } else {
+            sim.step(&command).unwrap();
+        }
+        digest.write_state(sim.raw_state());
+    }
+    digest.finish()
+}
+
+fn bytemuck_f32(values: &[f32]) -> &[u8] {
+    // SAFETY: f32 has no padding; the slice covers exactly the values' bytes.
+    unsafe { std::slice::from_raw_parts(values.as_ptr() as *const u8, std::mem::size_of_val(values)) }
+}
+
+#[test]
+fn a_scene_rebuilt_in_place_equals_a_fresh_sidecar_byte_for_byte() {
+    let _guard = serial();
+    for stepping in [Stepping::Native, Stepping::Python] {
+        let config = |scene: &str, seed| SessionConfig { scene: scene.into(), seed, stepping, ..SessionConfig::default() };
+        let mut fresh = SimSession::start(&config("lock1:clutter", 5)).unwrap();
+        let expected = scripted_run(&mut fresh);
+        fresh.shutdown().unwrap();
+
+        // Another scene first, stepped, rendered and nudged, then the same scene in place.
+        let mut reused = SimSession::start(&config("drawer1:background", 2)).unwrap();
+        let other = scripted_run(&mut reused);
+        assert_ne!(other, expected, "the digest tells scenes apart ({stepping:?})");
+        let t = Instant::now();
+        reused.load("lock1:clutter", 5).unwrap();
+        let load_s = t.elapsed().as_secs_f64();
+        assert_eq!(reused.raw_state().step, 0);
+        assert_eq!(scripted_run(&mut reused), expected, "{stepping:?}: rebuilt in place differs from a fresh sidecar");
+        // Another seed of the same scene is another world.
+        reused.load("lock1:clutter", 6).unwrap();
+        assert_ne!(scripted_run(&mut reused), expected);
+
+        // A scene that cannot be built is refused with its name; the session goes on.
+        let err = reused.load("lock9", 0).unwrap_err();
+        assert!(matches!(err, SimError::LoadFailed { .. }), "{err}");
+        assert!(err.to_string().contains("lock9"), "{err}");
+        reused.load("lock1:clutter", 5).unwrap();
+        assert_eq!(scripted_run(&mut reused), expected, "{stepping:?}: after a refused load");
+        reused.shutdown().unwrap();
+        eprintln!("{stepping:?}: load in place {:.1} ms", load_s * 1e3);
+    }
+}

@@ -228,6 +228,7 @@ fn run_trials(
     record_every: u64,
 ) -> PyResult<Py<PyAny>> {
     let options = ::ec_runtime::trials::TrialsOptions {
+        reuse_sidecars: true,
         experiment: ::ec_runtime::trials::Experiment::Open,
         policies,
         scenes,

@@ -4,6 +4,7 @@
 //! every other command (render, reset, shutdown) to Python. Without it the sidecar runs the same
 //! loop in Python, about 2× slower per tick; both produce identical states (a test).
 
+use std::collections::HashMap;
 use std::ffi::{c_void, CString};
 use std::time::{Duration, Instant};
 
@@ -56,6 +57,25 @@ struct Pointers {
     mocap_quat: *mut f64,
 }
 
+impl Pointers {
+    fn from_addresses(addresses: &HashMap<String, usize>) -> PyResult<Self> {
+        let get = |key: &str| addresses.get(key).copied().filter(|a| *a != 0).ok_or_else(|| PyValueError::new_err(format!("missing address '{key}'")));
+        Ok(Pointers {
+            model: get("model")? as *const c_void,
+            data: get("data")? as *mut c_void,
+            time: get("time")? as *const f64,
+            ctrl: get("ctrl")? as *mut f64,
+            gripper_ctrl: get("gripper_ctrl")? as *mut f64,
+            gripper_forcerange: get("gripper_forcerange")? as *mut f64,
+            sensordata: get("sensordata")? as *const f64,
+            bias: get("bias")? as *const f64,
+            gravcomp: get("gravcomp")? as *const f64,
+            mocap_pos: addresses.get("mocap_pos").copied().unwrap_or(0) as *mut f64,
+            mocap_quat: addresses.get("mocap_quat").copied().unwrap_or(0) as *mut f64,
+        })
+    }
+}
+
 /// A base motion in progress: start (x, y, z, yaw), displacement, steps total and done.
 #[derive(Clone, Copy)]
 struct BaseMotion {
@@ -102,21 +122,8 @@ impl SidecarLoop {
     /// `doorbell_fd`: the runtime's wake-up page (`--doorbell-fd`), or -1 to poll and sleep.
     #[new]
     #[pyo3(signature = (prefix, libmujoco, addresses, parent_pid, doorbell_fd = -1))]
-    fn new(prefix: &str, libmujoco: &str, addresses: std::collections::HashMap<String, usize>, parent_pid: i32, doorbell_fd: i32) -> PyResult<Self> {
-        let get = |key: &str| addresses.get(key).copied().filter(|a| *a != 0).ok_or_else(|| PyValueError::new_err(format!("missing address '{key}'")));
-        let p = Pointers {
-            model: get("model")? as *const c_void,
-            data: get("data")? as *mut c_void,
-            time: get("time")? as *const f64,
-            ctrl: get("ctrl")? as *mut f64,
-            gripper_ctrl: get("gripper_ctrl")? as *mut f64,
-            gripper_forcerange: get("gripper_forcerange")? as *mut f64,
-            sensordata: get("sensordata")? as *const f64,
-            bias: get("bias")? as *const f64,
-            gravcomp: get("gravcomp")? as *const f64,
-            mocap_pos: addresses.get("mocap_pos").copied().unwrap_or(0) as *mut f64,
-            mocap_quat: addresses.get("mocap_quat").copied().unwrap_or(0) as *mut f64,
-        };
+    fn new(prefix: &str, libmujoco: &str, addresses: HashMap<String, usize>, parent_pid: i32, doorbell_fd: i32) -> PyResult<Self> {
+        let p = Pointers::from_addresses(&addresses)?;
         let path = CString::new(libmujoco).map_err(|e| PyValueError::new_err(e.to_string()))?;
         // SAFETY: plain dlopen/dlsym; the library is the one the mujoco bindings already loaded,
         // so this returns the same instance (same global state).
@@ -248,6 +255,30 @@ impl SidecarLoop {
     #[getter]
     fn frame_size(&self) -> usize {
         std::mem::size_of::<CameraFrame>()
+    }
+
+    /// The scene and seed of the latest `LOAD_SCENE` scene command waiting (the runtime sends it
+    /// just before its `LOAD` command), or None.
+    fn take_scene_load(&mut self) -> Option<(String, u64)> {
+        let mut request = None;
+        while let Ok(Some(sample)) = self.scene.receive() {
+            if sample.kind == scene_kind::LOAD_SCENE {
+                let end = sample.name.iter().position(|b| *b == 0).unwrap_or(sample.name.len());
+                request = Some((String::from_utf8_lossy(&sample.name[..end]).into_owned(), sample.seed));
+            }
+        }
+        request
+    }
+
+    /// Steps the world Python rebuilt in place (`addresses` as for the constructor), from the
+    /// state a new loop starts in.
+    fn rebind(&mut self, addresses: HashMap<String, usize>) -> PyResult<()> {
+        self.p = Pointers::from_addresses(&addresses)?;
+        self.timestep = addresses.get("timestep_us").map(|us| *us as f64 * 1e-6).unwrap_or(0.001);
+        self.gripper_force = f64::NAN;
+        self.frame_seq = 0;
+        self.reset();
+        Ok(())
     }
 
     /// Clears the instability flag and any base motion after Python reset the world.

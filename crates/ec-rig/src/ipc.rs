@@ -144,6 +144,14 @@ impl Ports {
         Ok(latest)
     }
 
+    /// Drops every frame, truth and detections waiting (a new scene starts with none).
+    pub fn drain(&self) -> Result<(), IpcError> {
+        self.latest_frame()?;
+        self.latest_privileged()?;
+        self.latest_detections()?;
+        Ok(())
+    }
+
     /// The newest camera frame waiting, if any (older ones are dropped).
     pub fn latest_frame(&self) -> Result<Option<FrameSample>, IpcError> {
         let mut latest = None;

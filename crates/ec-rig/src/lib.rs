@@ -12,6 +12,7 @@ pub mod images;
 pub mod interrupt;
 pub mod ipc;
 pub mod messages;
+pub mod pool;
 pub mod recorder;
 pub mod recording;
 pub mod rig;

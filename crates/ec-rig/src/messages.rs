@@ -36,6 +36,9 @@ field_constants! {
         RESET = 2,
         /// Leave cleanly.
         SHUTDOWN = 3,
+        /// Rebuild the world in place from the `LOAD_SCENE` scene command sent just before it
+        /// (scene, seed): the answer is the new world's first state, the same as a fresh sidecar's.
+        LOAD = 4,
     }
 }
 
@@ -73,6 +76,8 @@ field_constants! {
         /// Move the mechanism's base by (dx, dy, dyaw) over `duration` seconds of simulated time,
         /// linearly, starting with the next step (a person nudging the lock while the robot approaches).
         MOVE_BASE = 1,
+        /// The scene (`name`, NUL-padded) and `seed` the next `LOAD` command builds.
+        LOAD_SCENE = 2,
     }
 }
 
@@ -113,6 +118,18 @@ pub struct SceneCommand {
     pub dyaw: f64,
     /// Seconds of simulated time over which the motion happens.
     pub duration: f64,
+    /// `LOAD_SCENE`: the scene's seed and its name (UTF-8, NUL-padded).
+    pub seed: u64,
+    pub name: [u8; SCENE_NAME_BYTES],
+}
+
+/// Longest scene name a `LOAD_SCENE` command carries (bytes).
+pub const SCENE_NAME_BYTES: usize = 128;
+
+impl Default for SceneCommand {
+    fn default() -> Self {
+        Self { seq: 0, kind: 0, reserved: 0, dx: 0.0, dy: 0.0, dyaw: 0.0, duration: 0.0, seed: 0, name: [0; SCENE_NAME_BYTES] }
+    }
 }
 
 field_constants! {

@@ -24,8 +24,11 @@ use ec_control::{ArmCommand, ArmState, JointVector, Plant};
 use nalgebra::Vector6;
 
 use crate::env;
+use supervise::{patience_for, proc_sample, Patience, Watch};
 use crate::ipc::{FrameSample, IpcError, Ports};
-use crate::messages::{command_flags, command_kind, scene_kind, state_status, Detections, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF};
+use crate::messages::{
+    command_flags, command_kind, scene_kind, state_status, Detections, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF, SCENE_NAME_BYTES,
+};
 
 /// A stopped or idle sidecar that has not answered a command within this time is reported.
 pub const RESPONSE_TIMEOUT: Duration = Duration::from_millis(1000);
@@ -54,6 +57,8 @@ pub enum SimError {
     Died { status: String, when: &'static str, log: Vec<String> },
     #[error("the sidecar did not answer within {timeout:?} {when} ({why}){}", format_log(.log))]
     Unresponsive { timeout: Duration, when: &'static str, why: &'static str, log: Vec<String> },
+    #[error("the sidecar could not load scene '{scene}'{}", format_log(.log))]
+    LoadFailed { scene: String, log: Vec<String> },
     #[error("the simulation became unstable at t = {time:.3} s (MuJoCo reset its state)")]
     Unstable { time: f64 },
     #[error(transparent)]
@@ -134,85 +139,6 @@ pub struct SimSession {
     /// For the trial judge: fetch the truth with every n-th plain step (0: never).
     truth_every: u64,
     truth: Option<PrivilegedState>,
-}
-
-/// How long one wait for an answer may last (see the module documentation).
-#[derive(Debug, Clone, Copy)]
-struct Patience {
-    /// After this, a stopped or idle sidecar is reported.
-    liveness: Duration,
-    /// After this, any sidecar is reported.
-    limit: Duration,
-}
-
-/// How long the answer to a command with `flags` may take (`rendered`: the sidecar has rendered).
-fn patience_for(flags: u32, rendered: bool) -> Patience {
-    let limit = if flags & command_flags::RENDER == 0 {
-        BUSY_STEP_TIMEOUT
-    } else if rendered {
-        RENDER_TIMEOUT
-    } else {
-        FIRST_RENDER_TIMEOUT
-    };
-    Patience { liveness: RESPONSE_TIMEOUT, limit }
-}
-
-/// Decides when an unanswered command is reported, from samples of the sidecar's /proc state.
-#[derive(Debug)]
-struct Watch {
-    patience: Patience,
-    /// Last sign of life: when (time into the wait) and the CPU ticks used by then.
-    progress: Option<(Duration, u64)>,
-}
-
-impl Watch {
-    fn new(patience: Patience) -> Self {
-        Self { patience, progress: None }
-    }
-
-    /// `elapsed` into the wait, with `sample` giving the sidecar's state letter and CPU ticks
-    /// (read only from half the liveness time on): `Some((timeout, why))` to report it now.
-    fn judge(&mut self, elapsed: Duration, sample: impl FnOnce() -> Option<(char, u64)>) -> Option<(Duration, &'static str)> {
-        let Patience { liveness, limit } = self.patience;
-        if elapsed > limit {
-            return Some((limit, "alive but still working on it"));
-        }
-        if elapsed <= liveness / 2 {
-            return None;
-        }
-        match sample()? {
-            ('T' | 't', _) => (elapsed > liveness).then_some((liveness, "it is stopped")),
-            // Runnable, running, or in uninterruptible IO (a loaded machine): alive and busy.
-            ('R' | 'D', cpu) => {
-                self.progress = Some((elapsed, cpu));
-                None
-            }
-            (_, cpu) => match self.progress {
-                Some((_, before)) if cpu > before => {
-                    self.progress = Some((elapsed, cpu));
-                    None
-                }
-                Some((since, _)) => (elapsed > liveness && elapsed - since >= liveness / 2).then_some((liveness, "it is idle: sleeping without using CPU")),
-                None => {
-                    self.progress = Some((elapsed, cpu));
-                    None
-                }
-            },
-        }
-    }
-}
-
-/// What /proc says about the sidecar process: its state letter and CPU time in clock ticks
-/// (all threads: the renderer's worker threads count).
-fn proc_sample(pid: u32) -> Option<(char, u64)> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // The command name may hold spaces and parentheses: fields start after the last ')'.
-    let mut fields = stat.get(stat.rfind(')')? + 1..)?.split_whitespace();
-    let state = fields.next()?.chars().next()?;
-    let mut rest = fields.skip(10); // ppid .. cmajflt; then utime, stime
-    let utime: u64 = rest.next()?.parse().ok()?;
-    let stime: u64 = rest.next()?.parse().ok()?;
-    Some((state, utime + stime))
 }
 
 pub fn arm_state(raw: &RobotState) -> ArmState {
@@ -384,8 +310,32 @@ impl SimSession {
     /// with the next step. A scene without a mechanism ignores it.
     pub fn move_base(&mut self, dx: f64, dy: f64, dyaw: f64, duration: f64) -> Result<(), SimError> {
         self.seq += 1;
-        let command = SceneCommand { seq: self.seq, kind: scene_kind::MOVE_BASE, reserved: 0, dx, dy, dyaw, duration: duration.max(0.0) };
+        let command = SceneCommand { seq: self.seq, kind: scene_kind::MOVE_BASE, dx, dy, dyaw, duration: duration.max(0.0), ..SceneCommand::default() };
         self.ports.scene.send_copy(command).map_err(|e| IpcError::Iceoryx { what: "send scene command", detail: format!("{e:?}") })?;
+        Ok(())
+    }
+
+    /// Rebuilds the world in place from (`scene`, `seed`): afterwards the session is in the state
+    /// a sidecar started with them is in, byte for byte (a test), at a fraction of a start's cost.
+    /// The process-wide settings (URDF, stepping, model) stay.
+    pub fn load(&mut self, scene: &str, seed: u64) -> Result<(), SimError> {
+        let mut name = [0u8; SCENE_NAME_BYTES];
+        if scene.len() > name.len() {
+            return Err(SimError::LoadFailed { scene: scene.into(), log: vec![format!("error: scene names are at most {SCENE_NAME_BYTES} bytes")] });
+        }
+        name[..scene.len()].copy_from_slice(scene.as_bytes());
+        self.seq += 1;
+        let command = SceneCommand { seq: self.seq, kind: scene_kind::LOAD_SCENE, seed, name, ..SceneCommand::default() };
+        self.ports.scene.send_copy(command).map_err(|e| IpcError::Iceoryx { what: "send scene command", detail: format!("{e:?}") })?;
+        self.exchange(command_kind::LOAD, 0, &ArmCommand::default())?;
+        if self.raw.status != state_status::OK {
+            return Err(SimError::LoadFailed { scene: scene.into(), log: self.log_tail() });
+        }
+        // Nothing of the last scene is read as this one's: frames, truth, detections.
+        self.ports.drain()?;
+        self.truth = None;
+        self.truth_every = 0;
+        self.rendered = false;
         Ok(())
     }
 
@@ -472,5 +422,6 @@ impl Plant for SimSession {
     }
 }
 
+mod supervise;
 #[cfg(test)]
 mod tests;

@@ -17,7 +17,7 @@ IMAGE_WIDTH = 320
 IMAGE_HEIGHT = 240
 
 # JointCommand.kind (Rust: command_kind)
-STEP, PING, RESET, SHUTDOWN = 0, 1, 2, 3
+STEP, PING, RESET, SHUTDOWN, LOAD = 0, 1, 2, 3, 4
 # JointCommand.flags (Rust: command_flags)
 FLAG_RENDER = 1
 FLAG_PRIVILEGED = 2
@@ -27,7 +27,9 @@ DETECTIONS_OK, DETECTIONS_NO_MODEL, DETECTIONS_FAILED = 0, 1, 2
 #: Most boxes one Detections carries (Rust: MAX_DETECTIONS).
 MAX_DETECTIONS = 8
 # SceneCommand.kind (Rust: scene_kind)
-SCENE_MOVE_BASE = 1
+SCENE_MOVE_BASE, SCENE_LOAD = 1, 2
+#: Longest scene name a LOAD_SCENE command carries (Rust: SCENE_NAME_BYTES).
+SCENE_NAME_BYTES = 128
 # PrivilegedState.kind (Rust: mechanism_kind)
 MECH_NONE, MECH_LOCK, MECH_DRAWER = 0, 1, 2
 # PrivilegedState.finger_contacts bits (Rust: finger_contact)
@@ -37,14 +39,14 @@ STATUS_OK, STATUS_SIM_UNSTABLE, STATUS_BAD_COMMAND = 0, 1, 2
 
 #: Rust constant group → (message field, bits?, {Rust name: name of the constant in this module}).
 CONSTANT_GROUPS = {
-    "command_kind": ("ec::JointCommand.kind", False, {"STEP": "STEP", "PING": "PING", "RESET": "RESET", "SHUTDOWN": "SHUTDOWN"}),
+    "command_kind": ("ec::JointCommand.kind", False, {"STEP": "STEP", "PING": "PING", "RESET": "RESET", "SHUTDOWN": "SHUTDOWN", "LOAD": "LOAD"}),
     "command_flags": ("ec::JointCommand.flags", True, {"RENDER": "FLAG_RENDER", "PRIVILEGED": "FLAG_PRIVILEGED", "DETECT": "FLAG_DETECT"}),
     "detections_status": (
         "ec::Detections.status",
         False,
         {"OK": "DETECTIONS_OK", "NO_MODEL": "DETECTIONS_NO_MODEL", "FAILED": "DETECTIONS_FAILED"},
     ),
-    "scene_kind": ("ec::SceneCommand.kind", False, {"MOVE_BASE": "SCENE_MOVE_BASE"}),
+    "scene_kind": ("ec::SceneCommand.kind", False, {"MOVE_BASE": "SCENE_MOVE_BASE", "LOAD_SCENE": "SCENE_LOAD"}),
     "mechanism_kind": ("ec::PrivilegedState.kind", False, {"NONE": "MECH_NONE", "LOCK": "MECH_LOCK", "DRAWER": "MECH_DRAWER"}),
     "finger_contact": ("ec::PrivilegedState.finger_contacts", True, {"LEFT": "FINGER_LEFT", "RIGHT": "FINGER_RIGHT"}),
     "state_status": (
@@ -115,7 +117,13 @@ class SceneCommand(_Message):
         ("dy", ctypes.c_double),
         ("dyaw", ctypes.c_double),
         ("duration", ctypes.c_double),
+        ("seed", ctypes.c_uint64),
+        ("name", ctypes.c_uint8 * SCENE_NAME_BYTES),
     ]
+
+    def scene_name(self) -> str:
+        """The ``LOAD_SCENE`` name (NUL-padded UTF-8)."""
+        return bytes(self.name).split(b"\0", 1)[0].decode("utf-8", errors="replace")
 
 
 class PrivilegedState(_Message):

@@ -49,6 +49,10 @@ pub struct Common {
     /// Record every this many control ticks into each trial's MCAP (0: no recordings).
     #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = super::args::count)]
     record_every: u64,
+    /// Start a sidecar for every trial instead of rebuilding one worker's scene in place (the same
+    /// outcomes, slower: for comparisons and debugging).
+    #[arg(long)]
+    fresh_sidecars: bool,
     /// Print the result as one JSON object.
     #[arg(long)]
     json: bool,
@@ -130,6 +134,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
         }
     };
     let options = TrialsOptions {
+        reuse_sidecars: !c.fresh_sidecars,
         experiment,
         policies,
         scenes: c.scene,

@@ -151,16 +151,17 @@ pub(super) fn hand<'m>(sim: SimSession, robot: &'m RobotFrames) -> Hand<'m, SimR
     ArmEndEffector::new(SimRig::new(sim).with_truth(), &robot.model, robot.end_effector(), ImpedanceGains::default())
 }
 
-/// Starts a session, approaches and grasps the mechanism; `watch` records (if it does) from the
-/// approach on.
+/// Approaches and grasps the mechanism of `sim` (started or loaded for `session`); `watch`
+/// records (if it does) from the approach on.
 pub(super) fn grasp<'m>(
     robot: &'m RobotFrames,
+    sim: SimSession,
     session: &SessionConfig,
     watch: &mut Watch,
     rng: &mut ChaCha8Rng,
     settings: GraspSettings,
 ) -> anyhow::Result<(Hand<'m, SimRig<'static>>, demonstrator::Grasped)> {
-    let mut hand = hand(SimSession::start(session)?, robot);
+    let mut hand = hand(sim, robot);
     let grasped = demonstrator::grasp(&mut hand, rng, settings, watch).map_err(|e| watch.error_of(e, &session.scene))?;
     let plan = &grasped.plan;
     tracing::debug!(scene = %session.scene, seed = session.seed, score = plan.score, nominal = plan.nominal_score, variant = ?plan.variant, flipped = plan.flipped, "grasp plan");

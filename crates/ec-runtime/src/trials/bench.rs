@@ -33,6 +33,7 @@ pub struct TrialsBench {
 pub fn bench(policy: &Path, scene: &str, trials: u32, out: &Path, progress: impl Fn(&str)) -> anyhow::Result<TrialsBench> {
     let urdf = ec_rig::env::default_urdf();
     let options = |workers: usize, dir: &str| TrialsOptions {
+        reuse_sidecars: true,
         experiment: Experiment::Open,
         policies: vec![policy.to_path_buf()],
         scenes: vec![scene.to_string()],

@@ -20,7 +20,8 @@ use ec_rig::frames::{RobotFrames, CAMERA_FRAME};
 use ec_rig::images::{self, BoxAnnotation};
 use ec_rig::messages::{pose_from_wire, PrivilegedState};
 use ec_rig::rig::SimRig;
-use ec_rig::sidecar::{SessionConfig, SimSession};
+use ec_rig::pool::SidecarPool;
+use ec_rig::sidecar::SessionConfig;
 
 use super::observer::{trial_recorder, TrialWatch};
 use super::open::sim_hold_torque;
@@ -164,6 +165,7 @@ pub fn grasp_params(file: Option<&Path>, card: &ModelCard) -> Result<GraspParams
 
 pub(crate) fn run_grasp_trial(
     options: &TrialsOptions,
+    sidecars: &mut SidecarPool,
     robot: &RobotFrames,
     entry: &PolicyEntry,
     params: &GraspParams,
@@ -179,7 +181,7 @@ pub(crate) fn run_grasp_trial(
         bar_proposals: params.bar_proposals,
         ..SessionConfig::default()
     };
-    let mut sim = SimSession::start(&session)?;
+    let mut sim = sidecars.take(&session)?;
     let q_obs = observation_q_at(&robot.model, robot.tcp, &params.observation_pose())?;
     let dt = sim.dt();
     run(&mut sim, &mut JointMove::new(q_obs, 1.0, 0.08), RunLimits::seconds(20.0, dt), |_, _| Ok(())).context("moving to the observation pose")?;
@@ -233,7 +235,7 @@ pub(crate) fn run_grasp_trial(
     let mut sim = seeing.into_sim();
     let hold = ec_control::ArmCommand { tau: sim_hold_torque(&sim), gripper_width: 0.0, gripper_force: params.close_force };
     let (truth, _) = sim.step_privileged(&hold, false).context("reading the final state")?;
-    sim.shutdown()?;
+    sidecars.give_back(&session, sim);
     let recording = match watch.trial.recorder.take() {
         Some(rec) => Some(rec.finish()?.display().to_string()),
         None => None,

@@ -8,6 +8,7 @@ use ec_augment::judge::{judge_open, OpenEvidence};
 use ec_augment::{ContactParams, Phase, Policy};
 use ec_control::{ArmCommand, ArmEndEffector, EeCommand, ImpedanceGains, Interrupt, Plant, RunError};
 use ec_rig::frames::RobotFrames;
+use ec_rig::pool::SidecarPool;
 use ec_rig::sidecar::{SessionConfig, SimError, SimSession};
 use serde_json::json;
 
@@ -16,11 +17,11 @@ use super::types::{scene_seed, Job, PolicyEntry, TrialResult, TrialsOptions, TOP
 
 const SCHEMA_STEP: &str = r#"{"title":"ec.PolicyPhase","description":"The policy step (index) or hold running from this time on.","type":"object","properties":{"timestamp":{"type":"object"},"phase":{"type":"string"},"step":{"type":"integer"}}}"#;
 
-pub(crate) fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &PolicyEntry, policy: &Policy, job: &Job) -> anyhow::Result<TrialResult> {
+pub(crate) fn run_trial(options: &TrialsOptions, sidecars: &mut SidecarPool, robot: &RobotFrames, entry: &PolicyEntry, policy: &Policy, job: &Job) -> anyhow::Result<TrialResult> {
     let wall = Instant::now();
     let seed = scene_seed(options.seed, job.index);
     let session = SessionConfig { scene: job.scene.clone(), seed, urdf: options.urdf.clone(), ..SessionConfig::default() };
-    let planned = crate::demo::establish_grasp(&session, robot, seed)?;
+    let planned = crate::demo::establish_grasp(sidecars.take(&session)?, &session, robot, seed)?;
     let mut sim = planned.sim;
     sim.watch_truth(10);
     let recorder = trial_recorder(options, entry, job, seed, "policy", &[(TOPIC_STEP, "ec.PolicyPhase", SCHEMA_STEP)])?;
@@ -64,7 +65,7 @@ pub(crate) fn run_trial(options: &TrialsOptions, robot: &RobotFrames, entry: &Po
     sim.watch_truth(1);
     let hold = ArmCommand { tau: sim_hold_torque(&sim), gripper_width: 0.0, gripper_force };
     let truth = sim.step_privileged(&hold, false).map(|(t, _)| t).map_err(|e: SimError| anyhow::Error::new(e).context("reading the final state"))?;
-    sim.shutdown()?;
+    sidecars.give_back(&session, sim);
     let recording = match watch.recorder.take() {
         Some(rec) => Some(rec.finish()?.display().to_string()),
         None => None,

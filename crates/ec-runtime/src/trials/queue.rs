@@ -109,6 +109,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
         let (queue, tx, policies, options) = (Arc::clone(&queue), tx.clone(), Arc::clone(&policies), options.clone());
         handles.push(std::thread::spawn(move || -> anyhow::Result<()> {
             let robot = RobotFrames::load(&options.urdf)?;
+            let mut sidecars = ec_rig::pool::SidecarPool::new(options.reuse_sidecars);
             loop {
                 if ec_rig::interrupt::requested() {
                     return Ok(());
@@ -116,8 +117,8 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
                 let Some(job) = queue.lock().unwrap_or_else(|p| p.into_inner()).pop_front() else { return Ok(()) };
                 let entry = &policies[job.policy];
                 let result = match &entry.subject {
-                    Subject::Policy(policy) => run_trial(&options, &robot, entry, policy, &job),
-                    Subject::Detector(params) => run_grasp_trial(&options, &robot, entry, params, &job),
+                    Subject::Policy(policy) => run_trial(&options, &mut sidecars, &robot, entry, policy, &job),
+                    Subject::Detector(params) => run_grasp_trial(&options, &mut sidecars, &robot, entry, params, &job),
                 };
                 if tx.send((job, result)).is_err() {
                     return Ok(());

@@ -49,6 +49,8 @@ pub struct TrialsOptions {
     pub progress: bool,
     /// Grasp trials: a JSON file of `GraspParams` fields that replace the defaults (the rest stay).
     pub grasp_params: Option<PathBuf>,
+    /// One sidecar per worker, its scene rebuilt in place for each trial (else one per trial).
+    pub reuse_sidecars: bool,
 }
 
 /// Why a trial runner cannot start.

@@ -11,7 +11,7 @@ import logging
 import os
 import time
 
-from ..messages import FLAG_DETECT, FLAG_PRIVILEGED, FLAG_RENDER, PING, RESET, SHUTDOWN, STATUS_BAD_COMMAND, STATUS_OK, STEP
+from ..messages import FLAG_DETECT, FLAG_PRIVILEGED, FLAG_RENDER, LOAD, PING, RESET, SCENE_LOAD, SHUTDOWN, STATUS_BAD_COMMAND, STATUS_OK, STEP
 from .doorbell import Doorbell
 
 log = logging.getLogger("ec_perception.sim.sidecar")
@@ -64,6 +64,14 @@ def run_native(sidecar, loop_class) -> int:
                 sidecar.render(0)
                 loop.frame_seq = sidecar.frame_seq
             loop.send_state(seq, STATUS_OK)
+        elif kind == LOAD:
+            request = loop.take_scene_load()
+            loaded = request is not None and sidecar.load(*request)
+            if loaded:
+                loop.rebind(native_addresses(sidecar))
+            elif request is None:
+                log.error("LOAD without a LOAD_SCENE scene command before it")
+            loop.send_state(seq, STATUS_OK if loaded else STATUS_BAD_COMMAND)
         elif kind == SHUTDOWN:
             log.info("shutdown requested")
             loop.send_state(seq, STATUS_OK)
@@ -173,6 +181,14 @@ def run_python(sidecar) -> int:
             status = ok
             if cmd.flags & render:
                 sidecar.render(0)
+        elif kind == LOAD:
+            request = None
+            while (scene := sidecar.scene_commands.receive()) is not None:
+                c = scene.payload().contents
+                if c.kind == SCENE_LOAD:
+                    request = (c.scene_name(), c.seed)
+                del scene
+            status = ok if request is not None and sidecar.load(*request) else bad_command
         elif kind == shutdown:
             log.info("shutdown requested")
             fill_state(cmd.seq, ok)

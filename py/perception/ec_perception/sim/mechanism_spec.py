@@ -4,6 +4,8 @@ built."""
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field, fields, is_dataclass
@@ -257,8 +259,23 @@ def _validate_drawer(path: Path, s: DrawerSpec) -> None:
         _check_color(path, name, color)
 
 
+@functools.lru_cache(maxsize=64)
+def _parsed(path: Path, mtime_ns: int, size: int) -> LockSpec | DrawerSpec:
+    """A spec file parsed once per version of it (a sidecar rebuilds scenes in place, many per second)."""
+    return _parse(path)
+
+
 def load_spec(path: Path) -> LockSpec | DrawerSpec:
     path = Path(path)
+    try:
+        stat = path.stat()
+    except FileNotFoundError:
+        raise SpecError(f"{path}: no such mechanism spec") from None
+    # A copy: callers may change their spec (variants) without changing the cached one.
+    return copy.deepcopy(_parsed(path, stat.st_mtime_ns, stat.st_size))
+
+
+def _parse(path: Path) -> LockSpec | DrawerSpec:
     try:
         table = tomllib.loads(path.read_text())
     except FileNotFoundError:

@@ -49,6 +49,28 @@ def _die_with_parent() -> None:
         pass
 
 
+#: Room for geoms in the rendered scene: the scenes have ~45 (clutter included); MuJoCo's default
+#: of 10 000 costs ~25 ms to allocate with every scene rebuilt in place.
+RENDER_MAX_GEOM = 1000
+
+
+def swap_renderer_model(renderer, model) -> None:
+    """Points a ``mujoco.Renderer`` at another model in its GL context: a new scene and render
+    context (textures, buffers: ~10 ms) instead of a new GL context and renderer (~150 ms with the
+    first draw). Uses the renderer's private fields (mujoco 4.0, pinned); a test checks that the
+    images equal those of a fresh renderer, byte for byte."""
+    mujoco = sys.modules["mujoco"]
+    flags = renderer._scene.flags.copy()
+    renderer._gl_context.make_current()
+    renderer._mjr_context.free()
+    renderer._model = model
+    renderer._scene = mujoco.MjvScene(model=model, maxgeom=RENDER_MAX_GEOM)
+    renderer._scene.flags[:] = flags
+    renderer._mjr_context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+    mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, renderer._mjr_context)
+    renderer._mjr_context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+
+
 class Sidecar:
     """The world, its fixed message buffers and what each request does to them: step, render,
     detect, truth, reset. The loops (``loops.py``) receive the commands and send the answers."""
@@ -64,10 +86,7 @@ class Sidecar:
         self.parent_pid = parent_pid
         # The native loop maps the doorbell itself; the Python loop opens it when it runs.
         self.doorbell_fd = doorbell_fd
-        self.world = World.build(scene, seed, urdf)
-        m, d = self.world.model, self.world.data
-        assert list(self.world.arm_qpos) == list(range(7)) and list(self.world.arm_dof) == list(range(7))
-
+        self.urdf = urdf
         # iceoryx2 ports are opened by the loop that runs: this module's Python ports, or the
         # native loop's own (two iceoryx2 instances in one process must not share a service).
         self.prefix = prefix
@@ -84,18 +103,6 @@ class Sidecar:
         self.state = RobotState()
         self.state_addr = ctypes.addressof(self.state)
         self.state_size = ctypes.sizeof(RobotState)
-        # q, dq, tau_measured, wrench_sensor, gripper_width: one contiguous view, filled from
-        # MuJoCo's sensordata (same order) with a single copy.
-        block = self.world.SENSOR_BLOCK_SIZE
-        assert m.nsensordata >= block
-        self.st_block = np.frombuffer(self.state, dtype=np.float64, count=block, offset=RobotState.q.offset)
-        self.st_cor = np.frombuffer(self.state.coriolis, dtype=np.float64)
-        self.d_sensor = d.sensordata[:block]
-        self.d_bias, self.d_gc = d.qfrc_bias[:7], d.qfrc_gravcomp[:7]
-        self.d_ctrl = d.ctrl[:7]
-        self.gripper_act = m.actuator("gripper").id
-        self.gripper_force = None
-
         self.frame = CameraFrame()
         self.frame.width, self.frame.height = IMAGE_WIDTH, IMAGE_HEIGHT
         self.frame.fx, self.frame.fy, self.frame.cx, self.frame.cy = FX, FY, CX, CY
@@ -103,16 +110,53 @@ class Sidecar:
         self.frame_depth = np.frombuffer(self.frame.depth, dtype=np.float32).reshape(IMAGE_HEIGHT, IMAGE_WIDTH)
         self.frame_seq = 0
         self.detector_host = DetectorHost(model, bar_proposals)
-        self.truth = MechanismTruth(self.world)
-        self.base_motion = BaseMotion(self.world)
         self.renderer = None
         self.camera_name = CAMERA_NAME
         self.image_size = (IMAGE_HEIGHT, IMAGE_WIDTH)
-        self.step_count = 0
-        self.unstable = False
         self._step1, self._step2 = mujoco.mj_step1, mujoco.mj_step2
         self._message_types = (JointCommand, RobotState, CameraFrame, PrivilegedState, SceneCommand, Detections)
-        mujoco.mj_step1(m, d)
+        self.bind(World.build(scene, seed, urdf))
+
+    def bind(self, world) -> None:
+        """Makes ``world`` the one the requests act on, in the state a fresh sidecar starts in:
+        the same for a new process and for a scene rebuilt in place (``load``; a test compares)."""
+        self.world = world
+        m, d = world.model, world.data
+        assert list(world.arm_qpos) == list(range(7)) and list(world.arm_dof) == list(range(7))
+        # q, dq, tau_measured, wrench_sensor, gripper_width: one contiguous view, filled from
+        # MuJoCo's sensordata (same order) with a single copy.
+        block = world.SENSOR_BLOCK_SIZE
+        assert m.nsensordata >= block
+        self.st_block = np.frombuffer(self.state, dtype=np.float64, count=block, offset=type(self.state).q.offset)
+        self.st_cor = np.frombuffer(self.state.coriolis, dtype=np.float64)
+        self.d_sensor = d.sensordata[:block]
+        self.d_bias, self.d_gc = d.qfrc_bias[:7], d.qfrc_gravcomp[:7]
+        self.d_ctrl = d.ctrl[:7]
+        self.gripper_act = m.actuator("gripper").id
+        self.gripper_force = None
+        self.truth = MechanismTruth(world)
+        self.base_motion = BaseMotion(world)
+        if self.renderer is not None:
+            swap_renderer_model(self.renderer, m)
+        self.frame_seq = 0
+        self.step_count = 0
+        self.unstable = False
+        self.mujoco.mj_step1(m, d)
+
+    def load(self, scene: str, seed: int) -> bool:
+        """Rebuilds the world in place (a ``LOAD`` command); False, with the old world kept and the
+        reason logged as ``error: ...``, when the scene cannot be built."""
+        from .world import UnknownSceneError, World
+
+        try:
+            world = World.build(scene, seed, self.urdf)
+        except (UnknownSceneError, FileNotFoundError, ValueError) as e:
+            # The runtime shows a log line that starts with "error: " as the reason.
+            print(f"error: cannot load scene {scene!r}: {e}", file=sys.stderr)
+            return False
+        self.bind(world)
+        log.info("loaded: scene=%s seed=%d", scene, seed)
+        return True
 
     # -- requests ----------------------------------------------------------------------------------
     def fill_state(self, seq: int, status: int) -> None:
@@ -135,7 +179,7 @@ class Sidecar:
         mujoco = self.mujoco
         if self.renderer is None:
             height, width = self.image_size
-            self.renderer = mujoco.Renderer(self.world.model, height, width)
+            self.renderer = mujoco.Renderer(self.world.model, height, width, max_geom=RENDER_MAX_GEOM)
             self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
             self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
         r = self.renderer
