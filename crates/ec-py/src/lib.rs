@@ -229,6 +229,7 @@ fn run_trials(
 ) -> PyResult<Py<PyAny>> {
     let options = ::ec_runtime::trials::TrialsOptions {
         reuse_sidecars: true,
+        ray: None,
         experiment: ::ec_runtime::trials::Experiment::Open,
         policies,
         scenes,

@@ -29,6 +29,9 @@ pub struct SidecarPool {
     /// Sidecars started and scenes rebuilt in place so far (benchmarks, tests).
     pub started: u32,
     pub loaded: u32,
+    /// Log the commands of every session handed out; the log of the latest one given back.
+    pub log_commands: bool,
+    pub last_log: Option<Vec<crate::sidecar::LoggedCommand>>,
 }
 
 impl SidecarPool {
@@ -36,13 +39,21 @@ impl SidecarPool {
 
     /// `reuse: false` starts a sidecar for every session (the reference the benchmark compares with).
     pub fn new(reuse: bool) -> Self {
-        Self { reuse, idle: Vec::new(), started: 0, loaded: 0 }
+        Self { reuse, idle: Vec::new(), started: 0, loaded: 0, log_commands: false, last_log: None }
     }
 
     /// A session of `config`, in the state a fresh sidecar starts in. A held sidecar that fails to
     /// rebuild (it died between sessions) is replaced by a new one; a scene that cannot be built
     /// is an error either way.
     pub fn take(&mut self, config: &SessionConfig) -> Result<SimSession, SimError> {
+        let mut sim = self.take_session(config)?;
+        if self.log_commands {
+            sim.log_commands();
+        }
+        Ok(sim)
+    }
+
+    fn take_session(&mut self, config: &SessionConfig) -> Result<SimSession, SimError> {
         let key = ProcessKey::of(config);
         if let Some(at) = self.idle.iter().position(|(k, _)| *k == key) {
             let (_, mut sim) = self.idle.remove(at);
@@ -60,7 +71,8 @@ impl SidecarPool {
     }
 
     /// Keeps `sim` (started for `config`) for a later [`Self::take`]; without reuse it is shut down.
-    pub fn give_back(&mut self, config: &SessionConfig, sim: SimSession) {
+    pub fn give_back(&mut self, config: &SessionConfig, mut sim: SimSession) {
+        self.last_log = sim.command_log.take();
         if !self.reuse {
             let _ = sim.shutdown();
             return;

@@ -24,11 +24,11 @@ use ec_control::{ArmCommand, ArmState, JointVector, Plant};
 use nalgebra::Vector6;
 
 use crate::env;
-use supervise::{patience_for, proc_sample, Patience, Watch};
 use crate::ipc::{FrameSample, IpcError, Ports};
 use crate::messages::{
     command_flags, command_kind, scene_kind, state_status, Detections, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF, SCENE_NAME_BYTES,
 };
+use supervise::{patience_for, proc_sample, Patience, Watch};
 
 /// A stopped or idle sidecar that has not answered a command within this time is reported.
 pub const RESPONSE_TIMEOUT: Duration = Duration::from_millis(1000);
@@ -123,8 +123,40 @@ impl Default for SessionConfig {
     }
 }
 
+/// Where a session's wall time went, from the runtime's side of the exchanges (`ec bench trials`
+/// splits stepping from IPC with MuJoCo's rate measured alone). Reset by [`SimSession::load`].
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
+pub struct ExchangeTimes {
+    /// Starting the process (0 for a scene rebuilt in place) and building the scene in place.
+    pub start_s: f64,
+    pub load_s: f64,
+    /// Steps answered without a camera frame (plain and with truth), and their round trips.
+    pub steps: u64,
+    pub step_s: f64,
+    /// Steps that rendered (with or without a detection), their round trips, and how many of
+    /// them ran the detector.
+    pub renders: u64,
+    pub render_s: f64,
+    pub detects: u64,
+    /// The detector's own time inside those round trips (the sidecar's measurement).
+    pub inference_s: f64,
+}
+
+/// A command as the sidecar received it, for a replay of the same work in one process
+/// (`ec bench trials` times MuJoCo, rendering and the detector alone that way).
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LoggedCommand {
+    Step { tau: [f64; ARM_DOF], gripper_width: f64, gripper_force: f64, flags: u32 },
+    MoveBase { dx: f64, dy: f64, dyaw: f64, duration: f64 },
+}
+
 /// A running sidecar and our ports to it.
 pub struct SimSession {
+    /// Every step and base move since [`Self::log_commands`] (None: not logging).
+    pub command_log: Option<Vec<LoggedCommand>>,
+    /// Where the session's time went so far.
+    pub times: ExchangeTimes,
     ports: Ports,
     child: Option<Child>,
     log: Arc<Mutex<VecDeque<String>>>,
@@ -156,6 +188,7 @@ pub fn arm_state(raw: &RobotState) -> ArmState {
 impl SimSession {
     /// Starts the sidecar for `config` and waits for its first state.
     pub fn start(config: &SessionConfig) -> Result<Self, SimError> {
+        let started = Instant::now();
         let python = env::python();
         if !python.exists() {
             return Err(SimError::MissingPython { path: python, hint: env::SETUP_HINT });
@@ -209,6 +242,8 @@ impl SimSession {
                 .ok();
         }
         let mut session = Self {
+            command_log: None,
+            times: ExchangeTimes::default(),
             ports,
             child: Some(child),
             log,
@@ -224,6 +259,7 @@ impl SimSession {
         let startup = Patience { liveness: STARTUP_TIMEOUT, limit: STARTUP_TIMEOUT };
         session.raw = session.wait_for(0, startup, "while starting")?;
         session.state = arm_state(&session.raw);
+        session.times.start_s = started.elapsed().as_secs_f64();
         Ok(session)
     }
 
@@ -264,12 +300,27 @@ impl SimSession {
 
     /// Sends one command and waits for its answer.
     pub fn exchange(&mut self, kind: u32, flags: u32, command: &ArmCommand) -> Result<&RobotState, SimError> {
+        let exchange = Instant::now();
         self.seq += 1;
         let tau: [f64; ARM_DOF] = command.tau.into();
+        if let Some(log) = self.command_log.as_mut().filter(|_| kind == command_kind::STEP) {
+            log.push(LoggedCommand::Step { tau, gripper_width: command.gripper_width, gripper_force: command.gripper_force, flags });
+        }
         self.ports.send(JointCommand { seq: self.seq, kind, flags, tau, gripper_width: command.gripper_width, gripper_force: command.gripper_force })?;
         let patience = patience_for(flags, self.rendered);
         self.raw = self.wait_for(self.seq, patience, "during the session")?;
         self.rendered |= flags & command_flags::RENDER != 0;
+        if kind == command_kind::STEP {
+            let took = exchange.elapsed().as_secs_f64();
+            if flags & command_flags::RENDER != 0 {
+                self.times.renders += 1;
+                self.times.render_s += took;
+                self.times.detects += u64::from(flags & command_flags::DETECT != 0);
+            } else {
+                self.times.steps += 1;
+                self.times.step_s += took;
+            }
+        }
         self.last_status = self.raw.status;
         if self.raw.status == state_status::SIM_UNSTABLE {
             return Err(SimError::Unstable { time: self.raw.time });
@@ -288,7 +339,9 @@ impl SimSession {
     /// detect request); returns the frame and the detections.
     pub fn step_detect(&mut self, command: &ArmCommand) -> Result<(Option<FrameSample>, Option<Detections>), SimError> {
         self.exchange(command_kind::STEP, command_flags::RENDER | command_flags::DETECT, command)?;
-        Ok((self.ports.latest_frame()?, self.ports.latest_detections()?))
+        let detections = self.ports.latest_detections()?;
+        self.times.inference_s += detections.map_or(0.0, |d| d.inference_us as f64 * 1e-6);
+        Ok((self.ports.latest_frame()?, detections))
     }
 
     /// One step that also returns the simulator's truth (for the scripted demonstrator and success
@@ -311,6 +364,9 @@ impl SimSession {
     pub fn move_base(&mut self, dx: f64, dy: f64, dyaw: f64, duration: f64) -> Result<(), SimError> {
         self.seq += 1;
         let command = SceneCommand { seq: self.seq, kind: scene_kind::MOVE_BASE, dx, dy, dyaw, duration: duration.max(0.0), ..SceneCommand::default() };
+        if let Some(log) = self.command_log.as_mut() {
+            log.push(LoggedCommand::MoveBase { dx, dy, dyaw, duration: command.duration });
+        }
         self.ports.scene.send_copy(command).map_err(|e| IpcError::Iceoryx { what: "send scene command", detail: format!("{e:?}") })?;
         Ok(())
     }
@@ -319,6 +375,7 @@ impl SimSession {
     /// a sidecar started with them is in, byte for byte (a test), at a fraction of a start's cost.
     /// The process-wide settings (URDF, stepping, model) stay.
     pub fn load(&mut self, scene: &str, seed: u64) -> Result<(), SimError> {
+        let started = Instant::now();
         let mut name = [0u8; SCENE_NAME_BYTES];
         if scene.len() > name.len() {
             return Err(SimError::LoadFailed { scene: scene.into(), log: vec![format!("error: scene names are at most {SCENE_NAME_BYTES} bytes")] });
@@ -336,7 +393,17 @@ impl SimSession {
         self.truth = None;
         self.truth_every = 0;
         self.rendered = false;
+        self.times = ExchangeTimes { load_s: started.elapsed().as_secs_f64(), ..ExchangeTimes::default() };
+        if let Some(log) = self.command_log.as_mut() {
+            log.clear();
+        }
         Ok(())
+    }
+
+    /// Starts logging every command from now on ([`Self::command_log`]); a [`Self::load`] keeps
+    /// logging into a fresh log.
+    pub fn log_commands(&mut self) {
+        self.command_log = Some(Vec::new());
     }
 
     /// Round trip without stepping (benchmarks).

@@ -345,7 +345,8 @@ pub fn run_vision(
         Some(m) if trials > 0 => {
             progress("grasp trials");
             let trial_options = crate::trials::TrialsOptions {
-        reuse_sidecars: true,
+                reuse_sidecars: true,
+                ray: None,
                 experiment: crate::trials::Experiment::Grasp,
                 policies: vec![m.to_path_buf()],
                 scenes: vec![grasp_demo.scene.clone()],

@@ -84,4 +84,3 @@ pub(super) fn proc_sample(pid: u32) -> Option<(char, u64)> {
     let stime: u64 = rest.next()?.parse().ok()?;
     Some((state, utime + stime))
 }
-

@@ -28,18 +28,32 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Opening trials: wall time per trial, trials per second with 1 and 2 workers, sidecar
-    /// restart vs reset, simulated-to-wall ratio, and the projected 300-trial lock table.
-    #[command(after_help = "Examples:\n  ec bench trials\n  ec bench trials --policy aug.json --scene lock2 --trials 10 --json")]
+    /// Trials: one trial's wall time by part (sidecar start, scene build, MuJoCo stepping,
+    /// rendering, detector inference, IPC and waiting, recording, judging, control), its overhead
+    /// ratio over the stepping, rendering and inference it needs (its own commands replayed in one
+    /// process, each timed alone), the in-place scene rebuild, and trials/s with 1, 2 and 4
+    /// workers; opening trials, and grasp trials with --model.
+    #[command(
+        after_help = "Examples:\n  ec bench trials\n  ec bench trials --policy aug.json --model lock1-aug.pt --trials 8 --json\n  ec bench trials --model drawer1-aug.pt --grasp-scene drawer1:background --workers 1,2"
+    )]
     Trials {
-        /// The policy to run (default: recorded and augmented from a lock 1 demonstration first).
+        /// The opening policy (default: recorded and augmented from a lock 1 demonstration first).
         #[arg(long, value_name = "FILE.json")]
         policy: Option<std::path::PathBuf>,
         #[arg(long, default_value = "lock1")]
         scene: String,
+        /// A grasp detector: grasp trials are measured too.
+        #[arg(long, value_name = "FILE.pt")]
+        model: Option<std::path::PathBuf>,
+        /// The grasp trials' scene (default: --scene).
+        #[arg(long)]
+        grasp_scene: Option<String>,
         /// Trials per measurement.
-        #[arg(long, default_value_t = 6)]
+        #[arg(long, default_value_t = 8)]
         trials: u32,
+        /// Worker counts for the throughput, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
+        workers: Vec<usize>,
         #[arg(long)]
         json: bool,
     },
@@ -68,7 +82,9 @@ pub enum Command {
 
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     match command {
-        Command::Trials { policy, scene, trials, json } => bench_trials(policy, &scene, trials, json)?,
+        Command::Trials { policy, scene, model, grasp_scene, trials, workers, json } => {
+            bench_trials(policy, &scene, model, grasp_scene, trials, &workers, json)?
+        }
         Command::Loop { steps, scene, json } => bench_loop(steps, &scene, json)?,
         Command::Scene { steps, json } => bench_scene(steps, json)?,
         Command::Vision { demo, model, images, trials, json } => bench_vision(demo, model, images, trials, json)?,
@@ -138,8 +154,17 @@ fn lock1_demonstration(dir: &std::path::Path) -> anyhow::Result<std::path::PathB
     Ok(ec_runtime::demo::record(&options)?.out)
 }
 
-fn bench_trials(policy: Option<std::path::PathBuf>, scene: &str, trials: u32, json: bool) -> anyhow::Result<()> {
+fn bench_trials(
+    policy: Option<std::path::PathBuf>,
+    scene: &str,
+    model: Option<std::path::PathBuf>,
+    grasp_scene: Option<String>,
+    trials: u32,
+    workers: &[usize],
+    json: bool,
+) -> anyhow::Result<()> {
     anyhow::ensure!(trials >= 2, "--trials: need at least 2, got {trials}");
+    anyhow::ensure!(!workers.is_empty() && !workers.contains(&0), "--workers: give worker counts of at least 1, e.g. 1,2,4");
     let work = work_dir("trials")?;
     let policy = match policy {
         Some(p) => p,
@@ -159,23 +184,36 @@ fn bench_trials(policy: Option<std::path::PathBuf>, scene: &str, trials: u32, js
             out
         }
     };
-    let result = ec_runtime::trials::bench(&policy, scene, trials, &work.join("trials"), progress);
+    use ec_runtime::trials::{BenchKind, Experiment};
+    let mut kinds = vec![BenchKind { experiment: Experiment::Open, subject: policy, scene: scene.to_string() }];
+    if let Some(model) = model {
+        kinds.push(BenchKind { experiment: Experiment::Grasp, subject: model, scene: grasp_scene.unwrap_or_else(|| scene.to_string()) });
+    }
+    let result = ec_runtime::trials::bench(&kinds, trials, workers, &work.join("trials"), progress);
     let _ = std::fs::remove_dir_all(&work);
     let result = result?;
     if json {
         println!("{}", serde_json::to_string(&result)?);
         return Ok(());
     }
-    println!(
-        "per trial         {:.2} s wall ({:.1} s simulated, {:.1}x real time inside a trial)",
-        result.wall_s_per_trial, result.simulated_s_per_trial, result.sim_over_wall
-    );
-    println!(
-        "throughput        {:.2} trials/s with 1 worker, {:.2} with 2 ({:.2}x)",
-        result.trials_per_s_1_worker, result.trials_per_s_2_workers, result.speedup_2_over_1
-    );
-    println!("sidecar           restart {:.2} s, reset {:.4} s", result.sidecar_restart_s, result.sidecar_reset_s);
-    println!("lock table        300 trials in {:.0} s projected with 2 workers (goal <= 600 s)", result.projected_lock_table_s);
+    for k in &result.kinds {
+        println!("{} trials on {} ({} per measurement, {} cores)", k.kind, k.scene, k.trials, result.cores);
+        println!(
+            "  per trial       {:.2} s wall ({:.2} s with a sidecar started per trial), {:.1} s simulated",
+            k.wall_s_per_trial, k.fresh_sidecar_wall_s_per_trial, k.simulated_s_per_trial
+        );
+        for p in &k.parts {
+            println!("    {:<22} {:>7.3} s {:>5.1} %", p.name, p.seconds, 100.0 * p.share);
+        }
+        println!("  sidecar start   {:.2} s once per worker; scene rebuilt in place in {:.1} ms", k.sidecar_start_s, k.scene_build_ms);
+        println!(
+            "  overhead ratio  {:.2} (wall over stepping + rendering + inference timed alone); recording {:.1} % of the wall time",
+            k.overhead_ratio,
+            100.0 * k.recording_share
+        );
+        let rates: Vec<String> = k.throughput.iter().map(|t| format!("{} worker(s) {:.2}/s ({:.2}x)", t.workers, t.trials_per_s, t.speedup)).collect();
+        println!("  throughput      {}", rates.join(", "));
+    }
     Ok(())
 }
 

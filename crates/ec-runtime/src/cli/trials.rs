@@ -49,6 +49,11 @@ pub struct Common {
     /// Record every this many control ticks into each trial's MCAP (0: no recordings).
     #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = super::args::count)]
     record_every: u64,
+    /// Run the trials as tasks on a Ray cluster (`auto`: the one this machine belongs to; or
+    /// HOST:PORT), in batches, instead of local workers; results come back into --out as in a
+    /// local run. Needs Ray: ./scripts/setup.sh --with-ray (README, "Scaling out").
+    #[arg(long, value_name = "ADDRESS")]
+    ray: Option<String>,
     /// Start a sidecar for every trial instead of rebuilding one worker's scene in place (the same
     /// outcomes, slower: for comparisons and debugging).
     #[arg(long)]
@@ -101,6 +106,13 @@ pub enum Command {
         after_help = "Example:\n  ec trials strip runs/grasp/recordings/aug-*/lock1/trial-000.mcap runs/grasp/recordings/baseline-*/lock1/trial-000.mcap --label augmented --label baseline --out docs/images/grasp_trials.png"
     )]
     Strip(Figure),
+    /// Runs one batch of trials as a cluster task does (`--ray` starts these on its nodes): the
+    /// batch file names the run's options and jobs; one JSON line per finished trial on stdout.
+    #[command(after_help = "Example (what a Ray task runs):\n  ec trials worker /tmp/task-3/batch.json")]
+    Worker {
+        #[arg(value_name = "BATCH.json")]
+        batch: PathBuf,
+    },
 }
 
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
@@ -114,6 +126,10 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
             }
             let status = command.arg("--out").arg(&out).status()?;
             return Ok(if status.success() { ExitCode::SUCCESS } else { ExitCode::from(status.code().unwrap_or(1).clamp(1, 255) as u8) });
+        }
+        Command::Worker { batch } => {
+            let interrupted = trials::run_worker(&batch)?;
+            return Ok(if interrupted { ExitCode::from(ec_rig::interrupt::exit_code().unwrap_or(130)) } else { ExitCode::SUCCESS });
         }
         Command::Open(a) => (Experiment::Open, a.policies, a.common),
         Command::Grasp(a) => {
@@ -135,6 +151,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     };
     let options = TrialsOptions {
         reuse_sidecars: !c.fresh_sidecars,
+        ray: c.ray,
         experiment,
         policies,
         scenes: c.scene,

@@ -21,7 +21,14 @@ pub fn grasped_steps_per_s(session: &SessionConfig, steps: u64) -> anyhow::Resul
     let robot = RobotFrames::load(&session.urdf)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0xBE7C);
     let mut watch = Watch::new(&robot, None);
-    let (hand, grasped) = grasp(&robot, SimSession::start(session)?, session, &mut watch, &mut rng, GraspSettings { approach_distance: 0.12, approach_frames: 0, bar_turns: true })?;
+    let (hand, grasped) = grasp(
+        &robot,
+        SimSession::start(session)?,
+        session,
+        &mut watch,
+        &mut rng,
+        GraspSettings { approach_distance: 0.12, approach_frames: 0, bar_turns: true },
+    )?;
     // Plain steps from here (no truth): a fresh Cartesian adapter over the session, posture
     // following the arm as the grasp left it.
     let sim = hand.into_inner().into_sim();
@@ -56,7 +63,14 @@ pub fn probe(session: &SessionConfig, probe: Probe) -> anyhow::Result<ProbeResul
     let robot = RobotFrames::load(&session.urdf)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0x9B0B);
     let mut watch = Watch::new(&robot, None);
-    let (mut hand, grasped) = grasp(&robot, SimSession::start(session)?, session, &mut watch, &mut rng, GraspSettings { approach_distance: 0.15, approach_frames: 0, bar_turns: true })?;
+    let (mut hand, grasped) = grasp(
+        &robot,
+        SimSession::start(session)?,
+        session,
+        &mut watch,
+        &mut rng,
+        GraspSettings { approach_distance: 0.15, approach_frames: 0, bar_turns: true },
+    )?;
     let gripper_width = hand.state().gripper_width;
     let outcome = demonstrator::probe(&mut hand, &grasped, probe, &mut watch).map_err(|e| watch.error_of(e, &session.scene))?;
     hand.into_inner().into_sim().shutdown()?;

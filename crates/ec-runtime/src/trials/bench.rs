@@ -1,104 +1,211 @@
-//! `ec bench trials`: what an opening trial costs.
+//! `ec bench trials`: where a trial's wall time goes, its overhead over the simulation work it
+//! cannot do without (MuJoCo's steps, the renders and the detector, each timed alone in one
+//! process by replaying the trial's own commands), and the throughput with 1, 2 and 4 workers.
 
-use std::path::Path;
-use std::time::Instant;
+use std::path::{Path, PathBuf};
 
-use ec_rig::sidecar::{SessionConfig, SimSession};
-use serde::Serialize;
+use anyhow::Context;
+use ec_rig::frames::RobotFrames;
+use ec_rig::pool::SidecarPool;
+use ec_rig::sidecar::LoggedCommand;
+use serde::{Deserialize, Serialize};
 
-use super::queue::run_trials;
-use super::types::{Experiment, TrialResult, TrialsOptions};
+use super::grasp::run_grasp_trial;
+use super::open::run_trial;
+use super::queue::{load_entries, run_trials};
+use super::types::{Experiment, Job, Subject, TrialResult, TrialsOptions};
 
-/// `ec bench trials`: what an opening trial costs.
-#[derive(Debug, Clone, Serialize)]
-pub struct TrialsBench {
-    pub trials: u32,
+/// One kind of trial to measure.
+#[derive(Debug, Clone)]
+pub struct BenchKind {
+    pub experiment: Experiment,
+    /// The policy (open) or the detector (grasp).
+    pub subject: PathBuf,
     pub scene: String,
-    /// Wall seconds per trial with one worker (sidecar start, privileged grasp, policy, judge).
-    pub wall_s_per_trial: f64,
-    pub trials_per_s_1_worker: f64,
-    pub trials_per_s_2_workers: f64,
-    pub speedup_2_over_1: f64,
-    /// Starting and stopping a sidecar with the scene (s), and resetting a running one (s).
-    pub sidecar_restart_s: f64,
-    pub sidecar_reset_s: f64,
-    /// Simulated seconds per wall second inside a trial (one worker).
-    pub sim_over_wall: f64,
-    pub simulated_s_per_trial: f64,
-    /// 3 locks × 2 methods × 50 trials at the 2-worker rate (goal ≤ 600 s).
-    pub projected_lock_table_s: f64,
 }
 
-/// Measures trials of `policy` on `scene`: `trials` with one worker, then with two.
-pub fn bench(policy: &Path, scene: &str, trials: u32, out: &Path, progress: impl Fn(&str)) -> anyhow::Result<TrialsBench> {
-    let urdf = ec_rig::env::default_urdf();
-    let options = |workers: usize, dir: &str| TrialsOptions {
+#[derive(Debug, Clone, Serialize)]
+pub struct TrialsBench {
+    pub cores: usize,
+    pub kinds: Vec<KindBench>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct KindBench {
+    pub kind: String,
+    pub scene: String,
+    pub trials: u32,
+    /// Mean wall seconds per trial with one worker: one sidecar rebuilt in place for each trial,
+    /// and (the reference) a sidecar started for every trial.
+    pub wall_s_per_trial: f64,
+    pub fresh_sidecar_wall_s_per_trial: f64,
+    /// One trial's wall time by part (means over the trials after the first, whose sidecar start
+    /// is shown separately: a worker pays it once).
+    pub parts: Vec<Part>,
+    /// The same trials' commands replayed in one process, each kind of work timed alone (s).
+    pub alone: Alone,
+    /// Wall time over the alone-timed stepping, rendering and inference (recording and the
+    /// in-place scene rebuild included; target: open ≤ 1.5, grasp ≤ 1.6).
+    pub overhead_ratio: f64,
+    /// Recording's share of the wall time (target ≤ 0.05).
+    pub recording_share: f64,
+    pub scene_build_ms: f64,
+    pub sidecar_start_s: f64,
+    pub simulated_s_per_trial: f64,
+    pub throughput: Vec<Throughput>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Part {
+    pub name: &'static str,
+    pub seconds: f64,
+    pub share: f64,
+}
+
+/// What `python -m ec_perception.sim.bench replay` measured, summed over the steady trials.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct Alone {
+    pub steps: u64,
+    pub mujoco_s: f64,
+    pub renders: u64,
+    pub render_s: f64,
+    pub detects: u64,
+    pub inference_s: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Throughput {
+    pub workers: usize,
+    pub trials_per_s: f64,
+    /// Over the one-worker rate measured in the same run.
+    pub speedup: f64,
+}
+
+fn options(kind: &BenchKind, trials: u32, workers: usize, out: PathBuf) -> TrialsOptions {
+    TrialsOptions {
         reuse_sidecars: true,
-        experiment: Experiment::Open,
-        policies: vec![policy.to_path_buf()],
-        scenes: vec![scene.to_string()],
+        ray: None,
+        experiment: kind.experiment,
+        policies: vec![kind.subject.clone()],
+        scenes: vec![kind.scene.clone()],
         n: trials,
         seed: 77,
         workers,
-        out: out.join(dir),
+        out,
         record_every: 10,
-        time_limit_s: 60.0,
+        time_limit_s: if kind.experiment == Experiment::Grasp { 120.0 } else { 60.0 },
         grasp_params: None,
-        urdf: urdf.clone(),
+        urdf: ec_rig::env::default_urdf(),
         progress: false,
-    };
-    let _ = std::fs::remove_dir_all(out);
-    progress("trials with 1 worker");
-    let one = run_trials(&options(1, "one"))?;
-    progress("trials with 2 workers");
-    let two = run_trials(&options(2, "two"))?;
-    let results: Vec<TrialResult> = walk_results(&out.join("one"));
-    let sim: f64 = results.iter().map(|r| r.sim_time_s).sum::<f64>() / results.len().max(1) as f64;
-    let wall_in: f64 = results.iter().map(|r| r.wall_time_s).sum::<f64>() / results.len().max(1) as f64;
-    progress("sidecar restart and reset");
-    let session = SessionConfig { scene: scene.to_string(), seed: 77, urdf, ..SessionConfig::default() };
-    let t = Instant::now();
-    let k = 3;
-    for _ in 0..k {
-        SimSession::start(&session)?.shutdown()?;
     }
-    let restart = t.elapsed().as_secs_f64() / f64::from(k);
-    let mut sim_session = SimSession::start(&session)?;
-    let t = Instant::now();
-    for _ in 0..10 {
-        sim_session.reset()?;
-    }
-    let reset = t.elapsed().as_secs_f64() / 10.0;
-    sim_session.shutdown()?;
-    let per_s_1 = f64::from(trials) / one.wall_s;
-    let per_s_2 = f64::from(trials) / two.wall_s;
-    Ok(TrialsBench {
-        trials,
-        scene: scene.to_string(),
-        wall_s_per_trial: one.wall_s / f64::from(trials),
-        trials_per_s_1_worker: per_s_1,
-        trials_per_s_2_workers: per_s_2,
-        speedup_2_over_1: per_s_2 / per_s_1,
-        sidecar_restart_s: restart,
-        sidecar_reset_s: reset,
-        sim_over_wall: sim / wall_in.max(1e-9),
-        simulated_s_per_trial: sim,
-        projected_lock_table_s: 300.0 / per_s_2,
-    })
 }
 
-fn walk_results(dir: &Path) -> Vec<TrialResult> {
+/// Measures each of `kinds` with `trials` trials per measurement; `worker_counts` for throughput.
+pub fn bench(kinds: &[BenchKind], trials: u32, worker_counts: &[usize], out: &Path, progress: impl Fn(&str)) -> anyhow::Result<TrialsBench> {
+    anyhow::ensure!(trials >= 2, "--trials: need at least 2, got {trials}");
+    let _ = std::fs::remove_dir_all(out);
+    let mut results = Vec::new();
+    for kind in kinds {
+        let name = kind.experiment.name();
+        progress(&format!("{name}: {trials} trials with their commands logged, then replayed alone"));
+        let logged = logged_trials(&options(kind, trials, 1, out.join(format!("{name}-logged"))))?;
+        let mut alone = Alone::default();
+        for (i, (result, log)) in logged.iter().enumerate().skip(1) {
+            let replayed = replay(kind, result, log, &out.join(format!("{name}-log-{i}.jsonl")))?;
+            alone.steps += replayed.steps;
+            alone.mujoco_s += replayed.mujoco_s;
+            alone.renders += replayed.renders;
+            alone.render_s += replayed.render_s;
+            alone.detects += replayed.detects;
+            alone.inference_s += replayed.inference_s;
+        }
+        let steady: Vec<&TrialResult> = logged.iter().skip(1).map(|(r, _)| r).collect();
+        let count = steady.len() as f64;
+        let timing = |f: &dyn Fn(&super::types::TrialTiming) -> f64| steady.iter().filter_map(|r| r.timing.as_ref()).map(f).sum::<f64>() / count;
+        let wall = timing(&|t| t.wall_s);
+        let exchanges = timing(&|t| t.sidecar.step_s + t.sidecar.render_s);
+        let per = |s: f64| s / count;
+        let needed = per(alone.mujoco_s + alone.render_s + alone.inference_s);
+        let mut parts = vec![
+            ("scene build (in place)", timing(&|t| t.sidecar.load_s)),
+            ("MuJoCo stepping", per(alone.mujoco_s)),
+            ("rendering", per(alone.render_s)),
+            ("detector inference", per(alone.inference_s)),
+            ("IPC and waiting", exchanges - needed),
+            ("recording", timing(&|t| t.recording_s)),
+            ("judging", timing(&|t| t.judging_s)),
+            ("control and planning", timing(&|t| t.other_s)),
+        ];
+        parts.retain(|(name, s)| *s != 0.0 || !matches!(*name, "rendering" | "detector inference"));
+        let recording = timing(&|t| t.recording_s);
+
+        let mut throughput = Vec::new();
+        for &workers in worker_counts {
+            progress(&format!("{name}: {trials} trials with {workers} worker(s)"));
+            let report = run_trials(&options(kind, trials, workers, out.join(format!("{name}-{workers}w"))))?;
+            let rate = f64::from(trials) / report.wall_s;
+            let one = throughput.first().map_or(rate, |t: &Throughput| t.trials_per_s);
+            throughput.push(Throughput { workers, trials_per_s: rate, speedup: rate / one });
+        }
+        progress(&format!("{name}: {trials} trials with a sidecar started for each"));
+        let fresh = run_trials(&TrialsOptions { reuse_sidecars: false, ..options(kind, trials, 1, out.join(format!("{name}-fresh"))) })?;
+        let first = logged.first().and_then(|(r, _)| r.timing);
+        results.push(KindBench {
+            kind: name.to_string(),
+            scene: kind.scene.clone(),
+            trials,
+            wall_s_per_trial: throughput.first().map_or(f64::NAN, |t| 1.0 / t.trials_per_s),
+            fresh_sidecar_wall_s_per_trial: fresh.wall_s / f64::from(trials),
+            parts: parts.into_iter().map(|(name, seconds)| Part { name, seconds, share: seconds / wall }).collect(),
+            alone,
+            overhead_ratio: wall / needed,
+            recording_share: recording / wall,
+            scene_build_ms: 1e3 * timing(&|t| t.sidecar.load_s),
+            sidecar_start_s: first.map_or(f64::NAN, |t| t.sidecar.start_s),
+            simulated_s_per_trial: steady.iter().map(|r| r.sim_time_s).sum::<f64>() / count,
+            throughput,
+        });
+    }
+    Ok(TrialsBench { cores: std::thread::available_parallelism().map_or(1, |n| n.get()), kinds: results })
+}
+
+/// Runs the trials one after another on one worker's sidecar, logging each one's commands.
+fn logged_trials(options: &TrialsOptions) -> anyhow::Result<Vec<(TrialResult, Vec<LoggedCommand>)>> {
+    let entries = load_entries(options)?;
+    let entry = entries.first().context("no policy to trial")?;
+    let robot = RobotFrames::load(&options.urdf)?;
+    let mut pool = SidecarPool::new(true);
+    pool.log_commands = true;
     let mut out = Vec::new();
-    let mut stack = vec![dir.join("results")];
-    while let Some(d) = stack.pop() {
-        for entry in std::fs::read_dir(&d).into_iter().flatten().flatten() {
-            let p = entry.path();
-            if p.is_dir() {
-                stack.push(p);
-            } else if let Some(r) = std::fs::read_to_string(&p).ok().and_then(|t| serde_json::from_str(&t).ok()) {
-                out.push(r);
-            }
+    for index in 0..options.n {
+        let job = Job { policy: 0, scene: options.scenes[0].clone(), index };
+        let result = match &entry.subject {
+            Subject::Policy(policy) => run_trial(options, &mut pool, &robot, entry, policy, &job)?,
+            Subject::Detector(params) => run_grasp_trial(options, &mut pool, &robot, entry, params, &job)?,
+        };
+        out.push((result, pool.last_log.take().unwrap_or_default()));
+    }
+    Ok(out)
+}
+
+/// Replays `log` (the commands of `result`'s trial) in one Python process, timing each part alone.
+fn replay(kind: &BenchKind, result: &TrialResult, log: &[LoggedCommand], file: &Path) -> anyhow::Result<Alone> {
+    let mut text = String::new();
+    for command in log {
+        text.push_str(&serde_json::to_string(command)?);
+        text.push('\n');
+    }
+    std::fs::write(file, text).with_context(|| format!("writing {}", file.display()))?;
+    let mut command = ec_rig::env::perception_module("sim.bench")?;
+    command.args(["replay", "--scene", &result.scene, "--seed", &result.scene_seed.to_string(), "--log"]).arg(file);
+    if kind.experiment == Experiment::Grasp {
+        command.arg("--model").arg(&kind.subject);
+        if result.grasp.as_ref().and_then(|g| g.params).is_some_and(|p| !p.bar_proposals) {
+            command.arg("--no-bar-proposals");
         }
     }
-    out
+    let output = command.env("MUJOCO_GL", std::env::var("MUJOCO_GL").unwrap_or_else(|_| "egl".into())).output().context("running the replay")?;
+    anyhow::ensure!(output.status.success(), "the replay failed: {}", String::from_utf8_lossy(&output.stderr).lines().last().unwrap_or(""));
+    let alone: Alone = serde_json::from_slice(&output.stdout).context("parsing the replay's JSON")?;
+    Ok(alone)
 }

@@ -19,13 +19,13 @@ use serde_json::json;
 use ec_rig::frames::{RobotFrames, CAMERA_FRAME};
 use ec_rig::images::{self, BoxAnnotation};
 use ec_rig::messages::{pose_from_wire, PrivilegedState};
-use ec_rig::rig::SimRig;
 use ec_rig::pool::SidecarPool;
+use ec_rig::rig::SimRig;
 use ec_rig::sidecar::SessionConfig;
 
 use super::observer::{trial_recorder, TrialWatch};
 use super::open::sim_hold_torque;
-use super::types::{scene_seed, GraspDetails, Job, PolicyEntry, TrialResult, TrialsOptions, TOPIC_STEP};
+use super::types::{scene_seed, GraspDetails, Job, PolicyEntry, TrialResult, TrialTiming, TrialsOptions, TOPIC_STEP};
 use crate::model_card::ModelCard;
 
 /// The hook: the mechanism moves by up to this much (m, m, rad) during the first seconds; a
@@ -230,16 +230,16 @@ pub(crate) fn run_grasp_trial(
         Err(e) => return Err(anyhow::anyhow!("{e}")),
     };
     let sim_time = hand.state().time - t0;
+    let judging = Instant::now();
+    let recording_before = watch.trial.recording_s;
     let seeing = hand.into_inner();
     let (looks_failed, inference_us, detect_requests) = (seeing.counts.detector_failures, seeing.counts.inference_us, seeing.counts.detect_requests);
     let mut sim = seeing.into_sim();
+    let sidecar_times = sim.times;
     let hold = ec_control::ArmCommand { tau: sim_hold_torque(&sim), gripper_width: 0.0, gripper_force: params.close_force };
     let (truth, _) = sim.step_privileged(&hold, false).context("reading the final state")?;
     sidecars.give_back(&session, sim);
-    let recording = match watch.trial.recorder.take() {
-        Some(rec) => Some(rec.finish()?.display().to_string()),
-        None => None,
-    };
+    let recording = watch.trial.finish_recording()?;
     let lifted = truth.joint_positions[0] - start_truth.joint_positions[0];
     let xyz = |v: Vector3<f64>| [v.x, v.y, v.z];
     let (position_error_m, position_error_xyz, estimate_error_xyz, yaw_error_deg) = match &watch.at_close {
@@ -278,6 +278,7 @@ pub(crate) fn run_grasp_trial(
         yaw_error_deg: details.yaw_error_deg,
         timed_out: watch.trial.timed_out(),
     });
+    let judging_s = judging.elapsed().as_secs_f64() - (watch.trial.recording_s - recording_before);
     Ok(TrialResult {
         outcome: verdict.outcome(),
         reason: verdict.reason(),
@@ -290,6 +291,7 @@ pub(crate) fn run_grasp_trial(
         recording,
         state_digest: watch.trial.digest(),
         grasp: Some(details),
+        timing: Some(TrialTiming::new(wall.elapsed().as_secs_f64(), sidecar_times, watch.trial.recording_s, judging_s)),
         ..TrialResult::of(options, entry, job)
     })
 }

@@ -16,11 +16,14 @@ mod grasp;
 mod observer;
 mod open;
 mod queue;
+mod ray;
 mod table;
 mod types;
+mod worker;
 
-pub use bench::{bench, TrialsBench};
+pub use bench::{bench, BenchKind, KindBench, TrialsBench};
 pub use grasp::{grasp_params, GraspParamsError};
 pub use queue::{run_trials, TrialsReport};
 pub use table::{csv, markdown, wilson, Cell};
 pub use types::{available_mechanisms, mechanism_kind, scene_seed, Experiment, GraspDetails, TrialResult, TrialsError, TrialsOptions, TOPIC_STEP, TOPIC_TRUTH};
+pub use worker::run_worker;

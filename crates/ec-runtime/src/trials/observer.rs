@@ -68,6 +68,8 @@ pub(crate) struct TrialWatch<'a> {
     dt: f64,
     stop: Option<Stop>,
     last_truth_step: u64,
+    /// Wall time spent writing the recording (s).
+    pub recording_s: f64,
 }
 
 impl<'a> TrialWatch<'a> {
@@ -85,6 +87,7 @@ impl<'a> TrialWatch<'a> {
             dt,
             stop: None,
             last_truth_step: u64::MAX,
+            recording_s: 0.0,
         }
     }
 
@@ -115,7 +118,19 @@ impl<'a> TrialWatch<'a> {
     /// Writes to the recording, if there is one; a failure stops the loop.
     pub fn record(&mut self, f: impl FnOnce(&mut Recorder) -> Result<(), RecordError>) -> Result<(), Interrupt> {
         let Some(rec) = self.recorder.as_mut() else { return Ok(()) };
-        f(rec).map_err(|e| self.halt(Stop::Recording(e.to_string())))
+        let started = std::time::Instant::now();
+        let written = f(rec);
+        self.recording_s += started.elapsed().as_secs_f64();
+        written.map_err(|e| self.halt(Stop::Recording(e.to_string())))
+    }
+
+    /// Finishes the recording, if there is one: its path.
+    pub fn finish_recording(&mut self) -> anyhow::Result<Option<String>> {
+        let Some(rec) = self.recorder.take() else { return Ok(None) };
+        let started = std::time::Instant::now();
+        let path = rec.finish()?;
+        self.recording_s += started.elapsed().as_secs_f64();
+        Ok(Some(path.display().to_string()))
     }
 
     /// Records the tick every `record_every` steps (stamped with the time its command was computed

@@ -13,11 +13,18 @@ use ec_rig::sidecar::{SessionConfig, SimError, SimSession};
 use serde_json::json;
 
 use super::observer::{trial_recorder, TrialWatch};
-use super::types::{scene_seed, Job, PolicyEntry, TrialResult, TrialsOptions, TOPIC_STEP};
+use super::types::{scene_seed, Job, PolicyEntry, TrialResult, TrialTiming, TrialsOptions, TOPIC_STEP};
 
 const SCHEMA_STEP: &str = r#"{"title":"ec.PolicyPhase","description":"The policy step (index) or hold running from this time on.","type":"object","properties":{"timestamp":{"type":"object"},"phase":{"type":"string"},"step":{"type":"integer"}}}"#;
 
-pub(crate) fn run_trial(options: &TrialsOptions, sidecars: &mut SidecarPool, robot: &RobotFrames, entry: &PolicyEntry, policy: &Policy, job: &Job) -> anyhow::Result<TrialResult> {
+pub(crate) fn run_trial(
+    options: &TrialsOptions,
+    sidecars: &mut SidecarPool,
+    robot: &RobotFrames,
+    entry: &PolicyEntry,
+    policy: &Policy,
+    job: &Job,
+) -> anyhow::Result<TrialResult> {
     let wall = Instant::now();
     let seed = scene_seed(options.seed, job.index);
     let session = SessionConfig { scene: job.scene.clone(), seed, urdf: options.urdf.clone(), ..SessionConfig::default() };
@@ -60,16 +67,16 @@ pub(crate) fn run_trial(options: &TrialsOptions, sidecars: &mut SidecarPool, rob
         Err(e) => return Err(e.into()),
     };
     let sim_time = hand.state().time - t0;
+    let judging = Instant::now();
+    let recording_before = watch.recording_s;
     let mut sim = hand.into_inner();
+    let sidecar_times = sim.times;
     // The judge's last look: one more watched step.
     sim.watch_truth(1);
     let hold = ArmCommand { tau: sim_hold_torque(&sim), gripper_width: 0.0, gripper_force };
     let truth = sim.step_privileged(&hold, false).map(|(t, _)| t).map_err(|e: SimError| anyhow::Error::new(e).context("reading the final state"))?;
     sidecars.give_back(&session, sim);
-    let recording = match watch.recorder.take() {
-        Some(rec) => Some(rec.finish()?.display().to_string()),
-        None => None,
-    };
+    let recording = watch.finish_recording()?;
     max_first = max_first.max(truth.joint_positions[0]);
     let truth = MechanismTruth::from(&truth);
     let verdict = judge_open(&OpenEvidence {
@@ -79,6 +86,7 @@ pub(crate) fn run_trial(options: &TrialsOptions, sidecars: &mut SidecarPool, rob
         aborted_by: execution.as_ref().and_then(|e| e.aborted_by),
         timed_out: watch.timed_out(),
     });
+    let judging_s = judging.elapsed().as_secs_f64() - (watch.recording_s - recording_before);
     Ok(TrialResult {
         outcome: verdict.outcome(),
         reason: verdict.reason(),
@@ -92,6 +100,7 @@ pub(crate) fn run_trial(options: &TrialsOptions, sidecars: &mut SidecarPool, rob
         wall_time_s: wall.elapsed().as_secs_f64(),
         recording,
         state_digest: watch.digest(),
+        timing: Some(TrialTiming::new(wall.elapsed().as_secs_f64(), sidecar_times, watch.recording_s, judging_s)),
         ..TrialResult::of(options, entry, job)
     })
 }

@@ -11,6 +11,7 @@ use anyhow::Context;
 use ec_augment::judge::Outcome;
 use ec_augment::Policy;
 use ec_rig::frames::RobotFrames;
+use ec_rig::pool::SidecarPool;
 use ec_rig::session::Fnv;
 use serde::Serialize;
 
@@ -52,32 +53,7 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
     // A scene or a policy named twice is run once (one row, one set of files).
     let options = &TrialsOptions { scenes: unique(&options.scenes), policies: unique(&options.policies), ..options.clone() };
     check_scenes(&options.scenes)?;
-    let mut policies: Vec<PolicyEntry> = Vec::new();
-    for path in &options.policies {
-        policies.push(match options.experiment {
-            Experiment::Open => {
-                let text = std::fs::read_to_string(path).with_context(|| format!("--policy: cannot read {}", path.display()))?;
-                let policy = Policy::parse(&text, &path.display().to_string())?;
-                check_mechanism(path, &policy, &options.scenes)?;
-                PolicyEntry { path: path.clone(), id: policy_id(path, &text), method: policy.kind.name().into(), subject: Subject::Policy(policy) }
-            }
-            Experiment::Grasp => {
-                let bytes = std::fs::read(path).with_context(|| format!("--model: cannot read {}", path.display()))?;
-                let card = crate::model_card::ModelCard::read_for(path)?;
-                let params = grasp_params(options.grasp_params.as_deref(), &card)?;
-                check_model(path)?;
-                // The loop's parameters are part of what is trialled: other parameters, other results.
-                let digest = format!("{}{}", String::from_utf8_lossy(&bytes), serde_json::to_string(&params)?);
-                PolicyEntry { path: path.clone(), id: policy_id(path, &digest), method: card.method.clone(), subject: Subject::Detector(params) }
-            }
-        });
-        if let Some(entry) = policies.pop() {
-            match policies.iter().find(|e| e.id == entry.id) {
-                Some(same) => tracing::warn!("{} is the same as {}: its trials run once", entry.path.display(), same.path.display()),
-                None => policies.push(entry),
-            }
-        }
-    }
+    let policies = load_entries(options)?;
     std::fs::create_dir_all(&options.out).map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;
     ec_rig::env::ensure_writable_dir(&options.out).map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;
 
@@ -102,30 +78,11 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
     let total = jobs.len();
     let _defer = ec_rig::interrupt::defer();
     let policies = Arc::new(policies);
-    let queue = Arc::new(Mutex::new(jobs));
     let (tx, rx) = mpsc::channel::<(Job, anyhow::Result<TrialResult>)>();
-    let mut handles = Vec::new();
-    for _ in 0..options.workers.min(total.max(1)) {
-        let (queue, tx, policies, options) = (Arc::clone(&queue), tx.clone(), Arc::clone(&policies), options.clone());
-        handles.push(std::thread::spawn(move || -> anyhow::Result<()> {
-            let robot = RobotFrames::load(&options.urdf)?;
-            let mut sidecars = ec_rig::pool::SidecarPool::new(options.reuse_sidecars);
-            loop {
-                if ec_rig::interrupt::requested() {
-                    return Ok(());
-                }
-                let Some(job) = queue.lock().unwrap_or_else(|p| p.into_inner()).pop_front() else { return Ok(()) };
-                let entry = &policies[job.policy];
-                let result = match &entry.subject {
-                    Subject::Policy(policy) => run_trial(&options, &mut sidecars, &robot, entry, policy, &job),
-                    Subject::Detector(params) => run_grasp_trial(&options, &mut sidecars, &robot, entry, params, &job),
-                };
-                if tx.send((job, result)).is_err() {
-                    return Ok(());
-                }
-            }
-        }));
-    }
+    let handles = match &options.ray {
+        None => local_workers(options, &policies, jobs, &tx),
+        Some(address) => vec![super::ray::start(options, &policies, jobs.into(), address, tx.clone())?],
+    };
     drop(tx);
     let bar = progress_bar(options.progress, total as u64);
     let mut ran = 0;
@@ -166,6 +123,78 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
     let report = TrialsReport { cells, wall_s: wall.elapsed().as_secs_f64(), ran, skipped, interrupted, out: options.out.clone() };
     write_atomic(&options.out.join("summary.json"), &(serde_json::to_string_pretty(&report)? + "\n"))?;
     Ok(report)
+}
+
+/// `options.workers` threads, each with its sidecar, taking jobs from one queue.
+fn local_workers(
+    options: &TrialsOptions,
+    policies: &Arc<Vec<PolicyEntry>>,
+    jobs: VecDeque<Job>,
+    tx: &mpsc::Sender<(Job, anyhow::Result<TrialResult>)>,
+) -> Vec<Worker> {
+    let total = jobs.len();
+    let queue = Arc::new(Mutex::new(jobs));
+    let mut handles = Vec::new();
+    for _ in 0..options.workers.min(total.max(1)) {
+        let (queue, tx, policies, options) = (Arc::clone(&queue), tx.clone(), Arc::clone(policies), options.clone());
+        handles.push(std::thread::spawn(move || -> anyhow::Result<()> {
+            let robot = RobotFrames::load(&options.urdf)?;
+            let mut sidecars = SidecarPool::new(options.reuse_sidecars);
+            loop {
+                if ec_rig::interrupt::requested() {
+                    return Ok(());
+                }
+                let Some(job) = queue.lock().unwrap_or_else(|p| p.into_inner()).pop_front() else { return Ok(()) };
+                let result = run_job(&options, &mut sidecars, &robot, &policies[job.policy], &job);
+                if tx.send((job, result)).is_err() {
+                    return Ok(());
+                }
+            }
+        }));
+    }
+    handles
+}
+
+pub(crate) type Worker = std::thread::JoinHandle<anyhow::Result<()>>;
+
+/// One trial, whatever its kind: the one code path of local workers and `ec trials worker`.
+pub(crate) fn run_job(options: &TrialsOptions, sidecars: &mut SidecarPool, robot: &RobotFrames, entry: &PolicyEntry, job: &Job) -> anyhow::Result<TrialResult> {
+    match &entry.subject {
+        Subject::Policy(policy) => run_trial(options, sidecars, robot, entry, policy, job),
+        Subject::Detector(params) => run_grasp_trial(options, sidecars, robot, entry, params, job),
+    }
+}
+
+/// What each of `options.policies` is (a policy or a detector with its loop's parameters), each
+/// file once.
+pub(crate) fn load_entries(options: &TrialsOptions) -> anyhow::Result<Vec<PolicyEntry>> {
+    let mut policies: Vec<PolicyEntry> = Vec::new();
+    for path in &options.policies {
+        policies.push(match options.experiment {
+            Experiment::Open => {
+                let text = std::fs::read_to_string(path).with_context(|| format!("--policy: cannot read {}", path.display()))?;
+                let policy = Policy::parse(&text, &path.display().to_string())?;
+                check_mechanism(path, &policy, &options.scenes)?;
+                PolicyEntry { path: path.clone(), id: policy_id(path, &text), method: policy.kind.name().into(), subject: Subject::Policy(policy) }
+            }
+            Experiment::Grasp => {
+                let bytes = std::fs::read(path).with_context(|| format!("--model: cannot read {}", path.display()))?;
+                let card = crate::model_card::ModelCard::read_for(path)?;
+                let params = grasp_params(options.grasp_params.as_deref(), &card)?;
+                check_model(path)?;
+                // The loop's parameters are part of what is trialled: other parameters, other results.
+                let digest = format!("{}{}", String::from_utf8_lossy(&bytes), serde_json::to_string(&params)?);
+                PolicyEntry { path: path.clone(), id: policy_id(path, &digest), method: card.method.clone(), subject: Subject::Detector(params) }
+            }
+        });
+        if let Some(entry) = policies.pop() {
+            match policies.iter().find(|e| e.id == entry.id) {
+                Some(same) => tracing::warn!("{} is the same as {}: its trials run once", entry.path.display(), same.path.display()),
+                None => policies.push(entry),
+            }
+        }
+    }
+    Ok(policies)
 }
 
 /// Loads `model` once as the sidecar will (`python -m ec_perception.detector check`): a file the

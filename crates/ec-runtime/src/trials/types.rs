@@ -31,7 +31,7 @@ impl Experiment {
     }
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TrialsOptions {
     pub experiment: Experiment,
     /// Policy files (open) or detector models (grasp).
@@ -51,6 +51,9 @@ pub struct TrialsOptions {
     pub grasp_params: Option<PathBuf>,
     /// One sidecar per worker, its scene rebuilt in place for each trial (else one per trial).
     pub reuse_sidecars: bool,
+    /// Run the trials as tasks on this Ray cluster (`auto` or `HOST:PORT`) instead of local workers.
+    #[serde(default)]
+    pub ray: Option<String>,
 }
 
 /// Why a trial runner cannot start.
@@ -101,6 +104,29 @@ pub struct TrialResult {
     /// Grasp trials: how the visual grasp went.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub grasp: Option<GraspDetails>,
+    /// Where the trial's wall time went (varies from run to run, unlike everything above).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub timing: Option<TrialTiming>,
+}
+
+/// A trial's wall time by part (s); `other_s` is the rest: control, planning, bookkeeping.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct TrialTiming {
+    pub wall_s: f64,
+    /// What the sidecar's exchanges took (start or in-place build, steps, renders, inference).
+    pub sidecar: ec_rig::sidecar::ExchangeTimes,
+    pub recording_s: f64,
+    /// From the end of the policy or grasp to the verdict (the final truth, the judge).
+    pub judging_s: f64,
+    pub other_s: f64,
+}
+
+impl TrialTiming {
+    pub fn new(wall_s: f64, sidecar: ec_rig::sidecar::ExchangeTimes, recording_s: f64, judging_s: f64) -> Self {
+        let s = &sidecar;
+        let other_s = wall_s - (s.start_s + s.load_s + s.step_s + s.render_s + recording_s + judging_s);
+        Self { wall_s, sidecar, recording_s, judging_s, other_s }
+    }
 }
 
 impl TrialResult {
@@ -127,6 +153,7 @@ impl TrialResult {
             recording: None,
             state_digest: String::new(),
             grasp: None,
+            timing: None,
         }
     }
 }
@@ -153,7 +180,7 @@ pub(crate) enum Subject {
     Detector(ec_augment::vision::GraspParams),
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub(crate) struct Job {
     pub policy: usize,
     pub scene: String,

@@ -144,29 +144,36 @@ def plot_losses(history: dict[str, list[float]], path: Path, title: str = "") ->
 
 
 class _Progress:
-    """tqdm when it is installed, else one status line on stderr every few seconds."""
+    """Progress towards the budget that ends training first (wall clock or iterations), with an
+    ETA: tqdm when it is installed, else one status line every few seconds; nothing when stderr is
+    not a terminal (logs, pipes)."""
 
-    def __init__(self, total: int | None, enabled: bool):
-        self.enabled, self.n, self.total, self.postfix, self._last = enabled, 0, total, "", 0.0
+    STEPS = 1000
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled and sys.stderr.isatty()
+        self.n, self._last = 0, 0.0
         self.bar = None
-        if enabled:
+        if self.enabled:
             try:
                 from tqdm import tqdm
 
-                self.bar = tqdm(total=total, unit="it", dynamic_ncols=True, file=sys.stderr)
+                self.bar = tqdm(total=self.STEPS, dynamic_ncols=True, file=sys.stderr, bar_format="{l_bar}{bar}| {elapsed}<{remaining} {postfix}")
             except ImportError:
                 pass
 
-    def update(self, postfix: str) -> None:
+    def update(self, fraction: float, postfix: str) -> None:
+        """``fraction`` of the budget is spent, after one more iteration."""
         self.n += 1
         if not self.enabled:
             return
+        postfix = f"it {self.n} {postfix}"
         if self.bar is not None:
             self.bar.set_postfix_str(postfix, refresh=False)
-            self.bar.update(1)
+            self.bar.update(max(0, min(self.STEPS, int(fraction * self.STEPS)) - self.bar.n))
         elif time.monotonic() - self._last > 5.0:
             self._last = time.monotonic()
-            print(f"\rit {self.n}{'/' + str(self.total) if self.total else ''} {postfix}", end="", file=sys.stderr, flush=True)
+            print(f"\r{100 * fraction:3.0f} % {postfix}", end="", file=sys.stderr, flush=True)
 
     def close(self) -> None:
         if self.bar is not None:
@@ -275,7 +282,7 @@ def train(
         return meta
 
     budget_s = minutes * 60.0
-    bar = _Progress(iterations, progress)
+    bar = _Progress(progress)
     order: list[int] = []
     last_checkpoint = time.monotonic()
     try:
@@ -308,7 +315,8 @@ def train(
                 history[k].append(values[k])
             history["total"].append(total.detach().item())
             state["iteration"] += 1
-            bar.update(f"loss {history['total'][-1]:.3f} cls {values['loss_classifier']:.3f} box {values['loss_box_reg']:.3f} yaw {values['loss_yaw']:.3f} lr {opt.param_groups[0]['lr']:.1e}")
+            spent = max((time.monotonic() - state["start"]) / budget_s, (it + 1) / iterations if iterations else 0.0)
+            bar.update(spent, f"loss {history['total'][-1]:.3f} cls {values['loss_classifier']:.3f} box {values['loss_box_reg']:.3f} yaw {values['loss_yaw']:.3f} lr {opt.param_groups[0]['lr']:.1e}")
             if time.monotonic() - last_checkpoint >= checkpoint_every_s:
                 save("checkpoint")
                 last_checkpoint = time.monotonic()

@@ -1,8 +1,11 @@
-"""In-process Python baselines for ``ec bench loop``.
+"""In-process Python baselines for ``ec bench loop`` and ``ec bench trials``.
 
 * raw MuJoCo: the same model and scene stepped with zero torques;
 * Python loop: the same Cartesian impedance law as ec-control, written the way a user would
-  (numpy + MuJoCo's own Jacobians), reaching the same target.
+  (numpy + MuJoCo's own Jacobians), reaching the same target;
+* replay (``replay --log FILE``): the commands one trial sent, applied in this process as the
+  sidecar applies them, with MuJoCo's steps, the renders and the detector each timed alone: the
+  work a trial cannot do without, for its overhead ratio.
 """
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 
 import mujoco
@@ -93,7 +97,70 @@ def python_loop_steps_per_s(world: World, steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+def replay(scene: str, seed: int, log_path: str, model: str | None, bar_proposals: bool) -> dict:
+    """Applies the logged commands (``SimSession::command_log`` as JSON lines) to a world built
+    like the sidecar's, timing only MuJoCo's steps, the renders and the detector."""
+    from .sidecar import Sidecar
+
+    with open(log_path) as f:
+        log = [json.loads(line) for line in f if line.strip()]
+    sidecar = Sidecar("replay", scene, seed, None, parent_pid=0, model=model, bar_proposals=bar_proposals)
+    sidecar.publish_frame = sidecar.publish_detections = lambda _message: None
+    m, d = sidecar.world.model, sidecar.world.data
+    clock = time.perf_counter
+    times = {"mujoco_s": 0.0, "render_s": 0.0, "inference_s": 0.0}
+    counts = {"steps": 0, "renders": 0, "detects": 0}
+    render_flag, detect_flag = 1, 4
+    for entry in log:
+        if "move_base" in entry:
+            c = entry["move_base"]
+            sidecar.base_motion.start(c["dx"], c["dy"], c["dyaw"], c["duration"])
+            continue
+        c = entry["step"]
+        sidecar.base_motion.advance()
+        d.ctrl[:7] = c["tau"]
+        d.ctrl[sidecar.gripper_act] = c["gripper_width"]
+        if c["gripper_force"] != sidecar.gripper_force:
+            sidecar.gripper_force = c["gripper_force"]
+            f = float(min(max(c["gripper_force"], 0.0), 70.0))
+            m.actuator_forcerange[sidecar.gripper_act] = (-f, f)
+        start = clock()
+        mujoco.mj_step2(m, d)
+        mujoco.mj_step1(m, d)
+        times["mujoco_s"] += clock() - start
+        sidecar.step_count += 1
+        counts["steps"] += 1
+        if c["flags"] & render_flag:
+            start = clock()
+            sidecar.render(sidecar.step_count)
+            times["render_s"] += clock() - start
+            counts["renders"] += 1
+            if c["flags"] & detect_flag:
+                start = clock()
+                sidecar.detect()
+                times["inference_s"] += clock() - start
+                counts["detects"] += 1
+    sidecar.close()
+    final_q = [float(v) for v in d.qpos[:7]]
+    return {**counts, **times, "final_q": final_q}
+
+
 def main(argv: list[str] | None = None) -> int:
+    if argv is None:
+        import sys
+
+        argv = sys.argv[1:]
+    if argv[:1] == ["replay"]:
+        replay_parser = argparse.ArgumentParser(prog="python -m ec_perception.sim.bench replay", description=replay.__doc__)
+        replay_parser.add_argument("--scene", required=True)
+        replay_parser.add_argument("--seed", type=int, required=True)
+        replay_parser.add_argument("--log", required=True, help="the commands, one JSON object per line")
+        replay_parser.add_argument("--model", default=None)
+        replay_parser.add_argument("--no-bar-proposals", action="store_true")
+        a = replay_parser.parse_args(argv[1:])
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        print(json.dumps(replay(a.scene, a.seed, a.log, a.model, not a.no_bar_proposals)))
+        return 0
     parser = argparse.ArgumentParser(prog="python -m ec_perception.sim.bench", description=__doc__)
     parser.add_argument("--steps", type=int, default=20000)
     parser.add_argument("--scene", default="empty")
