@@ -3,8 +3,13 @@
 # arguments, the contact pipeline end to end into runs/<time>/: one scripted demonstration of
 # lock 1, its contact augmentation (Algorithm 1) and the baseline policy, and the opening trials
 # of both on locks 1-3 (10 per cell; `ec trials open --n 50` for the README's table).
+# `./run.sh --setup-only [--with-ray]` only sets up (a Ray worker node needs no more).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")"
+if [ "${1:-}" = "--setup-only" ]; then
+  shift
+  exec ./scripts/setup.sh "$@"
+fi
 ./scripts/setup.sh
 ec=./target/release/ec
 if [ $# -gt 0 ]; then

@@ -3,7 +3,8 @@
 # -D warnings, ruff), runs the Rust tests (unit + cross-process end-to-end) and the Python tests.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")"
-./scripts/setup.sh
+# Ray too: a test runs trials through a local Ray head.
+./scripts/setup.sh --with-ray
 export PATH="$HOME/.cargo/bin:$PATH"
 echo "== cargo fmt --check" >&2
 cargo fmt --all --check

@@ -4,8 +4,16 @@
 #   2. the venv at .venv with the pinned packages of requirements.txt
 #   3. the release build of the Rust workspace (the `ec` binary)
 #   4. the ec_runtime pyo3 module and the ec_perception package installed into the venv
+#   5. with --with-ray only: Ray (requirements-ray.txt), for trials on a cluster
 # Each step is skipped when its inputs have not changed since it last succeeded.
 set -euo pipefail
+WITH_RAY=0
+for arg in "$@"; do
+  case "$arg" in
+    --with-ray) WITH_RAY=1 ;;
+    *) printf '[setup] error: unknown option %s (known: --with-ray)\n' "$arg" >&2; exit 2 ;;
+  esac
+done
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 ROOT=$(pwd)
 STAMPS="$ROOT/.setup-stamps"
@@ -87,5 +95,15 @@ if ! stamp_ok ec_runtime "$src_hash" || ! .venv/bin/python -c 'import ec_runtime
     || fail "building the ec_runtime module failed (see above)"
   .venv/bin/python -m pip install -q --no-deps --force-reinstall target/wheels/ec_runtime-*.whl
   echo "$src_hash" > "$STAMPS/ec_runtime"
+fi
+
+# 5. Ray, optional ----------------------------------------------------------------------------------
+if [ "$WITH_RAY" = 1 ]; then
+  ray_hash=$(sha256sum requirements-ray.txt | cut -d' ' -f1)
+  if ! stamp_ok ray "$ray_hash" || ! .venv/bin/python -c 'import ray' >/dev/null 2>&1; then
+    say "installing Ray (requirements-ray.txt)"
+    .venv/bin/python -m pip install -q -r requirements-ray.txt
+    echo "$ray_hash" > "$STAMPS/ray"
+  fi
 fi
 say "ready"

@@ -97,16 +97,20 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     with open(args.manifest) as f:
         manifest = json.load(f)
+    # A head started where a Ray token exists requires it (Ray >= 2.5x); a client connecting
+    # without RAY_AUTH_MODE does not send it unless told to.
+    if "RAY_AUTH_MODE" not in os.environ and (os.environ.get("RAY_AUTH_TOKEN") or os.path.exists(os.path.expanduser("~/.ray/auth_token"))):
+        os.environ["RAY_AUTH_MODE"] = "token"
     try:
         import ray
     except ImportError as e:
-        print(f"error: Ray is not installed ({e}); install the pinned version with ./scripts/setup.sh --with-ray", file=sys.stderr)
+        print(f"fatal: Ray is not installed ({e}); install the pinned version with ./scripts/setup.sh --with-ray", flush=True)
         return 2
     address = manifest["address"]
     try:
         ray.init(address=address, logging_level=logging.ERROR, log_to_driver=False)
     except (ConnectionError, RuntimeError, ValueError) as e:
-        print(f"error: --ray {address}: cannot connect to a Ray cluster ({e}); start one with `ray start --head` (README, Scaling out)", file=sys.stderr)
+        print(f"fatal: --ray {address}: cannot connect to a Ray cluster ({e}); start one with `ray start --head` (README, Scaling out)", flush=True)
         return 2
     cpus = int(ray.cluster_resources().get("CPU", 1))
     files = []

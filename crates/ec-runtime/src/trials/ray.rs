@@ -86,8 +86,13 @@ pub(crate) fn start(
     Ok(std::thread::spawn(move || -> anyhow::Result<()> {
         let mut returned = 0;
         let mut why = String::new();
+        let mut fatal = None;
         for line in BufReader::new(stdout).lines() {
             let line = line.context("reading the Ray driver's output")?;
+            if let Some(reason) = line.strip_prefix("fatal: ") {
+                fatal = Some(reason.to_string());
+                continue;
+            }
             if let Some(reason) = line.strip_prefix("failed: ") {
                 why = format!(" ({reason})");
                 continue;
@@ -106,6 +111,9 @@ pub(crate) fn start(
         let status = child.wait().context("waiting for the Ray driver")?;
         let _ = std::fs::remove_file(&manifest_path);
         let _ = std::fs::remove_dir(&incoming); // only when empty: recordings not moved stay
+        if let Some(reason) = fatal {
+            anyhow::bail!("{reason}");
+        }
         if returned < total && !ec_rig::interrupt::requested() {
             if why.is_empty() && !status.success() {
                 why = format!(" (the driver exited with {status})");
