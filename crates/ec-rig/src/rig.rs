@@ -75,8 +75,12 @@ pub struct SimRig<'r> {
     /// Needed for looks (the camera pose at the rendered state).
     robot: Option<&'r RobotFrames>,
     schedule: RenderSchedule,
-    /// `Some` when every step also fetches the simulator's truth.
+    /// `Some` when the rig serves the simulator's truth: fetched with every step, or (on demand)
+    /// only by [`Oracle::refresh_truth`].
     truth: Option<PrivilegedState>,
+    truth_on_demand: bool,
+    /// A failed [`Oracle::refresh_truth`], returned by the next step.
+    truth_error: Option<SimError>,
     base_move: Option<BaseMove>,
     t0: f64,
     /// Steps so far.
@@ -103,6 +107,8 @@ impl<'r> SimRig<'r> {
             robot: None,
             schedule: RenderSchedule::Never,
             truth: None,
+            truth_on_demand: false,
+            truth_error: None,
             base_move: None,
             t0,
             ticks: 0,
@@ -126,6 +132,14 @@ impl<'r> SimRig<'r> {
     pub fn with_truth(mut self) -> Self {
         self.truth = Some(PrivilegedState { open_fraction: 1.0, ..PrivilegedState::default() });
         self
+    }
+
+    /// The truth only when the demonstrator asks ([`Oracle::refresh_truth`], no step taken): the
+    /// same trajectory as [`Self::with_truth`] for a workflow that records no truth, without a
+    /// trip through Python on every step (the trials' privileged grasp).
+    pub fn with_truth_on_demand(mut self) -> Self {
+        self.truth_on_demand = true;
+        self.with_truth()
     }
 
     /// Looks ([`Eye`]) with camera poses from `robot`'s kinematics.
@@ -245,10 +259,13 @@ impl Plant for SimRig<'_> {
             self.base_move = None;
         }
         self.step_frame = None;
+        if let Some(e) = self.truth_error.take() {
+            return Err(e);
+        }
         let scheduled = self.schedule.renders(self.ticks);
         match self.request.take() {
             Some(detect) => self.take_look_step(command, detect)?,
-            None if self.truth.is_some() => {
+            None if self.truth.is_some() && !self.truth_on_demand => {
                 let (truth, frame) = self.sim.step_privileged(command, scheduled)?;
                 self.truth = Some(truth);
                 self.step_frame = frame;
@@ -280,6 +297,15 @@ impl Eye for SimRig<'_> {
 impl Oracle for SimRig<'_> {
     fn truth(&self) -> MechanismTruth {
         self.truth.as_ref().map(MechanismTruth::from).unwrap_or_default()
+    }
+
+    fn refresh_truth(&mut self) {
+        if self.truth_on_demand {
+            match self.sim.fetch_truth() {
+                Ok(truth) => self.truth = Some(truth),
+                Err(e) => self.truth_error = Some(e),
+            }
+        }
     }
 }
 

@@ -140,6 +140,11 @@ pub struct ExchangeTimes {
     pub detects: u64,
     /// The detector's own time inside those round trips (the sidecar's measurement).
     pub inference_s: f64,
+    /// Of the steps without a frame: those that also fetched the truth, and their round trips.
+    #[serde(default)]
+    pub truths: u64,
+    #[serde(default)]
+    pub truth_s: f64,
 }
 
 /// A command as the sidecar received it, for a replay of the same work in one process
@@ -319,6 +324,10 @@ impl SimSession {
             } else {
                 self.times.steps += 1;
                 self.times.step_s += took;
+                if flags & command_flags::PRIVILEGED != 0 {
+                    self.times.truths += 1;
+                    self.times.truth_s += took;
+                }
             }
         }
         self.last_status = self.raw.status;
@@ -357,6 +366,18 @@ impl SimSession {
         })?;
         let frame = if render { self.ports.latest_frame()? } else { None };
         Ok((truth, frame))
+    }
+
+    /// The simulator's truth now, without a step (a ping that also publishes it); like
+    /// [`Self::step_privileged`], for the demonstrator and the judges only.
+    pub fn fetch_truth(&mut self) -> Result<PrivilegedState, SimError> {
+        self.exchange(command_kind::PING, command_flags::PRIVILEGED, &ArmCommand::default())?;
+        self.ports.latest_privileged()?.ok_or_else(|| SimError::Unresponsive {
+            timeout: Duration::ZERO,
+            when: "with a truth request",
+            why: "no privileged state arrived with the answer",
+            log: Vec::new(),
+        })
     }
 
     /// Moves the mechanism's base by (dx, dy, dyaw) over `duration` s of simulated time, starting

@@ -104,6 +104,7 @@ pub fn grasp<'m, R: Rig>(
     // One tick for the first truth.
     let here = hand.state().pose;
     drive(hand, &mut OnHand(Hold::new(here, 1.0, open_width, GRASP_FORCE)), hand.dt() * 1.5, observer)?;
+    hand.inner_mut().refresh_truth();
     let truth = hand.inner().truth();
     if truth.kind == MechanismKind::None {
         return Err(DemonstratorError::NoMechanism);
@@ -136,6 +137,7 @@ pub fn grasp<'m, R: Rig>(
     let mut close = CloseGripper::new(grasp, width);
     close.force = GRASP_FORCE;
     drive(hand, &mut OnHand(close), 10.0, observer)?;
+    hand.inner_mut().refresh_truth();
     let truth = hand.inner().truth();
     if !truth.grasped() {
         return Err(DemonstratorError::NotGrasped { kind: truth.kind, contacts: truth.finger_contacts });

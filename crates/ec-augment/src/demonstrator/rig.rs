@@ -89,6 +89,10 @@ impl MechanismTruth {
 /// The privileged view of the world: the truth after the latest step.
 pub trait Oracle {
     fn truth(&self) -> MechanismTruth;
+    /// Makes [`Self::truth`] current without a step, for an oracle that does not fetch it with
+    /// every step; the demonstrator calls it before it decides on the truth. (An oracle that
+    /// cannot reports it with its next step.)
+    fn refresh_truth(&mut self) {}
 }
 
 /// The wrist camera's trigger.

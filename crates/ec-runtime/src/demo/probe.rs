@@ -28,6 +28,7 @@ pub fn grasped_steps_per_s(session: &SessionConfig, steps: u64) -> anyhow::Resul
         &mut watch,
         &mut rng,
         GraspSettings { approach_distance: 0.12, approach_frames: 0, bar_turns: true },
+        true,
     )?;
     // Plain steps from here (no truth): a fresh Cartesian adapter over the session, posture
     // following the arm as the grasp left it.
@@ -70,6 +71,7 @@ pub fn probe(session: &SessionConfig, probe: Probe) -> anyhow::Result<ProbeResul
         &mut watch,
         &mut rng,
         GraspSettings { approach_distance: 0.15, approach_frames: 0, bar_turns: true },
+        false,
     )?;
     let gripper_width = hand.state().gripper_width;
     let outcome = demonstrator::probe(&mut hand, &grasped, probe, &mut watch).map_err(|e| watch.error_of(e, &session.scene))?;
@@ -99,7 +101,8 @@ pub fn establish_grasp(sim: SimSession, session: &SessionConfig, robot: &RobotFr
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7A1A);
     let mut watch = Watch::new(robot, None);
     let settings = GraspSettings { approach_distance: 0.15, approach_frames: 0, bar_turns: true };
-    let (hand, grasped) = grasp(robot, sim, session, &mut watch, &mut rng, settings)?;
+    // No recording: the truth only where the planner decides on it.
+    let (hand, grasped) = grasp(robot, sim, session, &mut watch, &mut rng, settings, true)?;
     let rig = hand.into_inner();
     let truth = *truth(&rig);
     Ok(PlannedGrasp { sim: rig.into_sim(), truth, grasp_pose: grasped.grasp })

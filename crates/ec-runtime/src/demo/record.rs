@@ -104,7 +104,7 @@ pub fn record(options: &DemoOptions) -> anyhow::Result<DemoSummary> {
     truth_recorder.add_topic(TOPIC_PRIVILEGED, "ec.PrivilegedState", SCHEMA_PRIVILEGED_STATE)?;
     let mut watch = Watch::new(&robot, Some((recorder, truth_recorder)));
     let settings = GraspSettings { approach_distance: options.approach_distance, approach_frames: options.approach_frames, bar_turns: true };
-    let (mut hand, grasped) = grasp(&robot, SimSession::start(&options.session)?, &options.session, &mut watch, &mut rng, settings)?;
+    let (mut hand, grasped) = grasp(&robot, SimSession::start(&options.session)?, &options.session, &mut watch, &mut rng, settings, false)?;
     let gripper_width = hand.state().gripper_width;
     let t_start = hand.state().time;
     let opened = demonstrator::open(&mut hand, &grasped, &mut rng, &mut watch).map_err(|e| watch.error_of(e, &options.session.scene))?;

@@ -146,9 +146,11 @@ pub(super) fn truth<'a>(rig: &'a SimRig) -> &'a PrivilegedState {
     rig.privileged().expect("the demonstrator's rig fetches the truth every step")
 }
 
-/// The demonstrator's hand over a started session.
-pub(super) fn hand<'m>(sim: SimSession, robot: &'m RobotFrames) -> Hand<'m, SimRig<'static>> {
-    ArmEndEffector::new(SimRig::new(sim).with_truth(), &robot.model, robot.end_effector(), ImpedanceGains::default())
+/// The demonstrator's hand over a started session: the truth with every step, or (`on_demand`,
+/// for a workflow that records none) only when the demonstrator decides on it.
+pub(super) fn hand<'m>(sim: SimSession, robot: &'m RobotFrames, on_demand: bool) -> Hand<'m, SimRig<'static>> {
+    let rig = if on_demand { SimRig::new(sim).with_truth_on_demand() } else { SimRig::new(sim).with_truth() };
+    ArmEndEffector::new(rig, &robot.model, robot.end_effector(), ImpedanceGains::default())
 }
 
 /// Approaches and grasps the mechanism of `sim` (started or loaded for `session`); `watch`
@@ -160,8 +162,9 @@ pub(super) fn grasp<'m>(
     watch: &mut Watch,
     rng: &mut ChaCha8Rng,
     settings: GraspSettings,
+    truth_on_demand: bool,
 ) -> anyhow::Result<(Hand<'m, SimRig<'static>>, demonstrator::Grasped)> {
-    let mut hand = hand(sim, robot);
+    let mut hand = hand(sim, robot, truth_on_demand);
     let grasped = demonstrator::grasp(&mut hand, rng, settings, watch).map_err(|e| watch.error_of(e, &session.scene))?;
     let plan = &grasped.plan;
     tracing::debug!(scene = %session.scene, seed = session.seed, score = plan.score, nominal = plan.nominal_score, variant = ?plan.variant, flipped = plan.flipped, "grasp plan");

@@ -71,6 +71,11 @@ pub struct Alone {
     pub render_s: f64,
     pub detects: u64,
     pub inference_s: f64,
+    /// Steps that fetched the truth (for the judge) and the sidecar's time filling it.
+    #[serde(default)]
+    pub truths: u64,
+    #[serde(default)]
+    pub truth_s: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -110,7 +115,9 @@ pub fn bench(kinds: &[BenchKind], trials: u32, worker_counts: &[usize], out: &Pa
         progress(&format!("{name}: {trials} trials with their commands logged, then replayed alone"));
         let logged = logged_trials(&options(kind, trials, 1, out.join(format!("{name}-logged"))))?;
         let mut alone = Alone::default();
+        let mut through_loop = 0.0;
         for (i, (result, log)) in logged.iter().enumerate().skip(1) {
+            through_loop += replay_through_loop(kind, result, log)?;
             let replayed = replay(kind, result, log, &out.join(format!("{name}-log-{i}.jsonl")))?;
             alone.steps += replayed.steps;
             alone.mujoco_s += replayed.mujoco_s;
@@ -118,6 +125,8 @@ pub fn bench(kinds: &[BenchKind], trials: u32, worker_counts: &[usize], out: &Pa
             alone.render_s += replayed.render_s;
             alone.detects += replayed.detects;
             alone.inference_s += replayed.inference_s;
+            alone.truths += replayed.truths;
+            alone.truth_s += replayed.truth_s;
         }
         let steady: Vec<&TrialResult> = logged.iter().skip(1).map(|(r, _)| r).collect();
         let count = steady.len() as f64;
@@ -132,6 +141,9 @@ pub fn bench(kinds: &[BenchKind], trials: u32, worker_counts: &[usize], out: &Pa
             ("rendering", per(alone.render_s)),
             ("detector inference", per(alone.inference_s)),
             ("IPC and waiting", exchanges - needed),
+            ("(replayed through the loop without control)", per(through_loop)),
+            ("(steps with truth, in the trial)", timing(&|t| t.sidecar.truth_s)),
+            ("(plain steps, in the trial)", timing(&|t| t.sidecar.step_s - t.sidecar.truth_s)),
             ("recording", timing(&|t| t.recording_s)),
             ("judging", timing(&|t| t.judging_s)),
             ("control and planning", timing(&|t| t.other_s)),
@@ -186,6 +198,32 @@ fn logged_trials(options: &TrialsOptions) -> anyhow::Result<Vec<(TrialResult, Ve
         out.push((result, pool.last_log.take().unwrap_or_default()));
     }
     Ok(out)
+}
+
+/// Sends `log` through a sidecar of the trial's scene as the trial did, without the controller:
+/// the loop's own cost over the stepping. Returns the exchanges' wall time (s).
+fn replay_through_loop(kind: &BenchKind, result: &TrialResult, log: &[LoggedCommand]) -> anyhow::Result<f64> {
+    use ec_rig::messages::command_flags;
+    let session = ec_rig::sidecar::SessionConfig {
+        scene: result.scene.clone(),
+        seed: result.scene_seed,
+        model: (kind.experiment == Experiment::Grasp).then(|| kind.subject.clone()),
+        ..Default::default()
+    };
+    let mut sim = ec_rig::sidecar::SimSession::start(&session)?;
+    let started = std::time::Instant::now();
+    for command in log {
+        match *command {
+            LoggedCommand::MoveBase { dx, dy, dyaw, duration } => sim.move_base(dx, dy, dyaw, duration)?,
+            LoggedCommand::Step { tau, gripper_width, gripper_force, flags } => {
+                let arm = ec_control::ArmCommand { tau: tau.into(), gripper_width, gripper_force };
+                sim.exchange(ec_rig::messages::command_kind::STEP, flags & (command_flags::RENDER | command_flags::DETECT | command_flags::PRIVILEGED), &arm)?;
+            }
+        }
+    }
+    let took = started.elapsed().as_secs_f64();
+    sim.shutdown()?;
+    Ok(took)
 }
 
 /// Replays `log` (the commands of `result`'s trial) in one Python process, timing each part alone.

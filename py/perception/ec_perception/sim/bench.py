@@ -108,9 +108,10 @@ def replay(scene: str, seed: int, log_path: str, model: str | None, bar_proposal
     sidecar.publish_frame = sidecar.publish_detections = lambda _message: None
     m, d = sidecar.world.model, sidecar.world.data
     clock = time.perf_counter
-    times = {"mujoco_s": 0.0, "render_s": 0.0, "inference_s": 0.0}
-    counts = {"steps": 0, "renders": 0, "detects": 0}
-    render_flag, detect_flag = 1, 4
+    times = {"mujoco_s": 0.0, "render_s": 0.0, "inference_s": 0.0, "truth_s": 0.0}
+    counts = {"steps": 0, "renders": 0, "detects": 0, "truths": 0}
+    render_flag, privileged_flag, detect_flag = 1, 2, 4
+    sidecar.publish_privileged = lambda _message: None
     for entry in log:
         if "move_base" in entry:
             c = entry["move_base"]
@@ -130,6 +131,11 @@ def replay(scene: str, seed: int, log_path: str, model: str | None, bar_proposal
         times["mujoco_s"] += clock() - start
         sidecar.step_count += 1
         counts["steps"] += 1
+        if c["flags"] & privileged_flag:
+            start = clock()
+            sidecar.publish_truth(0, sidecar.step_count)
+            times["truth_s"] += clock() - start
+            counts["truths"] += 1
         if c["flags"] & render_flag:
             start = clock()
             sidecar.render(sidecar.step_count)

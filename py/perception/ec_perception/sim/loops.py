@@ -56,6 +56,10 @@ def run_native(sidecar, loop_class) -> int:
             if flags & FLAG_PRIVILEGED:
                 sidecar.publish_truth(seq, loop.step_count)
             loop.send_state(seq, status)
+        elif kind == PING:  # with PRIVILEGED (a plain ping is answered natively): the truth now
+            if flags & FLAG_PRIVILEGED:
+                sidecar.publish_truth(seq, loop.step_count)
+            loop.send_state(seq, STATUS_OK)
         elif kind == RESET:
             sidecar.world.reset()
             sidecar.mujoco.mj_step1(m, d)
@@ -176,6 +180,8 @@ def run_python(sidecar) -> int:
                 sidecar.publish_truth(cmd.seq, sidecar.step_count)
         elif kind == ping:
             status = ok
+            if cmd.flags & privileged:
+                sidecar.publish_truth(cmd.seq, sidecar.step_count)
         elif kind == reset:
             sidecar.reset()
             status = ok

@@ -353,6 +353,8 @@ def main(argv: list[str] | None = None) -> int:
     log.info("ready: scene=%s seed=%d prefix=%s", args.scene, args.seed, args.prefix)
     try:
         code = sidecar.run(args.stepping)
+    except SystemExit as e:  # SIGTERM (the runtime died): leave now, not after torch's teardown
+        code = e.code if isinstance(e.code, int) else 0
     finally:
         sidecar.close()
     # torch's interpreter teardown takes seconds; nothing is left to clean up.

@@ -33,37 +33,44 @@ class MechanismTruth:
         p.grasp_width = mech.grasp_width
         p.open_fraction = mech.open_fraction
         fingers = [m.body(n).id for n in ("panda_leftfinger", "panda_rightfinger")]
+        # Lookups over geoms and cached views, so that a watched step costs a few µs (numpy
+        # calls on these small arrays cost more than plain Python on lists).
+        finger_bit = [0] * m.ngeom
+        for geom, body in enumerate(m.geom_bodyid.tolist()):
+            finger_bit[geom] = FINGER_LEFT if body == fingers[0] else FINGER_RIGHT if body == fingers[1] else 0
+        d = world.data
         self._mech = {
-            "qpos": [int(m.joint(j).qposadr[0]) for j in mech.joints],
+            "qpos": [int(m.joint(j).qposadr[0]) for j in mech.joints][:2],
             "base": m.body(mech.base_body).id,
             "grasp": m.body(mech.grasp_body).id,
-            "grasp_geoms": {m.geom(g).id for g in mech.grasp_geoms},
-            "finger_bodies": fingers,
+            "part": frozenset(m.geom(g).id for g in mech.grasp_geoms),
+            "finger_bit": finger_bit,
         }
+        self._views = (d.qpos, d.xpos, d.xquat)
+        self._joints = np.frombuffer(p.joint_positions, dtype=np.float64)
+        self._base = np.frombuffer(p.base_pose, dtype=np.float64)
+        self._grasp = np.frombuffer(p.grasp_pose, dtype=np.float64)
 
     def fill(self, seq: int, step: int) -> PrivilegedState:
         """The state now, stamped with the command's ``seq`` and the ``step``."""
-        p, d, m = self.state, self.world.data, self.world.model
+        p, d = self.state, self.world.data
         p.seq, p.step, p.time = seq, step, d.time
         info = self._mech
         if info is None:
             return p
-        p.joint_positions[0] = d.qpos[info["qpos"][0]]
-        p.joint_positions[1] = d.qpos[info["qpos"][1]]
-        for target, body in ((p.base_pose, info["base"]), (p.grasp_pose, info["grasp"])):
-            target[0:3] = d.xpos[body]
-            target[3:7] = d.xquat[body]
+        qpos, xpos, xquat = self._views
+        self._joints[:] = qpos[info["qpos"]]
+        base, grasp = info["base"], info["grasp"]
+        self._base[:3], self._base[3:] = xpos[base], xquat[base]
+        self._grasp[:3], self._grasp[3:] = xpos[grasp], xquat[grasp]
         contacts = 0
-        geoms = info["grasp_geoms"]
-        left, right = info["finger_bodies"]
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = int(c.geom1), int(c.geom2)
-            other = g2 if g1 in geoms else g1 if g2 in geoms else None
-            if other is None:
-                continue
-            body = m.geom_bodyid[other]
-            contacts |= FINGER_LEFT if body == left else FINGER_RIGHT if body == right else 0
+        if d.ncon:
+            # A finger touches the part: one geom of a contact is the part's, the other a finger's.
+            part, finger_bit = info["part"], info["finger_bit"]
+            for g1, g2 in d.contact.geom.tolist():
+                on1, on2 = g1 in part, g2 in part
+                if on1 != on2:
+                    contacts |= finger_bit[g2 if on1 else g1]
         p.finger_contacts = contacts
         return p
 
