@@ -26,10 +26,14 @@ fn iox<E: core::fmt::Debug>(what: &'static str) -> impl FnOnce(E) -> IpcError {
     move |e| IpcError::Iceoryx { what, detail: format!("{e:?}") }
 }
 
-/// A prefix no other run on this machine uses: `ec/<pid>-<nanoseconds>`.
+/// A prefix no other session on this machine uses: `ec/<pid>-<session number>-<nanoseconds>`.
 pub fn unique_prefix() -> String {
+    // The clock alone is not enough: two workers starting their sidecars at once read the same
+    // time where the clock is coarse, and then talk to each other's sidecar. The counter is.
+    static SESSIONS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = SESSIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or_default();
-    format!("ec/{}-{:x}", std::process::id(), nanos & 0xffff_ffff_ffff)
+    format!("ec/{}-{n}-{:x}", std::process::id(), nanos & 0xffff_ffff_ffff)
 }
 
 /// The runtime's ports. Created before the sidecar starts, so its first state cannot be missed.

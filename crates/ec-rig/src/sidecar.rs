@@ -28,16 +28,10 @@ use crate::ipc::{FrameSample, IpcError, Ports};
 use crate::messages::{
     command_flags, command_kind, scene_kind, state_status, Detections, JointCommand, PrivilegedState, RobotState, SceneCommand, ARM_DOF, SCENE_NAME_BYTES,
 };
+pub use accounting::{ExchangeTimes, LoggedCommand};
 use supervise::{patience_for, proc_sample, Patience, Watch};
+pub use supervise::{BUSY_STEP_TIMEOUT, FIRST_RENDER_TIMEOUT, RENDER_TIMEOUT, RESPONSE_TIMEOUT};
 
-/// A stopped or idle sidecar that has not answered a command within this time is reported.
-pub const RESPONSE_TIMEOUT: Duration = Duration::from_millis(1000);
-/// The longest a plain command (step, ping, reset) may take while the sidecar is alive and busy.
-pub const BUSY_STEP_TIMEOUT: Duration = Duration::from_secs(10);
-/// The longest a step that renders the wrist camera may take.
-pub const RENDER_TIMEOUT: Duration = Duration::from_secs(30);
-/// The longest the session's first render may take (GL context, shaders, textures).
-pub const FIRST_RENDER_TIMEOUT: Duration = Duration::from_secs(60);
 /// Start-up (importing MuJoCo, compiling the scene) may take this long.
 pub const STARTUP_TIMEOUT: Duration = Duration::from_secs(60);
 /// Poll this long for an answer before sleeping on the doorbell. An idle machine answers a
@@ -121,39 +115,6 @@ impl Default for SessionConfig {
     fn default() -> Self {
         Self { scene: "empty".into(), seed: 0, urdf: env::default_urdf(), stepping: Stepping::default(), model: None, bar_proposals: true }
     }
-}
-
-/// Where a session's wall time went, from the runtime's side of the exchanges (`ec bench trials`
-/// splits stepping from IPC with MuJoCo's rate measured alone). Reset by [`SimSession::load`].
-#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
-pub struct ExchangeTimes {
-    /// Starting the process (0 for a scene rebuilt in place) and building the scene in place.
-    pub start_s: f64,
-    pub load_s: f64,
-    /// Steps answered without a camera frame (plain and with truth), and their round trips.
-    pub steps: u64,
-    pub step_s: f64,
-    /// Steps that rendered (with or without a detection), their round trips, and how many of
-    /// them ran the detector.
-    pub renders: u64,
-    pub render_s: f64,
-    pub detects: u64,
-    /// The detector's own time inside those round trips (the sidecar's measurement).
-    pub inference_s: f64,
-    /// Of the steps without a frame: those that also fetched the truth, and their round trips.
-    #[serde(default)]
-    pub truths: u64,
-    #[serde(default)]
-    pub truth_s: f64,
-}
-
-/// A command as the sidecar received it, for a replay of the same work in one process
-/// (`ec bench trials` times MuJoCo, rendering and the detector alone that way).
-#[derive(Debug, Clone, Copy, serde::Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum LoggedCommand {
-    Step { tau: [f64; ARM_DOF], gripper_width: f64, gripper_force: f64, flags: u32 },
-    MoveBase { dx: f64, dy: f64, dyaw: f64, duration: f64 },
 }
 
 /// A running sidecar and our ports to it.
@@ -510,6 +471,7 @@ impl Plant for SimSession {
     }
 }
 
+mod accounting;
 mod supervise;
 #[cfg(test)]
 mod tests;

@@ -3,8 +3,16 @@
 
 use std::time::Duration;
 
-use super::{BUSY_STEP_TIMEOUT, FIRST_RENDER_TIMEOUT, RENDER_TIMEOUT, RESPONSE_TIMEOUT};
 use crate::messages::command_flags;
+
+/// A stopped or idle sidecar that has not answered a command within this time is reported.
+pub const RESPONSE_TIMEOUT: Duration = Duration::from_millis(1000);
+/// The longest a plain command (step, ping, reset) may take while the sidecar is alive and busy.
+pub const BUSY_STEP_TIMEOUT: Duration = Duration::from_secs(10);
+/// The longest a step that renders the wrist camera may take.
+pub const RENDER_TIMEOUT: Duration = Duration::from_secs(30);
+/// The longest the session's first render may take (GL context, shaders, textures).
+pub const FIRST_RENDER_TIMEOUT: Duration = Duration::from_secs(60);
 
 /// How long one wait for an answer may last (see the module documentation).
 #[derive(Debug, Clone, Copy)]

@@ -12,7 +12,8 @@ use serde::{Deserialize, Serialize};
 
 use super::grasp::run_grasp_trial;
 use super::open::run_trial;
-use super::queue::{load_entries, run_trials};
+use super::jobs::load_entries;
+use super::queue::run_trials;
 use super::types::{Experiment, Job, Subject, TrialResult, TrialsOptions};
 
 /// One kind of trial to measure.

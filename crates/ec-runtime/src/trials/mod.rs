@@ -13,6 +13,7 @@
 
 mod bench;
 mod grasp;
+mod jobs;
 mod observer;
 mod open;
 mod queue;

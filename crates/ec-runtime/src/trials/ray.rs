@@ -11,7 +11,7 @@ use std::sync::{mpsc, Arc};
 use anyhow::Context;
 use serde::Serialize;
 
-use super::queue::Worker;
+use super::jobs::Worker;
 use super::types::{recording_path, Job, PolicyEntry, TrialResult, TrialsOptions};
 use super::worker::{WorkerBatch, WorkerLine};
 

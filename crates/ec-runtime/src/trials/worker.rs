@@ -10,7 +10,7 @@ use ec_rig::frames::RobotFrames;
 use ec_rig::pool::SidecarPool;
 use serde::{Deserialize, Serialize};
 
-use super::queue::{load_entries, run_job};
+use super::jobs::{load_entries, run_job};
 use super::types::{Job, TrialResult, TrialsOptions};
 
 /// What a worker runs: the run's options (its policies and `out` as the worker sees them) and
