@@ -342,3 +342,33 @@ fn a_scene_rebuilt_in_place_equals_a_fresh_sidecar_byte_for_byte() {
         eprintln!("{stepping:?}: load in place {:.1} ms", load_s * 1e3);
     }
 }
+
+#[test]
+fn a_pool_rebuilds_in_place_for_the_same_process_settings_and_starts_a_sidecar_otherwise() {
+    let _guard = serial();
+    let mut pool = ec_rig::pool::SidecarPool::new(true);
+    let config = |scene: &str, seed| SessionConfig { scene: scene.into(), seed, ..SessionConfig::default() };
+    let first = pool.take(&config("lock1", 1)).unwrap();
+    let pid = first.sidecar_pid().unwrap();
+    pool.give_back(&config("lock1", 1), first);
+    // Another scene and seed, the same process settings: the same sidecar, rebuilt.
+    let second = pool.take(&config("drawer2", 4)).unwrap();
+    assert_eq!(second.sidecar_pid(), Some(pid));
+    assert_eq!((pool.started, pool.loaded), (1, 1));
+    pool.give_back(&config("drawer2", 4), second);
+    // Other process settings (Python stepping): a sidecar of its own.
+    let python = SessionConfig { stepping: Stepping::Python, ..config("lock2", 0) };
+    let third = pool.take(&python).unwrap();
+    assert_ne!(third.sidecar_pid(), Some(pid));
+    assert_eq!(pool.started, 2);
+    // A held sidecar that died is replaced, not reused.
+    pool.give_back(&python, third);
+    signal(pid, "-KILL");
+    std::thread::sleep(Duration::from_millis(100));
+    let fourth = pool.take(&config("lock1", 2)).unwrap();
+    assert_ne!(fourth.sidecar_pid(), Some(pid));
+    assert_eq!(pool.started, 3);
+    // A scene that cannot be built is an error, whatever is held.
+    pool.give_back(&config("lock1", 2), fourth);
+    assert!(matches!(pool.take(&config("lock9", 0)), Err(SimError::LoadFailed { .. })));
+}

@@ -230,6 +230,7 @@ fn run_trials(
     let options = ::ec_runtime::trials::TrialsOptions {
         reuse_sidecars: true,
         ray: None,
+        inference_threads: None,
         experiment: ::ec_runtime::trials::Experiment::Open,
         policies,
         scenes,

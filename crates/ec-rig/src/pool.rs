@@ -13,11 +13,18 @@ struct ProcessKey {
     stepping: Stepping,
     model: Option<PathBuf>,
     bar_proposals: bool,
+    inference_threads: Option<usize>,
 }
 
 impl ProcessKey {
     fn of(config: &SessionConfig) -> Self {
-        Self { urdf: config.urdf.clone(), stepping: config.stepping, model: config.model.clone(), bar_proposals: config.bar_proposals }
+        Self {
+            urdf: config.urdf.clone(),
+            stepping: config.stepping,
+            model: config.model.clone(),
+            bar_proposals: config.bar_proposals,
+            inference_threads: config.inference_threads,
+        }
     }
 }
 

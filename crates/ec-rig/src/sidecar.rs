@@ -109,11 +109,22 @@ pub struct SessionConfig {
     /// Where the model finds nothing, the sidecar adds bar proposals (raised parts of the
     /// demonstrated bar's length) for a model of a bar handle (`ec_perception.detector.proposals`).
     pub bar_proposals: bool,
+    /// Threads the detector's inference may use (None: torch's default, one per core). Workers
+    /// that run side by side share the cores: `ec trials` gives each cores / workers.
+    pub inference_threads: Option<usize>,
 }
 
 impl Default for SessionConfig {
     fn default() -> Self {
-        Self { scene: "empty".into(), seed: 0, urdf: env::default_urdf(), stepping: Stepping::default(), model: None, bar_proposals: true }
+        Self {
+            scene: "empty".into(),
+            seed: 0,
+            urdf: env::default_urdf(),
+            stepping: Stepping::default(),
+            model: None,
+            bar_proposals: true,
+            inference_threads: None,
+        }
     }
 }
 
@@ -179,6 +190,7 @@ impl SimSession {
             .args(["--stepping", config.stepping.as_arg()])
             .args(config.model.iter().flat_map(|m| [std::ffi::OsStr::new("--model"), m.as_os_str()]))
             .args((!config.bar_proposals).then_some("--no-bar-proposals"))
+            .args(config.inference_threads.iter().flat_map(|n| ["--threads".to_string(), n.to_string()]))
             // torch's OpenMP busy-waits by default: beside the runtime on 2 cores that made it 6×
             // slower (DESIGN §9).
             .env("OMP_WAIT_POLICY", "PASSIVE")

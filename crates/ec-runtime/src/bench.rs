@@ -347,6 +347,7 @@ pub fn run_vision(
             let trial_options = crate::trials::TrialsOptions {
                 reuse_sidecars: true,
                 ray: None,
+                inference_threads: None,
                 experiment: crate::trials::Experiment::Grasp,
                 policies: vec![m.to_path_buf()],
                 scenes: vec![grasp_demo.scene.clone()],

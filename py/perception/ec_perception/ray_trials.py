@@ -67,7 +67,8 @@ def run_batch(batch: dict, files: list[list[tuple[str, bytes]]], root: str):
                 with open(os.path.join(folder, name), "wb") as f:
                     f.write(data)
             policies.append(os.path.join(folder, group[0][0]))
-        options = dict(batch["options"], policies=policies, out=os.path.join(scratch, "out"), workers=1)
+        # One CPU per task: one thread for its detector.
+        options = dict(batch["options"], policies=policies, out=os.path.join(scratch, "out"), workers=1, inference_threads=1)
         batch_file = os.path.join(scratch, "batch.json")
         with open(batch_file, "w") as f:
             json.dump({"options": options, "jobs": batch["jobs"]}, f)

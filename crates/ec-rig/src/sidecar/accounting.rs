@@ -35,4 +35,3 @@ pub enum LoggedCommand {
     Step { tau: [f64; ARM_DOF], gripper_width: f64, gripper_force: f64, flags: u32 },
     MoveBase { dx: f64, dy: f64, dyaw: f64, duration: f64 },
 }
-

@@ -152,6 +152,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     let options = TrialsOptions {
         reuse_sidecars: !c.fresh_sidecars,
         ray: c.ray,
+        inference_threads: None,
         experiment,
         policies,
         scenes: c.scene,

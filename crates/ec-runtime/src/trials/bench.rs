@@ -11,8 +11,8 @@ use ec_rig::sidecar::LoggedCommand;
 use serde::{Deserialize, Serialize};
 
 use super::grasp::run_grasp_trial;
-use super::open::run_trial;
 use super::jobs::load_entries;
+use super::open::run_trial;
 use super::queue::run_trials;
 use super::types::{Experiment, Job, Subject, TrialResult, TrialsOptions};
 
@@ -91,6 +91,7 @@ fn options(kind: &BenchKind, trials: u32, workers: usize, out: PathBuf) -> Trial
     TrialsOptions {
         reuse_sidecars: true,
         ray: None,
+        inference_threads: None,
         experiment: kind.experiment,
         policies: vec![kind.subject.clone()],
         scenes: vec![kind.scene.clone()],

@@ -179,6 +179,7 @@ pub(crate) fn run_grasp_trial(
         urdf: options.urdf.clone(),
         model: Some(entry.path.clone()),
         bar_proposals: params.bar_proposals,
+        inference_threads: Some(options.detector_threads()),
         ..SessionConfig::default()
     };
     let mut sim = sidecars.take(&session)?;

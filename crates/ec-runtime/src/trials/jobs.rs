@@ -89,4 +89,3 @@ fn check_mechanism(path: &std::path::Path, policy: &Policy, scenes: &[String]) -
     }
     Ok(())
 }
-

@@ -54,6 +54,19 @@ pub struct TrialsOptions {
     /// Run the trials as tasks on this Ray cluster (`auto` or `HOST:PORT`) instead of local workers.
     #[serde(default)]
     pub ray: Option<String>,
+    /// Threads per detector (None: the cores shared out among the workers; a Ray task, which
+    /// holds one CPU, uses 1).
+    #[serde(default)]
+    pub inference_threads: Option<usize>,
+}
+
+impl TrialsOptions {
+    /// The detector threads of each worker: what it was given, else the cores shared out (one
+    /// worker uses them all: its best configuration).
+    pub fn detector_threads(&self) -> usize {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        self.inference_threads.unwrap_or((cores / self.workers.max(1)).max(1))
+    }
 }
 
 /// Why a trial runner cannot start.

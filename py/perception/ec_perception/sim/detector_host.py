@@ -36,14 +36,18 @@ class DetectorHost:
     """The detector loaded from ``--model`` (none: every request answers ``DETECTIONS_NO_MODEL``)
     and the one ``Detections`` buffer its answers are written into."""
 
-    def __init__(self, model: str | None, bar_proposals: bool = True):
+    def __init__(self, model: str | None, bar_proposals: bool = True, threads: int | None = None):
         self.detections = Detections()
         # Loaded before "ready": a wrong or corrupt model file fails the start with its reason.
         self.detector = None
         self.bar: tuple[float, float] | None = None
         if model:
+            import torch
+
             from ..detector.infer import Detector
 
+            if threads:
+                torch.set_num_threads(max(1, threads))
             self.detector = Detector.load(model)
             log.info("detector loaded: %s (config %s)", model, self.detector.config)
             self.bar = bar_prior(self.detector.meta) if bar_proposals else None

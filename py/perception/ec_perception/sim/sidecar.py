@@ -75,7 +75,7 @@ class Sidecar:
     """The world, its fixed message buffers and what each request does to them: step, render,
     detect, truth, reset. The loops (``loops.py``) receive the commands and send the answers."""
 
-    def __init__(self, prefix: str, scene: str, seed: int, urdf: str | None, parent_pid: int, doorbell_fd: int = -1, model: str | None = None, bar_proposals: bool = True):
+    def __init__(self, prefix: str, scene: str, seed: int, urdf: str | None, parent_pid: int, doorbell_fd: int = -1, model: str | None = None, bar_proposals: bool = True, threads: int | None = None):
         import iceoryx2 as iox2
         import mujoco
 
@@ -109,7 +109,7 @@ class Sidecar:
         self.frame_rgb = np.frombuffer(self.frame.rgb, dtype=np.uint8).reshape(IMAGE_HEIGHT, IMAGE_WIDTH, 3)
         self.frame_depth = np.frombuffer(self.frame.depth, dtype=np.float32).reshape(IMAGE_HEIGHT, IMAGE_WIDTH)
         self.frame_seq = 0
-        self.detector_host = DetectorHost(model, bar_proposals)
+        self.detector_host = DetectorHost(model, bar_proposals, threads)
         self.renderer = None
         self.camera_name = CAMERA_NAME
         self.image_size = (IMAGE_HEIGHT, IMAGE_WIDTH)
@@ -320,6 +320,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--model", default=None, help="grasp detector file (ec train detector) for detect requests")
     parser.add_argument("--no-bar-proposals", action="store_true", help="never add bar proposals where a bar handle's model finds nothing")
+    parser.add_argument("--threads", type=int, default=None, help="threads for the detector's inference (default: torch's, one per core)")
     args = parser.parse_args(argv)
     if args.expect_iceoryx2:
         from importlib.metadata import PackageNotFoundError, version
@@ -343,7 +344,7 @@ def main(argv: list[str] | None = None) -> int:
     from .world import UnknownSceneError
 
     try:
-        sidecar = Sidecar(args.prefix, args.scene, args.seed, args.urdf, args.parent_pid, args.doorbell_fd, args.model, not args.no_bar_proposals)
+        sidecar = Sidecar(args.prefix, args.scene, args.seed, args.urdf, args.parent_pid, args.doorbell_fd, args.model, not args.no_bar_proposals, args.threads)
     except UnknownSceneError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2  # a usage mistake: `ec` exits 2 too
