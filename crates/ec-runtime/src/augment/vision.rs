@@ -158,23 +158,44 @@ pub fn build_dataset(options: &VisionOptions) -> anyhow::Result<DatasetSummary> 
     }
 }
 
-/// Labels and writes the funnel's looks as they come.
-struct FunnelCapture<'d> {
-    demo: &'d DemoSource,
-    margin: f64,
-    writer: DatasetWriter,
+/// Watches the funnel and hands its looks on to the labeller thread as they come: labelling,
+/// the priors and the frame's copy then overlap the next leg and render.
+struct FunnelCapture {
+    looks: std::sync::mpsc::SyncSender<(usize, Look, Vec<u8>, u32, u32)>,
     bar: indicatif::ProgressBar,
-    /// The grasp's depth below the visible surface, per positive frame.
-    offsets: Vec<f64>,
-    priors: PriorSamples,
     /// Largest applied force along the funnel (N): it touches nothing.
     max_force: f64,
     front: Option<ec_augment::vision::SurfacePlane>,
-    /// Writing the dataset failed.
+    /// The labeller stopped (writing the dataset failed).
     error: Option<anyhow::Error>,
 }
 
-impl FunnelObserver<ArmEndEffector<'_, SimRig<'_>>> for FunnelCapture<'_> {
+/// Labels and writes the looks in order (the dataset is the same as labelling them in the loop).
+struct Labeller<'d> {
+    demo: &'d DemoSource,
+    margin: f64,
+    writer: DatasetWriter,
+    /// The grasp's depth below the visible surface, per positive frame.
+    offsets: Vec<f64>,
+    priors: PriorSamples,
+}
+
+impl Labeller<'_> {
+    fn label(&mut self, index: usize, look: Look, rgb: Vec<u8>, width: u32, height: u32) -> anyhow::Result<()> {
+        let demo = self.demo;
+        let label = label_with_margin(&look.camera_pose, &look.intrinsics, &demo.grasp().pose, demo.grasp().width, Some(&look.depth), self.margin);
+        if label.visible {
+            if let Some(offset) = surface_offset(&self.priors.frame.look(&look), &label) {
+                self.offsets.push(offset);
+            }
+        }
+        self.priors.add(&look, &label, demo);
+        let job = Job { index, time: look.time, width, height, rgb, depth: look.depth, label, camera_pose: look.camera_pose };
+        self.writer.send(job)
+    }
+}
+
+impl FunnelObserver<ArmEndEffector<'_, SimRig<'_>>> for FunnelCapture {
     fn step(&mut self, hand: &ArmEndEffector<SimRig>, leg: Option<usize>) -> Result<(), ec_control::Interrupt> {
         if leg.is_some() {
             let f = hand.state().applied.fixed_rows::<3>(0).norm();
@@ -190,32 +211,17 @@ impl FunnelObserver<ArmEndEffector<'_, SimRig<'_>>> for FunnelCapture<'_> {
     }
 
     fn look(&mut self, hand: &ArmEndEffector<SimRig>, index: usize, look: Look) -> Result<(), ec_control::Interrupt> {
-        let demo = self.demo;
         let Some(frame) = hand.inner().last_frame() else { return Err(self.fail(anyhow::anyhow!("funnel frame {index}: no frame"))) };
-        let label = label_with_margin(&look.camera_pose, &look.intrinsics, &demo.grasp().pose, demo.grasp().width, Some(&look.depth), self.margin);
-        if label.visible {
-            if let Some(offset) = surface_offset(&self.priors.frame.look(&look), &label) {
-                self.offsets.push(offset);
-            }
+        let rgb = frame.rgb[..(frame.width * frame.height * 3) as usize].to_vec();
+        if self.looks.send((index, look, rgb, frame.width, frame.height)).is_err() {
+            return Err(self.fail(anyhow::anyhow!("the dataset labeller stopped")));
         }
-        self.priors.add(&look, &label, demo);
-        let job = Job {
-            index,
-            time: look.time,
-            width: frame.width,
-            height: frame.height,
-            rgb: frame.rgb[..(frame.width * frame.height * 3) as usize].to_vec(),
-            depth: look.depth,
-            label,
-            camera_pose: look.camera_pose,
-        };
-        self.writer.send(job).map_err(|e| self.fail(e))?;
         self.bar.inc(1);
         Ok(())
     }
 }
 
-impl FunnelCapture<'_> {
+impl FunnelCapture {
     fn fail(&mut self, e: anyhow::Error) -> ec_control::Interrupt {
         let message = e.to_string();
         self.error = Some(e);
@@ -273,25 +279,35 @@ fn augmented_dataset(options: &VisionOptions, demo: &DemoSource, robot: &RobotFr
     let mut session_meta = BTreeMap::from([("scene".to_string(), demo.scene.clone()), ("seed".to_string(), demo.seed.to_string())]);
     session_meta.insert("kind".into(), "vision_dataset".into());
     let writer = DatasetWriter::create(&options.out, &session_meta, &meta, options.overwrite, first.time, &intrinsics)?;
-    let mut capture = FunnelCapture {
-        demo,
-        margin,
-        writer,
-        bar: progress_bar(options.progress, points.len(), "funnel"),
-        offsets: Vec::new(),
-        priors: PriorSamples::new(demo),
-        max_force: 0.0,
-        front,
-        error: None,
+    let mut labeller = Labeller { demo, margin, writer, offsets: Vec::new(), priors: PriorSamples::new(demo) };
+    // A few looks in flight at most: the labeller keeps up with the renders, and memory stays bounded.
+    let (looks, arriving) = std::sync::mpsc::sync_channel(4);
+    let mut capture = FunnelCapture { looks, bar: progress_bar(options.progress, points.len(), "funnel"), max_force: 0.0, front, error: None };
+    let (driven, labelled) = std::thread::scope(|scope| {
+        let labelling = scope.spawn(move || -> anyhow::Result<Labeller> {
+            for (index, look, rgb, width, height) in arriving {
+                labeller.label(index, look, rgb, width, height)?;
+            }
+            Ok(labeller)
+        });
+        let driven = drive_funnel(&mut hand, &points, open, &mut capture);
+        drop(std::mem::replace(&mut capture.looks, std::sync::mpsc::sync_channel(1).0));
+        (driven, labelling.join())
+    });
+    let labeller = match labelled {
+        Ok(Ok(l)) => l,
+        Ok(Err(e)) => return Err(e),
+        Err(_) => anyhow::bail!("the dataset labeller panicked"),
     };
-    let stopped = match drive_funnel(&mut hand, &points, open, &mut capture) {
+    let stopped = match driven {
         Ok(()) => false,
         Err(_) if capture.error.is_some() => return Err(capture.error.take().expect("checked")),
         Err(FunnelError::ToStart(e)) => return Err(anyhow::Error::new(e).context("moving to the funnel's start")),
         Err(_) if ec_rig::interrupt::requested() => true,
         Err(e) => return Err(e.into()),
     };
-    let FunnelCapture { writer, bar, mut offsets, priors, max_force, .. } = capture;
+    let FunnelCapture { bar, max_force, .. } = capture;
+    let Labeller { writer, mut offsets, priors, .. } = labeller;
     bar.finish_and_clear();
     let sim_s = hand.state().time - t0;
     hand.into_inner().into_sim().shutdown()?;
