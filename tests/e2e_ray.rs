@@ -43,12 +43,46 @@ impl RayHead {
 
 impl Drop for RayHead {
     fn drop(&mut self) {
-        // `ray stop` would stop every cluster of this user: end only the processes of ours.
-        let _ = Command::new("pkill").args(["-f", s(&self.temp)]).status();
+        // `ray stop` would stop every cluster of this user: end only the processes of ours, the
+        // ones naming our temp dir and their descendants (Ray's agents rename themselves).
+        let ours = processes_of(&self.temp);
+        for pid in &ours {
+            let _ = Command::new("kill").args(["-TERM", &pid.to_string()]).status();
+        }
         std::thread::sleep(Duration::from_millis(500));
-        let _ = Command::new("pkill").args(["-9", "-f", s(&self.temp)]).status();
+        for pid in &ours {
+            let _ = Command::new("kill").args(["-KILL", &pid.to_string()]).status();
+        }
         let _ = std::fs::remove_dir_all(&self.temp);
     }
+}
+
+/// The processes whose command line names `dir`, and all their descendants.
+fn processes_of(dir: &Path) -> Vec<u32> {
+    let mut parent_of = Vec::new();
+    let mut ours = Vec::new();
+    for entry in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Some(pid) = entry.file_name().to_str().and_then(|n| n.parse::<u32>().ok()) else { continue };
+        let cmdline = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
+        if String::from_utf8_lossy(&cmdline).contains(s(dir)) {
+            ours.push(pid);
+        }
+        let stat = std::fs::read_to_string(entry.path().join("stat")).unwrap_or_default();
+        if let Some(ppid) = stat.rsplit(')').next().and_then(|rest| rest.split_whitespace().nth(1)).and_then(|p| p.parse::<u32>().ok()) {
+            parent_of.push((pid, ppid));
+        }
+    }
+    let mut grew = true;
+    while grew {
+        grew = false;
+        for (pid, ppid) in &parent_of {
+            if ours.contains(ppid) && !ours.contains(pid) {
+                ours.push(*pid);
+                grew = true;
+            }
+        }
+    }
+    ours
 }
 
 /// (policy id / scene / trial) → (outcome, state digest) of every result under `out`.

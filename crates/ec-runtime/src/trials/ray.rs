@@ -81,6 +81,22 @@ pub(crate) fn start(
         .spawn()
         .context("starting python -m ec_perception.ray_trials")?;
     let stdout = child.stdout.take().context("the Ray driver's output")?;
+    // Ctrl-C in a terminal reaches the driver too; a signal sent to `ec` alone is passed on, so
+    // the driver cancels its tasks (their workers and sidecars go with them).
+    let child = Arc::new(std::sync::Mutex::new(child));
+    let watched = Arc::clone(&child);
+    std::thread::spawn(move || loop {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        let mut driver = watched.lock().unwrap_or_else(|p| p.into_inner());
+        if !matches!(driver.try_wait(), Ok(None)) {
+            return; // gone (and reaped under this lock: its pid is not signalled after reuse)
+        }
+        if ec_rig::interrupt::requested() {
+            // SAFETY: kill has no memory preconditions; the child is alive and not reaped.
+            unsafe { libc::kill(driver.id() as libc::pid_t, libc::SIGINT) };
+            return;
+        }
+    });
     let (policies, out) = (Arc::clone(policies), options.out.clone());
     let incoming = incoming.clone();
     Ok(std::thread::spawn(move || -> anyhow::Result<()> {
@@ -108,7 +124,12 @@ pub(crate) fn start(
                 break;
             }
         }
-        let status = child.wait().context("waiting for the Ray driver")?;
+        let status = loop {
+            if let Some(status) = child.lock().unwrap_or_else(|p| p.into_inner()).try_wait().context("waiting for the Ray driver")? {
+                break status;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        };
         let _ = std::fs::remove_file(&manifest_path);
         let _ = std::fs::remove_dir(&incoming); // only when empty: recordings not moved stay
         if let Some(reason) = fatal {
