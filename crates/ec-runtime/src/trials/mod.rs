@@ -8,6 +8,13 @@
 //! - `table.md`, `table.csv`, `summary.json`: rewritten after every trial, so an interrupted run
 //!   leaves the table of what finished.
 //!
+//! - with `--ray`: `.ray-incoming/`, recordings on their way back from the cluster (removed when
+//!   the run ends).
+//!
+//! Who runs the jobs: local worker threads, one sidecar each, its scene rebuilt in place for every
+//! trial (`jobs`, `queue`); or Ray tasks running `ec trials worker` (`ray`, `worker`). Either way
+//! every result goes through the same writing of results and tables.
+//!
 //! `<policy-id>` is the policy file's stem and a hash of its content: rerunning with the same DIR
 //! skips finished trials of the same policies and never mixes results of a changed policy.
 

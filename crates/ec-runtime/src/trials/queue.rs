@@ -70,6 +70,8 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
     let (tx, rx) = mpsc::channel::<(Job, anyhow::Result<TrialResult>)>();
     let handles = match &options.ray {
         None => local_workers(options, &policies, jobs, &tx),
+        // Everything done already (a resumed run): no cluster to connect to.
+        Some(_) if jobs.is_empty() => Vec::new(),
         Some(address) => vec![super::ray::start(options, &policies, jobs.into(), address, tx.clone())?],
     };
     drop(tx);
