@@ -95,3 +95,14 @@ def test_a_policy_above_the_runtimes_limits_is_refused_from_python_too(lock_demo
     with pytest.raises(ec_runtime.PolicyError, match=r"raised.json: steps\[0\]\.thresholds\.force_limit_n: 1000 is outside the runtime's limit \(above 0 to 30 N\)"):
         ec_runtime.run_trials([str(raised)], ["lock1"], n=1, out=str(tmp_path / "t"))
     assert not (tmp_path / "t" / "results").exists()
+
+
+def test_run_trials_on_ray_without_ray_says_how_to_install_it(lock_demo, tmp_path, monkeypatch):
+    policy = tmp_path / "aug.json"
+    ec_runtime.augment_contact(str(lock_demo), str(policy))
+    # A Python without Ray (the system's) stands in for a machine set up without --with-ray.
+    system_python = shutil.which("python3", path="/usr/bin:/usr/local/bin")
+    assert system_python, "a system python3"
+    monkeypatch.setenv("EC_PYTHON", system_python)
+    with pytest.raises(RuntimeError, match="Ray is not installed.*setup.sh --with-ray"):
+        ec_runtime.run_trials([str(policy)], ["lock1"], n=1, out=str(tmp_path / "t"), ray="auto")

@@ -213,9 +213,10 @@ fn augment_contact(py: Python<'_>, demo: PathBuf, out: PathBuf, method: &str, re
 
 /// Opening trials (`ec trials open`); returns the same object as `--json`:
 /// `{"cells": [{"experiment", "method", "policy", "scene", "n", "successes", "rate", "ci95",
-/// "failures", "errored"}], "wall_s", "ran", "skipped", "interrupted", "out"}`.
+/// "failures", "errored"}], "wall_s", "ran", "skipped", "interrupted", "out"}`. `ray`: a Ray
+/// cluster's address (`"auto"` or `"HOST:PORT"`) to run the trials on instead of local workers.
 #[pyfunction]
-#[pyo3(signature = (policies, scenes, n=50, seed=0, workers=1, out=PathBuf::from("runs/trials"), record_every=10))]
+#[pyo3(signature = (policies, scenes, n=50, seed=0, workers=1, out=PathBuf::from("runs/trials"), record_every=10, ray=None))]
 #[allow(clippy::too_many_arguments)]
 fn run_trials(
     py: Python<'_>,
@@ -226,10 +227,11 @@ fn run_trials(
     workers: usize,
     out: PathBuf,
     record_every: u64,
+    ray: Option<String>,
 ) -> PyResult<Py<PyAny>> {
     let options = ::ec_runtime::trials::TrialsOptions {
         reuse_sidecars: true,
-        ray: None,
+        ray,
         inference_threads: None,
         experiment: ::ec_runtime::trials::Experiment::Open,
         policies,
