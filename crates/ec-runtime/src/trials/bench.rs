@@ -10,11 +10,9 @@ use ec_rig::pool::SidecarPool;
 use ec_rig::sidecar::LoggedCommand;
 use serde::{Deserialize, Serialize};
 
-use super::grasp::run_grasp_trial;
-use super::jobs::load_entries;
-use super::open::run_trial;
+use super::jobs::{load_entries, run_job};
 use super::queue::run_trials;
-use super::types::{Experiment, Job, Subject, TrialResult, TrialsOptions};
+use super::types::{Experiment, Job, TrialResult, TrialsOptions};
 
 /// One kind of trial to measure.
 #[derive(Debug, Clone)]
@@ -79,6 +77,19 @@ pub struct Alone {
     pub truth_s: f64,
 }
 
+impl std::ops::AddAssign for Alone {
+    fn add_assign(&mut self, other: Self) {
+        self.steps += other.steps;
+        self.mujoco_s += other.mujoco_s;
+        self.renders += other.renders;
+        self.render_s += other.render_s;
+        self.detects += other.detects;
+        self.inference_s += other.inference_s;
+        self.truths += other.truths;
+        self.truth_s += other.truth_s;
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct Throughput {
     pub workers: usize,
@@ -109,7 +120,6 @@ fn options(kind: &BenchKind, trials: u32, workers: usize, out: PathBuf) -> Trial
 
 /// Measures each of `kinds` with `trials` trials per measurement; `worker_counts` for throughput.
 pub fn bench(kinds: &[BenchKind], trials: u32, worker_counts: &[usize], out: &Path, progress: impl Fn(&str)) -> anyhow::Result<TrialsBench> {
-    anyhow::ensure!(trials >= 2, "--trials: need at least 2, got {trials}");
     let _ = std::fs::remove_dir_all(out);
     let mut results = Vec::new();
     for kind in kinds {
@@ -120,15 +130,7 @@ pub fn bench(kinds: &[BenchKind], trials: u32, worker_counts: &[usize], out: &Pa
         let mut through_loop = 0.0;
         for (i, (result, log)) in logged.iter().enumerate().skip(1) {
             through_loop += replay_through_loop(kind, result, log)?;
-            let replayed = replay(kind, result, log, &out.join(format!("{name}-log-{i}.jsonl")))?;
-            alone.steps += replayed.steps;
-            alone.mujoco_s += replayed.mujoco_s;
-            alone.renders += replayed.renders;
-            alone.render_s += replayed.render_s;
-            alone.detects += replayed.detects;
-            alone.inference_s += replayed.inference_s;
-            alone.truths += replayed.truths;
-            alone.truth_s += replayed.truth_s;
+            alone += replay(kind, result, log, &out.join(format!("{name}-log-{i}.jsonl")))?;
         }
         let steady: Vec<&TrialResult> = logged.iter().skip(1).map(|(r, _)| r).collect();
         let count = steady.len() as f64;
@@ -137,8 +139,9 @@ pub fn bench(kinds: &[BenchKind], trials: u32, worker_counts: &[usize], out: &Pa
         let exchanges = timing(&|t| t.sidecar.step_s + t.sidecar.render_s);
         let per = |s: f64| s / count;
         let needed = per(alone.mujoco_s + alone.render_s + alone.inference_s);
+        let (build, recording) = (timing(&|t| t.sidecar.load_s), timing(&|t| t.recording_s));
         let mut parts = vec![
-            ("scene build (in place)", timing(&|t| t.sidecar.load_s)),
+            ("scene build (in place)", build),
             ("MuJoCo stepping", per(alone.mujoco_s)),
             ("rendering", per(alone.render_s)),
             ("detector inference", per(alone.inference_s)),
@@ -146,12 +149,11 @@ pub fn bench(kinds: &[BenchKind], trials: u32, worker_counts: &[usize], out: &Pa
             ("(replayed through the loop without control)", per(through_loop)),
             ("(steps with truth, in the trial)", timing(&|t| t.sidecar.truth_s)),
             ("(plain steps, in the trial)", timing(&|t| t.sidecar.step_s - t.sidecar.truth_s)),
-            ("recording", timing(&|t| t.recording_s)),
+            ("recording", recording),
             ("judging", timing(&|t| t.judging_s)),
             ("control and planning", timing(&|t| t.other_s)),
         ];
         parts.retain(|(name, s)| *s != 0.0 || !matches!(*name, "rendering" | "detector inference"));
-        let recording = timing(&|t| t.recording_s);
 
         let mut throughput = Vec::new();
         for &workers in worker_counts {
@@ -174,7 +176,7 @@ pub fn bench(kinds: &[BenchKind], trials: u32, worker_counts: &[usize], out: &Pa
             alone,
             overhead_ratio: wall / needed,
             recording_share: recording / wall,
-            scene_build_ms: 1e3 * timing(&|t| t.sidecar.load_s),
+            scene_build_ms: 1e3 * build,
             sidecar_start_s: first.map_or(f64::NAN, |t| t.sidecar.start_s),
             simulated_s_per_trial: steady.iter().map(|r| r.sim_time_s).sum::<f64>() / count,
             throughput,
@@ -193,10 +195,7 @@ fn logged_trials(options: &TrialsOptions) -> anyhow::Result<Vec<(TrialResult, Ve
     let mut out = Vec::new();
     for index in 0..options.n {
         let job = Job { policy: 0, scene: options.scenes[0].clone(), index };
-        let result = match &entry.subject {
-            Subject::Policy(policy) => run_trial(options, &mut pool, &robot, entry, policy, &job)?,
-            Subject::Detector(params) => run_grasp_trial(options, &mut pool, &robot, entry, params, &job)?,
-        };
+        let result = run_job(options, &mut pool, &robot, entry, &job)?;
         out.push((result, pool.last_log.take().unwrap_or_default()));
     }
     Ok(out)
