@@ -235,6 +235,7 @@ fn run_trials(
         inference_threads: None,
         experiment: ::ec_runtime::trials::Experiment::Open,
         policies,
+        task_policies: Vec::new(),
         scenes,
         n,
         seed,

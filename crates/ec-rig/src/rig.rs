@@ -127,6 +127,11 @@ impl<'r> SimRig<'r> {
         self
     }
 
+    /// A new render schedule from the next step on (`Every(n)` counts from the rig's first step).
+    pub fn set_schedule(&mut self, schedule: RenderSchedule) {
+        self.schedule = schedule;
+    }
+
     /// Every step also fetches the simulator's truth ([`SimSession::step_privileged`]); for the
     /// demonstrator only. Looks are not served in this mode.
     pub fn with_truth(mut self) -> Self {

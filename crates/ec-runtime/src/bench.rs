@@ -350,6 +350,7 @@ pub fn run_vision(
                 inference_threads: None,
                 experiment: crate::trials::Experiment::Grasp,
                 policies: vec![m.to_path_buf()],
+                task_policies: Vec::new(),
                 scenes: vec![grasp_demo.scene.clone()],
                 n: trials,
                 seed: 77,

@@ -59,7 +59,8 @@ def run_batch(batch: dict, files: list[list[tuple[str, bytes]]], root: str):
         raise RuntimeError(f"{ec} not found on this node: install the project there (./run.sh --setup-only --with-ray) or set EC_WORKER_ROOT")
     scratch = tempfile.mkdtemp(prefix="ec-ray-task-")
     try:
-        policies = []
+        policies, task_policies = [], []
+        pairs = bool(batch["options"].get("task_policies"))
         for i, group in enumerate(files):
             folder = os.path.join(scratch, f"policy-{i}")
             os.makedirs(folder)
@@ -67,8 +68,10 @@ def run_batch(batch: dict, files: list[list[tuple[str, bytes]]], root: str):
                 with open(os.path.join(folder, name), "wb") as f:
                     f.write(data)
             policies.append(os.path.join(folder, group[0][0]))
+            if pairs:  # the full task: the model's opening policy is shipped last
+                task_policies.append(os.path.join(folder, group[-1][0]))
         # One CPU per task: one thread for its detector.
-        options = dict(batch["options"], policies=policies, out=os.path.join(scratch, "out"), workers=1, inference_threads=1)
+        options = dict(batch["options"], policies=policies, task_policies=task_policies, out=os.path.join(scratch, "out"), workers=1, inference_threads=1)
         batch_file = os.path.join(scratch, "batch.json")
         with open(batch_file, "w") as f:
             json.dump({"options": options, "jobs": batch["jobs"]}, f)

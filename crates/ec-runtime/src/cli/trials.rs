@@ -30,6 +30,28 @@ pub struct GraspArgs {
 }
 
 #[derive(Debug, ClapArgs)]
+pub struct TaskArgs {
+    /// A grasp detector (`ec train detector`, with its card); repeat for several methods, each
+    /// with its --policy (paired in order).
+    #[arg(long = "model", value_name = "FILE.pt", required = true)]
+    models: Vec<PathBuf>,
+    /// The opening policy of the --model at the same place (`ec augment contact`; the same
+    /// method: augmented with augmented, demonstration with demonstration).
+    #[arg(long = "policy", value_name = "FILE.json", required = true)]
+    policies: Vec<PathBuf>,
+    /// Grasp-loop parameters replacing the defaults, as for `ec trials grasp`.
+    #[arg(long, value_name = "FILE.json")]
+    grasp_params: Option<PathBuf>,
+    #[command(flatten)]
+    common: Common,
+}
+
+/// The full task's scenes: a bare mechanism name is cluttered (`lock1` → `lock1:clutter`).
+fn cluttered(scenes: Vec<String>) -> Vec<String> {
+    scenes.into_iter().map(|s| if s.contains(':') { s } else { format!("{s}:clutter") }).collect()
+}
+
+#[derive(Debug, ClapArgs)]
 pub struct Common {
     /// Comma-separated scenes (mechanism names; `:clutter` appends distractors, `:background` only the random appearance).
     #[arg(long, value_delimiter = ',', required = true)]
@@ -94,6 +116,14 @@ pub enum Command {
         after_help = "Examples:\n  ec trials grasp --model aug.pt --model baseline.pt --scene lock1,lock2,lock3 --n 50 --seed 0 --workers 2\n  ec trials grasp --model drawer-aug.pt --scene drawer1,drawer2 --n 10 --out runs/grasp-drawers --json\n  echo '{\"yaw\": {\"source\": \"head\"}}' > head.json; ec trials grasp --model aug.pt --grasp-params head.json --scene lock2 --n 10\n\nSame outputs and resuming as `ec trials open`; each trial's MCAP has the camera images with the detections drawn (/camera/image, /camera/annotations)."
     )]
     Grasp(GraspArgs),
+    /// The full task (Table I "Full task"): the grasp of `trials grasp` (detector and PBVS, search
+    /// if needed, the mechanism moved during the approach) in a cluttered scene, then the policy
+    /// in the canonical frame of the grasp vision made. Nothing privileged reaches the robot; the
+    /// truth judges. Failures name the phase: grasp:<grasp reason> or open:<open reason>.
+    #[command(
+        after_help = "Examples:\n  ec trials task --model lock1-aug.pt --policy lock1-augmented.json --model lock1-baseline.pt --policy lock1-baseline.json --scene lock1,lock2,lock3 --n 50 --seed 0 --out runs/task\n  ec trials task --model drawer1-aug.pt --policy drawer1-augmented.json --scene drawer1:background,drawer2:background --n 10\n\nA bare mechanism name is cluttered (lock1 = lock1:clutter); :background gives another table,\nbackground and lights without distractors. Same outputs and resuming as `ec trials open`; each\nrecording has the camera images of the grasp (detections drawn) and of the opening (5 Hz)."
+    )]
+    Task(TaskArgs),
     /// A figure of trial recordings, one row each: mechanism joints (truth) and applied force
     /// over time with the policy's steps.
     #[command(
@@ -117,6 +147,7 @@ pub enum Command {
 
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     let mut grasp_params = None;
+    let mut task_policies = Vec::new();
     let (experiment, policies, c) = match command {
         Command::Strip(Figure { recordings, labels, out }) => {
             let mut command = ec_rig::env::perception_module("detector")?;
@@ -135,6 +166,12 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
         Command::Grasp(a) => {
             grasp_params = a.grasp_params;
             (Experiment::Grasp, a.models, a.common)
+        }
+        Command::Task(mut a) => {
+            grasp_params = a.grasp_params;
+            task_policies = a.policies;
+            a.common.scene = cluttered(a.common.scene);
+            (Experiment::Task, a.models, a.common)
         }
         Command::Plot(Figure { recordings, labels, out }) => {
             let trials: Vec<(String, PathBuf)> = recordings
@@ -155,6 +192,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
         inference_threads: None,
         experiment,
         policies,
+        task_policies,
         scenes: c.scene,
         n: u32::try_from(c.n).map_err(|_| anyhow::anyhow!("--n: {} is too large", c.n))?,
         seed: c.seed,
@@ -164,7 +202,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
         },
         out: c.out,
         record_every: c.record_every,
-        time_limit_s: if experiment == Experiment::Grasp { 120.0 } else { 60.0 },
+        time_limit_s: experiment.time_limit_s(),
         urdf: ec_rig::env::default_urdf(),
         progress: !c.json && std::io::IsTerminal::is_terminal(&std::io::stderr()),
         grasp_params,

@@ -40,14 +40,14 @@ const SCHEMA_GRASP_PHASE: &str = r#"{"title":"ec.GraspPhase","description":"The 
 const SCHEMA_GRASP_ESTIMATE: &str = r#"{"title":"ec.GraspEstimate","description":"A grasp pose estimated from one look: the detection's score, the TCP position (m) and orientation (qw, qx, qy, qz) to grasp at, robot base frame.","type":"object","properties":{"timestamp":{"type":"object"},"score":{"type":"number"},"position":{"type":"array","items":{"type":"number"}},"orientation":{"type":"array","items":{"type":"number"}}}}"#;
 const TOPIC_ESTIMATE: &str = "/grasp/estimate";
 
-struct Watch<'a> {
-    trial: TrialWatch<'a>,
+pub(crate) struct Watch<'a> {
+    pub trial: TrialWatch<'a>,
     phase: Option<GraspPhase>,
     /// Truth and TCP when the gripper started closing.
     at_close: Option<(PrivilegedState, Isometry3<f64>)>,
 }
 
-type Hand<'m, 'r> = ArmEndEffector<'m, SimRig<'r>>;
+pub(crate) type Hand<'m, 'r> = ArmEndEffector<'m, SimRig<'r>>;
 
 impl<'m, 'r> GraspObserver<Hand<'m, 'r>> for Watch<'_> {
     fn step(&mut self, plant: &Hand<'m, 'r>, _command: &EeCommand, _phase: GraspPhase) -> Result<(), Interrupt> {
@@ -163,15 +163,34 @@ pub fn grasp_params(file: Option<&Path>, card: &ModelCard) -> Result<GraspParams
     Ok(params)
 }
 
-pub(crate) fn run_grasp_trial(
+/// A visual grasp that has run (or stopped): what the grasp trial judges and the full task goes
+/// on from.
+pub(crate) struct VisualGrasp<'a> {
+    pub hand: Hand<'a, 'a>,
+    pub watch: Watch<'a>,
+    pub session: SessionConfig,
+    /// The truth at the observation pose, before the mechanism moved.
+    pub start_truth: PrivilegedState,
+    pub moved: [f64; 3],
+    /// Simulated time when the grasp started.
+    pub t0: f64,
+    pub outcome: GraspOutcome,
+}
+
+/// The grasp part of a grasp or full-task trial: the sidecar with the detector, the observation
+/// pose, the seeded hook moving the mechanism, the recording (`topics` added to the grasp's), and
+/// `execute_grasp`. `time_limit_s` bounds the whole trial's simulated time.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn visual_grasp<'a>(
     options: &TrialsOptions,
     sidecars: &mut SidecarPool,
-    robot: &RobotFrames,
+    robot: &'a RobotFrames,
     entry: &PolicyEntry,
     params: &GraspParams,
     job: &Job,
-) -> anyhow::Result<TrialResult> {
-    let wall = Instant::now();
+    topics: &[(&'static str, &str, &str)],
+    time_limit_s: f64,
+) -> anyhow::Result<VisualGrasp<'a>> {
     let seed = scene_seed(options.seed, job.index);
     let session = SessionConfig {
         scene: job.scene.clone(),
@@ -194,8 +213,9 @@ pub(crate) fn run_grasp_trial(
     let moved = range.map(|r| rng.random_range(-r..=r));
     sim.move_base(moved[0], moved[1], moved[2], MOVE_DURATION_S)?;
 
-    let topics = [(TOPIC_STEP, "ec.GraspPhase", SCHEMA_GRASP_PHASE), (TOPIC_ESTIMATE, "ec.GraspEstimate", SCHEMA_GRASP_ESTIMATE)];
-    let mut recorder = trial_recorder(options, entry, job, seed, "model", &topics)?;
+    let mut all_topics = vec![(TOPIC_STEP, "ec.GraspPhase", SCHEMA_GRASP_PHASE), (TOPIC_ESTIMATE, "ec.GraspEstimate", SCHEMA_GRASP_ESTIMATE)];
+    all_topics.extend_from_slice(topics);
+    let mut recorder = trial_recorder(options, entry, job, seed, "model", &all_topics)?;
     if let Some(r) = recorder.as_mut() {
         images::add_image_topics(r)?;
     }
@@ -203,7 +223,7 @@ pub(crate) fn run_grasp_trial(
     let seeing = SimRig::new(sim).with_eyes(robot);
     let mut hand = ArmEndEffector::new(seeing, &robot.model, robot.end_effector(), ImpedanceGains::default());
     hand.set_posture(q_obs);
-    let trial = TrialWatch::new(robot, recorder, options.record_every, options.time_limit_s, t0, dt);
+    let trial = TrialWatch::new(robot, recorder, options.record_every, time_limit_s, t0, dt);
     let mut watch = Watch { trial, phase: None, at_close: None };
     let outcome = execute_grasp(&mut hand, params, &mut watch);
     let outcome = match outcome {
@@ -230,11 +250,87 @@ pub(crate) fn run_grasp_trial(
         }
         Err(e) => return Err(anyhow::anyhow!("{e}")),
     };
-    let sim_time = hand.state().time - t0;
+    Ok(VisualGrasp { hand, watch, session, start_truth, moved, t0, outcome })
+}
+
+impl VisualGrasp<'_> {
+    pub fn summary(&self) -> GraspSummary<'_> {
+        GraspSummary { watch: &self.watch, outcome: &self.outcome, moved: self.moved, counts: self.hand.inner().counts }
+    }
+}
+
+/// What the grasp's judge and result read of a visual grasp.
+pub(crate) struct GraspSummary<'w> {
+    watch: &'w Watch<'w>,
+    outcome: &'w GraspOutcome,
+    moved: [f64; 3],
+    counts: ec_rig::rig::LookCounts,
+}
+
+impl GraspSummary<'_> {
+    /// How the grasp went, for the result; `lifted`: the first joint's rise since the start (m).
+    pub fn details(&self, params: &GraspParams, lifted: f64) -> GraspDetails {
+        let counts = self.counts;
+        let xyz = |v: Vector3<f64>| [v.x, v.y, v.z];
+        let (position_error_m, position_error_xyz, estimate_error_xyz, yaw_error_deg) = match &self.watch.at_close {
+            Some((t, tcp)) => {
+                let true_grasp = pose_from_wire(&t.grasp_pose);
+                let error = tcp.translation.vector - true_grasp.translation.vector;
+                let estimate_error = self.outcome.final_estimate.map(|e| xyz(e.translation.vector - true_grasp.translation.vector));
+                (Some(error.norm()), Some(xyz(error)), estimate_error, Some(finger_yaw_error(tcp, &true_grasp).to_degrees()))
+            }
+            None => (None, None, None, None),
+        };
+        let outcome = &self.outcome;
+        GraspDetails {
+            looks: outcome.looks,
+            estimates: outcome.estimates,
+            searched: outcome.searched,
+            moved: self.moved,
+            position_error_m,
+            position_error_xyz,
+            estimate_error_xyz,
+            yaw_error_deg,
+            lifted_m: lifted,
+            detector_failures: counts.detector_failures,
+            mean_inference_ms: if counts.detect_requests > 0 { counts.inference_us as f64 / counts.detect_requests as f64 / 1000.0 } else { 0.0 },
+            yaw_believable: outcome.yaw_believable,
+            yaw_jumps_rejected: outcome.yaw_jumps_rejected,
+            position_jumps_rejected: outcome.position_jumps_rejected,
+            yaw_unverified: outcome.yaw_unverified,
+            params: Some(*params),
+        }
+    }
+
+    /// The grasp judge's verdict on `truth` (the state after the grasp).
+    pub fn verdict(&self, truth: &PrivilegedState, details: &GraspDetails) -> ec_augment::judge::Verdict<GraspFailure> {
+        judge_grasp(&GraspEvidence {
+            loop_failure: self.outcome.reason,
+            truth: MechanismTruth::from(truth),
+            lifted_m: details.lifted_m,
+            position_error_m: details.position_error_m,
+            yaw_error_deg: details.yaw_error_deg,
+            timed_out: self.watch.trial.timed_out(),
+        })
+    }
+}
+
+pub(crate) fn run_grasp_trial(
+    options: &TrialsOptions,
+    sidecars: &mut SidecarPool,
+    robot: &RobotFrames,
+    entry: &PolicyEntry,
+    params: &GraspParams,
+    job: &Job,
+) -> anyhow::Result<TrialResult> {
+    let wall = Instant::now();
+    let grasped = visual_grasp(options, sidecars, robot, entry, params, job, &[], options.time_limit_s)?;
+    let sim_time = grasped.hand.state().time - grasped.t0;
     let judging = Instant::now();
+    let VisualGrasp { hand, mut watch, session, start_truth, moved, outcome, .. } = grasped;
     let recording_before = watch.trial.recording_s;
     let seeing = hand.into_inner();
-    let (looks_failed, inference_us, detect_requests) = (seeing.counts.detector_failures, seeing.counts.inference_us, seeing.counts.detect_requests);
+    let counts = seeing.counts;
     let mut sim = seeing.into_sim();
     let sidecar_times = sim.times;
     let hold = ec_control::ArmCommand { tau: sim_hold_torque(&sim), gripper_width: 0.0, gripper_force: params.close_force };
@@ -242,43 +338,10 @@ pub(crate) fn run_grasp_trial(
     sidecars.give_back(&session, sim);
     let recording = watch.trial.finish_recording()?;
     let lifted = truth.joint_positions[0] - start_truth.joint_positions[0];
-    let xyz = |v: Vector3<f64>| [v.x, v.y, v.z];
-    let (position_error_m, position_error_xyz, estimate_error_xyz, yaw_error_deg) = match &watch.at_close {
-        Some((t, tcp)) => {
-            let true_grasp = pose_from_wire(&t.grasp_pose);
-            let error = tcp.translation.vector - true_grasp.translation.vector;
-            let estimate_error = outcome.final_estimate.map(|e| xyz(e.translation.vector - true_grasp.translation.vector));
-            (Some(error.norm()), Some(xyz(error)), estimate_error, Some(finger_yaw_error(tcp, &true_grasp).to_degrees()))
-        }
-        None => (None, None, None, None),
-    };
-    let details = GraspDetails {
-        looks: outcome.looks,
-        estimates: outcome.estimates,
-        searched: outcome.searched,
-        moved,
-        position_error_m,
-        position_error_xyz,
-        estimate_error_xyz,
-        yaw_error_deg,
-        lifted_m: lifted,
-        detector_failures: looks_failed,
-        mean_inference_ms: if detect_requests > 0 { inference_us as f64 / detect_requests as f64 / 1000.0 } else { 0.0 },
-        yaw_believable: outcome.yaw_believable,
-        yaw_jumps_rejected: outcome.yaw_jumps_rejected,
-        position_jumps_rejected: outcome.position_jumps_rejected,
-        yaw_unverified: outcome.yaw_unverified,
-        params: Some(*params),
-    };
+    let grasped = GraspSummary { watch: &watch, outcome: &outcome, moved, counts };
+    let details = grasped.details(params, lifted);
+    let verdict = grasped.verdict(&truth, &details);
     let final_truth = MechanismTruth::from(&truth);
-    let verdict = judge_grasp(&GraspEvidence {
-        loop_failure: outcome.reason,
-        truth: final_truth,
-        lifted_m: lifted,
-        position_error_m: details.position_error_m,
-        yaw_error_deg: details.yaw_error_deg,
-        timed_out: watch.trial.timed_out(),
-    });
     let judging_s = judging.elapsed().as_secs_f64() - (watch.trial.recording_s - recording_before);
     Ok(TrialResult {
         outcome: verdict.outcome(),

@@ -12,6 +12,7 @@ use ec_rig::session::Fnv;
 
 use super::grasp::{grasp_params, run_grasp_trial};
 use super::open::run_trial;
+use super::task::run_task_trial;
 use super::types::{mechanism_kind, Experiment, Job, PolicyEntry, Subject, TrialResult, TrialsError, TrialsOptions};
 
 /// A thread that produces trial results (a local worker, or the reader of the Ray driver).
@@ -29,6 +30,7 @@ pub(crate) fn run_job(options: &TrialsOptions, sidecars: &mut SidecarPool, robot
     match &entry.subject {
         Subject::Policy(policy) => run_trial(options, sidecars, robot, entry, policy, job),
         Subject::Detector(params) => run_grasp_trial(options, sidecars, robot, entry, params, job),
+        Subject::Task(params, policy) => run_task_trial(options, sidecars, robot, entry, params, policy, job),
     }
 }
 
@@ -36,22 +38,40 @@ pub(crate) fn run_job(options: &TrialsOptions, sidecars: &mut SidecarPool, robot
 /// file once.
 pub(crate) fn load_entries(options: &TrialsOptions) -> anyhow::Result<Vec<PolicyEntry>> {
     let mut policies: Vec<PolicyEntry> = Vec::new();
-    for path in &options.policies {
+    if options.experiment == Experiment::Task && options.task_policies.len() != options.policies.len() {
+        return Err(TrialsError::Unpaired { models: options.policies.len(), policies: options.task_policies.len() }.into());
+    }
+    for (i, path) in options.policies.iter().enumerate() {
         policies.push(match options.experiment {
             Experiment::Open => {
-                let text = std::fs::read_to_string(path).with_context(|| format!("--policy: cannot read {}", path.display()))?;
-                let policy = Policy::parse(&text, &path.display().to_string())?;
-                check_mechanism(path, &policy, &options.scenes)?;
-                PolicyEntry { path: path.clone(), id: policy_id(path, &text), method: policy.kind.name().into(), subject: Subject::Policy(policy) }
+                let (text, policy) = read_policy(path, &options.scenes)?;
+                PolicyEntry {
+                    path: path.clone(),
+                    id: policy_id(path, &text),
+                    method: policy.kind.name().into(),
+                    subject: Subject::Policy(policy),
+                    opener: None,
+                }
             }
             Experiment::Grasp => {
-                let bytes = std::fs::read(path).with_context(|| format!("--model: cannot read {}", path.display()))?;
-                let card = crate::model_card::ModelCard::read_for(path)?;
-                let params = grasp_params(options.grasp_params.as_deref(), &card)?;
-                check_model(path)?;
-                // The loop's parameters are part of what is trialled: other parameters, other results.
-                let digest = format!("{}{}", String::from_utf8_lossy(&bytes), serde_json::to_string(&params)?);
-                PolicyEntry { path: path.clone(), id: policy_id(path, &digest), method: card.method.clone(), subject: Subject::Detector(params) }
+                let (digest, card, params) = read_model(path, options)?;
+                PolicyEntry { path: path.clone(), id: policy_id(path, &digest), method: card.method.clone(), subject: Subject::Detector(params), opener: None }
+            }
+            Experiment::Task => {
+                let (digest, card, params) = read_model(path, options)?;
+                let policy_path = &options.task_policies[i];
+                let (text, policy) = read_policy(policy_path, &options.scenes)?;
+                if card.method != policy.kind.name() {
+                    return Err(TrialsError::MixedMethods {
+                        model: path.display().to_string(),
+                        model_method: card.method.clone(),
+                        policy: policy_path.display().to_string(),
+                        policy_method: policy.kind.name().into(),
+                    }
+                    .into());
+                }
+                let id = policy_id(path, &format!("{digest}{text}"));
+                PolicyEntry { path: path.clone(), id, method: card.method.clone(), subject: Subject::Task(params, policy), opener: Some(policy_path.clone()) }
             }
         });
         if let Some(entry) = policies.pop() {
@@ -62,6 +82,25 @@ pub(crate) fn load_entries(options: &TrialsOptions) -> anyhow::Result<Vec<Policy
         }
     }
     Ok(policies)
+}
+
+/// A policy file, checked against the scenes it is to open: its text (for the id) and the policy.
+fn read_policy(path: &Path, scenes: &[String]) -> anyhow::Result<(String, Policy)> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("--policy: cannot read {}", path.display()))?;
+    let policy = Policy::parse(&text, &path.display().to_string())?;
+    check_mechanism(path, &policy, scenes)?;
+    Ok((text, policy))
+}
+
+/// A detector with its card and the grasp loop's parameters, loaded once as the sidecar will; the
+/// digest covers the weights and the parameters (other parameters, other results).
+fn read_model(path: &Path, options: &TrialsOptions) -> anyhow::Result<(String, crate::model_card::ModelCard, ec_augment::vision::GraspParams)> {
+    let bytes = std::fs::read(path).with_context(|| format!("--model: cannot read {}", path.display()))?;
+    let card = crate::model_card::ModelCard::read_for(path)?;
+    let params = grasp_params(options.grasp_params.as_deref(), &card)?;
+    check_model(path)?;
+    let digest = format!("{}{}", String::from_utf8_lossy(&bytes), serde_json::to_string(&params)?);
+    Ok((digest, card, params))
 }
 
 /// Loads `model` once as the sidecar will (`python -m ec_perception.detector check`): a file the

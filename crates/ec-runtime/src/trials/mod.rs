@@ -26,6 +26,7 @@ mod open;
 mod queue;
 mod ray;
 mod table;
+mod task;
 mod types;
 mod worker;
 
@@ -33,5 +34,6 @@ pub use bench::{bench, BenchKind, KindBench, TrialsBench};
 pub use grasp::{grasp_params, GraspParamsError};
 pub use queue::{run_trials, TrialsReport};
 pub use table::{csv, markdown, wilson, Cell};
+pub use task::TOPIC_POLICY_STEP;
 pub use types::{available_mechanisms, mechanism_kind, scene_seed, Experiment, GraspDetails, TrialResult, TrialsError, TrialsOptions, TOPIC_STEP, TOPIC_TRUTH};
 pub use worker::run_worker;

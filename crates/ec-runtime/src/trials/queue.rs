@@ -39,8 +39,10 @@ pub fn run_trials(options: &TrialsOptions) -> anyhow::Result<TrialsReport> {
     if options.policies.is_empty() {
         return Err(TrialsError::NoPolicies.into());
     }
-    // A scene or a policy named twice is run once (one row, one set of files).
-    let options = &TrialsOptions { scenes: unique(&options.scenes), policies: unique(&options.policies), ..options.clone() };
+    // A scene or a policy named twice is run once (one row, one set of files); the full task's
+    // (model, policy) pairs are made unique by their entries' ids.
+    let policies = if options.task_policies.is_empty() { unique(&options.policies) } else { options.policies.clone() };
+    let options = &TrialsOptions { scenes: unique(&options.scenes), policies, ..options.clone() };
     check_scenes(&options.scenes)?;
     let policies = load_entries(options)?;
     std::fs::create_dir_all(&options.out).map_err(|e| TrialsError::Unwritable { path: options.out.clone(), message: e.to_string() })?;

@@ -30,7 +30,8 @@ pub enum RayError {
 struct Manifest<'a> {
     address: &'a str,
     batch: WorkerBatch,
-    /// Per policy: the files to copy into the task's folder (the policy or model, and its card).
+    /// Per policy: the files to copy into the task's folder (the policy or model, and its card;
+    /// for the full task, its policy last).
     ship: Vec<Vec<PathBuf>>,
     incoming: PathBuf,
     root: PathBuf,
@@ -59,11 +60,12 @@ pub(crate) fn start(
     check_ray()?;
     let incoming = options.out.join(".ray-incoming");
     std::fs::create_dir_all(&incoming).with_context(|| format!("cannot create {}", incoming.display()))?;
+    // The full task's policy travels with its model, last in the group.
     let ship = policies
         .iter()
         .map(|e| {
             let card = crate::model_card::ModelCard::path_for(&e.path);
-            std::iter::once(e.path.clone()).chain(card.exists().then_some(card)).collect()
+            std::iter::once(e.path.clone()).chain(card.exists().then_some(card)).chain(e.opener.clone()).collect()
         })
         .collect();
     let total = jobs.len();
@@ -153,7 +155,7 @@ fn arrived(policies: &[PolicyEntry], out: &Path, job: &Job, report: WorkerLine) 
         (Some(r), _) => r,
         (None, error) => anyhow::bail!("{}", error.unwrap_or_else(|| "the worker reported no result".into())),
     };
-    result.policy = entry.path.display().to_string();
+    result.policy = entry.label();
     result.recording = match report.recording_file {
         Some(file) => {
             let to = recording_path(out, &entry.id, &job.scene, job.index);

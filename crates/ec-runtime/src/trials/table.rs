@@ -24,6 +24,11 @@ pub struct Cell {
     pub errored: u32,
 }
 
+/// The file names of a cell's policy (`a.pt + b.json` for the full task's pair).
+fn file_names(policy: &str) -> String {
+    policy.split(" + ").map(|p| Path::new(p).file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default()).collect::<Vec<_>>().join("` + `")
+}
+
 /// Wilson score interval at 95 %.
 pub fn wilson(successes: u32, n: u32) -> [f64; 2] {
     if n == 0 {
@@ -49,7 +54,7 @@ pub(crate) fn cells(options: &TrialsOptions, policies: &[PolicyEntry], results: 
             let mut cell = Cell {
                 experiment: options.experiment.name().into(),
                 method: entry.method.clone(),
-                policy: entry.path.display().to_string(),
+                policy: entry.label(),
                 scene: scene.clone(),
                 n: 0,
                 successes: 0,
@@ -94,11 +99,12 @@ pub fn markdown(cells: &[Cell], n_per_cell: u32) -> String {
         }
     }
     let experiment = cells.first().map_or("open", |c| c.experiment.as_str());
-    let mut s = format!("### {} (n = {n_per_cell} per cell; success rate [Wilson 95 % interval])\n\n", capitalise(experiment));
+    let title = if experiment == "task" { "Full task".to_string() } else { capitalise(experiment) };
+    let mut s = format!("### {title} (n = {n_per_cell} per cell; success rate [Wilson 95 % interval])\n\n");
     s += &format!("| Method | {} | Avg. |\n|---|{}---|\n", scenes.join(" | "), "---|".repeat(scenes.len()));
     for (method, policy) in &rows {
         let label = if *method == "augmented" { "w/ augmentation" } else { "w/o augmentation" };
-        let name = Path::new(policy).file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = file_names(policy);
         let mut line = format!("| {label} (`{name}`) |");
         let (mut k, mut n) = (0, 0);
         for scene in &scenes {
@@ -118,7 +124,7 @@ pub fn markdown(cells: &[Cell], n_per_cell: u32) -> String {
     for c in cells {
         let failures =
             if c.failures.is_empty() { "none".to_string() } else { c.failures.iter().map(|(r, k)| format!("{r} {k}")).collect::<Vec<_>>().join(", ") };
-        let name = Path::new(&c.policy).file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = file_names(&c.policy);
         s += &format!("| {} (`{name}`) | {} | {failures} | {} |\n", c.method, c.scene, c.errored);
     }
     s

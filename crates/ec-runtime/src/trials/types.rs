@@ -20,6 +20,9 @@ pub enum Experiment {
     /// Grasping: from the observation pose, the detector + PBVS grasp and lift the knob or
     /// handle while the mechanism is moved during the approach.
     Grasp,
+    /// The full task: grasp by vision (in clutter, the mechanism moved during the approach), then
+    /// open with the policy in the grasp frame vision found.
+    Task,
 }
 
 impl Experiment {
@@ -27,6 +30,21 @@ impl Experiment {
         match self {
             Experiment::Open => "open",
             Experiment::Grasp => "grasp",
+            Experiment::Task => "task",
+        }
+    }
+
+    /// Whether the trials load a detector (grasp by vision).
+    pub fn sees(self) -> bool {
+        matches!(self, Experiment::Grasp | Experiment::Task)
+    }
+
+    /// The simulated-time limit of one trial (s): a grasp may search; the full task grasps, then opens.
+    pub fn time_limit_s(self) -> f64 {
+        match self {
+            Experiment::Open => 60.0,
+            Experiment::Grasp => 120.0,
+            Experiment::Task => 180.0,
         }
     }
 }
@@ -34,8 +52,11 @@ impl Experiment {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TrialsOptions {
     pub experiment: Experiment,
-    /// Policy files (open) or detector models (grasp).
+    /// Policy files (open) or detector models (grasp, task).
     pub policies: Vec<PathBuf>,
+    /// The full task: the opening policy of each model in `policies`, pair by pair.
+    #[serde(default)]
+    pub task_policies: Vec<PathBuf>,
     pub scenes: Vec<String>,
     pub n: u32,
     pub seed: u64,
@@ -78,6 +99,10 @@ pub enum TrialsError {
     NoWorkers,
     #[error("--policy: give at least one policy file")]
     NoPolicies,
+    #[error("the full task pairs each --model with one --policy: got {models} models and {policies} policies")]
+    Unpaired { models: usize, policies: usize },
+    #[error("--model {model} ({model_method}) is paired with --policy {policy} ({policy_method}): a method's detector and policy come from the same augmentation (both augmented, or both from the demonstration alone)")]
+    MixedMethods { model: String, model_method: String, policy: String, policy_method: String },
     #[error("{out} is in use by another trials run (it holds {out}/.lock); wait for it, or choose another --out")]
     Busy { out: PathBuf },
     #[error("--policy {policy}: made from a {made} demonstration ({from}); it cannot open the {kind} of scene '{scene}'")]
@@ -149,7 +174,7 @@ impl TrialResult {
         TrialResult {
             experiment: options.experiment,
             method: entry.method.clone(),
-            policy: entry.path.display().to_string(),
+            policy: entry.label(),
             scene: job.scene.clone(),
             index: job.index,
             scene_seed: scene_seed(options.seed, job.index),
@@ -183,6 +208,18 @@ pub(crate) struct PolicyEntry {
     /// `augmented` or `demonstration`: the row of the table.
     pub method: String,
     pub subject: Subject,
+    /// The full task: the policy file that opens after this model's grasp.
+    pub opener: Option<PathBuf>,
+}
+
+impl PolicyEntry {
+    /// What results and cells name as the policy: the file, or the full task's `model + policy`.
+    pub fn label(&self) -> String {
+        match &self.opener {
+            Some(policy) => format!("{} + {}", self.path.display(), policy.display()),
+            None => self.path.display().to_string(),
+        }
+    }
 }
 
 /// What a trial runs: an EC policy (open) or a grasp detector (grasp).
@@ -191,6 +228,8 @@ pub(crate) struct PolicyEntry {
 pub(crate) enum Subject {
     Policy(Policy),
     Detector(ec_augment::vision::GraspParams),
+    /// The full task: a detector's grasp, then this policy.
+    Task(ec_augment::vision::GraspParams, Policy),
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
