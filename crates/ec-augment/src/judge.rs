@@ -80,8 +80,13 @@ reasons! {
         OvershootAboveChannel => "overshoot_above_channel",
         NotLiftedToChannel => "not_lifted_to_channel",
         StalledInChannel => "stalled_in_channel",
+        /// A lock with a notch slid its travel, but its pin did not drop into the notch.
+        NotInNotch => "not_in_notch",
         HandleNotReleased => "handle_not_released",
         NotPulled => "not_pulled",
+        /// A drawer's pull ended on a constraint change (the force found a new constraint)
+        /// before the drawer was open.
+        PullEndedOnConstraintChange => "pull_ended_on_constraint_change",
         Stalled => "stalled",
     }
 }
@@ -126,6 +131,8 @@ pub struct OpenEvidence {
     pub aborted_by: Option<Event>,
     /// The trial's time limit ended it.
     pub timed_out: bool,
+    /// The event that ended the policy's last step run.
+    pub last_event: Option<Event>,
 }
 
 /// Judges a finished opening from truth.
@@ -148,9 +155,11 @@ pub fn judge_open(e: &OpenEvidence) -> Verdict<OpenFailure> {
     Verdict::Failure(match truth.kind {
         MechanismKind::Lock if e.max_first_joint > truth.travels[0] + OVERSHOOT_M => OpenFailure::OvershootAboveChannel,
         MechanismKind::Lock if progress < 0.1 => OpenFailure::NotLiftedToChannel,
+        MechanismKind::Lock if truth.slid() => OpenFailure::NotInNotch,
         MechanismKind::Lock => OpenFailure::StalledInChannel,
         MechanismKind::Drawer if progress < 0.05 && e.max_first_joint < truth.travels[0] => OpenFailure::HandleNotReleased,
         MechanismKind::Drawer if progress < 0.05 => OpenFailure::NotPulled,
+        MechanismKind::Drawer if e.last_event == Some(Event::ConstraintChange) => OpenFailure::PullEndedOnConstraintChange,
         _ => OpenFailure::Stalled,
     })
 }
@@ -228,7 +237,7 @@ mod tests {
     }
 
     fn open(truth: MechanismTruth) -> OpenEvidence {
-        OpenEvidence { truth, max_first_joint: truth.joint_positions[0], peak_force_n: 10.0, aborted_by: None, timed_out: false }
+        OpenEvidence { truth, max_first_joint: truth.joint_positions[0], peak_force_n: 10.0, aborted_by: None, timed_out: false, last_event: None }
     }
 
     #[test]
@@ -269,6 +278,23 @@ mod tests {
         assert_eq!(judge_open(&open(drawer(0.5, 0.0))), Verdict::Failure(OpenFailure::HandleNotReleased));
         assert_eq!(judge_open(&open(drawer(0.85, 0.0))), Verdict::Failure(OpenFailure::NotPulled));
         assert_eq!(judge_open(&open(drawer(0.85, 0.1))), Verdict::Failure(OpenFailure::Stalled));
+        let changed = OpenEvidence { last_event: Some(Event::ConstraintChange), ..open(drawer(0.85, 0.1)) };
+        assert_eq!(judge_open(&changed), Verdict::Failure(OpenFailure::PullEndedOnConstraintChange));
+        // Open is open, whatever ended the last step.
+        assert_eq!(judge_open(&OpenEvidence { last_event: Some(Event::ConstraintChange), ..open(drawer(0.9, 0.17)) }), Verdict::Success);
+    }
+
+    #[test]
+    fn a_lock_with_a_notch_is_open_only_with_its_pin_in_the_notch() {
+        // Junction at 10 mm of lift, a 6 mm notch: in it at 10 − 0.75 × 6 = 5.5 mm or lower.
+        let notched = |lift: f64, slide: f64| MechanismTruth { joint_positions: [lift, slide], notch_depth: 0.006, ..lock(slide) };
+        assert_eq!(judge_open(&open(notched(0.0045, 0.1))), Verdict::Success);
+        assert_eq!(judge_open(&open(notched(0.0054, 0.1))), Verdict::Success);
+        assert_eq!(judge_open(&open(notched(0.0057, 0.1))), Verdict::Failure(OpenFailure::NotInNotch));
+        assert_eq!(judge_open(&open(notched(0.01, 0.1))), Verdict::Failure(OpenFailure::NotInNotch));
+        // Not slid far enough stays "stalled in the channel"; without a notch the slide decides.
+        assert_eq!(judge_open(&open(notched(0.01, 0.05))), Verdict::Failure(OpenFailure::StalledInChannel));
+        assert_eq!(judge_open(&open(lock(0.1))), Verdict::Success);
     }
 
     fn grasped(truth: MechanismTruth) -> GraspEvidence {

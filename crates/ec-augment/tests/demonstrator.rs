@@ -82,6 +82,7 @@ impl Oracle for KinematicLock {
             grasp_width: PART_WIDTH,
             open_fraction: 0.9,
             finger_contacts: if self.grasped { 3 } else { 0 },
+            notch_depth: 0.0,
         }
     }
 }

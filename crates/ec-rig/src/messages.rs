@@ -261,7 +261,7 @@ pub struct Detections {
 
 /// The JSON Schema of [`PrivilegedState`] in recordings (the demonstration's truth file, the
 /// trials' truth topic): the one description of the simulator's truth.
-pub const SCHEMA_PRIVILEGED_STATE: &str = r#"{"title":"ec.PrivilegedState","description":"Simulator truth, never seen by a policy: for the scripted demonstrator, the trial judges and checks. Mechanism joints (lock: lift, slide m; drawer: handle rad, drawer m), the travel of each that opening needs, base and true grasp poses in the robot base frame (x, y, z, qw, qx, qy, qz), the grasped part's width (m), the fraction of the last joint's travel that counts as open, kind (0 none, 1 lock, 2 drawer), finger contact bits (1 left, 2 right).","type":"object","properties":{"seq":{"type":"integer"},"step":{"type":"integer"},"time":{"type":"number"},"joint_positions":{"type":"array","items":{"type":"number"}},"travels":{"type":"array","items":{"type":"number"}},"base_pose":{"type":"array","items":{"type":"number"}},"grasp_pose":{"type":"array","items":{"type":"number"}},"grasp_width":{"type":"number"},"open_fraction":{"type":"number"},"kind":{"type":"integer"},"finger_contacts":{"type":"integer"}}}"#;
+pub const SCHEMA_PRIVILEGED_STATE: &str = r#"{"title":"ec.PrivilegedState","description":"Simulator truth, never seen by a policy: for the scripted demonstrator, the trial judges and checks. Mechanism joints (lock: lift, slide m; drawer: handle rad, drawer m), the travel of each that opening needs, base and true grasp poses in the robot base frame (x, y, z, qw, qx, qy, qz), the grasped part's width (m), the fraction of the last joint's travel that counts as open, kind (0 none, 1 lock, 2 drawer), finger contact bits (1 left, 2 right), a lock's notch depth at the end of the slide (m, 0 none).","type":"object","properties":{"seq":{"type":"integer"},"step":{"type":"integer"},"time":{"type":"number"},"joint_positions":{"type":"array","items":{"type":"number"}},"travels":{"type":"array","items":{"type":"number"}},"base_pose":{"type":"array","items":{"type":"number"}},"grasp_pose":{"type":"array","items":{"type":"number"}},"grasp_width":{"type":"number"},"open_fraction":{"type":"number"},"kind":{"type":"integer"},"finger_contacts":{"type":"integer"},"notch_depth":{"type":"number"}}}"#;
 
 /// Sidecar → runtime, on request: simulator truth. Only the scripted demonstrator and success
 /// evaluation read it; policies never see it (it is not part of [`RobotState`]).
@@ -288,6 +288,8 @@ pub struct PrivilegedState {
     pub kind: u32,
     /// [`finger_contact`] bits: which fingers touch the grasped part.
     pub finger_contacts: u32,
+    /// A lock's notch at the end of its slide (m; 0: none): open means the pin dropped into it.
+    pub notch_depth: f64,
 }
 
 impl CameraFrame {
@@ -320,6 +322,7 @@ impl From<&PrivilegedState> for MechanismTruth {
             grasp_width: p.grasp_width,
             open_fraction: p.open_fraction,
             finger_contacts: p.finger_contacts,
+            notch_depth: p.notch_depth,
         }
     }
 }

@@ -7,6 +7,7 @@ pub mod bench;
 pub mod demo;
 pub mod model_card;
 pub mod plot;
+pub mod reproduce;
 pub mod trials;
 
 /// An error and its causes on one line, "context: cause: …", each cause once: an error type that

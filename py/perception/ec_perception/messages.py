@@ -139,6 +139,7 @@ class PrivilegedState(_Message):
         ("open_fraction", ctypes.c_double),
         ("kind", ctypes.c_uint32),
         ("finger_contacts", ctypes.c_uint32),
+        ("notch_depth", ctypes.c_double),
     ]
 
 

@@ -76,7 +76,8 @@ pub fn open<'m, R: Rig>(
     observer: &mut dyn Observer<Hand<'m, R>>,
 ) -> super::rig::DemoResult<bool, R::Error> {
     let force = InconsistentForce::new(rng);
-    let opening = Opening { grasped, truth: hand.inner().truth(), dt: hand.dt(), t0: hand.state().time, force };
+    let push = [sideways_push(rng), sideways_push(rng)];
+    let opening = Opening { grasped, truth: hand.inner().truth(), dt: hand.dt(), t0: hand.state().time, force, push };
     let opened = match opening.truth.kind {
         MechanismKind::Lock => open_lock(hand, &opening, rng, observer)?,
         _ => open_drawer(hand, &opening, rng, observer)?,
@@ -89,6 +90,16 @@ pub fn open<'m, R: Rig>(
 
 type Run<T, E> = Result<T, RunError<E>>;
 
+/// The person's steady push across a motion (N): either sign, 0.4–2 N — what a hand leaning a
+/// little to one side adds. A seeded quantity of the person, not of the mechanism, so that a
+/// demonstration's mean force across the motion says nothing of where the constraint lies.
+pub const SIDEWAYS_PUSH_N: std::ops::Range<f64> = 0.4..2.0;
+
+fn sideways_push(rng: &mut impl Rng) -> f64 {
+    let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+    sign * rng.random_range(SIDEWAYS_PUSH_N)
+}
+
 /// What both strategies start from: the grasp, the truth and the time when the opening began,
 /// the period, and the person's force.
 struct Opening<'g> {
@@ -97,12 +108,21 @@ struct Opening<'g> {
     dt: f64,
     t0: f64,
     force: InconsistentForce,
+    /// The person's push across the first and the second motion (N, signed along the axis each
+    /// strategy names: a lock's lift along the slide, its slide vertically; a drawer's turn and
+    /// pull horizontally across the pull).
+    push: [f64; 2],
 }
 
 impl Opening<'_> {
     /// The person's force at the demonstrator's state `s`.
     fn force(&self, s: &DemoState) -> Vector3<f64> {
         self.force.at(s.ee.time - self.t0)
+    }
+
+    /// The person's force during motion `i` (0 or 1), with its push along `across`.
+    fn force_across(&self, s: &DemoState, i: usize, across: &Vector3<f64>) -> Vector3<f64> {
+        self.force(s) + across * self.push[i]
     }
 }
 
@@ -119,7 +139,7 @@ fn open_lock<'m, R: Rig>(hand: &mut Hand<'m, R>, opening: &Opening, rng: &mut im
         let error = lift_target - s.truth.joint_positions[0];
         setpoint.translation.vector.z += (error * 4.0).clamp(-lift_speed, lift_speed) * dt;
         settled = if error.abs() < 0.0002 { settled + 1 } else { 0 };
-        Next::go_until(settled > 100, opening.force(s))
+        Next::go_until(settled > 100, opening.force_across(s, 0, &slide_axis))
     });
     drive(hand, &mut lift, 6.0, observer)?;
     // Slide, keeping the pin on the channel axis with the same servo.
@@ -132,7 +152,7 @@ fn open_lock<'m, R: Rig>(hand: &mut Hand<'m, R>, opening: &Opening, rng: &mut im
         setpoint.translation.vector += slide_axis * (remaining * 3.0).clamp(-slide_speed, slide_speed) * dt;
         // At the end and settled there (the hand too), before letting the knob drop.
         at_end = if remaining < 0.0002 { at_end + 1 } else { 0 };
-        Next::go_until(at_end > 250, opening.force(s))
+        Next::go_until(at_end > 250, opening.force_across(s, 1, &Vector3::z()))
     });
     drive(hand, &mut slide, 8.0, observer)?;
     // Let the knob drop into the notch (if any): keep the slide servo on the channel end and lower
@@ -161,6 +181,7 @@ fn open_drawer<'m, R: Rig>(hand: &mut Hand<'m, R>, opening: &Opening, rng: &mut 
     let into = -axis.into_inner();
     let (release, travel) = (truth.travels[0], truth.travels[1]);
     let pivot = truth.grasp_pose.translation.vector;
+    let lateral = Vector3::z().cross(&axis).try_normalize(1e-9).unwrap_or_else(Vector3::y);
     let turn_speed: f64 = rng.random_range(0.4..0.7);
     // Steer the arm's redundancy along the plan: from the grasp configuration toward the planned
     // turned one as the handle turns, then toward the pulled one as the drawer slides (a posture
@@ -180,7 +201,7 @@ fn open_drawer<'m, R: Rig>(hand: &mut Hand<'m, R>, opening: &Opening, rng: &mut 
         setpoint.translation.vector = pivot + step * (setpoint.translation.vector - pivot);
         setpoint.rotation = step * setpoint.rotation;
         // Knowing the catch, the demonstrator does not pull while turning.
-        let noise = opening.force(s);
+        let noise = opening.force_across(s, 0, &lateral);
         let noise = noise - into * noise.dot(&into).min(0.0);
         match q_turned {
             Some(q) => Next::Steer(noise, along(at_grasp, q, s.truth.joint_positions[0] / planned_turn)),
@@ -196,7 +217,7 @@ fn open_drawer<'m, R: Rig>(hand: &mut Hand<'m, R>, opening: &Opening, rng: &mut 
             return Next::Stop;
         }
         setpoint.translation.vector += axis.into_inner() * pull_speed.min(remaining * 3.0 + 0.005) * dt;
-        let f = opening.force(s);
+        let f = opening.force_across(s, 1, &lateral);
         match q_pulled {
             Some(q) => Next::Steer(f, along(at_turn, q, s.truth.joint_positions[1] / (PULL_FRACTION * travel))),
             None => Next::Go(f),

@@ -47,6 +47,8 @@ pub struct MechanismTruth {
     pub open_fraction: f64,
     /// Bit 0: the left finger touches the part; bit 1: the right finger does.
     pub finger_contacts: u32,
+    /// A lock's notch at the end of its slide (m; 0: none).
+    pub notch_depth: f64,
 }
 
 impl Default for MechanismTruth {
@@ -61,9 +63,14 @@ impl Default for MechanismTruth {
             grasp_width: 0.0,
             open_fraction: 1.0,
             finger_contacts: 0,
+            notch_depth: 0.0,
         }
     }
 }
+
+/// How far into its notch a lock's pin must have dropped to count as locked open: most of the way
+/// (a pin resting on the notch floor is at the whole depth, less play).
+pub const NOTCH_DROP_FRACTION: f64 = 0.75;
 
 impl MechanismTruth {
     /// Both fingers touch the knob or handle.
@@ -71,9 +78,21 @@ impl MechanismTruth {
         self.finger_contacts & 3 == 3
     }
 
-    /// The last joint has moved at least `open_fraction` of its travel.
+    /// The last joint has moved at least `open_fraction` of its travel, and a lock with a notch
+    /// has its pin in the notch.
     pub fn opened(&self) -> bool {
+        self.slid() && self.in_notch()
+    }
+
+    /// The last joint has moved at least `open_fraction` of its travel.
+    pub fn slid(&self) -> bool {
         self.kind != MechanismKind::None && self.joint_positions[1] >= self.open_fraction * self.travels[1]
+    }
+
+    /// A lock's pin has dropped at least [`NOTCH_DROP_FRACTION`] of its notch's depth below the
+    /// channel (true where there is no notch).
+    pub fn in_notch(&self) -> bool {
+        self.kind != MechanismKind::Lock || self.notch_depth <= 0.0 || self.joint_positions[0] <= self.travels[0] - NOTCH_DROP_FRACTION * self.notch_depth
     }
 
     /// Progress of the last joint, 0 (closed) to 1 (full travel).

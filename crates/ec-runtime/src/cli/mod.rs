@@ -9,6 +9,7 @@ mod doctor;
 mod kin;
 mod msg;
 mod policy;
+mod reproduce;
 mod run;
 mod scene;
 mod trials;
@@ -58,6 +59,7 @@ pub enum Commands {
     Eval(detector::EvalCommand),
     #[command(subcommand)]
     Dataset(detector::DatasetCommand),
+    Reproduce(reproduce::Args),
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
@@ -75,5 +77,6 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Commands::Train(cmd) => detector::train(cmd),
         Commands::Eval(cmd) => detector::eval(cmd),
         Commands::Dataset(cmd) => detector::dataset(cmd),
+        Commands::Reproduce(args) => reproduce::run(args),
     }
 }

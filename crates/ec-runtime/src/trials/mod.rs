@@ -35,5 +35,9 @@ pub use grasp::{grasp_params, GraspParamsError};
 pub use queue::{run_trials, TrialsReport};
 pub use table::{csv, markdown, wilson, Cell};
 pub use task::TOPIC_POLICY_STEP;
-pub use types::{available_mechanisms, mechanism_kind, scene_seed, Experiment, GraspDetails, TrialResult, TrialsError, TrialsOptions, TOPIC_STEP, TOPIC_TRUTH};
+pub(crate) use types::write_atomic as write_file_atomic;
+pub use types::{
+    available_mechanisms, mechanism_kind, mechanism_of, mechanisms_dir, scene_seed, Experiment, GraspDetails, TrialResult, TrialsError, TrialsOptions,
+    TOPIC_STEP, TOPIC_TRUTH,
+};
 pub use worker::run_worker;

@@ -85,6 +85,7 @@ pub(crate) fn run_trial(
         peak_force_n: watch.peak_force,
         aborted_by: execution.as_ref().and_then(|e| e.aborted_by),
         timed_out: watch.timed_out(),
+        last_event: execution.as_ref().and_then(|e| e.steps.last()).map(|s| s.ended_by),
     });
     let judging_s = judging.elapsed().as_secs_f64() - (watch.recording_s - recording_before);
     Ok(TrialResult {

@@ -79,6 +79,7 @@ pub(crate) fn run_task_trial(
                 peak_force_n: o.peak_force_n,
                 aborted_by: o.execution.as_ref().and_then(|e| e.aborted_by),
                 timed_out: o.timed_out,
+                last_event: o.execution.as_ref().and_then(|e| e.steps.last()).map(|s| s.ended_by),
             });
             let aborted_by = o.execution.as_ref().and_then(|e| e.aborted_by);
             let steps = o.execution.map(|e| e.steps).unwrap_or_default();

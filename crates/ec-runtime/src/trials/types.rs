@@ -239,7 +239,7 @@ pub(crate) struct Job {
     pub index: u32,
 }
 
-fn mechanisms_dir() -> PathBuf {
+pub fn mechanisms_dir() -> PathBuf {
     std::env::var_os("EC_MECHANISMS_DIR").map(PathBuf::from).unwrap_or_else(|| ec_rig::env::project_root().join("assets").join("mechanisms"))
 }
 

@@ -151,6 +151,14 @@ def parser() -> argparse.ArgumentParser:
     st.add_argument("--label", action="append", default=[], help="one per recording")
     st.add_argument("--out", required=True, metavar="PNG", help="image to write")
 
+    cl = command(
+        "clip",
+        "a trial's wrist-camera frames as an animated GIF with the detections drawn",
+        ["runs/task/recordings/lock1-aug-*/lock1_clutter/trial-000.mcap --out clip.gif"],
+    )
+    cl.add_argument("recording", metavar="MCAP", help="a grasp or full-task trial's recording")
+    cl.add_argument("--out", required=True, metavar="GIF", help="animation to write")
+
     c = command(
         "check",
         "load a model file as the sidecar does and say whether it can be used",
@@ -218,6 +226,10 @@ def _run(args: argparse.Namespace) -> int:
         from .strip import trial_strip
 
         print(f"wrote {trial_strip(args.recordings, args.label, args.out)}")
+    elif args.command == "clip":
+        from .strip import trial_clip
+
+        print(f"wrote {trial_clip(args.recording, args.out)}")
     elif args.command == "bench":
         from .bench import measure
 

@@ -1,5 +1,6 @@
 """A strip of wrist-camera frames from grasp-trial recordings with the detections drawn (one row
-per recording, frames spread evenly over its looks), for the README."""
+per recording, frames spread evenly over its looks), for the README; and a trial's frames as an
+animated GIF (the report's clips)."""
 
 from __future__ import annotations
 
@@ -65,4 +66,27 @@ def trial_strip(recordings: list[str], labels: list[str], out: str, columns: int
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(out, np.vstack(rows)):
         raise OSError(f"{out}: cv2 could not write the image")
+    return Path(out)
+
+
+def trial_clip(recording: str, out: str, max_frames: int = 80, frame_ms: int = 150) -> Path:
+    """The wrist camera of a trial as an animated GIF: every recorded frame (at most
+    ``max_frames``, spread evenly) with its detections and the time drawn."""
+    from PIL import Image
+
+    path = Path(recording)
+    if not path.is_file():
+        raise DatasetError(f"{recording}: no such file (expected a trial recording, runs/…/recordings/…/trial-000.mcap)")
+    frames = _frames(path)
+    if not frames:
+        raise DatasetError(f"{recording}: no camera images (grasp and full-task trials record them; opening trials do not)")
+    picks = np.unique(np.linspace(0, len(frames) - 1, min(max_frames, len(frames))).round().astype(int))
+    images = []
+    for k in picks:
+        t, bgr, notes = frames[k]
+        tile = _draw(bgr, notes)
+        cv2.putText(tile, f"t = {t:.1f} s", (4, tile.shape[0] - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        images.append(Image.fromarray(cv2.cvtColor(tile, cv2.COLOR_BGR2RGB)).convert("P", palette=Image.Palette.ADAPTIVE))
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    images[0].save(out, save_all=True, append_images=images[1:], duration=frame_ms, loop=0, optimize=True)
     return Path(out)

@@ -233,6 +233,8 @@ def train(
     if (ds.height, ds.width) != IMAGE_SIZE:
         raise DatasetError(f"{ds.path}: images of another size: {ds.width}x{ds.height}, the detector is built for {IMAGE_SIZE[1]}x{IMAGE_SIZE[0]}")
     torch.manual_seed(seed)
+    # An iteration budget gives the same model on the same machine (a wall-clock one cannot).
+    torch.use_deterministic_algorithms(True, warn_only=True)
     rng = np.random.default_rng(seed)
     train_idx, held_idx = heldout_split(len(ds.frames), seed)
     usable = [i for i in train_idx if not _degenerate(ds.frames[i])]
@@ -259,6 +261,9 @@ def train(
         "warmup": warmup,
         "budget_minutes": float(minutes),
         "iterations_cap": iterations if iterations is not None else 0,
+        # What ends training and spans the schedule: an iteration budget (reproducible; the
+        # minutes only cap it) or the wall clock.
+        "budget": "iterations" if iterations is not None else "minutes",
         "dataset_path": str(ds.path),
         "train_frames": len(usable),
         "heldout_frames": len(held_idx),
@@ -288,8 +293,14 @@ def train(
     try:
         while True:
             it = state["iteration"]
-            frac = max((time.monotonic() - state["start"]) / budget_s, it / iterations if iterations else 0.0)
+            elapsed_frac = (time.monotonic() - state["start"]) / budget_s
+            # With an iteration budget the schedule follows the iterations alone, and the
+            # minutes are only a cap (a capped run says so in its status).
+            frac = it / iterations if iterations else elapsed_frac
             if frac >= 1.0:
+                break
+            if elapsed_frac >= 1.0:
+                state["capped"] = True
                 break
             for g in opt.param_groups:
                 g["lr"] = lr * min(1.0, (it + 1) / max(warmup, 1)) * 0.5 * (1.0 + math.cos(math.pi * frac))
@@ -326,6 +337,9 @@ def train(
         print(f"interrupted after {state['iteration']} iterations: the model so far is in {out} (no held-out metrics)", file=sys.stderr)
         raise
     bar.close()
+    if state.get("capped"):
+        summary["capped_by_minutes"] = True
+        print(f"the {minutes:g}-minute cap ended training after {state['iteration']} of {iterations} iterations", file=sys.stderr)
     save("evaluating")  # the weights are final; a Ctrl-C during the evaluation keeps them
     try:
         detector = Detector(model.eval(), config, input)

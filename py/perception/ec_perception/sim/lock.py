@@ -74,7 +74,7 @@ def build_lock(spec: mujoco.MjSpec, s: LockSpec, pos, yaw: float) -> Built:
     # Grasp frame = the TCP's frame when grasping: z (approach) down, y (finger closing) along the
     # slide, so the fingers push the knob along the channel.
     slider.add_body(name=f"{n}_grasp", pos=[0.0, y_stem, knob_z], quat=quat_from_columns([0, 1, 0], [1, 0, 0], [0, 0, -1]))
-    return Built.named(n, "lock", ["lift", "slide"], [sl.lift, sl.travel], k.width, "knob", open_fraction=0.9)
+    return Built.named(n, "lock", ["lift", "slide"], [sl.lift, sl.travel], k.width, "knob", open_fraction=0.9, notch_depth=sl.notch_depth)
 
 
 def _knob_geom(body, name: str, k: LockKnob, pos):

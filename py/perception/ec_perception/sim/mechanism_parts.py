@@ -38,9 +38,11 @@ class Built:
     grasp_geoms: list[str]
     #: Fraction of the last joint's travel that counts as open.
     open_fraction: float
+    #: A lock's notch at the end of the slide (m; 0: none): open means the pin dropped into it.
+    notch_depth: float = 0.0
 
     @classmethod
-    def named(cls, name: str, kind: str, joints: list[str], travels: list[float], grasp_width: float, grasp_geom: str, open_fraction: float) -> "Built":
+    def named(cls, name: str, kind: str, joints: list[str], travels: list[float], grasp_width: float, grasp_geom: str, open_fraction: float, notch_depth: float = 0.0) -> "Built":
         """A mechanism whose base, joints, grasp body and grasp geom are ``<name>_<part>``."""
         return cls(
             name=name,
@@ -52,6 +54,7 @@ class Built:
             grasp_width=grasp_width,
             grasp_geoms=[f"{name}_{grasp_geom}"],
             open_fraction=open_fraction,
+            notch_depth=notch_depth,
         )
 
 

@@ -32,6 +32,7 @@ class MechanismTruth:
         p.travels[0], p.travels[1] = mech.travels
         p.grasp_width = mech.grasp_width
         p.open_fraction = mech.open_fraction
+        p.notch_depth = mech.notch_depth
         fingers = [m.body(n).id for n in ("panda_leftfinger", "panda_rightfinger")]
         # Lookups over geoms and cached views, so that a watched step costs a few µs (numpy
         # calls on these small arrays cost more than plain Python on lists).

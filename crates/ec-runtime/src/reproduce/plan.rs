@@ -1,0 +1,283 @@
+//! The steps of Table I, in the order they depend on each other: demonstrations (lock 1, drawer
+//! 1), the contact augmentation and its baseline, the vision augmentation and its baseline, the
+//! four trainings, the Grasp, Open and Full-task rows on locks 1–3 and drawers 1–2 for both
+//! methods, and the Open row over several demonstrators.
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use super::steps::Step;
+use super::ReproduceOptions;
+
+/// How big the run is.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Sizes {
+    /// Trials per cell of the Grasp, Open and Full-task rows.
+    pub n: u32,
+    /// Each detector training's iteration budget (reproducible), capped by `minutes`.
+    pub iterations: u32,
+    pub minutes: f64,
+    /// Images of each vision augmentation (the funnel).
+    pub images: u32,
+    /// Demonstrators of the Open row over people (demonstrator seeds 0 … k−1), and its trials
+    /// per cell.
+    pub demonstrators: u32,
+    pub demonstrator_n: u32,
+}
+
+impl Sizes {
+    /// `ec reproduce --n 50`: the README's table.
+    pub fn full(n: u32) -> Self {
+        Self { n, iterations: 1500, minutes: 20.0, images: 2500, demonstrators: 10, demonstrator_n: 10 }
+    }
+}
+
+/// The mechanism families: the demonstrated one, the trial scenes of each row.
+struct Family {
+    /// `lock1` or `drawer1`: the demonstrated mechanism.
+    demo: &'static str,
+    /// `locks` or `drawers`.
+    name: &'static str,
+    /// Grasp and Open rows' scenes.
+    scenes: &'static [&'static str],
+    /// The full task's: cluttered locks; drawers with another background (the paper's).
+    task_scenes: &'static [&'static str],
+    /// Seconds per training iteration on these 2 cores (for the ETA).
+    s_per_iteration: f64,
+}
+
+const FAMILIES: [Family; 2] = [
+    Family {
+        demo: "lock1",
+        name: "locks",
+        scenes: &["lock1", "lock2", "lock3"],
+        task_scenes: &["lock1:clutter", "lock2:clutter", "lock3:clutter"],
+        s_per_iteration: 0.35,
+    },
+    Family {
+        demo: "drawer1",
+        name: "drawers",
+        scenes: &["drawer1:background", "drawer2:background"],
+        task_scenes: &["drawer1:background", "drawer2:background"],
+        s_per_iteration: 0.62,
+    },
+];
+
+fn s(v: impl ToString) -> String {
+    v.to_string()
+}
+
+fn path(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// The pipeline for `options`.
+pub fn plan(options: &ReproduceOptions) -> Vec<Step> {
+    let (dir, z, seed) = (&options.out, options.sizes, options.seed);
+    let workers = options.workers.max(1) as f64;
+    let mut steps = Vec::new();
+    let trial_common = |n: u32, out: &Path| {
+        let mut a = vec![s("--n"), s(n), s("--seed"), s(seed), s("--workers"), s(options.workers), s("--out"), path(out)];
+        if let Some(r) = &options.ray {
+            a.extend([s("--ray"), r.clone()]);
+        }
+        a
+    };
+    for f in &FAMILIES {
+        let demo = dir.join("demos").join(format!("{}-demo.mcap", f.demo));
+        steps.push(Step {
+            name: format!("demo-{}", f.demo),
+            group: "demonstrations",
+            args: vec![s("demo"), s("record"), s("--scene"), s(f.demo), s("--seed"), s(seed), s("--out"), path(&demo), s("--force")],
+            inputs: vec![],
+            outputs: vec![demo.clone()],
+            expected_s: 25.0,
+        });
+        let policy = |method: &str| dir.join("policies").join(format!("{}-{method}.json", f.demo));
+        for (method, file) in [("augmented", policy("augmented")), ("demonstration", policy("baseline"))] {
+            steps.push(Step {
+                name: format!("policy-{}-{method}", f.demo),
+                group: "contact augmentation",
+                args: vec![s("augment"), s("contact"), s("--demo"), path(&demo), s("--method"), s(method), s("--out"), path(&file), s("--force")],
+                inputs: vec![demo.clone()],
+                outputs: vec![file],
+                expected_s: 5.0,
+            });
+        }
+        let dataset = |kind: &str| dir.join("datasets").join(format!("{}-{kind}.mcap", f.demo));
+        for (method, file) in [("augmented", dataset("funnel")), ("demonstration", dataset("demo-frames"))] {
+            steps.push(Step {
+                name: format!("dataset-{}-{method}", f.demo),
+                group: "vision augmentation",
+                args: vec![
+                    s("augment"),
+                    s("vision"),
+                    s("--demo"),
+                    path(&demo),
+                    s("--method"),
+                    s(method),
+                    s("--images"),
+                    s(z.images),
+                    s("--seed"),
+                    s(seed),
+                    s("--out"),
+                    path(&file),
+                    s("--force"),
+                ],
+                inputs: vec![demo.clone()],
+                outputs: vec![file],
+                expected_s: if method == "augmented" { f64::from(z.images) / 50.0 } else { 5.0 },
+            });
+        }
+        let model = |kind: &str| dir.join("models").join(format!("{}-{kind}.pt", f.demo));
+        for (kind, data) in [("aug", dataset("funnel")), ("baseline", dataset("demo-frames"))] {
+            let out = model(kind);
+            steps.push(Step {
+                name: format!("train-{}-{kind}", f.demo),
+                group: "training",
+                args: vec![
+                    s("train"),
+                    s("detector"),
+                    s("--dataset"),
+                    path(&data),
+                    s("--iterations"),
+                    s(z.iterations),
+                    s("--minutes"),
+                    s(z.minutes),
+                    s("--seed"),
+                    s(seed),
+                    s("--out"),
+                    path(&out),
+                    s("--force"),
+                ],
+                inputs: vec![data],
+                outputs: vec![out.clone(), crate::model_card::ModelCard::path_for(&out)],
+                expected_s: (f64::from(z.iterations) * f.s_per_iteration).min(z.minutes * 60.0) + 20.0,
+            });
+        }
+        let (aug_pt, base_pt, aug_json, base_json) = (model("aug"), model("baseline"), policy("augmented"), policy("baseline"));
+        let scenes = f.scenes.join(",");
+        let cells = |k: usize| (k * 2) as f64 * f64::from(z.n) / workers;
+        let grasp_out = dir.join("trials").join(format!("grasp-{}", f.name));
+        let mut args = vec![s("trials"), s("grasp"), s("--model"), path(&aug_pt), s("--model"), path(&base_pt), s("--scene"), scenes.clone()];
+        args.extend(trial_common(z.n, &grasp_out));
+        steps.push(Step {
+            name: format!("trials-grasp-{}", f.name),
+            group: "trials",
+            args,
+            inputs: vec![aug_pt.clone(), base_pt.clone()],
+            outputs: vec![grasp_out.join("summary.json")],
+            expected_s: cells(f.scenes.len()) * 7.0 + 15.0,
+        });
+        let open_out = dir.join("trials").join(format!("open-{}", f.name));
+        let mut args = vec![s("trials"), s("open"), s("--policy"), path(&aug_json), s("--policy"), path(&base_json), s("--scene"), scenes];
+        args.extend(trial_common(z.n, &open_out));
+        steps.push(Step {
+            name: format!("trials-open-{}", f.name),
+            group: "trials",
+            args,
+            inputs: vec![aug_json.clone(), base_json.clone()],
+            outputs: vec![open_out.join("summary.json")],
+            expected_s: cells(f.scenes.len()) * 1.5 + 5.0,
+        });
+        let task_out = dir.join("trials").join(format!("task-{}", f.name));
+        let mut args = vec![
+            s("trials"),
+            s("task"),
+            s("--model"),
+            path(&aug_pt),
+            s("--policy"),
+            path(&aug_json),
+            s("--model"),
+            path(&base_pt),
+            s("--policy"),
+            path(&base_json),
+            s("--scene"),
+            f.task_scenes.join(","),
+        ];
+        args.extend(trial_common(z.n, &task_out));
+        steps.push(Step {
+            name: format!("trials-task-{}", f.name),
+            group: "trials",
+            args,
+            inputs: vec![aug_pt, base_pt, aug_json, base_json],
+            outputs: vec![task_out.join("summary.json")],
+            expected_s: cells(f.task_scenes.len()) * 10.0 + 15.0,
+        });
+    }
+    steps.extend(demonstrators(options));
+    steps
+}
+
+/// The Open row over people: one lock-1 demonstration per demonstrator seed (the same lock
+/// placement), both policies from each, opening trials on locks 1–3.
+fn demonstrators(options: &ReproduceOptions) -> Vec<Step> {
+    let (dir, z, seed) = (&options.out, options.sizes, options.seed);
+    if z.demonstrators == 0 {
+        return Vec::new();
+    }
+    let people = dir.join("demonstrators");
+    let mut steps = Vec::new();
+    let mut policies = Vec::new();
+    for person in 0..z.demonstrators {
+        let demo = people.join(format!("lock1-person{person}.mcap"));
+        steps.push(Step {
+            name: format!("demo-lock1-person{person}"),
+            group: "demonstrators",
+            args: vec![
+                s("demo"),
+                s("record"),
+                s("--scene"),
+                s("lock1"),
+                s("--seed"),
+                s(seed),
+                s("--demonstrator-seed"),
+                s(person),
+                s("--out"),
+                path(&demo),
+                s("--force"),
+            ],
+            inputs: vec![],
+            outputs: vec![demo.clone()],
+            expected_s: 25.0,
+        });
+        for (method, kind) in [("augmented", "augmented"), ("demonstration", "baseline")] {
+            let file = people.join(format!("lock1-person{person}-{kind}.json"));
+            steps.push(Step {
+                name: format!("policy-lock1-person{person}-{method}"),
+                group: "demonstrators",
+                args: vec![s("augment"), s("contact"), s("--demo"), path(&demo), s("--method"), s(method), s("--out"), path(&file), s("--force")],
+                inputs: vec![demo.clone()],
+                outputs: vec![file.clone()],
+                expected_s: 5.0,
+            });
+            policies.push(file);
+        }
+    }
+    let out = dir.join("trials").join("open-demonstrators");
+    let mut args = vec![s("trials"), s("open")];
+    for p in &policies {
+        args.extend([s("--policy"), path(p)]);
+    }
+    args.extend([s("--scene"), s("lock1,lock2,lock3"), s("--n"), s(z.demonstrator_n), s("--seed"), s(seed), s("--workers"), s(options.workers)]);
+    args.extend([s("--out"), path(&out)]);
+    if let Some(r) = &options.ray {
+        args.extend([s("--ray"), r.clone()]);
+    }
+    let trials = policies.len() as f64 * 3.0 * f64::from(z.demonstrator_n);
+    steps.push(Step {
+        name: "trials-open-demonstrators".into(),
+        group: "demonstrators",
+        args,
+        inputs: policies,
+        outputs: vec![out.join("summary.json")],
+        expected_s: trials * 1.5 / options.workers.max(1) as f64 + 5.0,
+    });
+    steps
+}
+
+/// Where a family's trial run of `row` (`grasp`, `open`, `task`) writes.
+pub fn trials_dir(dir: &Path, row: &str, family: &str) -> PathBuf {
+    dir.join("trials").join(format!("{row}-{family}"))
+}
