@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The main job. Sets up whatever is missing, then runs `ec` with the given arguments; without
-# arguments, the contact pipeline end to end into runs/<time>/: one scripted demonstration of
-# lock 1, its contact augmentation (Algorithm 1) and the baseline policy, and the opening trials
-# of both on locks 1-3 (10 per cell; `ec trials open --n 50` for the README's table).
+# arguments, Table I from nothing at a small size (demonstrations, both augmentations, the four
+# detector trainings, the Grasp, Open and Full-task rows on locks 1-3 and drawers 1-2 for both
+# methods, the Open row over demonstrators, the report) into runs/reproduce-quick/.
 # `./run.sh --setup-only [--with-ray]` only sets up (a Ray worker node needs no more).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")"
@@ -15,12 +15,9 @@ ec=./target/release/ec
 if [ $# -gt 0 ]; then
   exec "$ec" "$@"
 fi
-out="runs/$(date +%Y%m%d-%H%M%S)"
-mkdir -p "$out"
-echo "== demonstration (lock1, scene seed 0) -> $out/lock1-demo.mcap" >&2
-"$ec" demo record --scene lock1 --seed 0 --out "$out/lock1-demo.mcap"
-echo "== contact augmentation -> $out/augmented.json, baseline -> $out/baseline.json" >&2
-"$ec" augment contact --demo "$out/lock1-demo.mcap" --out "$out/augmented.json" --record "$out/augmentation.mcap"
-"$ec" augment contact --demo "$out/lock1-demo.mcap" --method demonstration --out "$out/baseline.json"
-echo "== opening trials (locks 1-3, 10 per cell, 2 workers) -> $out/trials" >&2
-exec "$ec" trials open --policy "$out/augmented.json" --policy "$out/baseline.json" --scene lock1,lock2,lock3 --n 10 --seed 0 --workers 2 --out "$out/trials"
+# The default job: Table I at a small size (`ec reproduce --quick`: 2 trials per cell, short
+# trainings); rerunning resumes in the same folder. `./run.sh reproduce --n 50 --out DIR` gives
+# the README's table.
+out="runs/reproduce-quick"
+echo "== ec reproduce --quick -> $out (report: $out/report.md, $out/report.html)" >&2
+exec "$ec" reproduce --quick --seed 0 --out "$out"

@@ -154,6 +154,66 @@ fn the_detector_answers_detect_requests_in_the_loop_and_trials_record_them() {
 }
 
 #[test]
+fn the_full_task_pairs_a_model_with_a_policy_and_names_the_phase_that_failed() {
+    let f = fixture();
+    let d = dir("vision", "task");
+    let model = d.join("tiny.pt");
+    ok(ec(&["train", "detector", "--dataset", s(&f.dataset), "--config", "fast", "--out", s(&model), "--iterations", "2", "--minutes", "1"]));
+    let (aug, base) = (d.join("aug.json"), d.join("base.json"));
+    ok(ec(&["augment", "contact", "--demo", s(&f.demo), "--out", s(&aug)]));
+    ok(ec(&["augment", "contact", "--demo", s(&f.demo), "--method", "demonstration", "--out", s(&base)]));
+    // The pairs: a detector and a policy of the same method, as many policies as models.
+    let out = d.join("trials");
+    let mixed = ec(&["trials", "task", "--model", s(&model), "--policy", s(&base), "--scene", "lock1", "--n", "1", "--out", s(&out)]);
+    assert_error_last_line(&mixed, &["--model", "tiny.pt", "augmented", "base.json", "demonstration", "same augmentation"]);
+    let unpaired = ec(&["trials", "task", "--model", s(&model), "--model", s(&model), "--policy", s(&aug), "--scene", "lock1", "--n", "1", "--out", s(&out)]);
+    assert_error_last_line(&unpaired, &["pairs each --model with one --policy", "2 models and 1 policies"]);
+    assert!(!out.join("results").exists(), "no trial ran");
+
+    let report = json(&ok(ec(&[
+        "trials",
+        "task",
+        "--model",
+        s(&model),
+        "--policy",
+        s(&aug),
+        "--scene",
+        "lock1",
+        "--n",
+        "1",
+        "--workers",
+        "1",
+        "--out",
+        s(&out),
+        "--json",
+    ])));
+    let cell = &report["cells"][0];
+    assert_eq!(cell["experiment"], "task");
+    assert_eq!(cell["scene"], "lock1:clutter", "a bare mechanism is cluttered: {report}");
+    assert_eq!((cell["errored"].as_u64(), cell["n"].as_u64()), (Some(0), Some(1)), "{report}");
+    assert!(cell["policy"].as_str().unwrap().contains("tiny.pt + "), "the cell names the pair: {report}");
+    let result_file = walk(&out.join("results")).into_iter().find(|p| p.extension().is_some_and(|e| e == "json")).expect("a result");
+    let result: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(result_file).unwrap()).unwrap();
+    // A 2-iteration model rarely grasps; whatever happened is named by its phase.
+    match result["outcome"].as_str().unwrap() {
+        "success" => assert!(result["reason"].is_null(), "{result}"),
+        "failure" => {
+            let reason = result["reason"].as_str().unwrap();
+            assert!(reason.starts_with("grasp:") || reason.starts_with("open:"), "{reason}");
+        }
+        other => panic!("unexpected outcome {other}: {result}"),
+    }
+    assert!(result["grasp"]["looks"].as_u64().unwrap() >= 1, "the grasp looked: {result}");
+    // The opening ran only after a grasp the loop itself reported as made.
+    if result["reason"].as_str().is_some_and(|r| r.starts_with("open:")) || result["outcome"] == "success" {
+        assert!(!result["steps"].as_array().unwrap().is_empty(), "{result}");
+    }
+    let rec = recording::read(Path::new(result["recording"].as_str().unwrap())).unwrap();
+    assert!(count(&rec, "/camera/image") >= 1 && count(&rec, "/trial/truth") >= 1, "images and truth recorded");
+    assert_eq!(rec.metadata["ec.session"]["kind"], "trial_task");
+}
+
+#[test]
 fn bad_input_gets_one_clear_line() {
     let d = dir("vision", "bad");
     let out = d.join("x.mcap");

@@ -44,6 +44,9 @@ pub struct Args {
     /// funnels, 3 demonstrators × 2 trials per lock (each option above still overrides it).
     #[arg(long)]
     quick: bool,
+    /// The rows to make, comma-separated (the steps they need come with them).
+    #[arg(long, value_delimiter = ',', default_value = "grasp,open,task,demonstrators", value_parser = clap::builder::PossibleValuesParser::new(reproduce::ROW_NAMES))]
+    rows: Vec<String>,
     /// Run the trial steps as Ray tasks (`auto` or HOST:PORT); see `ec trials open --help`.
     #[arg(long, value_name = "ADDRESS")]
     ray: Option<String>,
@@ -83,6 +86,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             None => std::thread::available_parallelism().map_or(1, |n| n.get().min(4)),
         },
         ray: a.ray,
+        rows: a.rows,
         progress: !a.json,
     };
     let _defer = ec_rig::interrupt::defer();

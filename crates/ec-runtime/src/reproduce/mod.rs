@@ -9,6 +9,7 @@
 //! - `logs/<step>.log`: each step's output;
 //! - `report.md`, `report.html` (self-contained) and `report/` (its pictures).
 
+mod html;
 mod plan;
 mod report;
 mod steps;
@@ -18,21 +19,9 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-pub use plan::{plan, Sizes};
+pub use plan::{plan, ReproduceOptions, Sizes, ROW_NAMES};
 pub use report::write_report;
 pub use steps::{now_utc, Ledger, Stamp, Step, StepError};
-
-/// What `ec reproduce` was asked for.
-#[derive(Debug, Clone, Serialize)]
-pub struct ReproduceOptions {
-    pub out: PathBuf,
-    pub sizes: Sizes,
-    pub seed: u64,
-    pub workers: usize,
-    /// Run the trial steps on this Ray cluster.
-    pub ray: Option<String>,
-    pub progress: bool,
-}
 
 /// What a run did.
 #[derive(Debug, Clone, Serialize)]
@@ -40,6 +29,8 @@ pub struct ReproduceSummary {
     pub out: PathBuf,
     pub steps_run: usize,
     pub steps_skipped: usize,
+    /// The steps this run ran, in order.
+    pub ran: Vec<String>,
     pub wall_s: f64,
     pub report: PathBuf,
 }
@@ -64,7 +55,7 @@ pub fn reproduce(options: &ReproduceOptions) -> anyhow::Result<ReproduceSummary>
     let specs = spec_files();
     let total: f64 = steps.iter().map(|s| s.expected_s).sum();
     let bar = progress_bar(options.progress, total);
-    let (mut ran, mut skipped) = (0, 0);
+    let (mut ran, mut skipped) = (Vec::new(), 0);
     for step in &steps {
         let digest = step.digest(&specs)?;
         if ledger.done(step, &digest) {
@@ -81,7 +72,7 @@ pub fn reproduce(options: &ReproduceOptions) -> anyhow::Result<ReproduceSummary>
         }
         tracing::info!("step {}: ec {}", step.name, step.args.join(" "));
         ledger.run(step, &digest)?;
-        ran += 1;
+        ran.push(step.name.clone());
         if let Some(b) = &bar {
             b.inc(step.expected_s.round() as u64);
         }
@@ -90,7 +81,7 @@ pub fn reproduce(options: &ReproduceOptions) -> anyhow::Result<ReproduceSummary>
         b.finish_and_clear();
     }
     let report = write_report(options, &steps, &ledger)?;
-    Ok(ReproduceSummary { out: options.out.clone(), steps_run: ran, steps_skipped: skipped, wall_s: wall.elapsed().as_secs_f64(), report })
+    Ok(ReproduceSummary { out: options.out.clone(), steps_run: ran.len(), ran, steps_skipped: skipped, wall_s: wall.elapsed().as_secs_f64(), report })
 }
 
 /// One bar for the whole pipeline, in expected seconds of work (its ETA follows the real pace).

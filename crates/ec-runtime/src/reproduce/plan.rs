@@ -8,7 +8,20 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use super::steps::Step;
-use super::ReproduceOptions;
+
+/// What `ec reproduce` was asked for.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReproduceOptions {
+    pub out: PathBuf,
+    pub sizes: Sizes,
+    pub seed: u64,
+    pub workers: usize,
+    /// The rows to make (of [`plan::ROW_NAMES`]); the steps they need come with them.
+    pub rows: Vec<String>,
+    /// Run the trial steps on this Ray cluster.
+    pub ray: Option<String>,
+    pub progress: bool,
+}
 
 /// How big the run is.
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -72,8 +85,34 @@ fn path(p: &Path) -> String {
     p.display().to_string()
 }
 
-/// The pipeline for `options`.
+/// The rows `ec reproduce --rows` can choose.
+pub const ROW_NAMES: [&str; 5] = ["grasp", "open", "task", "search", "demonstrators"];
+
+/// The pipeline for `options`: the trial steps of its rows and every step they need (a step is
+/// needed when it writes a file a needed step reads).
 pub fn plan(options: &ReproduceOptions) -> Vec<Step> {
+    let all = all_steps(options);
+    let row_of = |step: &Step| ROW_NAMES.iter().find(|r| step.name.starts_with(&format!("trials-{r}-")) || step.name == format!("trials-open-{r}")).copied();
+    let mut needed: Vec<bool> = all.iter().map(|s| s.name.starts_with("trials-") && row_of(s).is_some_and(|r| options.rows.iter().any(|x| x == r))).collect();
+    // The demonstrators' row is `trials-open-demonstrators`, not the Open row's.
+    for (i, s) in all.iter().enumerate() {
+        if s.name == "trials-open-demonstrators" {
+            needed[i] = options.rows.iter().any(|r| r == "demonstrators");
+        }
+    }
+    for i in (0..all.len()).rev() {
+        if needed[i] {
+            for j in 0..i {
+                if all[j].outputs.iter().any(|o| all[i].inputs.contains(o)) {
+                    needed[j] = true;
+                }
+            }
+        }
+    }
+    all.into_iter().zip(needed).filter_map(|(s, keep)| keep.then_some(s)).collect()
+}
+
+fn all_steps(options: &ReproduceOptions) -> Vec<Step> {
     let (dir, z, seed) = (&options.out, options.sizes, options.seed);
     let workers = options.workers.max(1) as f64;
     let mut steps = Vec::new();
@@ -201,10 +240,25 @@ pub fn plan(options: &ReproduceOptions) -> Vec<Step> {
             name: format!("trials-task-{}", f.name),
             group: "trials",
             args,
-            inputs: vec![aug_pt, base_pt, aug_json, base_json],
+            inputs: vec![aug_pt.clone(), base_pt, aug_json.clone(), base_json],
             outputs: vec![task_out.join("summary.json")],
             expected_s: cells(f.task_scenes.len()) * 10.0 + 15.0,
         });
+        // The search row: the full task with the lock outside the first view (augmented only).
+        if f.name == "locks" {
+            let search_out = trials_dir(dir, "search", f.name);
+            let aside: Vec<String> = f.scenes.iter().map(|m| format!("{m}:aside")).collect();
+            let mut args = vec![s("trials"), s("task"), s("--model"), path(&aug_pt), s("--policy"), path(&aug_json), s("--scene"), aside.join(",")];
+            args.extend(trial_common(z.n, &search_out));
+            steps.push(Step {
+                name: format!("trials-search-{}", f.name),
+                group: "trials",
+                args,
+                inputs: vec![aug_pt, aug_json],
+                outputs: vec![search_out.join("summary.json")],
+                expected_s: f64::from(z.n) * f.scenes.len() as f64 / workers * 25.0 + 15.0,
+            });
+        }
     }
     steps.extend(demonstrators(options));
     steps
@@ -280,4 +334,67 @@ fn demonstrators(options: &ReproduceOptions) -> Vec<Step> {
 /// Where a family's trial run of `row` (`grasp`, `open`, `task`) writes.
 pub fn trials_dir(dir: &Path, row: &str, family: &str) -> PathBuf {
     dir.join("trials").join(format!("{row}-{family}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn options(rows: &[&str]) -> ReproduceOptions {
+        ReproduceOptions {
+            out: PathBuf::from("/r"),
+            sizes: Sizes::full(50),
+            seed: 0,
+            workers: 2,
+            rows: rows.iter().map(|r| r.to_string()).collect(),
+            ray: None,
+            progress: false,
+        }
+    }
+
+    #[test]
+    fn every_step_reads_only_what_an_earlier_step_wrote() {
+        let steps = plan(&options(&ROW_NAMES));
+        let names: Vec<&str> = steps.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(names.len(), names.iter().collect::<std::collections::BTreeSet<_>>().len(), "unique names: {names:?}");
+        for (i, step) in steps.iter().enumerate() {
+            for input in &step.inputs {
+                assert!(steps[..i].iter().any(|s| s.outputs.contains(input)), "{}: {} is made by no earlier step", step.name, input.display());
+            }
+        }
+        // The whole table: 3 rows × 2 families, the demonstrators' row, 4 trainings.
+        for row in ["grasp", "open", "task"] {
+            for family in ["locks", "drawers"] {
+                assert!(names.contains(&format!("trials-{row}-{family}").as_str()), "{names:?}");
+            }
+        }
+        assert!(names.contains(&"trials-search-locks"), "{names:?}");
+        assert!(names.contains(&"trials-open-demonstrators"));
+        assert_eq!(names.iter().filter(|n| n.starts_with("train-")).count(), 4);
+        assert_eq!(names.iter().filter(|n| n.starts_with("demo-lock1-person")).count(), 10);
+    }
+
+    #[test]
+    fn a_row_brings_only_the_steps_it_needs() {
+        let steps = plan(&options(&["open"]));
+        let names: Vec<&str> = steps.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "demo-lock1",
+                "policy-lock1-augmented",
+                "policy-lock1-demonstration",
+                "trials-open-locks",
+                "demo-drawer1",
+                "policy-drawer1-augmented",
+                "policy-drawer1-demonstration",
+                "trials-open-drawers"
+            ]
+        );
+        let grasp = plan(&options(&["grasp"]));
+        assert!(grasp.iter().all(|s| !s.name.starts_with("policy-")), "the grasp row needs no policy");
+        assert_eq!(grasp.iter().filter(|s| s.name.starts_with("train-")).count(), 4);
+        let people = plan(&options(&["demonstrators"]));
+        assert!(people.iter().all(|s| s.group == "demonstrators"), "{:?}", people.iter().map(|s| &s.name).collect::<Vec<_>>());
+    }
 }

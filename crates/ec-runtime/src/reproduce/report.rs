@@ -8,11 +8,9 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use base64::Engine;
-
-use super::plan::trials_dir;
+use super::html::{html, relative, Report};
+use super::plan::{trials_dir, ReproduceOptions};
 use super::steps::{Ledger, Step};
-use super::ReproduceOptions;
 use crate::trials::{wilson, TrialResult};
 
 /// The paper's Table I (10 trials per lock); the drawer section reports 10/10 on both drawers.
@@ -24,6 +22,9 @@ const PAPER: &[(&str, &str, [Option<u32>; 3])] = &[
     ("task", "augmented", [Some(100), Some(100), Some(70)]),
     ("task", "demonstration", [None, None, None]),
 ];
+
+/// Cells by (row, family), then by (method, scene).
+type RowCells = BTreeMap<(String, String), BTreeMap<(String, String), CellTrials>>;
 
 const ROWS: [(&str, &str); 3] = [("grasp", "Grasp"), ("open", "Open"), ("task", "Full task")];
 
@@ -104,21 +105,10 @@ fn method_label(method: &str) -> &'static str {
     }
 }
 
-/// A path relative to the report's folder (links work when the folder moves).
-fn relative(dir: &Path, path: &str) -> String {
-    Path::new(path).strip_prefix(dir).map(|p| p.display().to_string()).unwrap_or_else(|_| path.to_string())
-}
-
 /// Runs `ec` (this executable) quietly for a picture; a picture that cannot be made is left out.
 fn ec_picture(args: &[String]) -> bool {
     let Ok(exe) = std::env::current_exe() else { return false };
     std::process::Command::new(exe).args(args).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).status().is_ok_and(|s| s.success())
-}
-
-struct Report {
-    md: String,
-    /// (caption, file) of each picture, in order.
-    pictures: Vec<(String, PathBuf)>,
 }
 
 /// Writes `report.md`, `report.html` and their pictures; returns the Markdown's path.
@@ -139,7 +129,7 @@ pub fn write_report(options: &ReproduceOptions, steps: &[Step], ledger: &Ledger)
          background, moved likewise. Errored trials (a process died) are not in n.\n",
         z.n, options.seed, options.workers, z.iterations, z.minutes, z.images, z.demonstrators, z.demonstrator_n
     )?;
-    let mut all_cells: BTreeMap<(String, String), BTreeMap<(String, String), CellTrials>> = BTreeMap::new();
+    let mut all_cells: RowCells = BTreeMap::new();
     for (row, _) in ROWS {
         for (family, _) in &families {
             all_cells.insert((row.to_string(), family.to_string()), cells_of(&trials_dir(dir, row, family)));
@@ -169,7 +159,7 @@ pub fn write_report(options: &ReproduceOptions, steps: &[Step], ledger: &Ledger)
                             .and_then(|(_, _, p)| p[i])
                             .map(|p| format!(" · *paper {p} %*"))
                             .unwrap_or_default()
-                    } else if method == "augmented" && row != "grasp" {
+                    } else if method == "augmented" && row == "task" {
                         " · *paper 100 %*".to_string()
                     } else {
                         String::new()
@@ -197,6 +187,7 @@ pub fn write_report(options: &ReproduceOptions, steps: &[Step], ledger: &Ledger)
         }
     }
     writeln!(md)?;
+    search_section(md, dir)?;
     demonstrators_section(md, dir)?;
     pictures(&mut report, dir, &pictures_dir, &all_cells)?;
     provenance(&mut report.md, options, steps, ledger)?;
@@ -205,6 +196,39 @@ pub fn write_report(options: &ReproduceOptions, steps: &[Step], ledger: &Ledger)
     let html_path = dir.join("report.html");
     crate::trials::write_file_atomic(&html_path, &html(&report, dir))?;
     Ok(md_path)
+}
+
+/// The search row: full-task trials with the lock outside the first view.
+fn search_section(md: &mut String, dir: &Path) -> anyhow::Result<()> {
+    let results = read_results(&trials_dir(dir, "search", "locks"));
+    if results.is_empty() {
+        return Ok(());
+    }
+    writeln!(md, "## Search
+
+The full task (augmented) with the lock placed outside the first view (`:aside`: cluttered, |y| 0.36–0.44 m): the grasp must search. *searched*: trials whose first look found nothing.
+")?;
+    writeln!(
+        md,
+        "| Scene | Full task | searched | Failures |
+|---|---|---|---|"
+    )?;
+    let mut scenes: BTreeMap<String, (u32, u32, u32, BTreeMap<String, u32>)> = BTreeMap::new();
+    for r in results.iter().filter(|r| r.outcome != ec_augment::judge::Outcome::Errored) {
+        let e = scenes.entry(r.scene.clone()).or_default();
+        e.1 += 1;
+        e.0 += u32::from(r.outcome == ec_augment::judge::Outcome::Success);
+        e.2 += u32::from(r.grasp.as_ref().is_some_and(|g| g.searched));
+        if let Some(reason) = &r.reason {
+            *e.3.entry(reason.clone()).or_default() += 1;
+        }
+    }
+    for (scene, (k, n, searched, failures)) in &scenes {
+        let failures = if failures.is_empty() { "none".to_string() } else { failures.iter().map(|(r, c)| format!("{r} {c}")).collect::<Vec<_>>().join(", ") };
+        writeln!(md, "| {scene} | {} | {searched}/{n} | {failures} |", rate_text(*k, *n))?;
+    }
+    writeln!(md)?;
+    Ok(())
 }
 
 /// The Open row over demonstrators: per demonstration and pooled.
@@ -239,7 +263,7 @@ fn demonstrators_section(md: &mut String, dir: &Path) -> anyhow::Result<()> {
 }
 
 /// The force plots, camera strips and clips, made from the recordings.
-fn pictures(report: &mut Report, dir: &Path, out: &Path, cells: &BTreeMap<(String, String), BTreeMap<(String, String), CellTrials>>) -> anyhow::Result<()> {
+fn pictures(report: &mut Report, dir: &Path, out: &Path, cells: &RowCells) -> anyhow::Result<()> {
     let s = |v: &str| v.to_string();
     let md = &mut report.md;
     writeln!(md, "## Pictures\n")?;
@@ -344,7 +368,7 @@ fn provenance(md: &mut String, options: &ReproduceOptions, steps: &[Step], ledge
         .and_then(|t| t.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()));
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     writeln!(md, "- machine: {} cores, {}", cores, cpu.unwrap_or_else(|| "unknown CPU".into()))?;
-    if let Ok(out) = ec_rig::env::perception_module("versions").and_then(|mut c| c.output().map_err(Into::into)) {
+    if let Some(out) = ec_rig::env::perception_module("versions").ok().and_then(|mut c| c.output().ok()) {
         let text = String::from_utf8_lossy(&out.stdout);
         if out.status.success() && !text.trim().is_empty() {
             writeln!(md, "- Python packages: {}", text.trim())?;
@@ -375,107 +399,9 @@ fn provenance(md: &mut String, options: &ReproduceOptions, steps: &[Step], ledge
     Ok(())
 }
 
-/// The Markdown as a self-contained HTML page: tables, headings, links, the pictures inlined.
-fn html(report: &Report, dir: &Path) -> String {
-    let escape = |s: &str| s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;");
-    let inline = |text: &str| -> String {
-        let mut t = escape(text);
-        // [label](href) links, **bold**, *italic*, `code`.
-        let link = regex_lite_links(&t);
-        t = link;
-        for (mark, tag) in [("**", "b"), ("*", "i"), ("`", "code")] {
-            let mut out = String::new();
-            let mut open = false;
-            for (i, part) in t.split(mark).enumerate() {
-                if i > 0 {
-                    out += &format!("<{}{tag}>", if open { "/" } else { "" });
-                    open = !open;
-                }
-                out += part;
-            }
-            if open {
-                out += &format!("</{tag}>");
-            }
-            t = out;
-        }
-        t
-    };
-    let mut body = String::new();
-    let mut in_table = false;
-    let pictures: BTreeMap<String, &PathBuf> = report.pictures.iter().map(|(_, f)| (relative(dir, &f.display().to_string()), f)).collect();
-    for line in report.md.lines() {
-        if line.starts_with('|') {
-            if line.starts_with("|---") {
-                continue;
-            }
-            let cells: Vec<&str> = line.trim_matches('|').split('|').map(str::trim).collect();
-            let tag = if !in_table { "th" } else { "td" };
-            if !in_table {
-                body += "<table>\n";
-                in_table = true;
-            }
-            body += "<tr>";
-            for c in cells {
-                body += &format!("<{tag}>{}</{tag}>", inline(c));
-            }
-            body += "</tr>\n";
-            continue;
-        }
-        if in_table {
-            body += "</table>\n";
-            in_table = false;
-        }
-        if let Some(h) = line.strip_prefix("## ") {
-            body += &format!("<h2>{}</h2>\n", inline(h));
-        } else if let Some(h) = line.strip_prefix("# ") {
-            body += &format!("<h1>{}</h1>\n", inline(h));
-        } else if let Some(rest) = line.strip_prefix("![") {
-            let src = rest.rsplit_once("](").map(|(_, s)| s.trim_end_matches(')')).unwrap_or("");
-            let data = pictures.get(src).and_then(|f| std::fs::read(f).ok());
-            let mime = if src.ends_with(".gif") { "image/gif" } else { "image/png" };
-            if let Some(bytes) = data {
-                body += &format!("<p><img src=\"data:{mime};base64,{}\"></p>\n", base64::engine::general_purpose::STANDARD.encode(bytes));
-            }
-        } else if let Some(item) = line.strip_prefix("- ") {
-            body += &format!("<li>{}</li>\n", inline(item));
-        } else if !line.trim().is_empty() {
-            body += &format!("<p>{}</p>\n", inline(line));
-        }
-    }
-    if in_table {
-        body += "</table>\n";
-    }
-    format!(
-        "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>Table I, reproduced</title><style>\
-         body{{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em}}table{{border-collapse:collapse;margin:1em 0}}\
-         td,th{{border:1px solid #bbb;padding:4px 8px;font-size:14px}}th{{background:#eee}}img{{max-width:100%}}code{{background:#f4f4f4}}\
-         </style></head><body>\n{body}</body></html>\n"
-    )
-}
-
-/// `[label](href)` → `<a href="href">label</a>` (hrefs are the report's relative paths).
-fn regex_lite_links(text: &str) -> String {
-    let mut out = String::new();
-    let mut rest = text;
-    while let Some(start) = rest.find('[') {
-        let Some(mid) = rest[start..].find("](").map(|m| start + m) else { break };
-        let Some(end) = rest[mid..].find(')').map(|e| mid + e) else { break };
-        out += &rest[..start];
-        out += &format!("<a href=\"{}\">{}</a>", &rest[mid + 2..end], &rest[start + 1..mid]);
-        rest = &rest[end + 1..];
-    }
-    out + rest
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn links_become_anchors_and_text_stays() {
-        assert_eq!(regex_lite_links("a [3](rec/t.mcap) b"), "a <a href=\"rec/t.mcap\">3</a> b");
-        assert_eq!(regex_lite_links("no links [here"), "no links [here");
-    }
 
     #[test]
     fn rates_carry_their_interval() {

@@ -243,7 +243,7 @@ pub fn mechanisms_dir() -> PathBuf {
     std::env::var_os("EC_MECHANISMS_DIR").map(PathBuf::from).unwrap_or_else(|| ec_rig::env::project_root().join("assets").join("mechanisms"))
 }
 
-/// The mechanism of a scene name without its `:clutter`/`:background` suffix.
+/// The mechanism of a scene name without its `:clutter`/`:background`/`:aside` suffix.
 pub fn mechanism_of(scene: &str) -> &str {
     scene.split(':').next().unwrap_or(scene)
 }
@@ -273,7 +273,7 @@ pub fn available_mechanisms() -> Vec<String> {
 pub(crate) fn check_scenes(scenes: &[String]) -> Result<(), TrialsError> {
     let available = available_mechanisms();
     for scene in scenes {
-        let base = scene.strip_suffix(":clutter").or_else(|| scene.strip_suffix(":background")).unwrap_or(scene);
+        let base = mechanism_of(scene);
         if !available.iter().any(|a| a == base) {
             return Err(TrialsError::UnknownScene { scene: scene.clone(), available: available.join(", ") });
         }

@@ -7,10 +7,12 @@ Scene names: ``empty`` or a mechanism spec name (``lock1`` … ``drawer2``, the 
   background and lighting;
 * ``:background`` — the same randomised appearance (the same random stream: ``drawer1:background``
   and ``drawer1:clutter`` with one seed have the same table, background and lights) but no
-  distractors, for trials whose approach a distractor would block (a drawer's horizontal grasp).
+  distractors, for trials whose approach a distractor would block (a drawer's horizontal grasp);
+* ``:aside`` — ``:clutter`` with the lock placed outside the first view (x ∈ [0.40, 0.55],
+  |y| ∈ [0.36, 0.44], either side), where only the grasp's search finds it (locks only).
 
 Every random choice comes from the seed, so a (scene, seed) pair always builds the same world; the
-suffix changes neither the mechanism's placement nor the appearance a seed draws.
+suffix changes neither the mechanism's placement (``:aside`` excepted) nor the appearance a seed draws.
 
 Placement region (robot base frame, metres; the table top is z = 0):
 
@@ -42,8 +44,12 @@ LOCK_REGION = {"x": (0.45, 0.60), "y": (-0.15, 0.15), "yaw": (-math.pi / 3, math
 DRAWER_REGION = {"x": (0.62, 0.70), "y": (-0.08, 0.08), "yaw": (-0.25, 0.25)}
 CLUTTER_SUFFIX = ":clutter"
 BACKGROUND_SUFFIX = ":background"
+#: A cluttered scene whose lock stands outside the first view (the observation pose sees about
+#: y ±0.3 m of the table), where only the search finds it.
+ASIDE_SUFFIX = ":aside"
+ASIDE_LOCK_REGION = {"x": (0.40, 0.55), "y": (0.36, 0.44), "yaw": (-math.pi / 3, math.pi / 3)}
 #: Suffix → (randomised appearance, distractors).
-SUFFIXES = {CLUTTER_SUFFIX: (True, True), BACKGROUND_SUFFIX: (True, False)}
+SUFFIXES = {CLUTTER_SUFFIX: (True, True), BACKGROUND_SUFFIX: (True, False), ASIDE_SUFFIX: (True, True)}
 N_DISTRACTORS = (4, 7)
 
 
@@ -70,7 +76,10 @@ def available() -> list[str]:
 
 
 def describe_available() -> str:
-    return f"{', '.join(available())} (append '{CLUTTER_SUFFIX}' for distractors and random appearance, '{BACKGROUND_SUFFIX}' for random appearance only)"
+    return (
+        f"{', '.join(available())} (append '{CLUTTER_SUFFIX}' for distractors and random appearance, '{BACKGROUND_SUFFIX}' for random appearance only,"
+        f" '{ASIDE_SUFFIX}' for a cluttered lock outside the first view)"
+    )
 
 
 def parse(scene: str) -> tuple[str, bool, bool]:
@@ -137,8 +146,10 @@ def facing_yaw(x: float, y: float) -> float:
     return math.atan2(y, x) - math.pi / 2
 
 
-def _place_lock(rng: np.random.Generator) -> tuple[float, float, float]:
-    x, y, offset = _place(rng, LOCK_REGION)
+def _place_lock(rng: np.random.Generator, aside: bool = False) -> tuple[float, float, float]:
+    x, y, offset = _place(rng, ASIDE_LOCK_REGION if aside else LOCK_REGION)
+    if aside and rng.uniform() < 0.5:
+        y = -y  # either side of the robot
     return x, y, facing_yaw(x, y) + offset
 
 
@@ -178,7 +189,10 @@ def apply(spec: mujoco.MjSpec, scene: str, seed: int) -> SceneInfo:
     if base != "empty":
         spec_path = mechanisms.available()[base]
         mech = mechanisms.load_spec(spec_path)
-        placement = _place_lock(rng) if mech.kind == "lock" else _place(rng, DRAWER_REGION)
+        aside = scene.endswith(ASIDE_SUFFIX)
+        if aside and mech.kind != "lock":
+            raise UnknownSceneError(f"'{scene}': '{ASIDE_SUFFIX}' places a lock outside the first view; a drawer stands in front of the robot")
+        placement = _place_lock(rng, aside) if mech.kind == "lock" else _place(rng, DRAWER_REGION)
         x, y, yaw = placement
         built = mechanisms.build(spec, mech, [x, y, 0.0], yaw)
     distractors = _add_distractors(spec, np.random.default_rng([seed, 0xEC, 2]), placement) if clutter else []
