@@ -184,6 +184,23 @@ def trained(dataset_path, tmp_path_factory):
     return out, meta
 
 
+def test_an_iteration_budget_gives_the_same_model_twice(dataset_path, trained, tmp_path):
+    """With an iteration budget the schedule follows the iterations alone and torch runs its
+    deterministic algorithms: the same seed and budget give the same weights, byte for byte."""
+    first, meta = trained
+    again = tmp_path / "again.pt"
+    train(dataset_path, "fast", again, minutes=5, iterations=3, seed=1, progress=False)
+    a, b = torch.load(first, weights_only=True), torch.load(again, weights_only=True)
+    assert a["state_dict"].keys() == b["state_dict"].keys()
+    for k in a["state_dict"]:
+        assert torch.equal(a["state_dict"][k], b["state_dict"][k]), k
+    assert meta["training"]["budget"] == "iterations" and not meta["training"].get("capped_by_minutes")
+    other = tmp_path / "other.pt"
+    train(dataset_path, "fast", other, minutes=5, iterations=3, seed=2, progress=False)
+    c = torch.load(other, weights_only=True)
+    assert any(not torch.equal(a["state_dict"][k], c["state_dict"][k]) for k in a["state_dict"]), "another seed, another model"
+
+
 # --- dataset -------------------------------------------------------------------------------------
 
 

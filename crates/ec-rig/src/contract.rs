@@ -53,7 +53,21 @@ pub fn layouts() -> Vec<MessageLayout> {
         layout!(RobotState, seq, step, time, q, dq, tau_measured, wrench_sensor, gripper_width, coriolis, status, frame_seq),
         layout!(CameraFrame, frame_seq, step, time, fx, fy, cx, cy, width, height, rgb, depth),
         layout!(SceneCommand, seq, kind, reserved, dx, dy, dyaw, duration, seed, name),
-        layout!(PrivilegedState, seq, step, time, joint_positions, travels, base_pose, grasp_pose, grasp_width, open_fraction, kind, finger_contacts, notch_depth),
+        layout!(
+            PrivilegedState,
+            seq,
+            step,
+            time,
+            joint_positions,
+            travels,
+            base_pose,
+            grasp_pose,
+            grasp_width,
+            open_fraction,
+            kind,
+            finger_contacts,
+            notch_depth
+        ),
         layout!(Detections, frame_seq, step, time, count, status, inference_us, boxes, scores, yaw_cos2, yaw_sin2),
     ]
 }

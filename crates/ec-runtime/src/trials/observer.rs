@@ -1,6 +1,7 @@
 //! What every trial watches at each step, whatever it runs: Ctrl-C, the digest of the states, the
 //! peak of the filtered applied force, the time limit, and the recording of ticks and truth.
 
+use ec_augment::{Execution, Phase};
 use ec_control::events::LowPass;
 use ec_control::{ArmCommand, EventThresholds, Interrupt, SafetyFlags};
 use ec_rig::frames::RobotFrames;
@@ -152,6 +153,36 @@ impl<'a> TrialWatch<'a> {
             self.last_truth_step = step;
         }
         Ok(())
+    }
+
+    /// Records the policy's phase (step index or hold) on `topic` when it changed since `last`.
+    pub fn record_phase(&mut self, topic: &'static str, last: &mut Option<Phase>, phase: &Phase, time: f64) -> Result<(), Interrupt> {
+        if last.as_ref() == Some(phase) {
+            return Ok(());
+        }
+        let (name, step) = match phase {
+            Phase::Step { index } => ("step", Some(*index)),
+            _ => ("hold", None),
+        };
+        self.record(|rec| rec.json(topic, time, &serde_json::json!({"timestamp": ec_rig::recorder::stamp(time), "phase": name, "step": step})))?;
+        *last = Some(phase.clone());
+        Ok(())
+    }
+
+    /// What a policy run's outcome is to the trial: its execution, `None` when the time limit
+    /// ended it (judged as a timeout), else the error (a signal, the recording, the sidecar).
+    pub fn execution<E: std::error::Error + Send + Sync + 'static>(
+        &mut self,
+        outcome: Result<Execution, ec_control::RunError<E>>,
+    ) -> anyhow::Result<Option<Execution>> {
+        use ec_control::RunError;
+        match outcome {
+            Ok(e) => Ok(Some(e)),
+            Err(RunError::Interrupted(_)) if self.timed_out() => Ok(None),
+            Err(RunError::Interrupted(_)) => Err(self.interruption()),
+            Err(RunError::Plant(e)) => Err(anyhow::Error::new(e).context("the sidecar failed during the trial")),
+            Err(e) => Err(anyhow::anyhow!("{e}")),
+        }
     }
 
     pub fn timed_out(&self) -> bool {

@@ -6,11 +6,10 @@ use std::time::Instant;
 use ec_augment::demonstrator::MechanismTruth;
 use ec_augment::judge::{judge_open, OpenEvidence};
 use ec_augment::{ContactParams, Phase, Policy};
-use ec_control::{ArmCommand, ArmEndEffector, EeCommand, ImpedanceGains, Interrupt, Plant, RunError};
+use ec_control::{ArmCommand, ArmEndEffector, EeCommand, ImpedanceGains, Interrupt, Plant};
 use ec_rig::frames::RobotFrames;
 use ec_rig::pool::SidecarPool;
 use ec_rig::sidecar::{SessionConfig, SimError, SimSession};
-use serde_json::json;
 
 use super::observer::{trial_recorder, TrialWatch};
 use super::types::{scene_seed, Job, PolicyEntry, TrialResult, TrialTiming, TrialsOptions, TOPIC_STEP};
@@ -46,26 +45,12 @@ pub(crate) fn run_trial(
         if let Some(t) = truth {
             max_first = max_first.max(t.joint_positions[0]);
         }
-        if last_phase.as_ref() != Some(phase) {
-            let (name, step) = match phase {
-                Phase::Step { index } => ("step", Some(*index)),
-                _ => ("hold", None),
-            };
-            let stamp = ec_rig::recorder::stamp(raw.time);
-            watch.record(|rec| rec.json(TOPIC_STEP, raw.time, &json!({"timestamp": stamp, "phase": name, "step": step})))?;
-            last_phase = Some(phase.clone());
-        }
+        watch.record_phase(TOPIC_STEP, &mut last_phase, phase, raw.time)?;
         watch.record_tick(raw, &p.last_command, &p.last_safety, truth)
     };
     let gripper_force = ContactParams::default().gripper_force;
     let outcome = ec_augment::execute(&mut hand, policy, gripper_force, 0.3, &mut observe);
-    let execution = match outcome {
-        Ok(e) => Some(e),
-        Err(RunError::Interrupted(_)) if watch.timed_out() => None,
-        Err(RunError::Interrupted(_)) => return Err(watch.interruption()),
-        Err(RunError::Plant(e)) => return Err(anyhow::Error::new(e).context("the sidecar failed during the trial")),
-        Err(e) => return Err(e.into()),
-    };
+    let execution = watch.execution(outcome)?;
     let sim_time = hand.state().time - t0;
     let judging = Instant::now();
     let recording_before = watch.recording_s;

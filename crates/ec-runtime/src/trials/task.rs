@@ -10,12 +10,11 @@ use ec_augment::demonstrator::MechanismTruth;
 use ec_augment::judge::{judge_open, OpenEvidence, Outcome, Verdict};
 use ec_augment::vision::GraspParams;
 use ec_augment::{ContactParams, Phase, Policy};
-use ec_control::{ArmCommand, EeCommand, Interrupt, Plant, RunError};
+use ec_control::{ArmCommand, EeCommand, Interrupt, Plant};
 use ec_rig::frames::{RobotFrames, CAMERA_FRAME};
 use ec_rig::images;
 use ec_rig::pool::SidecarPool;
 use ec_rig::rig::RenderSchedule;
-use serde_json::json;
 
 use super::grasp::{visual_grasp, Hand, VisualGrasp};
 use super::open::sim_hold_torque;
@@ -140,14 +139,7 @@ fn open(grasped: &mut VisualGrasp<'_>, policy: &Policy) -> anyhow::Result<Openin
         if let Some(t) = truth {
             max_first = max_first.max(t.joint_positions[0]);
         }
-        if last_phase.as_ref() != Some(phase) {
-            let (name, step) = match phase {
-                Phase::Step { index } => ("step", Some(*index)),
-                _ => ("hold", None),
-            };
-            watch.record(|rec| rec.json(TOPIC_POLICY_STEP, raw.time, &json!({"timestamp": ec_rig::recorder::stamp(raw.time), "phase": name, "step": step})))?;
-            last_phase = Some(phase.clone());
-        }
+        watch.record_phase(TOPIC_POLICY_STEP, &mut last_phase, phase, raw.time)?;
         if let Some(frame) = rig.step_frame() {
             watch.record(|rec| {
                 let (w, h) = (frame.width, frame.height);
@@ -162,12 +154,6 @@ fn open(grasped: &mut VisualGrasp<'_>, policy: &Policy) -> anyhow::Result<Openin
     let gripper_force = ContactParams::default().gripper_force;
     let outcome = ec_augment::execute(hand, policy, gripper_force, 0.3, &mut observe);
     hand.inner_mut().set_schedule(RenderSchedule::Never);
-    let execution = match outcome {
-        Ok(e) => Some(e),
-        Err(RunError::Interrupted(_)) if watch.timed_out() => None,
-        Err(RunError::Interrupted(_)) => return Err(watch.interruption()),
-        Err(RunError::Plant(e)) => return Err(anyhow::anyhow!("{e}").context("the sidecar failed during the trial")),
-        Err(e) => return Err(e.into()),
-    };
+    let execution = watch.execution(outcome)?;
     Ok(Opening { execution, peak_force_n: watch.peak_force, max_first_joint: max_first, timed_out: watch.timed_out() })
 }
