@@ -168,6 +168,14 @@ fn the_full_task_pairs_a_model_with_a_policy_and_names_the_phase_that_failed() {
     assert_error_last_line(&mixed, &["--model", "tiny.pt", "augmented", "base.json", "demonstration", "same augmentation"]);
     let unpaired = ec(&["trials", "task", "--model", s(&model), "--model", s(&model), "--policy", s(&aug), "--scene", "lock1", "--n", "1", "--out", s(&out)]);
     assert_error_last_line(&unpaired, &["pairs each --model with one --policy", "2 models and 1 policies"]);
+    // A card beside other weights (the card of another training copied next to them).
+    let other = d.join("other.pt");
+    let mut weights = std::fs::read(&model).unwrap();
+    weights.push(0);
+    std::fs::write(&other, weights).unwrap();
+    std::fs::copy(d.join("tiny.pt.json"), d.join("other.pt.json")).unwrap();
+    let foreign = ec(&["trials", "task", "--model", s(&other), "--policy", s(&aug), "--scene", "lock1", "--n", "1", "--out", s(&out)]);
+    assert_error_last_line(&foreign, &["other.pt.json", "written for other weights", "other.pt"]);
     assert!(!out.join("results").exists(), "no trial ran");
 
     let report = json(&ok(ec(&[

@@ -36,6 +36,10 @@ pub struct ModelCard {
     /// The funnel's turn about the approach (rad, from the grasp's): the dataset's `roll_centre`.
     #[serde(default)]
     pub roll_centre: f64,
+    /// FNV-1a of the model file the card was written for: a card beside other weights (another
+    /// training, another dataset) is refused (absent in cards made before it existed).
+    #[serde(default)]
+    pub model_digest: Option<String>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -46,6 +50,8 @@ pub enum ModelCardError {
     Invalid { path: PathBuf, message: String },
     #[error("{path}: not a dataset of `ec augment vision` (no 'dataset' metadata with {field})")]
     NotADataset { path: PathBuf, field: &'static str },
+    #[error("{card}: this model card was written for other weights than {model} (trained again, or the card of another dataset's model): retrain with `ec train detector` or put the model's own card beside it")]
+    OtherModel { card: PathBuf, model: PathBuf },
 }
 
 impl ModelCard {
@@ -77,6 +83,7 @@ impl ModelCard {
             knob_prior: meta.get("knob_prior").and_then(|p| serde_json::from_str(p).ok()),
             grasp_pose: meta.get("grasp_pose").and_then(|p| serde_json::from_str(p).ok()),
             roll_centre: meta.get("roll_centre").and_then(|p| p.parse().ok()).unwrap_or(0.0),
+            model_digest: Some(file_digest(model).with_context(|| format!("reading {}", model.display()))?),
         };
         let path = Self::path_for(model);
         std::fs::write(&path, serde_json::to_string_pretty(&card)? + "\n").with_context(|| format!("writing {}", path.display()))?;
@@ -86,6 +93,20 @@ impl ModelCard {
     pub fn read_for(model: &Path) -> Result<Self, ModelCardError> {
         let path = Self::path_for(model);
         let text = std::fs::read_to_string(&path).map_err(|_| ModelCardError::Missing { path: path.clone() })?;
-        serde_json::from_str(&text).map_err(|e| ModelCardError::Invalid { path, message: e.to_string() })
+        let card: Self = serde_json::from_str(&text).map_err(|e| ModelCardError::Invalid { path: path.clone(), message: e.to_string() })?;
+        if let Some(digest) = &card.model_digest {
+            // A model that cannot be read is reported where it is loaded.
+            if file_digest(model).is_ok_and(|d| d != *digest) {
+                return Err(ModelCardError::OtherModel { card: path, model: model.into() });
+            }
+        }
+        Ok(card)
     }
+}
+
+/// FNV-1a of a file's bytes, as hex.
+fn file_digest(path: &Path) -> std::io::Result<String> {
+    let mut h = ec_rig::session::Fnv::default();
+    std::hash::Hasher::write(&mut h, &std::fs::read(path)?);
+    Ok(format!("{:016x}", std::hash::Hasher::finish(&h)))
 }

@@ -45,7 +45,7 @@ pub struct Args {
     #[arg(long)]
     quick: bool,
     /// The rows to make, comma-separated (the steps they need come with them).
-    #[arg(long, value_delimiter = ',', default_value = "grasp,open,task,demonstrators", value_parser = clap::builder::PossibleValuesParser::new(reproduce::ROW_NAMES))]
+    #[arg(long, value_delimiter = ',', default_value = "grasp,open,task,search,demonstrators", value_parser = clap::builder::PossibleValuesParser::new(reproduce::ROW_NAMES))]
     rows: Vec<String>,
     /// Run the trial steps as Ray tasks (`auto` or HOST:PORT); see `ec trials open --help`.
     #[arg(long, value_name = "ADDRESS")]
