@@ -356,13 +356,11 @@ fn provenance(md: &mut String, options: &ReproduceOptions, steps: &[Step], ledge
     let commit = git(&["rev-parse", "HEAD"]).unwrap_or_else(|| "unknown (not a git checkout)".into());
     let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
     writeln!(md, "- commit: `{commit}`{}", if dirty { " (with uncommitted changes)" } else { "" })?;
-    writeln!(
-        md,
-        "- `ec` {}; seeds: trials and scenes `--seed {}`, demonstrator seeds 0–{}",
-        env!("CARGO_PKG_VERSION"),
-        options.seed,
-        options.sizes.demonstrators.saturating_sub(1)
-    )?;
+    let people = match options.sizes.demonstrators {
+        0 => "no demonstrators row".to_string(),
+        k => format!("demonstrator seeds 0–{}", k - 1),
+    };
+    writeln!(md, "- `ec` {}; seeds: trials and scenes `--seed {}`, {people}", env!("CARGO_PKG_VERSION"), options.seed)?;
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
         .ok()
         .and_then(|t| t.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()));
