@@ -99,6 +99,15 @@ pub const TOPIC_DEPTH_PNG: &str = "/camera/depth";
 pub const TOPIC_ANNOTATIONS: &str = "/camera/annotations";
 pub const TOPIC_CAMERA_POSE: &str = "/camera/pose";
 
+/// Writes a camera frame's colour as a PNG `foxglove.CompressedImage` at `time`, with the
+/// camera's calibration the first time.
+pub fn record_png_frame(rec: &mut Recorder, time: f64, frame_id: &str, frame: &crate::messages::CameraFrame) -> Result<(), RecordError> {
+    let (w, h) = (frame.width, frame.height);
+    let rgb = png_rgb(w, h, &frame.rgb[..(w * h * 3) as usize]).map_err(|e| RecordError::Write { path: rec.path().into(), message: e.to_string() })?;
+    rec.calibration_once(time, frame_id, &frame.intrinsics())?;
+    rec.json(TOPIC_IMAGE, time, &compressed_image(time, frame_id, "png", &rgb))
+}
+
 /// Registers the compressed-image topics on `recorder`.
 pub fn add_image_topics(recorder: &mut Recorder) -> Result<(), RecordError> {
     recorder.add_topic(TOPIC_IMAGE, "foxglove.CompressedImage", SCHEMA_COMPRESSED_IMAGE)?;

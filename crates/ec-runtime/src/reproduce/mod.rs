@@ -38,11 +38,7 @@ pub struct ReproduceSummary {
 /// Every mechanism spec: a changed spec reruns what used it.
 fn spec_files() -> Vec<PathBuf> {
     let dir = crate::trials::mechanisms_dir();
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .map(|entries| entries.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "toml")).collect())
-        .unwrap_or_default();
-    files.sort();
-    files
+    crate::trials::available_mechanisms().into_iter().map(|name| dir.join(format!("{name}.toml"))).collect()
 }
 
 /// Runs the pipeline's unfinished steps in order, then writes the report.

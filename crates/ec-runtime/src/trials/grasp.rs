@@ -87,11 +87,7 @@ impl<'m, 'r> GraspObserver<Hand<'m, 'r>> for Watch<'_> {
             json!({"timestamp": ec_rig::recorder::stamp(time), "score": e.score, "position": [t.x, t.y, t.z], "orientation": [q.w, q.i, q.j, q.k]})
         });
         self.trial.record(|rec| {
-            let (w, h) = (frame.width, frame.height);
-            let rgb = images::png_rgb(w, h, &frame.rgb[..(w * h * 3) as usize])
-                .map_err(|e| ec_rig::recorder::RecordError::Write { path: rec.path().into(), message: e.to_string() })?;
-            rec.calibration_once(time, CAMERA_FRAME, &frame.intrinsics())?;
-            rec.json(images::TOPIC_IMAGE, time, &images::compressed_image(time, CAMERA_FRAME, "png", &rgb))?;
+            images::record_png_frame(rec, time, CAMERA_FRAME, frame)?;
             rec.json(images::TOPIC_ANNOTATIONS, time, &images::annotations(time, &boxes))?;
             if let Some(e) = &estimate_json {
                 rec.json(TOPIC_ESTIMATE, time, e)?;

@@ -12,9 +12,7 @@ use ec_rig::pool::SidecarPool;
 use ec_rig::sidecar::{SessionConfig, SimError, SimSession};
 
 use super::observer::{trial_recorder, TrialWatch};
-use super::types::{scene_seed, Job, PolicyEntry, TrialResult, TrialTiming, TrialsOptions, TOPIC_STEP};
-
-const SCHEMA_STEP: &str = r#"{"title":"ec.PolicyPhase","description":"The policy step (index) or hold running from this time on.","type":"object","properties":{"timestamp":{"type":"object"},"phase":{"type":"string"},"step":{"type":"integer"}}}"#;
+use super::types::{scene_seed, Job, PolicyEntry, TrialResult, TrialTiming, TrialsOptions, SCHEMA_POLICY_PHASE, TOPIC_STEP};
 
 pub(crate) fn run_trial(
     options: &TrialsOptions,
@@ -30,7 +28,7 @@ pub(crate) fn run_trial(
     let planned = crate::demo::establish_grasp(sidecars.take(&session)?, &session, robot, seed)?;
     let mut sim = planned.sim;
     sim.watch_truth(10);
-    let recorder = trial_recorder(options, entry, job, seed, "policy", &[(TOPIC_STEP, "ec.PolicyPhase", SCHEMA_STEP)])?;
+    let recorder = trial_recorder(options, entry, job, seed, "policy", &[(TOPIC_STEP, "ec.PolicyPhase", SCHEMA_POLICY_PHASE)])?;
     let t0 = sim.state().time;
     let dt = sim.dt();
     let mut hand = ArmEndEffector::new(sim, &robot.model, robot.end_effector(), ImpedanceGains::default());

@@ -18,11 +18,10 @@ use ec_rig::rig::RenderSchedule;
 
 use super::grasp::{visual_grasp, Hand, VisualGrasp};
 use super::open::sim_hold_torque;
-use super::types::{Job, PolicyEntry, TrialResult, TrialTiming, TrialsOptions};
+use super::types::{Job, PolicyEntry, TrialResult, TrialTiming, TrialsOptions, SCHEMA_POLICY_PHASE};
 
 /// The policy's steps, beside the grasp's phases on `/trial/step`.
 pub const TOPIC_POLICY_STEP: &str = "/trial/policy_step";
-const SCHEMA_POLICY_STEP: &str = r#"{"title":"ec.PolicyPhase","description":"The policy step (index) or hold running from this time on.","type":"object","properties":{"timestamp":{"type":"object"},"phase":{"type":"string"},"step":{"type":"integer"}}}"#;
 /// While the policy opens, the wrist camera renders this often for the recording (steps): 5 Hz.
 const OPENING_FRAME_EVERY: u64 = 200;
 
@@ -43,7 +42,7 @@ pub(crate) fn run_task_trial(
     job: &Job,
 ) -> anyhow::Result<TrialResult> {
     let wall = Instant::now();
-    let topics = [(TOPIC_POLICY_STEP, "ec.PolicyPhase", SCHEMA_POLICY_STEP)];
+    let topics = [(TOPIC_POLICY_STEP, "ec.PolicyPhase", SCHEMA_POLICY_PHASE)];
     let mut grasped = visual_grasp(options, sidecars, robot, entry, params, job, &topics, options.time_limit_s)?;
     // The judge's look after the grasp (a truth request, no step: the robot's run is unchanged).
     let after_grasp = grasped.hand.inner_mut().sim_mut().fetch_truth().context("reading the state after the grasp")?;
@@ -141,13 +140,7 @@ fn open(grasped: &mut VisualGrasp<'_>, policy: &Policy) -> anyhow::Result<Openin
         }
         watch.record_phase(TOPIC_POLICY_STEP, &mut last_phase, phase, raw.time)?;
         if let Some(frame) = rig.step_frame() {
-            watch.record(|rec| {
-                let (w, h) = (frame.width, frame.height);
-                let rgb = images::png_rgb(w, h, &frame.rgb[..(w * h * 3) as usize])
-                    .map_err(|e| ec_rig::recorder::RecordError::Write { path: rec.path().into(), message: e.to_string() })?;
-                rec.calibration_once(raw.time, CAMERA_FRAME, &frame.intrinsics())?;
-                rec.json(images::TOPIC_IMAGE, raw.time, &images::compressed_image(raw.time, CAMERA_FRAME, "png", &rgb))
-            })?;
+            watch.record(|rec| images::record_png_frame(rec, raw.time, CAMERA_FRAME, frame))?;
         }
         watch.record_tick(&raw, &p.last_command, &p.last_safety, truth)
     };

@@ -11,6 +11,8 @@ use serde::{Deserialize, Serialize};
 
 pub const TOPIC_TRUTH: &str = "/trial/truth";
 pub const TOPIC_STEP: &str = "/trial/step";
+/// The schema of a policy's phase messages (open and full-task recordings).
+pub const SCHEMA_POLICY_PHASE: &str = r#"{"title":"ec.PolicyPhase","description":"The policy step (index) or hold running from this time on.","type":"object","properties":{"timestamp":{"type":"object"},"phase":{"type":"string"},"step":{"type":"integer"}}}"#;
 /// Which part of Table I a run measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
