@@ -8,6 +8,7 @@
 //! camera funnel and its labels, the grasp-pose estimate, the visual grasp with search and PBVS).
 
 pub mod contact;
+pub mod contact_forces;
 pub mod demonstrated_grasp;
 pub mod demonstration;
 pub mod demonstrator;

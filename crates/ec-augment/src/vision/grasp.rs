@@ -13,13 +13,14 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use super::approach::ApproachFrame;
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
-use super::hand::lowest_point;
 use super::look_estimate::{in_base, measure_yaw, refine, shows_a_bar};
+use super::moves::{above, above_floor, aligned, stops};
+use super::target::Targets;
 use super::yaw_fusion::YawFusion;
 use super::yaw_prior::YawCue;
 use crate::judge::GraspFailure;
 
-use super::grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams};
+use super::grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase};
 
 /// A failed phase ends the behaviour (an outcome); an error ends the program's run.
 enum Halt<E: std::error::Error + 'static> {
@@ -40,51 +41,6 @@ impl<E: std::error::Error + 'static> From<Interrupt> for Halt<E> {
 }
 
 type Step<T, E> = Result<T, Halt<E>>;
-
-/// The pose `height` above `grasp`, against its approach axis.
-fn above(grasp: &Isometry3<f64>, height: f64) -> Isometry3<f64> {
-    Translation3::from(-(grasp.rotation * Vector3::z()) * height) * grasp
-}
-
-/// `rotation` turned the least way so that its z axis points along `approach`.
-fn aligned(rotation: &UnitQuaternion<f64>, approach: &Vector3<f64>) -> UnitQuaternion<f64> {
-    let z = rotation * Vector3::z();
-    UnitQuaternion::rotation_between(&z, approach).unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)) * rotation
-}
-
-/// `pose` raised (base z) until the hand's lowest point clears `floor`.
-fn above_floor(pose: Isometry3<f64>, floor: f64) -> Isometry3<f64> {
-    let short = floor - lowest_point(&pose);
-    if short > 0.0 {
-        Translation3::new(0.0, 0.0, short) * pose
-    } else {
-        pose
-    }
-}
-
-/// The search's stops (approach frame): a serpentine over the region around `start` (the
-/// observation pose), `advance` closer to the surface, from the stop nearest `from` on, cyclic.
-fn stops(search: &SearchParams, start: &Vector3<f64>, from: &Vector3<f64>) -> Vec<Vector3<f64>> {
-    let ((x0, x1), (y0, y1)) = search.region;
-    let ((x0, x1), (y0, y1)) = ((start.x + x0, start.x + x1), (start.y + y0, start.y + y1));
-    let height = start.z - search.advance;
-    let grid = |a: f64, b: f64| {
-        let n = ((b - a) / search.step).ceil().max(0.0) as usize + 1;
-        (0..n).map(move |i| if n > 1 { a + (b - a) * i as f64 / (n - 1) as f64 } else { a }).collect::<Vec<_>>()
-    };
-    let (xs, ys) = (grid(x0, x1), grid(y0, y1));
-    let mut all = Vec::new();
-    for (i, x) in xs.iter().enumerate() {
-        let mut row = ys.clone();
-        if i % 2 == 1 {
-            row.reverse();
-        }
-        all.extend(row.into_iter().map(|y| Vector3::new(*x, y, height)));
-    }
-    let nearest = (0..all.len()).min_by(|&a, &b| (all[a] - from).norm().total_cmp(&(all[b] - from).norm())).unwrap_or(0);
-    all.rotate_left(nearest);
-    all
-}
 
 struct Session<'a, P, O> {
     plant: &'a mut P,
@@ -110,6 +66,10 @@ struct Session<'a, P, O> {
     accepted_at: f64,
     converged: bool,
     position_rejected: usize,
+    targets: Targets,
+    /// The search's stops (approach frame) and the next one to visit.
+    tour: Vec<Vector3<f64>>,
+    next_stop: usize,
 }
 
 impl<P, O> Session<'_, P, O>
@@ -150,6 +110,7 @@ where
             .filter(|d| d.score >= p.score_threshold.min(if bar { p.verified_score_threshold } else { f64::INFINITY }))
             .filter_map(|d| estimate_grasp(&work, d, p.below_surface).map(|e| (d.score, e)))
             .filter(|(score, e)| *score >= p.score_threshold || shows_a_bar(&work, e, p))
+            .filter(|(_, e)| !self.targets.rejected_near(&in_base(&frame, *e).pose.translation.vector, p.reject_radius))
             .map(|(_, e)| refine(&work, e, p, reference.as_ref(), self.bar_length));
         let chosen = match self.last.map(|last| frame.pose_to_work(&last)) {
             Some(last) => candidates.min_by(|a, b| {
@@ -158,7 +119,9 @@ where
             }),
             None => candidates.max_by(|a, b| a.score.total_cmp(&b.score)),
         };
+        let believable_before = self.yaw.believable;
         let chosen = chosen.map(|e| in_base(&frame, self.with_fused_yaw(&work, e)));
+        let believable = self.yaw.believable > believable_before;
         let gate = p.position_gate + p.part_speed * (self.now() - self.accepted_at).min(1.0);
         let outlier = |e: &GraspEstimate, last: &Isometry3<f64>| (e.pose.translation.vector - last.translation.vector).norm() > gate;
         let chosen = match (chosen, self.last) {
@@ -170,6 +133,7 @@ where
         };
         if let Some(e) = chosen {
             self.accepted_at = self.now();
+            self.targets.note(believable);
             self.bar_length = e.whole_length.or(self.bar_length);
             self.estimates += 1;
             self.last = Some(e.pose);
@@ -244,7 +208,19 @@ where
         // The region lies around the observation pose, wherever the search starts.
         let centre = frame.pose_to_work(&p.observation_pose()).translation.vector;
         let rise = Vector3::new(hand.translation.x, hand.translation.y, centre.z - s.advance);
-        for stop in std::iter::once(rise).chain(stops(&s, &centre, &rise).into_iter().cycle()) {
+        // The tour goes on where the last search left it (after a dropped target).
+        if self.tour.is_empty() {
+            self.tour = stops(&s, &centre, &rise);
+        }
+        let mut rising = true;
+        loop {
+            // The first stop: straight up from the hand, to the search's height.
+            let stop = if std::mem::take(&mut rising) {
+                rise
+            } else {
+                self.next_stop += 1;
+                self.tour[(self.next_stop - 1) % self.tour.len()]
+            };
             if self.now() >= p.timeout {
                 return Err(Halt::Failed(GraspPhase::Search, GraspFailure::Timeout));
             }
@@ -257,7 +233,6 @@ where
                 return Ok(Some(found));
             }
         }
-        Ok(None)
     }
 
     /// The grasp to servo to for `estimate` (base frame), with the arm's posture aimed at its
@@ -309,8 +284,21 @@ where
         turned(turn)
     }
 
-    /// PBVS to the pre-grasp pose, then down to the grasp; returns the grasp pose reached.
-    fn servo(&mut self, first: GraspEstimate) -> Step<Isometry3<f64>, P::Error> {
+    /// Forgets the current target (see [`Targets`]); `at`: its place, skipped from now on.
+    fn forget_target(&mut self, at: Option<Vector3<f64>>) {
+        self.targets.drop_target(at);
+        self.last = None;
+        self.recent.clear();
+        self.converged = false;
+        self.aimed = None;
+        self.bar_length = None;
+        self.yaw.forget();
+        self.accepted_at = self.now();
+    }
+
+    /// PBVS to the pre-grasp pose, then down to the grasp; returns the grasp pose reached, or None
+    /// when the target was dropped: lost on the way, or its geometry never that of the part.
+    fn servo(&mut self, first: GraspEstimate) -> Step<Option<Isometry3<f64>>, P::Error> {
         let p = self.params;
         self.enter(GraspPhase::Approach)?;
         let mut estimate = self.reachable(&first.pose);
@@ -337,6 +325,10 @@ where
                 }
                 if let Some(look) = self.plant.take_look() {
                     if let Some(e) = self.consider(&look)? {
+                        if p.yaw.geometry_prior().is_some() && self.targets.unverified(p.verify_within) {
+                            self.forget_target(Some(e.pose.translation.vector));
+                            return Ok(None);
+                        }
                         estimate = self.reachable(&e.pose);
                         seen = self.now();
                         servo.set_target(target(&estimate));
@@ -346,7 +338,12 @@ where
                 if refreshing && self.now() - seen > p.lost_timeout {
                     let waiting = servo.error(&self.plant.state().pose).0 < p.pregrasp_tolerance;
                     if !descending && !waiting {
-                        return Err(Halt::Failed(self.phase, GraspFailure::LostTarget));
+                        // Search again while there is time: the part may have been moved.
+                        if self.now() + p.lost_timeout >= p.timeout {
+                            return Err(Halt::Failed(self.phase, GraspFailure::LostTarget));
+                        }
+                        self.forget_target(None);
+                        return Ok(None);
                     }
                     // Close above the target the camera's view is narrow and the target may
                     // leave it (on the way down, or waiting at the pre-grasp pose for it to stand
@@ -363,7 +360,7 @@ where
                 Some(Event::ForceLimit) => return Err(Halt::Failed(self.phase, GraspFailure::Collision)),
                 // The goal, not the estimate: of the two symmetric grasps it is the one the hand
                 // turned to (closing on the other would swing the hand half a turn).
-                Some(Event::Reached) if descending => return Ok(servo.goal().copied().unwrap_or(estimate)),
+                Some(Event::Reached) if descending => return Ok(Some(servo.goal().copied().unwrap_or(estimate))),
                 Some(Event::Reached) | None if !descending && (near || event.is_some()) && (self.steady() || !refreshing) => {
                     self.enter(GraspPhase::Descend)?;
                     servo.gains = p.pbvs;
@@ -394,6 +391,7 @@ where
             yaw_believable: self.yaw.believable,
             yaw_jumps_rejected: self.yaw.rejected,
             position_jumps_rejected: self.position_rejected,
+            targets_dropped: self.targets.dropped,
             yaw_unverified: self.yaw.unverified,
             final_estimate: self.last,
             final_pose: state.pose,
@@ -406,15 +404,19 @@ where
         let p = self.params;
         self.enter(GraspPhase::Observe)?;
         let mut found = self.observe()?;
-        if found.is_none() {
-            self.searched = true;
-            self.enter(GraspPhase::Search)?;
-            found = self.search()?;
-        }
-        let Some(first) = found else {
-            return Err(Halt::Failed(self.phase, GraspFailure::NothingDetected));
+        let pose = loop {
+            if found.is_none() {
+                self.searched = true;
+                self.enter(GraspPhase::Search)?;
+                found = self.search()?;
+            }
+            let Some(target) = found.take() else {
+                return Err(Halt::Failed(self.phase, GraspFailure::NothingDetected));
+            };
+            if let Some(pose) = self.servo(target)? {
+                break pose;
+            }
         };
-        let pose = self.servo(first)?;
         self.enter(GraspPhase::Close)?;
         let mut close = CloseGripper::new(pose, p.open_width);
         close.force = p.close_force;
@@ -475,6 +477,9 @@ where
         accepted_at: 0.0,
         converged: false,
         position_rejected: 0,
+        targets: Targets::default(),
+        tour: Vec::new(),
+        next_stop: 0,
     };
     match session.grasp() {
         Ok(()) => Ok(session.outcome(None)),

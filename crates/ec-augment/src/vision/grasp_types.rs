@@ -32,12 +32,13 @@ pub struct SearchParams {
 
 impl Default for SearchParams {
     /// A Panda's table-top workspace in front of it, from the observation pose 0.5 m above the
-    /// table (x 0.3–0.7 m, y ±0.3 m). From a TCP 0.35 m above the table the camera sees about
+    /// table (x 0.3–0.7 m, y ±0.4 m). From a TCP 0.35 m above the table the camera sees about
     /// 0.43 × 0.32 m of it, so 0.15 m stops overlap; a detector trained on one knob finds other
     /// knobs far more often from there than from 0.5 m (lock 3's ball: ~50 % of the views at
-    /// 0.35–0.40 m of camera distance against none beyond 0.4 m).
+    /// 0.35–0.40 m of camera distance against none beyond 0.4 m). The 28 stops take ~2 s each:
+    /// 60 s is one pass. (Locks at |y| 0.36–0.44: y ±0.3 found 6 of 10, ±0.4 all 10.)
     fn default() -> Self {
-        Self { advance: 0.15, region: ((-0.2, 0.2), (-0.3, 0.3)), step: 0.15, timeout: 40.0 }
+        Self { advance: 0.15, region: ((-0.2, 0.2), (-0.4, 0.4)), step: 0.15, timeout: 60.0 }
     }
 }
 
@@ -140,6 +141,11 @@ pub struct GraspParams {
     /// last estimate is kept).
     pub lost_timeout: f64,
     pub search: SearchParams,
+    /// A target whose depth geometry has not been believable within this many estimates is not
+    /// the demonstrated part: it is dropped and the grasp searches again, skipping detections
+    /// within `reject_radius` (m) of it (0: never dropped). Only with a geometry yaw prior.
+    pub verify_within: usize,
+    pub reject_radius: f64,
     pub pbvs: PbvsGains,
     /// Finger opening during the approach, from which closing starts (m), and the grasp force (N).
     pub open_width: f64,
@@ -192,6 +198,8 @@ impl Default for GraspParams {
             below_surface: 0.0,
             lost_timeout: 1.0,
             search: SearchParams::default(),
+            verify_within: 8,
+            reject_radius: 0.05,
             pbvs: PbvsGains::default(),
             open_width: 0.08,
             close_force: 40.0,
@@ -240,6 +248,7 @@ impl GraspParams {
         check(self.position_gate > 0.0, "position_gate", self.position_gate, "must be positive")?;
         check(self.part_speed >= 0.0, "part_speed", self.part_speed, "must not be negative")?;
         check(self.lost_timeout > 0.0, "lost_timeout", self.lost_timeout, "must be positive")?;
+        check(self.reject_radius >= 0.0, "reject_radius", self.reject_radius, "must not be negative")?;
         check(self.search.step > 0.0, "search.step", self.search.step, "must be positive")?;
         check(self.search.advance.is_finite(), "search.advance", self.search.advance, "must be a number")?;
         let norm = (self.approach[0].powi(2) + self.approach[1].powi(2) + self.approach[2].powi(2)).sqrt();
@@ -310,6 +319,10 @@ pub struct GraspOutcome {
     #[serde(default)]
     pub position_jumps_rejected: usize,
     pub yaw_unverified: usize,
+    /// Targets given up on the way (lost, or never verified by their geometry) before searching
+    /// again.
+    #[serde(default)]
+    pub targets_dropped: usize,
     /// The estimate the grasp went to (the last one).
     pub final_estimate: Option<Isometry3<f64>>,
     /// TCP pose and finger opening at the end.

@@ -16,8 +16,10 @@ mod height_map;
 mod knob;
 mod label;
 mod look_estimate;
+mod moves;
 mod observation;
 mod part_axis;
+mod target;
 mod yaw_fusion;
 mod yaw_prior;
 

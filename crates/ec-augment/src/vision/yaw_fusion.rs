@@ -21,6 +21,12 @@ pub(super) struct YawFusion {
 }
 
 impl YawFusion {
+    /// Starts over for another target, keeping the counts.
+    pub(super) fn forget(&mut self) {
+        self.fused = None;
+        self.rival = None;
+    }
+
     /// Takes a believable measurement `yaw` with edge ratio `ratio`; returns the fused yaw.
     pub(super) fn add(&mut self, yaw: f64, ratio: f64, params: &YawParams) -> f64 {
         self.believable += 1;

@@ -235,6 +235,7 @@ pub(crate) fn visual_grasp<'a>(
             yaw_jumps_rejected: 0,
             position_jumps_rejected: 0,
             yaw_unverified: 0,
+            targets_dropped: 0,
             final_estimate: None,
             final_pose: hand.state().pose,
             gripper_width: hand.state().gripper_width,
@@ -294,6 +295,7 @@ impl GraspSummary<'_> {
             yaw_jumps_rejected: outcome.yaw_jumps_rejected,
             position_jumps_rejected: outcome.position_jumps_rejected,
             yaw_unverified: outcome.yaw_unverified,
+            targets_dropped: outcome.targets_dropped,
             params: Some(*params),
         }
     }

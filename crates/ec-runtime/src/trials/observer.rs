@@ -1,6 +1,7 @@
 //! What every trial watches at each step, whatever it runs: Ctrl-C, the digest of the states, the
 //! peak of the filtered applied force, the time limit, and the recording of ticks and truth.
 
+use ec_augment::contact_forces::ContactForces;
 use ec_augment::{Execution, Phase};
 use ec_control::events::LowPass;
 use ec_control::{ArmCommand, EventThresholds, Interrupt, SafetyFlags};
@@ -63,6 +64,8 @@ pub(crate) struct TrialWatch<'a> {
     record_every: u64,
     filter: LowPass<f64>,
     pub peak_force: f64,
+    /// The policy's applied-force figures (fed by the opening's observer).
+    pub forces: ContactForces,
     digest: Fnv,
     time_limit: f64,
     t0: f64,
@@ -82,6 +85,7 @@ impl<'a> TrialWatch<'a> {
             record_every,
             filter: LowPass::new(EventThresholds::default().force_filter_s),
             peak_force: 0.0,
+            forces: ContactForces::default(),
             digest: Fnv::default(),
             time_limit,
             t0,

@@ -38,7 +38,9 @@ pub(crate) fn run_trial(
     let mut observe = |p: &ArmEndEffector<SimSession>, _c: &EeCommand, phase: &Phase| -> Result<(), Interrupt> {
         let sim = p.inner();
         let raw = sim.raw_state();
-        watch.check(raw, p.state().applied.fixed_rows::<3>(0).norm())?;
+        let applied = p.state().applied.fixed_rows::<3>(0).norm();
+        watch.check(raw, applied)?;
+        watch.forces.update(phase, raw.time, applied);
         let truth = sim.truth().copied();
         if let Some(t) = truth {
             max_first = max_first.max(t.joint_positions[0]);
@@ -84,6 +86,7 @@ pub(crate) fn run_trial(
         wall_time_s: wall.elapsed().as_secs_f64(),
         recording,
         state_digest: watch.digest(),
+        forces: Some(watch.forces.figures()),
         timing: Some(TrialTiming::new(wall.elapsed().as_secs_f64(), sidecar_times, watch.recording_s, judging_s)),
         ..TrialResult::of(options, entry, job)
     })

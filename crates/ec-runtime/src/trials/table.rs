@@ -4,6 +4,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use ec_augment::contact_forces::{ForceSpread, SETTLE_S};
 use ec_augment::judge::Outcome;
 use serde::Serialize;
 
@@ -22,6 +23,9 @@ pub struct Cell {
     pub ci95: [f64; 2],
     pub failures: BTreeMap<String, u32>,
     pub errored: u32,
+    /// The policy's applied force over the cell's trials that ran one (`[worst, median]`, N).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub forces: Option<ForceSpread>,
 }
 
 /// The file names of a cell's policy (`a.pt + b.json` for the full task's pair).
@@ -62,7 +66,10 @@ pub(crate) fn cells(options: &TrialsOptions, policies: &[PolicyEntry], results: 
                 ci95: [0.0, 1.0],
                 failures: BTreeMap::new(),
                 errored: 0,
+                forces: None,
             };
+            let runs = results.range((p, scene.clone(), 0)..=(p, scene.clone(), u32::MAX)).map(|(_, r)| r);
+            cell.forces = ForceSpread::of(runs.filter(|r| r.outcome != Outcome::Errored).filter_map(|r| r.forces.as_ref()));
             for r in results.range((p, scene.clone(), 0)..=(p, scene.clone(), u32::MAX)).map(|(_, r)| r) {
                 match r.outcome {
                     Outcome::Errored => cell.errored += 1,
@@ -127,6 +134,17 @@ pub fn markdown(cells: &[Cell], n_per_cell: u32) -> String {
         let name = file_names(&c.policy);
         s += &format!("| {} (`{name}`) | {} | {failures} | {} |\n", c.method, c.scene, c.errored);
     }
+    if cells.iter().any(|c| c.forces.is_some()) {
+        s += &format!(
+            "\nApplied force during the policy's steps, worst trial (median trial), N: the filtered force's 95th percentile in a step and its peak, the raw force's standard deviation in a step after its first {SETTLE_S} s:\n\n| Method | Scene | p95 | peak | raw std |\n|---|---|---|---|---|\n"
+        );
+        for c in cells {
+            if let Some(f) = &c.forces {
+                let fig = |v: [f64; 2]| format!("{:.1} ({:.1})", v[0], v[1]);
+                s += &format!("| {} | {} | {} | {} | {} |\n", c.method, c.scene, fig(f.filtered_p95_n), fig(f.filtered_peak_n), fig(f.raw_std_n));
+            }
+        }
+    }
     s
 }
 
@@ -169,6 +187,7 @@ mod tests {
             ci95: wilson(successes, n),
             failures: failures.iter().map(|(r, k)| (r.to_string(), *k)).collect(),
             errored: 0,
+            forces: None,
         }
     }
 

@@ -67,6 +67,7 @@ pub(crate) fn run_task_trial(
     sidecars.give_back(&session, sim);
     let recording = watch.trial.finish_recording()?;
     let final_truth = MechanismTruth::from(&truth);
+    let opened = opening.is_some();
     let (outcome, reason, steps, aborted_by, max_first) = match opening {
         None => (grasp_verdict.outcome(), phase_reason("grasp", grasp_verdict.reason()), Vec::new(), None, truth.joint_positions[0]),
         Some(o) => {
@@ -103,6 +104,7 @@ pub(crate) fn run_task_trial(
         wall_time_s: wall.elapsed().as_secs_f64(),
         recording,
         state_digest: watch.trial.digest(),
+        forces: opened.then(|| watch.trial.forces.figures()),
         grasp: Some(details),
         timing: Some(TrialTiming::new(wall.elapsed().as_secs_f64(), sidecar_times, watch.trial.recording_s, judging_s)),
         ..TrialResult::of(options, entry, job)
@@ -133,7 +135,9 @@ fn open(grasped: &mut VisualGrasp<'_>, policy: &Policy) -> anyhow::Result<Openin
     let mut observe = |p: &Hand<'_, '_>, _c: &EeCommand, phase: &Phase| -> Result<(), Interrupt> {
         let rig = p.inner();
         let raw = *rig.raw_state();
-        watch.check(&raw, p.state().applied.fixed_rows::<3>(0).norm())?;
+        let applied = p.state().applied.fixed_rows::<3>(0).norm();
+        watch.check(&raw, applied)?;
+        watch.forces.update(phase, raw.time, applied);
         let truth = rig.sim().truth().copied();
         if let Some(t) = truth {
             max_first = max_first.max(t.joint_positions[0]);

@@ -144,6 +144,9 @@ pub struct TrialResult {
     /// Grasp trials: how the visual grasp went.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub grasp: Option<GraspDetails>,
+    /// Open and full-task trials: the policy's applied-force figures (N).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub forces: Option<ec_augment::contact_forces::ForceFigures>,
     /// Where the trial's wall time went (varies from run to run, unlike everything above).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub timing: Option<TrialTiming>,
@@ -193,6 +196,7 @@ impl TrialResult {
             recording: None,
             state_digest: String::new(),
             grasp: None,
+            forces: None,
             timing: None,
         }
     }
@@ -330,6 +334,10 @@ pub struct GraspDetails {
     pub position_jumps_rejected: usize,
     #[serde(default)]
     pub yaw_unverified: usize,
+    /// Targets the grasp dropped (lost, or never verified by their depth geometry) and searched
+    /// again after.
+    #[serde(default)]
+    pub targets_dropped: usize,
     /// The parameters the grasp ran with.
     #[serde(default)]
     pub params: Option<GraspParams>,
