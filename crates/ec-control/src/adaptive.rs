@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use crate::cartesian::{EeCommand, EeState};
 use crate::control_loop::{Control, Controller};
 use crate::events::{displacement_along, Event, EventMonitor, EventThresholds, MonitorInput};
+use crate::gentle::{ChatterGovernor, GentleParams, StopRamp};
 use crate::limits::{within, LimitError, RUNTIME_LIMITS};
 
 /// A direction of motion or force: linear (translation / force) or angular (rotation / torque
@@ -113,6 +114,8 @@ pub struct AdaptiveGains {
     /// During a linear motion the orientation is compliant (torques regulated to zero), so a
     /// door's arc can turn the hand; otherwise it is held.
     pub rotation_follows: bool,
+    /// The chatter governor and the ramp-down at stops ([`crate::gentle`]).
+    pub gentle: GentleParams,
 }
 
 impl Default for AdaptiveGains {
@@ -133,6 +136,7 @@ impl Default for AdaptiveGains {
             max_offset_m: 0.012,
             max_offset_rad: 0.25,
             rotation_follows: true,
+            gentle: GentleParams::default(),
         }
     }
 }
@@ -152,6 +156,16 @@ pub const MAX_GAINS: AdaptiveGains = AdaptiveGains {
     max_offset_m: 0.05,
     max_offset_rad: 0.5,
     rotation_follows: true,
+    gentle: GentleParams {
+        chatter_n: 10.0,
+        min_speed_fraction: 1.0,
+        slow_down_rate: 100.0,
+        speed_up_rate: 100.0,
+        stop_ramp_s: 2.0,
+        stop_fraction: 1.0,
+        stop_speed_fraction: 1.0,
+        stop_after_s: 1.0,
+    },
 };
 
 impl AdaptiveGains {
@@ -169,6 +183,14 @@ impl AdaptiveGains {
             ("max_lead_rad", self.max_lead_rad, b.max_lead_rad, "rad"),
             ("max_offset_m", self.max_offset_m, b.max_offset_m, "m"),
             ("max_offset_rad", self.max_offset_rad, b.max_offset_rad, "rad"),
+            ("gentle.chatter_n", self.gentle.chatter_n, b.gentle.chatter_n, "N"),
+            ("gentle.min_speed_fraction", self.gentle.min_speed_fraction, b.gentle.min_speed_fraction, "of the speed"),
+            ("gentle.slow_down_rate", self.gentle.slow_down_rate, b.gentle.slow_down_rate, "1/s"),
+            ("gentle.speed_up_rate", self.gentle.speed_up_rate, b.gentle.speed_up_rate, "1/s"),
+            ("gentle.stop_ramp_s", self.gentle.stop_ramp_s, b.gentle.stop_ramp_s, "s"),
+            ("gentle.stop_fraction", self.gentle.stop_fraction, b.gentle.stop_fraction, "of the force"),
+            ("gentle.stop_speed_fraction", self.gentle.stop_speed_fraction, b.gentle.stop_speed_fraction, "of the speed"),
+            ("gentle.stop_after_s", self.gentle.stop_after_s, b.gentle.stop_after_s, "s"),
         ] {
             within(name, value, max, unit, true)?;
         }
@@ -207,13 +229,32 @@ pub struct AdaptiveCompliant {
     integral: Vector6<f64>,
     last_time: Option<f64>,
     monitor: EventMonitor,
+    governor: ChatterGovernor,
+    ramp: StopRamp,
+    /// The speed this period (the task's, slowed by the governor) and the motion's time at the
+    /// task's speed (s): the duration limit counts that, so a slowed motion may cover its length.
+    speed: f64,
+    nominal_time: f64,
 }
 
 impl AdaptiveCompliant {
     pub fn new(task: AdaptiveTask, gains: AdaptiveGains) -> Self {
         let estimate = task.motion.map_or_else(Vector3::zeros, |m| m.vector());
         let monitor = EventMonitor::new(task.thresholds);
-        Self { task, gains, setpoint: None, start: None, estimate, integral: Vector6::zeros(), last_time: None, monitor }
+        Self {
+            task,
+            gains,
+            setpoint: None,
+            start: None,
+            estimate,
+            integral: Vector6::zeros(),
+            last_time: None,
+            monitor,
+            governor: ChatterGovernor::new(gains.gentle),
+            ramp: StopRamp::new(gains.gentle),
+            speed: task.speed,
+            nominal_time: 0.0,
+        }
     }
 
     pub fn task(&self) -> &AdaptiveTask {
@@ -246,7 +287,7 @@ impl AdaptiveCompliant {
     /// motion is in this block the motion along the estimate (fed forward in `twist` too) and the
     /// estimate turned. Returns the set point's velocity `v_ref`.
     fn law(&mut self, linear: bool, p: &Matrix3<f64>, error: &Vector6<f64>, dt: f64, twist: &mut Vector6<f64>) -> Vector3<f64> {
-        let (g, speed) = (self.gains, self.task.speed);
+        let (g, speed) = (self.gains, self.speed);
         let (block, alpha, beta, gamma) = if linear { (0, g.alpha, g.beta, g.gamma) } else { (3, g.alpha_rot, g.beta_rot, g.gamma_rot) };
         let e = p * error.fixed_rows::<3>(block);
         let integral = p * (self.integral.fixed_rows::<3>(block).into_owned() + e * dt);
@@ -269,6 +310,10 @@ impl AdaptiveCompliant {
     }
 }
 
+fn linear_motion_task(task: &AdaptiveTask) -> bool {
+    task.motion.is_some_and(|m| m.is_linear())
+}
+
 /// The force direction whose giving way is a constraint change: across the motion when both are
 /// of one kind (motion along the force is just the motion), none when hardly any is left.
 fn watched_force(task: &AdaptiveTask) -> Option<(bool, Vector3<f64>)> {
@@ -286,14 +331,19 @@ fn projector(v: &Vector3<f64>) -> Matrix3<f64> {
 
 impl Controller<EeState, EeCommand> for AdaptiveCompliant {
     fn tick(&mut self, state: &EeState) -> Control<EeCommand> {
-        let (t0, start_pose) = *self.start.get_or_insert((state.time, state.pose));
+        let (_, start_pose) = *self.start.get_or_insert((state.time, state.pose));
         let dt = self.last_time.map_or(0.0, |t| (state.time - t).max(0.0));
         self.last_time = Some(state.time);
         let task = self.task;
         let g = self.gains;
+        // Linear motions only: a drawer handle's turn chattered as much at a fifth of its speed.
+        let fraction = if linear_motion_task(&task) { self.governor.update(state.applied.fixed_rows::<3>(0).norm(), dt) } else { 1.0 };
+        self.speed = task.speed * fraction;
+        self.nominal_time += fraction * dt;
+        let keep = self.ramp.fraction();
 
         // Events first: a controller that stops sends nothing more.
-        let motion = task.motion.map(|m| (m.is_linear(), self.estimate, task.speed));
+        let motion = task.motion.map(|m| (m.is_linear(), self.estimate, self.speed));
         let input = MonitorInput {
             time: state.time,
             pose: &state.pose,
@@ -305,7 +355,7 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
         if let Some(event) = self.monitor.update(&input) {
             return Control::Stop(event);
         }
-        if state.time - t0 >= task.max_duration {
+        if self.nominal_time >= task.max_duration {
             return Control::Stop(Event::Timeout);
         }
         if let Some(m) = task.motion {
@@ -323,6 +373,7 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
             let across = desired.fixed_rows::<3>(block) - along;
             desired.fixed_rows_mut::<3>(block).copy_from(&across);
         }
+        desired *= keep;
         let error = state.applied - desired;
         let linear_motion = task.motion.filter(|m| m.is_linear());
         let angular_motion = task.motion.filter(|m| !m.is_linear());
@@ -347,10 +398,23 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
             None => (Vector3::zeros(), offset),
         };
         let lead = along.dot(&self.estimate);
-        let along = if lead > g.max_lead_m {
+        let max_lead = g.max_lead_m * keep;
+        // A stop: the lead at its bound and the hand hardly moving along the motion (a slow
+        // drawer under friction also saturates the lead, and must not lose its push).
+        // A stop: the hand hardly moving along the motion once the step is under way.
+        // A stop: the hand still along the motion under the full lead's push, once the step is
+        // under way; it lasts until the hand moves again.
+        let under_way = self.nominal_time >= g.gentle.stop_after_s;
+        let (gs, speed) = (g.gentle, task.speed);
+        let stop_of = |block: usize, estimate: &Vector3<f64>, lead_fraction: f64| {
+            let v = state.twist.fixed_rows::<3>(block).dot(estimate);
+            (under_way && v < gs.stop_speed_fraction * speed && lead_fraction >= 0.9, v > 3.0 * gs.stop_speed_fraction * speed)
+        };
+        let (mut stopped, mut moving) = if linear_motion.is_some() { stop_of(0, &self.estimate, lead / g.max_lead_m) } else { (false, false) };
+        let along = if lead > max_lead {
             // Blocked: no feed-forward velocity either, or damping would push on.
             twist.fixed_rows_mut::<3>(0).fill(0.0);
-            self.estimate * g.max_lead_m
+            self.estimate * max_lead
         } else {
             along
         };
@@ -375,14 +439,19 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
             let axis = angular_motion.map(|_| self.estimate);
             let along = axis.map_or(0.0, |a| offset.dot(&a));
             let across = axis.map_or(offset, |a| offset - a * along);
-            if along > g.max_lead_rad {
+            let max_lead = g.max_lead_rad * keep;
+            if angular_motion.is_some() {
+                (stopped, moving) = stop_of(3, &self.estimate, along / g.max_lead_rad);
+            }
+            if along > max_lead {
                 twist.fixed_rows_mut::<3>(3).fill(0.0);
             }
-            let along = along.min(g.max_lead_rad);
+            let along = along.min(max_lead);
             let across = if across.norm() > g.max_offset_rad { across * (g.max_offset_rad / across.norm()) } else { across };
             let bounded = axis.map_or(Vector3::zeros(), |a| a * along) + across;
             setpoint.rotation = UnitQuaternion::from_scaled_axis(bounded) * state.pose.rotation;
         }
+        self.ramp.update(stopped, moving, dt);
         self.setpoint = Some(setpoint);
         Control::Command(EeCommand { setpoint, twist, wrench: desired, gripper_width: task.gripper_width, gripper_force: task.gripper_force })
     }

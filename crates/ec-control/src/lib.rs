@@ -10,6 +10,7 @@ pub mod arm;
 pub mod cartesian;
 pub mod control_loop;
 pub mod events;
+pub mod gentle;
 pub mod grasp;
 pub mod half_turn;
 pub mod ik;
