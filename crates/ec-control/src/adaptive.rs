@@ -165,6 +165,7 @@ pub const MAX_GAINS: AdaptiveGains = AdaptiveGains {
         stop_fraction: 1.0,
         stop_speed_fraction: 1.0,
         stop_after_s: 1.0,
+        stop_lead_fraction: 1.0,
     },
 };
 
@@ -191,6 +192,7 @@ impl AdaptiveGains {
             ("gentle.stop_fraction", self.gentle.stop_fraction, b.gentle.stop_fraction, "of the force"),
             ("gentle.stop_speed_fraction", self.gentle.stop_speed_fraction, b.gentle.stop_speed_fraction, "of the speed"),
             ("gentle.stop_after_s", self.gentle.stop_after_s, b.gentle.stop_after_s, "s"),
+            ("gentle.stop_lead_fraction", self.gentle.stop_lead_fraction, b.gentle.stop_lead_fraction, "of the lead"),
         ] {
             within(name, value, max, unit, true)?;
         }
@@ -337,7 +339,9 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
         let task = self.task;
         let g = self.gains;
         // Linear motions only: a drawer handle's turn chattered as much at a fifth of its speed.
-        let fraction = if linear_motion_task(&task) { self.governor.update(state.applied.fixed_rows::<3>(0).norm(), dt) } else { 1.0 };
+        // Not while the step starts (its force builds up and the stall window needs the speed).
+        let governed = linear_motion_task(&task) && self.nominal_time >= task.thresholds.settle_s + task.thresholds.stall_window_s;
+        let fraction = if governed { self.governor.update(state.applied.fixed_rows::<3>(0).norm(), dt) } else { 1.0 };
         self.speed = task.speed * fraction;
         self.nominal_time += fraction * dt;
         let keep = self.ramp.fraction();
@@ -408,7 +412,7 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
         let (gs, speed) = (g.gentle, task.speed);
         let stop_of = |block: usize, estimate: &Vector3<f64>, lead_fraction: f64| {
             let v = state.twist.fixed_rows::<3>(block).dot(estimate);
-            (under_way && v < gs.stop_speed_fraction * speed && lead_fraction >= 0.9, v > 3.0 * gs.stop_speed_fraction * speed)
+            (under_way && v < gs.stop_speed_fraction * speed && lead_fraction >= gs.stop_lead_fraction, v > 3.0 * gs.stop_speed_fraction * speed)
         };
         let (mut stopped, mut moving) = if linear_motion.is_some() { stop_of(0, &self.estimate, lead / g.max_lead_m) } else { (false, false) };
         let along = if lead > max_lead {

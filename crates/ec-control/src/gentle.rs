@@ -40,20 +40,25 @@ pub struct GentleParams {
     /// stop, a pin already at the bottom of its notch, pushes only that long at full force).
     pub stop_speed_fraction: f64,
     pub stop_after_s: f64,
+    /// … and the set point's lead at least this fraction of its bound (the push built up).
+    pub stop_lead_fraction: f64,
 }
 
 impl Default for GentleParams {
-    /// Chosen on the Open table (ARCHITECTURE.md, "Contact chatter").
+    /// Chosen on the Open and full-task tables (ARCHITECTURE.md, "Contact chatter"): the ramp is
+    /// off, because ramping down while the hand is still took away the push a lift after a
+    /// visual grasp needed to break away (lock 2's full task 8/10 with it, 10/10 without).
     fn default() -> Self {
         Self {
             chatter_n: 1.5,
             min_speed_fraction: 0.2,
             slow_down_rate: 4.0,
             speed_up_rate: 0.5,
-            stop_ramp_s: 0.15,
+            stop_ramp_s: 0.0,
             stop_fraction: 0.2,
             stop_speed_fraction: 0.1,
             stop_after_s: 0.1,
+            stop_lead_fraction: 0.3,
         }
     }
 }
@@ -161,7 +166,7 @@ mod tests {
 
     #[test]
     fn a_stop_ramps_down_until_the_hand_moves_again() {
-        let mut r = StopRamp::new(GentleParams::default());
+        let mut r = StopRamp::new(GentleParams { stop_ramp_s: 0.15, ..GentleParams::default() });
         assert_eq!(r.fraction(), 1.0);
         for _ in 0..75 {
             r.update(true, false, 0.001);
