@@ -12,7 +12,7 @@ use super::height_map::DepthYawParams;
 use super::knob::KnobPrior;
 use super::yaw_prior::YawPrior;
 
-/// Where to scan when the first look finds nothing: a serpentine over `region` in the plane
+/// Where to scan when the first look finds nothing: a tour (`moves::stops`) of `region` in the plane
 /// across the approach around the observation pose ([`GraspParams::observation_pose`]), `advance`
 /// closer to the surface than it, a look at each stop; stops the hand would take below the
 /// [`GraspParams::floor`] are raised.

@@ -32,7 +32,7 @@ pub(super) fn above_floor(pose: Isometry3<f64>, floor: f64) -> Isometry3<f64> {
 /// closer look where the first one was), then the grid's border (the first look saw the middle
 /// of the region, so a part it missed most likely lies toward the edges), then the rest; each
 /// group in a nearest-neighbour tour. Measured on locks outside the first view and on drawers
-/// (ARCHITECTURE.md, "Search"): a serpentine from mid-grid left the row next to the start for
+/// (ARCHITECTURE.md, "Search and target verification"): a serpentine from mid-grid left the row next to the start for
 /// last; the border first sent a level hand 15 cm down a cabinet's front to a wrong bar; rings
 /// outward reached the border too late.
 pub(super) fn stops(search: &SearchParams, start: &Vector3<f64>, from: &Vector3<f64>) -> Vec<Vector3<f64>> {
