@@ -226,7 +226,7 @@ pub struct AdaptiveCompliant {
     task: AdaptiveTask,
     gains: AdaptiveGains,
     setpoint: Option<Isometry3<f64>>,
-    start: Option<(f64, Isometry3<f64>)>,
+    start: Option<Isometry3<f64>>,
     estimate: Vector3<f64>,
     integral: Vector6<f64>,
     last_time: Option<f64>,
@@ -275,7 +275,7 @@ impl AdaptiveCompliant {
     /// Pose at the start and how far the hand has moved along the motion since (m or rad).
     pub fn progress(&self, pose: &Isometry3<f64>) -> f64 {
         match (self.start, self.task.motion) {
-            (Some((_, start)), Some(m)) => displacement_along(&start, pose, m.is_linear(), &self.estimate),
+            (Some(start), Some(m)) => displacement_along(&start, pose, m.is_linear(), &self.estimate),
             _ => 0.0,
         }
     }
@@ -312,10 +312,6 @@ impl AdaptiveCompliant {
     }
 }
 
-fn linear_motion_task(task: &AdaptiveTask) -> bool {
-    task.motion.is_some_and(|m| m.is_linear())
-}
-
 /// The force direction whose giving way is a constraint change: across the motion when both are
 /// of one kind (motion along the force is just the motion), none when hardly any is left.
 fn watched_force(task: &AdaptiveTask) -> Option<(bool, Vector3<f64>)> {
@@ -333,14 +329,15 @@ fn projector(v: &Vector3<f64>) -> Matrix3<f64> {
 
 impl Controller<EeState, EeCommand> for AdaptiveCompliant {
     fn tick(&mut self, state: &EeState) -> Control<EeCommand> {
-        let (_, start_pose) = *self.start.get_or_insert((state.time, state.pose));
+        let start_pose = *self.start.get_or_insert(state.pose);
         let dt = self.last_time.map_or(0.0, |t| (state.time - t).max(0.0));
         self.last_time = Some(state.time);
         let task = self.task;
         let g = self.gains;
+        let linear_motion = task.motion.filter(|m| m.is_linear());
         // Linear motions only: a drawer handle's turn chattered as much at a fifth of its speed.
         // Not while the step starts (its force builds up and the stall window needs the speed).
-        let governed = linear_motion_task(&task) && self.nominal_time >= task.thresholds.settle_s + task.thresholds.stall_window_s;
+        let governed = linear_motion.is_some() && self.nominal_time >= task.thresholds.settle_s + task.thresholds.stall_window_s;
         let fraction = if governed { self.governor.update(state.applied.fixed_rows::<3>(0).norm(), dt) } else { 1.0 };
         self.speed = task.speed * fraction;
         self.nominal_time += fraction * dt;
@@ -379,7 +376,6 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
         }
         desired *= keep;
         let error = state.applied - desired;
-        let linear_motion = task.motion.filter(|m| m.is_linear());
         let angular_motion = task.motion.filter(|m| !m.is_linear());
         let linear_force = task.force.is_some_and(|f| f.is_linear());
         let angular_force = task.force.filter(|f| !f.is_linear());
