@@ -281,10 +281,20 @@ fn two_sessions_with_the_camera_beside_a_cpu_bound_process_finish_without_timeou
 /// A fixed 0.6 s run through `sim`: a joint-space wiggle, the gripper closing, a base nudge,
 /// truth every 50 steps and a render every 100. Returns a digest of every state, truth and image.
 fn scripted_run(sim: &mut SimSession) -> u64 {
+    scripted_run_viewed(sim, None).0
+}
+
+/// [`scripted_run`], with the third-person view fetched every `view_every` steps (their colour
+/// returned, not digested).
+fn scripted_run_viewed(sim: &mut SimSession, view_every: Option<u32>) -> (u64, Vec<Vec<u8>>) {
     use std::hash::Hasher;
     let mut digest = session::Fnv::default();
+    let mut views = Vec::new();
     sim.move_base(0.01, -0.005, 0.02, 0.3).unwrap();
     for k in 0..600u32 {
+        if view_every.is_some_and(|n| k % n == 0) {
+            views.push(sim.fetch_view().unwrap().expect("a view").rgb.to_vec());
+        }
         let t = f64::from(k) * 1e-3;
         let wiggle = ec_control::JointVector::from_fn(|i, _| 2.0 * (5.0 * t + i as f64).sin());
         let command = ArmCommand { tau: sim.state().coriolis + wiggle, gripper_width: 0.02, gripper_force: 20.0 };
@@ -302,7 +312,31 @@ fn scripted_run(sim: &mut SimSession) -> u64 {
         }
         digest.write_state(sim.raw_state());
     }
-    digest.finish()
+    (digest.finish(), views)
+}
+
+#[test]
+fn the_third_person_view_renders_the_scene_and_changes_nothing_of_the_run() {
+    let _guard = serial();
+    for stepping in [Stepping::Native, Stepping::Python] {
+        let config = SessionConfig { scene: "lock1:clutter".into(), seed: 5, stepping, ..SessionConfig::default() };
+        let mut plain = SimSession::start(&config).unwrap();
+        let expected = scripted_run(&mut plain);
+        let wrist = plain.step_rendered(&ArmCommand::default()).unwrap().expect("a frame").rgb.to_vec();
+        plain.shutdown().unwrap();
+        let mut viewed = SimSession::start(&config).unwrap();
+        let (digest, views) = scripted_run_viewed(&mut viewed, Some(100));
+        viewed.shutdown().unwrap();
+        assert_eq!(digest, expected, "{stepping:?}: the views changed the states, the truth or the wrist images");
+        assert_eq!(views.len(), 6);
+        let spread = |rgb: &[u8]| rgb.iter().map(|&v| f64::from(v)).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        for view in &views {
+            let (lo, hi) = spread(view);
+            assert!(hi - lo > 100.0, "{stepping:?}: a view without contrast ({lo}..{hi})");
+            assert_ne!(view, &wrist, "{stepping:?}: the view is the wrist camera's");
+        }
+        assert_ne!(views.first(), views.last(), "{stepping:?}: the arm moved, the view did not change");
+    }
 }
 
 fn bytemuck_f32(values: &[f32]) -> &[u8] {

@@ -191,6 +191,8 @@ fn the_full_task_pairs_a_model_with_a_policy_and_names_the_phase_that_failed() {
         "1",
         "--workers",
         "1",
+        "--record-view",
+        "200",
         "--out",
         s(&out),
         "--json",
@@ -219,6 +221,17 @@ fn the_full_task_pairs_a_model_with_a_policy_and_names_the_phase_that_failed() {
     let rec = recording::read(Path::new(result["recording"].as_str().unwrap())).unwrap();
     assert!(count(&rec, "/camera/image") >= 1 && count(&rec, "/trial/truth") >= 1, "images and truth recorded");
     assert_eq!(rec.metadata["ec.session"]["kind"], "trial_task");
+    // The third-person view at 5 Hz of simulated time, and the clip that sets it beside the wrist.
+    let views = count(&rec, "/camera/view");
+    let sim_time = result["sim_time_s"].as_f64().unwrap();
+    assert!(views as f64 >= 5.0 * sim_time - 2.0 && views as f64 <= 5.0 * sim_time + 2.0, "{views} views in {sim_time} s");
+    let gif = d.join("clip.gif");
+    let clip = ec_rig::env::perception_module("detector").unwrap().args(["clip", result["recording"].as_str().unwrap(), "--out", s(&gif)]).output().unwrap();
+    assert!(clip.status.success(), "{}", String::from_utf8_lossy(&clip.stderr));
+    let bytes = std::fs::read(&gif).unwrap();
+    assert_eq!(&bytes[..6], b"GIF89a");
+    let width = u16::from_le_bytes([bytes[6], bytes[7]]);
+    assert_eq!(width, 2 * ec_rig::messages::IMAGE_WIDTH as u16, "the wrist camera beside the view");
 }
 
 #[test]

@@ -242,6 +242,7 @@ fn run_trials(
         workers,
         out,
         record_every,
+        view_every: 0,
         time_limit_s: 60.0,
         grasp_params: None,
         urdf: ::ec_rig::env::default_urdf(),

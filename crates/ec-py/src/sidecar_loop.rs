@@ -198,7 +198,9 @@ impl SidecarLoop {
                         py.check_signals()?; // SIGTERM → SystemExit even while busy
                     }
                 }
-                command_kind::PING if command.flags & command_flags::PRIVILEGED == 0 => self.send_state(command.seq, state_status::OK)?,
+                command_kind::PING if command.flags & (command_flags::PRIVILEGED | command_flags::VIEW) == 0 => {
+                    self.send_state(command.seq, state_status::OK)?
+                }
                 _ => {
                     self.pending = command;
                     return Ok((RETURN_COMMAND, command.kind, command.flags, command.seq, 0));

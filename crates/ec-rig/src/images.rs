@@ -98,6 +98,8 @@ pub const TOPIC_IMAGE: &str = "/camera/image";
 pub const TOPIC_DEPTH_PNG: &str = "/camera/depth";
 pub const TOPIC_ANNOTATIONS: &str = "/camera/annotations";
 pub const TOPIC_CAMERA_POSE: &str = "/camera/pose";
+/// The third-person view of the scene (`SimRig::set_view_every`), for clips; frame `view`.
+pub const TOPIC_VIEW: &str = "/camera/view";
 
 /// Writes a camera frame's colour as a PNG `foxglove.CompressedImage` at `time`, with the
 /// camera's calibration the first time.
@@ -108,11 +110,35 @@ pub fn record_png_frame(rec: &mut Recorder, time: f64, frame_id: &str, frame: &c
     rec.json(TOPIC_IMAGE, time, &compressed_image(time, frame_id, "png", &rgb))
 }
 
+/// A third-person view's colour, copied out of its camera frame.
+#[derive(Debug, Clone)]
+pub struct ViewImage {
+    pub time: f64,
+    pub width: u32,
+    pub height: u32,
+    /// Row-major RGB, `width * height * 3` bytes.
+    pub rgb: Vec<u8>,
+}
+
+impl ViewImage {
+    pub fn of(frame: &crate::messages::CameraFrame) -> Self {
+        let (width, height) = (frame.width, frame.height);
+        Self { time: frame.time, width, height, rgb: frame.rgb[..(width * height * 3) as usize].to_vec() }
+    }
+}
+
+/// Writes a third-person view as a PNG on [`TOPIC_VIEW`] at its time.
+pub fn record_view(rec: &mut Recorder, view: &ViewImage) -> Result<(), RecordError> {
+    let png = png_rgb(view.width, view.height, &view.rgb).map_err(|e| RecordError::Write { path: rec.path().into(), message: e.to_string() })?;
+    rec.json(TOPIC_VIEW, view.time, &compressed_image(view.time, "view", "png", &png))
+}
+
 /// Registers the compressed-image topics on `recorder`.
 pub fn add_image_topics(recorder: &mut Recorder) -> Result<(), RecordError> {
     recorder.add_topic(TOPIC_IMAGE, "foxglove.CompressedImage", SCHEMA_COMPRESSED_IMAGE)?;
     recorder.add_topic(TOPIC_DEPTH_PNG, "foxglove.CompressedImage", SCHEMA_COMPRESSED_IMAGE)?;
     recorder.add_topic(TOPIC_ANNOTATIONS, "foxglove.ImageAnnotations", SCHEMA_IMAGE_ANNOTATIONS)?;
+    recorder.add_topic(TOPIC_VIEW, "foxglove.CompressedImage", SCHEMA_COMPRESSED_IMAGE)?;
     recorder.add_topic(TOPIC_CAMERA_POSE, "foxglove.PoseInFrame", SCHEMA_POSE_IN_FRAME)
 }
 

@@ -53,6 +53,10 @@ field_constants! {
         /// rendered and publish `Detections` before the state. The step waits for the detector
         /// (lockstep), so results do not depend on CPU speed.
         DETECT = 4,
+        /// With `PING`: render the third-person view of the scene (a fixed camera over the table,
+        /// for the reports' clips, never for the robot) and publish it as a `CameraFrame` before
+        /// the state. Nothing steps; the physics is untouched.
+        VIEW = 8,
     }
 }
 

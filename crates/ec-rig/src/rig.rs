@@ -9,6 +9,7 @@ use ec_control::{ArmCommand, ArmState, Detection, Eye, Look, Plant};
 use serde::Serialize;
 
 use crate::frames::RobotFrames;
+use crate::images::ViewImage;
 use crate::ipc::FrameSample;
 use crate::messages::{detections_status, CameraFrame, Detections, PrivilegedState, RobotState};
 use crate::sidecar::{SimError, SimSession};
@@ -95,6 +96,11 @@ pub struct SimRig<'r> {
     /// The frame of the latest look, kept until the next one.
     look_frame: Option<FrameSample>,
     detections: Option<Detections>,
+    /// Every this many steps (0: never) the rig also fetches the third-person view.
+    view_every: u64,
+    /// The view the latest step fetched, if it did: a copy of its colour, so that the frames
+    /// channel's few borrowed samples stay free for the robot's own looks.
+    view_frame: Option<ViewImage>,
     pub counts: LookCounts,
 }
 
@@ -118,6 +124,8 @@ impl<'r> SimRig<'r> {
             look: None,
             look_frame: None,
             detections: None,
+            view_every: 0,
+            view_frame: None,
             counts: LookCounts::default(),
         }
     }
@@ -130,6 +138,12 @@ impl<'r> SimRig<'r> {
     /// A new render schedule from the next step on (`Every(n)` counts from the rig's first step).
     pub fn set_schedule(&mut self, schedule: RenderSchedule) {
         self.schedule = schedule;
+    }
+
+    /// From the next step on, every `every`-th step (0: none) also fetches the third-person view
+    /// ([`SimSession::fetch_view`]: a render, no step), for recordings' clips.
+    pub fn set_view_every(&mut self, every: u64) {
+        self.view_every = every;
     }
 
     /// Every step also fetches the simulator's truth ([`SimSession::step_privileged`]); for the
@@ -183,6 +197,11 @@ impl<'r> SimRig<'r> {
     /// The frame the latest step rendered by the schedule, if it did.
     pub fn step_frame(&self) -> Option<&CameraFrame> {
         self.step_frame.as_deref()
+    }
+
+    /// The third-person view the latest step fetched ([`Self::set_view_every`]), if it did.
+    pub fn view_frame(&self) -> Option<&ViewImage> {
+        self.view_frame.as_ref()
     }
 
     /// The frame of the latest look (kept for recordings and datasets).
@@ -264,6 +283,12 @@ impl Plant for SimRig<'_> {
             self.base_move = None;
         }
         self.step_frame = None;
+        // The view of the state this step starts from, fetched while only a look's frame is
+        // borrowed (the frames channel lends two samples at a time).
+        self.view_frame = None;
+        if self.view_every > 0 && self.ticks.is_multiple_of(self.view_every) {
+            self.view_frame = self.sim.fetch_view()?.map(|f| ViewImage::of(&f));
+        }
         if let Some(e) = self.truth_error.take() {
             return Err(e);
         }

@@ -353,6 +353,12 @@ impl SimSession {
         })
     }
 
+    /// The third-person view of the scene now (`VIEW`, no step taken), for the reports' clips.
+    pub fn fetch_view(&mut self) -> Result<Option<FrameSample>, SimError> {
+        self.exchange(command_kind::PING, command_flags::VIEW, &ArmCommand::default())?;
+        Ok(self.ports.latest_frame()?)
+    }
+
     /// Moves the mechanism's base by (dx, dy, dyaw) over `duration` s of simulated time, starting
     /// with the next step. A scene without a mechanism ignores it.
     pub fn move_base(&mut self, dx: f64, dy: f64, dyaw: f64, duration: f64) -> Result<(), SimError> {

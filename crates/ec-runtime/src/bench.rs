@@ -357,6 +357,7 @@ pub fn run_vision(
                 workers: 1,
                 out: out.join("grasp-trials"),
                 record_every: 10,
+                view_every: 0,
                 time_limit_s: 120.0,
                 grasp_params: None,
                 urdf: env::default_urdf(),

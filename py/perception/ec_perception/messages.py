@@ -22,6 +22,7 @@ STEP, PING, RESET, SHUTDOWN, LOAD = 0, 1, 2, 3, 4
 FLAG_RENDER = 1
 FLAG_PRIVILEGED = 2
 FLAG_DETECT = 4
+FLAG_VIEW = 8
 # Detections.status (Rust: detections_status)
 DETECTIONS_OK, DETECTIONS_NO_MODEL, DETECTIONS_FAILED = 0, 1, 2
 #: Most boxes one Detections carries (Rust: MAX_DETECTIONS).
@@ -40,7 +41,7 @@ STATUS_OK, STATUS_SIM_UNSTABLE, STATUS_BAD_COMMAND = 0, 1, 2
 #: Rust constant group → (message field, bits?, {Rust name: name of the constant in this module}).
 CONSTANT_GROUPS = {
     "command_kind": ("ec::JointCommand.kind", False, {"STEP": "STEP", "PING": "PING", "RESET": "RESET", "SHUTDOWN": "SHUTDOWN", "LOAD": "LOAD"}),
-    "command_flags": ("ec::JointCommand.flags", True, {"RENDER": "FLAG_RENDER", "PRIVILEGED": "FLAG_PRIVILEGED", "DETECT": "FLAG_DETECT"}),
+    "command_flags": ("ec::JointCommand.flags", True, {"RENDER": "FLAG_RENDER", "PRIVILEGED": "FLAG_PRIVILEGED", "DETECT": "FLAG_DETECT", "VIEW": "FLAG_VIEW"}),
     "detections_status": (
         "ec::Detections.status",
         False,

@@ -71,6 +71,11 @@ pub struct Common {
     /// Record every this many control ticks into each trial's MCAP (0: no recordings).
     #[arg(long, default_value_t = 10, allow_negative_numbers = true, value_parser = super::args::count)]
     record_every: u64,
+    /// Grasp and full-task recordings: also a third-person view of the scene every this many
+    /// control ticks (0: none; 200: 5 Hz), for clips (`python -m ec_perception.detector clip`).
+    /// Each view is a render: a trial takes longer; the outcomes do not change.
+    #[arg(long, value_name = "TICKS", default_value_t = 0, allow_negative_numbers = true, value_parser = super::args::count)]
+    record_view: u64,
     /// Run the trials as tasks on a Ray cluster (`auto`: the one this machine belongs to; or
     /// HOST:PORT), in batches, instead of local workers; results come back into --out as in a
     /// local run. Needs Ray: ./scripts/setup.sh --with-ray (README, "Scaling out").
@@ -202,6 +207,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
         },
         out: c.out,
         record_every: c.record_every,
+        view_every: c.record_view,
         time_limit_s: experiment.time_limit_s(),
         urdf: ec_rig::env::default_urdf(),
         progress: !c.json && std::io::IsTerminal::is_terminal(&std::io::stderr()),

@@ -86,6 +86,9 @@ fn path(p: &Path) -> String {
     p.display().to_string()
 }
 
+/// The report's clips record the third-person view every this many control ticks (5 Hz).
+pub const CLIP_VIEW_EVERY: u64 = 200;
+
 /// The rows `ec reproduce --rows` can choose.
 pub const ROW_NAMES: [&str; 5] = ["grasp", "open", "task", "search", "demonstrators"];
 
@@ -95,10 +98,14 @@ pub fn plan(options: &ReproduceOptions) -> Vec<Step> {
     let all = all_steps(options);
     let row_of = |step: &Step| ROW_NAMES.iter().find(|r| step.name.starts_with(&format!("trials-{r}-")) || step.name == format!("trials-open-{r}")).copied();
     let mut needed: Vec<bool> = all.iter().map(|s| s.name.starts_with("trials-") && row_of(s).is_some_and(|r| options.rows.iter().any(|x| x == r))).collect();
-    // The demonstrators' row is `trials-open-demonstrators`, not the Open row's.
+    // The demonstrators' row is `trials-open-demonstrators`, not the Open row's; the clips come
+    // with the Full-task row.
     for (i, s) in all.iter().enumerate() {
         if s.name == "trials-open-demonstrators" {
             needed[i] = options.rows.iter().any(|r| r == "demonstrators");
+        }
+        if s.name.starts_with("clips-") {
+            needed[i] = options.rows.iter().any(|r| r == "task");
         }
     }
     for i in (0..all.len()).rev() {
@@ -245,6 +252,20 @@ fn all_steps(options: &ReproduceOptions) -> Vec<Step> {
             outputs: vec![task_out.join("summary.json")],
             expected_s: cells(f.task_scenes.len()) * 10.0 + 15.0,
         });
+        // The report's clips: trial 0 of each augmented full-task cell again, with the
+        // third-person view recorded (the report checks it against the table's trial 0).
+        let clips_out = trials_dir(dir, "clips", f.name);
+        let mut args = vec![s("trials"), s("task"), s("--model"), path(&aug_pt), s("--policy"), path(&aug_json), s("--scene"), f.task_scenes.join(",")];
+        args.extend([s("--record-view"), s(CLIP_VIEW_EVERY)]);
+        args.extend(trial_common(1, &clips_out));
+        steps.push(Step {
+            name: format!("clips-{}", f.name),
+            group: "report clips",
+            args,
+            inputs: vec![aug_pt.clone(), aug_json.clone()],
+            outputs: vec![clips_out.join("summary.json")],
+            expected_s: (f.task_scenes.len() as f64 / workers).ceil() * 25.0 + 5.0,
+        });
         // The search row: the full task with the lock outside the first view (augmented only).
         if f.name == "locks" {
             let search_out = trials_dir(dir, "search", f.name);
@@ -370,6 +391,7 @@ mod tests {
             }
         }
         assert!(names.contains(&"trials-search-locks"), "{names:?}");
+        assert!(names.contains(&"clips-locks") && names.contains(&"clips-drawers"), "{names:?}");
         assert!(names.contains(&"trials-open-demonstrators"));
         assert_eq!(names.iter().filter(|n| n.starts_with("train-")).count(), 4);
         assert_eq!(names.iter().filter(|n| n.starts_with("demo-lock1-person")).count(), 10);

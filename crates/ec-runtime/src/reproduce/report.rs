@@ -319,9 +319,14 @@ fn pictures(report: &mut Report, dir: &Path, out: &Path, cells: &RowCells) -> an
                     report.pictures.push((format!("Grasp {m}, {}: {}", method_label(method), labels.join(", ")), file));
                 }
             }
-            // A full-task clip: the wrist view with the detections drawn.
-            if let Some(r) = first("task", family, "augmented", m) {
-                let file = out.join(format!("task-{m}.gif"));
+            // A full-task clip: trial 0 again with the third-person view (the clips step), else
+            // the table's first recording, its wrist view only.
+            let file = out.join(format!("task-{m}.gif"));
+            if let Some((recording, caption)) = task_clip(dir, family, m) {
+                if clip(&recording, &file) {
+                    report.pictures.push((caption, file));
+                }
+            } else if let Some(r) = first("task", family, "augmented", m) {
                 if clip(&r, &file) {
                     report.pictures.push((format!("Full task {m} (augmented): the wrist camera, detections drawn"), file));
                 }
@@ -334,7 +339,33 @@ fn pictures(report: &mut Report, dir: &Path, out: &Path, cells: &RowCells) -> an
     Ok(())
 }
 
-/// A GIF of a trial's wrist-camera frames (`python -m ec_perception.detector clip`).
+/// The clips step's rerun of `mechanism`'s augmented full-task trial 0 (recorded with the
+/// third-person view): its recording and a caption that says whether the rerun matched the
+/// table's trial 0 (outcome and state digest: the same seed must give the same trial).
+fn task_clip(dir: &Path, family: &str, mechanism: &str) -> Option<(String, String)> {
+    let rerun =
+        read_results(&trials_dir(dir, "clips", family)).into_iter().find(|r| r.method == "augmented" && crate::trials::mechanism_of(&r.scene) == mechanism)?;
+    let recording = rerun.recording.clone()?;
+    let table =
+        read_results(&trials_dir(dir, "task", family)).into_iter().find(|r| r.policy == rerun.policy && r.scene == rerun.scene && r.index == rerun.index);
+    let outcome =
+        |r: &TrialResult| format!("{}{}", format!("{:?}", r.outcome).to_lowercase(), r.reason.as_ref().map(|x| format!(" ({x})")).unwrap_or_default());
+    let check = match &table {
+        Some(t) if t.outcome == rerun.outcome && t.state_digest == rerun.state_digest => {
+            "the same outcome and state digest as the table's run of it".to_string()
+        }
+        Some(t) => format!("the table's run of it: {}, state digest {} (this rerun: {}): not reproduced", outcome(t), t.state_digest, rerun.state_digest),
+        None => "not in the table".to_string(),
+    };
+    let caption = format!(
+        "Full task {mechanism} (augmented), trial {}: {}; wrist camera with its detections (left) and the scene (right); {check}",
+        rerun.index,
+        outcome(&rerun)
+    );
+    Some((recording, caption))
+}
+
+/// A GIF of a trial's camera frames (`python -m ec_perception.detector clip`).
 fn clip(recording: &str, out: &Path) -> bool {
     let Ok(mut command) = ec_rig::env::perception_module("detector") else { return false };
     command.args(["clip", recording, "--out"]).arg(out).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());

@@ -112,6 +112,7 @@ fn options(kind: &BenchKind, trials: u32, workers: usize, out: PathBuf) -> Trial
         workers,
         out,
         record_every: 10,
+        view_every: 0,
         time_limit_s: kind.experiment.time_limit_s(),
         grasp_params: None,
         urdf: ec_rig::env::default_urdf(),

@@ -54,6 +54,7 @@ impl<'m, 'r> GraspObserver<Hand<'m, 'r>> for Watch<'_> {
         let sim = plant.inner().sim();
         let raw = *sim.raw_state();
         self.trial.check(&raw, plant.state().applied.fixed_rows::<3>(0).norm())?;
+        self.trial.record_view(plant.inner())?;
         self.trial.record_tick(&raw, &plant.last_command, &plant.last_safety, sim.truth().copied())
     }
 
@@ -216,7 +217,10 @@ pub(crate) fn visual_grasp<'a>(
         images::add_image_topics(r)?;
     }
     let t0 = sim.state().time;
-    let seeing = SimRig::new(sim).with_eyes(robot);
+    let mut seeing = SimRig::new(sim).with_eyes(robot);
+    if recorder.is_some() {
+        seeing.set_view_every(options.view_every);
+    }
     let mut hand = ArmEndEffector::new(seeing, &robot.model, robot.end_effector(), ImpedanceGains::default());
     hand.set_posture(q_obs);
     let trial = TrialWatch::new(robot, recorder, options.record_every, time_limit_s, t0, dt);

@@ -159,6 +159,14 @@ impl<'a> TrialWatch<'a> {
         Ok(())
     }
 
+    /// Records the third-person view the rig's latest step fetched, if it did.
+    pub fn record_view(&mut self, rig: &ec_rig::rig::SimRig<'_>) -> Result<(), Interrupt> {
+        match rig.view_frame() {
+            Some(view) => self.record(|rec| ec_rig::images::record_view(rec, view)),
+            None => Ok(()),
+        }
+    }
+
     /// Records the policy's phase (step index or hold) on `topic` when it changed since `last`.
     pub fn record_phase(&mut self, topic: &'static str, last: &mut Option<Phase>, phase: &Phase, time: f64) -> Result<(), Interrupt> {
         if last.as_ref() == Some(phase) {

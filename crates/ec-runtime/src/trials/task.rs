@@ -146,6 +146,7 @@ fn open(grasped: &mut VisualGrasp<'_>, policy: &Policy) -> anyhow::Result<Openin
         if let Some(frame) = rig.step_frame() {
             watch.record(|rec| images::record_png_frame(rec, raw.time, CAMERA_FRAME, frame))?;
         }
+        watch.record_view(rig)?;
         watch.record_tick(&raw, &p.last_command, &p.last_safety, truth)
     };
     let gripper_force = ContactParams::default().gripper_force;

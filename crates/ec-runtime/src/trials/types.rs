@@ -66,6 +66,9 @@ pub struct TrialsOptions {
     pub out: PathBuf,
     /// Record every this many ticks into the trial's MCAP (0: no recordings).
     pub record_every: u64,
+    /// Grasp and full-task recordings: also a third-person view every this many ticks (0: none).
+    #[serde(default)]
+    pub view_every: u64,
     /// Simulated-time limit of a policy run (s).
     pub time_limit_s: f64,
     pub urdf: PathBuf,

@@ -153,7 +153,7 @@ def parser() -> argparse.ArgumentParser:
 
     cl = command(
         "clip",
-        "a trial's wrist-camera frames as an animated GIF with the detections drawn",
+        "a trial's wrist-camera frames as an animated GIF with the detections drawn, beside the third-person view where the trial recorded one (`ec trials … --record-view 200`)",
         ["runs/task/recordings/lock1-aug-*/lock1_clutter/trial-000.mcap --out clip.gif"],
     )
     cl.add_argument("recording", metavar="MCAP", help="a grasp or full-task trial's recording")

@@ -1,6 +1,7 @@
 """A strip of wrist-camera frames from grasp-trial recordings with the detections drawn (one row
 per recording, frames spread evenly over its looks), for the README; and a trial's frames as an
-animated GIF (the report's clips)."""
+animated GIF (the report's clips): the wrist camera, beside the third-person view where one was
+recorded."""
 
 from __future__ import annotations
 
@@ -14,9 +15,11 @@ from ..recording import read_recording
 from .errors import DatasetError, check_image_out
 
 
-def _frames(path: Path) -> list[tuple[float, np.ndarray, dict]]:
-    rec = read_recording(path, ["/camera/image", "/camera/annotations"])
-    images = {m.log_time: m for m in rec.messages if m.topic == "/camera/image"}
+def _frames(path: Path, topic: str = "/camera/image") -> list[tuple[float, np.ndarray, dict]]:
+    """(time, BGR image, annotations) of every image on ``topic`` (the wrist camera's, or the
+    third-person ``/camera/view``, which has no annotations)."""
+    rec = read_recording(path, [topic, "/camera/annotations"])
+    images = {m.log_time: m for m in rec.messages if m.topic == topic}
     notes = {m.log_time: m for m in rec.messages if m.topic == "/camera/annotations"}
     out = []
     for t in sorted(images):
@@ -69,24 +72,45 @@ def trial_strip(recordings: list[str], labels: list[str], out: str, columns: int
     return Path(out)
 
 
-def trial_clip(recording: str, out: str, max_frames: int = 80, frame_ms: int = 150) -> Path:
-    """The wrist camera of a trial as an animated GIF: every recorded frame (at most
-    ``max_frames``, spread evenly) with its detections and the time drawn."""
-    from PIL import Image
+def _caption(tile: np.ndarray, text: str, corner: str = "bottom") -> np.ndarray:
+    y = tile.shape[0] - 6 if corner == "bottom" else 14
+    cv2.putText(tile, text, (4, y), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+    return tile
 
+
+def clip_tiles(recording: str) -> list[np.ndarray]:
+    """A trial's clip frames (BGR): with a third-person view recorded (``ec trials … --record-view``),
+    one per view, beside the latest wrist frame at that time with its detections; else the wrist
+    frames alone."""
     path = Path(recording)
     if not path.is_file():
         raise DatasetError(f"{recording}: no such file (expected a trial recording, runs/…/recordings/…/trial-000.mcap)")
-    frames = _frames(path)
-    if not frames:
+    wrist = _frames(path)
+    if not wrist:
         raise DatasetError(f"{recording}: no camera images (grasp and full-task trials record them; opening trials do not)")
-    picks = np.unique(np.linspace(0, len(frames) - 1, min(max_frames, len(frames))).round().astype(int))
-    images = []
-    for k in picks:
-        t, bgr, notes = frames[k]
-        tile = _draw(bgr, notes)
-        cv2.putText(tile, f"t = {t:.1f} s", (4, tile.shape[0] - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
-        images.append(Image.fromarray(cv2.cvtColor(tile, cv2.COLOR_BGR2RGB)).convert("P", palette=Image.Palette.ADAPTIVE))
+    views = _frames(path, "/camera/view")
+    if not views:
+        return [_caption(_draw(bgr, notes), f"t = {t:.1f} s") for t, bgr, notes in wrist]
+    times = np.array([t for t, _, _ in wrist])
+    tiles = []
+    for t, view, _ in views:
+        k = max(int(np.searchsorted(times, t, side="right")) - 1, 0)
+        _, bgr, notes = wrist[k]
+        left = _caption(_draw(bgr, notes), "wrist camera", "top")
+        right = _caption(_caption(view.copy(), f"t = {t:.1f} s"), "scene", "top")
+        if right.shape[0] != left.shape[0]:
+            right = cv2.resize(right, (int(right.shape[1] * left.shape[0] / right.shape[0]), left.shape[0]))
+        tiles.append(np.hstack([left, right]))
+    return tiles
+
+
+def trial_clip(recording: str, out: str, max_frames: int = 80, frame_ms: int = 150) -> Path:
+    """A trial as an animated GIF (:func:`clip_tiles`, at most ``max_frames`` spread evenly)."""
+    from PIL import Image
+
+    tiles = clip_tiles(recording)
+    picks = np.unique(np.linspace(0, len(tiles) - 1, min(max_frames, len(tiles))).round().astype(int))
+    images = [Image.fromarray(cv2.cvtColor(tiles[k], cv2.COLOR_BGR2RGB)).quantize(colors=128, dither=Image.Dither.NONE) for k in picks]
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     images[0].save(out, save_all=True, append_images=images[1:], duration=frame_ms, loop=0, optimize=True)
     return Path(out)

@@ -1,6 +1,6 @@
 """The sidecar's command loops: the native one (``ec_runtime.SidecarLoop``, the default), which
-answers plain steps itself and hands back only what needs Python (render, detect, truth, reset,
-shutdown), and the same loop in Python (the reference, and the fallback without ``ec_runtime``).
+answers plain steps itself and hands back only what needs Python (render, detect, truth, view,
+reset, shutdown), and the same loop in Python (the reference, and the fallback without ``ec_runtime``).
 Both answer every command with exactly one ``RobotState``."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import logging
 import os
 import time
 
-from ..messages import FLAG_DETECT, FLAG_PRIVILEGED, FLAG_RENDER, LOAD, PING, RESET, SCENE_LOAD, SHUTDOWN, STATUS_BAD_COMMAND, STATUS_OK, STEP
+from ..messages import FLAG_DETECT, FLAG_PRIVILEGED, FLAG_RENDER, FLAG_VIEW, LOAD, PING, RESET, SCENE_LOAD, SHUTDOWN, STATUS_BAD_COMMAND, STATUS_OK, STEP
 from .doorbell import Doorbell
 
 log = logging.getLogger("ec_perception.sim.sidecar")
@@ -56,7 +56,10 @@ def run_native(sidecar, loop_class) -> int:
             if flags & FLAG_PRIVILEGED:
                 sidecar.publish_truth(seq, loop.step_count)
             loop.send_state(seq, status)
-        elif kind == PING:  # with PRIVILEGED (a plain ping is answered natively): the truth now
+        elif kind == PING:  # with PRIVILEGED or VIEW (a plain ping is answered natively)
+            if flags & FLAG_VIEW:
+                sidecar.render_view(loop.step_count)
+                loop.frame_seq = sidecar.frame_seq
             if flags & FLAG_PRIVILEGED:
                 sidecar.publish_truth(seq, loop.step_count)
             loop.send_state(seq, STATUS_OK)
@@ -180,6 +183,8 @@ def run_python(sidecar) -> int:
                 sidecar.publish_truth(cmd.seq, sidecar.step_count)
         elif kind == ping:
             status = ok
+            if cmd.flags & FLAG_VIEW:
+                sidecar.render_view(sidecar.step_count)
             if cmd.flags & privileged:
                 sidecar.publish_truth(cmd.seq, sidecar.step_count)
         elif kind == reset:

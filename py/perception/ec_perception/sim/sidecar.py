@@ -52,6 +52,10 @@ def _die_with_parent() -> None:
 #: Room for geoms in the rendered scene: the scenes have ~45 (clutter included); MuJoCo's default
 #: of 10 000 costs ~25 ms to allocate with every scene rebuilt in place.
 RENDER_MAX_GEOM = 1000
+#: The third-person view of the reports' clips: a free camera (look-at point in the robot base
+#: frame (m), distance (m), azimuth and elevation (deg)) behind the robot, to its left, looking
+#: past it at the mechanism's region, the clutter and a drawer's front.
+VIEW_CAMERA = ((0.4, 0.0, 0.25), 1.7, 300.0, -25.0)
 
 
 def swap_renderer_model(renderer, model) -> None:
@@ -112,6 +116,7 @@ class Sidecar:
         self.detector_host = DetectorHost(model, bar_proposals, threads)
         self.renderer = None
         self.camera_name = CAMERA_NAME
+        self.view_camera = None
         self.image_size = (IMAGE_HEIGHT, IMAGE_WIDTH)
         self._step1, self._step2 = mujoco.mj_step1, mujoco.mj_step2
         self._message_types = (JointCommand, RobotState, CameraFrame, PrivilegedState, SceneCommand, Detections)
@@ -175,13 +180,17 @@ class Sidecar:
         ctypes.memmove(sample.payload_ptr, self.state_addr, self.state_size)
         sample.assume_init().send()
 
-    def render(self, step: int) -> None:
+    def render_ready(self) -> None:
+        """The renderer, made on the first render (a sidecar that never renders opens no GL)."""
         mujoco = self.mujoco
         if self.renderer is None:
             height, width = self.image_size
             self.renderer = mujoco.Renderer(self.world.model, height, width, max_geom=RENDER_MAX_GEOM)
             self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
             self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+
+    def render(self, step: int) -> None:
+        self.render_ready()
         r = self.renderer
         r.disable_depth_rendering()
         r.update_scene(self.world.data, camera=self.camera_name)
@@ -190,6 +199,27 @@ class Sidecar:
         r.update_scene(self.world.data, camera=self.camera_name)
         r.render(out=self.frame_depth)
         r.disable_depth_rendering()
+        self.frame_seq += 1
+        self.frame.frame_seq = self.frame_seq
+        self.frame.step = step
+        self.frame.time = self.world.data.time
+        self.publish_frame(self.frame)
+
+    def render_view(self, step: int) -> None:
+        """Renders the third-person view (:data:`VIEW_CAMERA`) into the frame's colour and
+        publishes it (a ``PING`` with ``VIEW``): for the reports' clips, never for the robot. The
+        depth is left as the last wrist render's; the runtime records only the colour."""
+        mujoco = self.mujoco
+        self.render_ready()
+        if self.view_camera is None:
+            cam = mujoco.MjvCamera()
+            cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+            cam.lookat[:], cam.distance, cam.azimuth, cam.elevation = VIEW_CAMERA
+            self.view_camera = cam
+        r = self.renderer
+        r.disable_depth_rendering()
+        r.update_scene(self.world.data, camera=self.view_camera)
+        r.render(out=self.frame_rgb)
         self.frame_seq += 1
         self.frame.frame_seq = self.frame_seq
         self.frame.step = step
