@@ -151,6 +151,12 @@ fn the_detector_answers_detect_requests_in_the_loop_and_trials_record_them() {
     let rec = recording::read(Path::new(result["recording"].as_str().unwrap())).unwrap();
     let images = count(&rec, "/camera/image");
     assert!(images >= 1 && images == count(&rec, "/camera/annotations"), "one annotation per image: {images}");
+    // The same seed with another worker count is the same trial, to the last bit of every state.
+    let again = d.join("trials-2");
+    ok(ec(&["trials", "grasp", "--model", s(&model), "--scene", "lock1", "--n", "1", "--workers", "2", "--out", s(&again), "--json"]));
+    let other = walk(&again.join("results")).into_iter().find(|p| p.extension().is_some_and(|e| e == "json")).expect("a result");
+    let other: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(other).unwrap()).unwrap();
+    assert_eq!((&other["outcome"], &other["state_digest"]), (&result["outcome"], &result["state_digest"]), "--workers 2 gave another trial");
 }
 
 #[test]

@@ -347,7 +347,7 @@ pub fn run_vision(
             let trial_options = crate::trials::TrialsOptions {
                 reuse_sidecars: true,
                 ray: None,
-                inference_threads: None,
+                inference_threads: Some(crate::trials::TrialsOptions::cores_per_worker(1)),
                 experiment: crate::trials::Experiment::Grasp,
                 policies: vec![m.to_path_buf()],
                 task_policies: Vec::new(),

@@ -76,6 +76,11 @@ pub struct Common {
     /// Each view is a render: a trial takes longer; the outcomes do not change.
     #[arg(long, value_name = "TICKS", default_value_t = 0, allow_negative_numbers = true, value_parser = super::args::count)]
     record_view: u64,
+    /// Threads per detector (grasp and full-task trials). The default, 1 for any --workers, makes
+    /// a seed's trial the same whatever the worker count; more threads speed a lone worker up,
+    /// but its trials then differ in the last bits (and rarely in outcome) from other counts'.
+    #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = super::args::positive_count)]
+    inference_threads: Option<u64>,
     /// Run the trials as tasks on a Ray cluster (`auto`: the one this machine belongs to; or
     /// HOST:PORT), in batches, instead of local workers; results come back into --out as in a
     /// local run. Needs Ray: ./scripts/setup.sh --with-ray (README, "Scaling out").
@@ -194,7 +199,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     let options = TrialsOptions {
         reuse_sidecars: !c.fresh_sidecars,
         ray: c.ray,
-        inference_threads: None,
+        inference_threads: c.inference_threads.map(|n| usize::try_from(n).unwrap_or(usize::MAX)),
         experiment,
         policies,
         task_policies,

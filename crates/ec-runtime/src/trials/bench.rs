@@ -102,7 +102,7 @@ fn options(kind: &BenchKind, trials: u32, workers: usize, out: PathBuf) -> Trial
     TrialsOptions {
         reuse_sidecars: true,
         ray: None,
-        inference_threads: None,
+        inference_threads: Some(TrialsOptions::cores_per_worker(workers)),
         experiment: kind.experiment,
         policies: vec![kind.subject.clone()],
         task_policies: Vec::new(),

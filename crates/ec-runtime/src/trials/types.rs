@@ -80,18 +80,25 @@ pub struct TrialsOptions {
     /// Run the trials as tasks on this Ray cluster (`auto` or `HOST:PORT`) instead of local workers.
     #[serde(default)]
     pub ray: Option<String>,
-    /// Threads per detector (None: the cores shared out among the workers; a Ray task, which
-    /// holds one CPU, uses 1).
+    /// Threads per detector (None: 1, see [`Self::detector_threads`]).
     #[serde(default)]
     pub inference_threads: Option<usize>,
 }
 
 impl TrialsOptions {
-    /// The detector threads of each worker: what it was given, else the cores shared out (one
-    /// worker uses them all: its best configuration).
+    /// The detector threads of each worker: what it was given, else 1 whatever `--workers` is.
+    /// torch's CPU kernels sum in another order with another thread count (measured: a full-task
+    /// trial's state digest changed between 1 and 2 threads), and a trial's detections, so its
+    /// outcome, must not depend on how many workers ran it.
     pub fn detector_threads(&self) -> usize {
+        self.inference_threads.unwrap_or(1)
+    }
+
+    /// The cores shared out among `workers` (a lone worker uses them all): the fastest detector
+    /// threads, which the benchmarks use.
+    pub fn cores_per_worker(workers: usize) -> usize {
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        self.inference_threads.unwrap_or((cores / self.workers.max(1)).max(1))
+        (cores / workers.max(1)).max(1)
     }
 }
 
