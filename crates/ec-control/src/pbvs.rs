@@ -78,6 +78,8 @@ pub struct Pbvs {
     target: Isometry3<f64>,
     /// The target, or its half turn: what the servo aims at.
     goal: Option<Isometry3<f64>>,
+    /// Aim at the target itself, not the nearer of it and its half turn ([`Self::aim_exactly`]).
+    exact: bool,
     setpoint: Option<Isometry3<f64>>,
     /// The set point's last velocity (linear, angular).
     velocity: (Vector3<f64>, Vector3<f64>),
@@ -96,6 +98,7 @@ impl Pbvs {
             gains,
             target,
             goal: None,
+            exact: false,
             setpoint: None,
             velocity: (Vector3::zeros(), Vector3::zeros()),
             reference_force: None,
@@ -110,7 +113,19 @@ impl Pbvs {
     pub fn set_target(&mut self, target: Isometry3<f64>) {
         self.target = target;
         if let (Some(goal), Some(setpoint)) = (self.goal, self.setpoint) {
-            self.goal = Some(Self::aim(&setpoint, &target, Some(&goal)));
+            self.goal = Some(self.aim(&setpoint, &target, Some(&goal)));
+        }
+    }
+
+    /// With `exact`, the servo aims at the target itself from now on, not at the nearer of it and
+    /// its half turn: for a caller that chose the twin the arm's joints reach (`symmetric_goal`
+    /// knows only the hand's rotation).
+    pub fn aim_exactly(&mut self, exact: bool) {
+        if exact != self.exact {
+            self.exact = exact;
+            if self.goal.is_some() {
+                self.goal = Some(self.aim(&self.setpoint.unwrap_or(self.target), &self.target, None));
+            }
         }
     }
 
@@ -130,11 +145,14 @@ impl Pbvs {
     /// Translation (m) and rotation (rad) error of `pose` to the goal (the nearer symmetric
     /// grasp when not running yet).
     pub fn error(&self, pose: &Isometry3<f64>) -> (f64, f64) {
-        let goal = self.goal.unwrap_or_else(|| Self::aim(pose, &self.target, None));
+        let goal = self.goal.unwrap_or_else(|| self.aim(pose, &self.target, None));
         ((goal.translation.vector - pose.translation.vector).norm(), pose.rotation.angle_to(&goal.rotation))
     }
 
-    fn aim(from: &Isometry3<f64>, target: &Isometry3<f64>, previous: Option<&Isometry3<f64>>) -> Isometry3<f64> {
+    fn aim(&self, from: &Isometry3<f64>, target: &Isometry3<f64>, previous: Option<&Isometry3<f64>>) -> Isometry3<f64> {
+        if self.exact {
+            return *target;
+        }
         Isometry3::from_parts(target.translation, symmetric_goal(&from.rotation, &target.rotation, previous.map(|p| &p.rotation)))
     }
 }
@@ -162,7 +180,10 @@ impl Controller<EeState, EeCommand> for Pbvs {
         if let Some(event) = self.monitor.update(&input) {
             return Control::Stop(event);
         }
-        let goal = *self.goal.get_or_insert_with(|| Self::aim(&state.pose, &self.target, None));
+        let goal = match self.goal {
+            Some(goal) => goal,
+            None => *self.goal.insert(self.aim(&state.pose, &self.target, None)),
+        };
         let mut setpoint = *self.setpoint.get_or_insert(state.pose);
         let e_p = goal.translation.vector - state.pose.translation.vector;
         let e_r = (goal.rotation * state.pose.rotation.inverse()).scaled_axis();

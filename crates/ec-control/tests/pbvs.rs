@@ -149,3 +149,17 @@ fn yaw_takes_the_short_way_modulo_pi() {
         assert!(extreme.abs() <= PI / 2.0 + 0.02, "asked {asked}: went as far as {extreme}");
     }
 }
+
+#[test]
+fn aimed_exactly_the_servo_takes_the_long_way_it_was_given() {
+    // The half turn of a 2.5 rad target is 2.5 − π ≈ −0.64 rad away: nearer. Aimed exactly (a
+    // caller that knows the arm's joints reach only this twin), the hand turns the 2.5 rad.
+    let start = pose(0.5, 0.0, 0.3, 0.0);
+    let mut turn = RevolutePlant::new(start, start.translation.vector, Vector3::z(), (-PI, PI));
+    let target = pose(0.5, 0.0, 0.3, 2.5);
+    let mut servo = Pbvs::new(target, PbvsGains::default(), 0.08);
+    servo.aim_exactly(true);
+    let outcome = run_quiet(&mut turn, &mut servo, RunLimits::seconds(15.0, 0.001)).unwrap();
+    assert_eq!(outcome.event, Event::Reached);
+    assert!((turn.angle - 2.5).abs() < 0.035, "turned {}", turn.angle);
+}

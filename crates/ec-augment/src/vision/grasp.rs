@@ -9,12 +9,13 @@ use ec_control::{
     run, ArmReach, CloseGripper, Controller, EeCommand, EePlant, EeState, Event, Eye, Hold, Interrupt, Look, Pbvs, PbvsGains, PoseMove, RunError, RunLimits,
     RunOutcome,
 };
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, Vector3};
 
 use super::approach::ApproachFrame;
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
 use super::look_estimate::{in_base, measure_yaw, refine, shows_a_bar};
 use super::moves::{above, above_floor, aligned, stops};
+use super::reach::{reachable, Aim};
 use super::target::Targets;
 use super::yaw_fusion::YawFusion;
 use super::yaw_prior::YawCue;
@@ -59,8 +60,8 @@ struct Session<'a, P, O> {
     recent: Vec<Vector3<f64>>,
     /// The bar's length (m) as the latest look that showed it whole measured it.
     bar_length: Option<f64>,
-    /// The estimate the grasp's turn was last chosen for, and the turn.
-    aimed: Option<(Isometry3<f64>, f64)>,
+    /// The grasp chosen for the current target ([`reachable`]).
+    aim: Aim,
     /// When the last estimate was accepted (s since the start), and whether the estimate has
     /// been steady once (from then on the position gate holds).
     accepted_at: f64,
@@ -235,53 +236,10 @@ where
         }
     }
 
-    /// The grasp to servo to for `estimate` (base frame), with the arm's posture aimed at its
-    /// joints. A bar is held as well turned about the finger axis (the pads stay on its faces), and
-    /// a level hand at a drawer's handle is near the Panda's reach: a handle 13–17 cm to the side
-    /// of the demonstrated one could not be reached with the demonstrated approach from the arm's
-    /// branch (joint 5 at its limit; 5 of 50 drawer 1 trials pushed into the cabinet). So of the
-    /// turns in [`BAR_TURNS`] the least that the arm reaches from its joints with
-    /// [`GOOD_MARGIN`] to the limits wins, else the one with the most; a knob keeps its grasp
-    /// (and the observation's joints as posture). Each turn is judged for the symmetric twin the
-    /// servo will turn to, the nearer the hand (the posture aimed at the other twin's joints pulls
-    /// the wrist the other way).
-    /// Chosen again once the estimate has moved by [`AIM_AGAIN`].
-    fn reachable(&mut self, estimate: &Isometry3<f64>) -> Isometry3<f64> {
-        let moved = |(last, _): &(Isometry3<f64>, f64)| {
-            (last.translation.vector - estimate.translation.vector).norm() > AIM_AGAIN.0 || last.rotation.angle_to(&estimate.rotation) > AIM_AGAIN.1
-        };
-        let turned = |turn: f64| estimate * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), turn);
+    /// The grasp to servo to for `estimate` and whether to aim at exactly it ([`reachable`]).
+    fn reachable(&mut self, estimate: &Isometry3<f64>) -> (Isometry3<f64>, bool) {
         let bar = self.params.yaw.geometry_prior().is_some_and(|prior| prior.cue == YawCue::PartAxis);
-        if !bar {
-            return *estimate;
-        }
-        if let Some((_, turn)) = self.aimed.filter(|a| !moved(a)) {
-            return turned(turn);
-        }
-        let hand = self.plant.state().pose.rotation;
-        let mut best: Option<(f64, ec_control::IkSolution)> = None;
-        for turn in BAR_TURNS {
-            let grasp = turned(turn);
-            // The symmetric twin the servo will turn to: the nearer the hand.
-            let twin = Isometry3::from_parts(grasp.translation, ec_control::symmetric_goal(&hand, &grasp.rotation, None));
-            let Some(solution) = self.plant.joints_for(&twin) else { continue };
-            if best.as_ref().is_none_or(|(_, b)| solution.limit_margin > b.limit_margin) {
-                let good = solution.limit_margin >= GOOD_MARGIN;
-                best = Some((turn, solution));
-                if good {
-                    break;
-                }
-            }
-        }
-        let turn = match best {
-            Some((turn, solution)) => {
-                self.plant.aim_posture(solution.q);
-                turn
-            }
-            None => 0.0,
-        };
-        self.aimed = Some((*estimate, turn));
-        turned(turn)
+        reachable(&mut *self.plant, bar, &mut self.aim, estimate)
     }
 
     /// Forgets the current target (see [`Targets`]); `at`: its place, skipped from now on.
@@ -290,7 +248,7 @@ where
         self.last = None;
         self.recent.clear();
         self.converged = false;
-        self.aimed = None;
+        self.aim = Aim::default();
         self.bar_length = None;
         self.yaw.forget();
         self.accepted_at = self.now();
@@ -301,9 +259,10 @@ where
     fn servo(&mut self, first: GraspEstimate) -> Step<Option<Isometry3<f64>>, P::Error> {
         let p = self.params;
         self.enter(GraspPhase::Approach)?;
-        let mut estimate = self.reachable(&first.pose);
+        let (mut estimate, exact) = self.reachable(&first.pose);
         let approach = PbvsGains { reached_distance: p.pregrasp_tolerance.max(p.pbvs.reached_distance), ..p.pbvs };
         let mut servo = Pbvs::new(above(&estimate, p.pregrasp_height), approach, p.open_width);
+        servo.aim_exactly(exact);
         servo.gripper_force = p.close_force;
         let chunk = ((p.refresh_period / self.plant.dt()).round() as u64).max(1);
         let (mut refreshing, mut seen) = (true, self.now());
@@ -329,7 +288,9 @@ where
                             self.forget_target(Some(e.pose.translation.vector));
                             return Ok(None);
                         }
-                        estimate = self.reachable(&e.pose);
+                        let exact;
+                        (estimate, exact) = self.reachable(&e.pose);
+                        servo.aim_exactly(exact);
                         seen = self.now();
                         servo.set_target(target(&estimate));
                         refreshing = (look.camera_pose.translation.vector - estimate.translation.vector).norm() >= p.min_range;
@@ -441,15 +402,6 @@ where
 /// to the base −z: within 45° of straight down).
 const LIFTS_ABOVE: f64 = std::f64::consts::FRAC_1_SQRT_2;
 
-/// A grasp's turn is chosen again when its estimate has moved this far (m, rad).
-const AIM_AGAIN: (f64, f64) = (0.01, 0.05);
-/// The turns (rad) about the finger axis a bar may be grasped with, least first. A cabinet 3–4 cm
-/// to the side and turned 0.15 rad away needed 0.6 (drawer 1: 3 of 50 trials stalled on joint 5
-/// with ±0.45 at most).
-const BAR_TURNS: [f64; 11] = [0.0, 0.15, -0.15, 0.3, -0.3, 0.45, -0.45, 0.6, -0.6, 0.75, -0.75];
-/// A grasp whose joints keep this far (rad) from every limit needs no other turn.
-const GOOD_MARGIN: f64 = 0.15;
-
 /// Grasps what the detector finds; see the module docs.
 pub fn execute_grasp<P, O>(plant: &mut P, params: &GraspParams, observer: &mut O) -> Result<GraspOutcome, GraspError<P::Error>>
 where
@@ -473,7 +425,7 @@ where
         frame,
         recent: Vec::new(),
         bar_length: None,
-        aimed: None,
+        aim: Aim::default(),
         accepted_at: 0.0,
         converged: false,
         position_rejected: 0,

@@ -19,6 +19,7 @@ mod look_estimate;
 mod moves;
 mod observation;
 mod part_axis;
+mod reach;
 mod target;
 mod yaw_fusion;
 mod yaw_prior;
