@@ -231,6 +231,7 @@ fn run_trials(
 ) -> PyResult<Py<PyAny>> {
     let options = ::ec_runtime::trials::TrialsOptions {
         reuse_sidecars: true,
+        pin_workers: true,
         ray,
         inference_threads: None,
         experiment: ::ec_runtime::trials::Experiment::Open,

@@ -180,6 +180,8 @@ pub const DOORBELL_OFFSETS: [usize; 2] = [0, 64];
 /// Byte offset of each side's CPU hint: 1 + the CPU it last started waiting on, 0 = unknown.
 pub const DOORBELL_CPU_OFFSETS: [usize; 2] = [128, 192];
 const DOORBELL_BYTES: usize = 4096;
+/// How long a waiter that shares its CPU with the other side yields to it before sleeping.
+const YIELD_HANDOFF: std::time::Duration = std::time::Duration::from_millis(2);
 
 /// Spin briefly, then block (DESIGN §9): wake-ups between the runtime and its sidecar.
 ///
@@ -307,7 +309,19 @@ impl Doorbell {
         let cpu = unsafe { libc::sched_getcpu() }.wrapping_add(1) as u32;
         self.cpu_hint(side).store(cpu, Ordering::Relaxed);
         let other = if side == Side::Runtime { Side::Sidecar } else { Side::Runtime };
-        let spin = if cpu != 0 && self.cpu_hint(other).load(Ordering::Relaxed) == cpu { std::time::Duration::ZERO } else { spin };
+        let same_cpu = cpu != 0 && self.cpu_hint(other).load(Ordering::Relaxed) == cpu;
+        if same_cpu && crate::cpu::current_thread_is_pinned() {
+            // Both sides on one CPU (pinned workers, crate::cpu): hand it over with sched_yield,
+            // cheaper than a futex wake-up and sleep per step; sleep only on a long wait.
+            while start.elapsed() < YIELD_HANDOFF {
+                if let Some(x) = poll()? {
+                    return Ok(Some(x));
+                }
+                // SAFETY: no preconditions.
+                unsafe { libc::sched_yield() };
+            }
+        }
+        let spin = if same_cpu { std::time::Duration::ZERO } else { spin };
         let mut polls: u32 = 0;
         loop {
             if let Some(x) = poll()? {

@@ -5,6 +5,7 @@
 //! paths. Algorithms live in ec-control and ec-augment; workflows in ec-runtime.
 
 pub mod contract;
+pub mod cpu;
 pub mod demo_file;
 pub mod env;
 pub mod frames;

@@ -222,6 +222,7 @@ impl Recorder {
         let werr = |e: mcap::McapError| RecordError::Write { path: path.into(), message: describe(&e) };
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            .compression_level(1)
             .chunk_size(Some(CHUNK_SIZE))
             .profile("")
             .create(BufWriter::new(file))

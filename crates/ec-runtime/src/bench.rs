@@ -301,7 +301,7 @@ pub fn run_vision(
     let mut sim = SimSession::start(&session)?;
     let hold = ec_control::ArmCommand { tau: sim.state().coriolis, gripper_width: 0.08, gripper_force: 20.0 };
     sim.step_rendered(&hold)?; // the first render creates the GL context
-    let frames = 150;
+    let frames = 300;
     let t = Instant::now();
     for _ in 0..frames {
         let frame = sim.step_rendered(&hold)?.context("the sidecar sent no camera frame")?;
@@ -346,6 +346,7 @@ pub fn run_vision(
             progress("grasp trials");
             let trial_options = crate::trials::TrialsOptions {
                 reuse_sidecars: true,
+                pin_workers: true,
                 ray: None,
                 inference_threads: Some(crate::trials::TrialsOptions::cores_per_worker(1)),
                 experiment: crate::trials::Experiment::Grasp,

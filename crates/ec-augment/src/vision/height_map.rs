@@ -114,21 +114,29 @@ pub(super) fn height_map(look: &Look, centre: &Point3<f64>, half: f64, params: &
     }
     let columns = (u0.floor().max(0.0) as usize)..(u1.ceil().min(k.width as f64).max(0.0) as usize);
     let rows = (v0.floor().max(0.0) as usize)..(v1.ceil().min(k.height as f64).max(0.0) as usize);
+    // Each pixel's ray is R (x, y, 1) with x per column and y per row, so the rotation is paid
+    // per row and per column rather than per pixel (the maps are built for every labelled frame).
+    let rotation = camera.rotation.to_rotation_matrix().into_inner();
+    let per_cell = 1.0 / cell;
+    let origin_in_map = (camera.translation.vector - nalgebra::Vector3::new(origin.0, origin.1, 0.0)) * per_cell;
+    let along_x: Vec<nalgebra::Vector3<f64>> = columns.clone().map(|i| rotation.column(0) * ((i as f64 + 0.5 - k.cx) / k.fx)).collect();
     let mut seen = 0usize;
     for j in rows {
-        for i in columns.clone() {
-            let d = look.depth[j * k.width + i];
+        let row_ray = rotation.column(1) * ((j as f64 + 0.5 - k.cy) / k.fy) + rotation.column(2);
+        let row_depth = &look.depth[j * k.width..(j + 1) * k.width];
+        for (x_ray, &d) in along_x.iter().zip(&row_depth[columns.clone()]) {
             if !(d.is_finite() && d > 0.0) {
                 continue;
             }
-            let p = camera * Point3::from(k.deproject(i as f64 + 0.5, j as f64 + 0.5, f64::from(d)));
-            let (a, b) = ((p.x - origin.0) / cell, (p.y - origin.1) / cell);
+            let ray = (row_ray + x_ray) * f64::from(d);
+            let (a, b) = (origin_in_map.x + ray.x * per_cell, origin_in_map.y + ray.y * per_cell);
             if a < 0.0 || b < 0.0 || a >= n as f64 || b >= n as f64 {
                 continue;
             }
+            let z = camera.translation.vector.z + ray.z;
             let idx = map.index(a as usize, b as usize);
-            if map.height[idx].is_nan() || p.z > map.height[idx] {
-                map.height[idx] = p.z;
+            if map.height[idx].is_nan() || z > map.height[idx] {
+                map.height[idx] = z;
             }
             seen += 1;
         }
@@ -138,12 +146,13 @@ pub(super) fn height_map(look: &Look, centre: &Point3<f64>, half: f64, params: &
     }
     // A column outside the image at both the table and the grasp height was never in view.
     let low = centre.z - 0.3;
+    let (into_camera, camera_origin) = (rotation.transpose(), to_camera.translation.vector);
     for j in 0..n {
         for i in 0..n {
             let (x, y) = map.cell_centre(i, j);
             let outside = |z: f64| {
-                let p = to_camera * Point3::new(x, y, z);
-                k.project(&p.coords).is_none_or(|(u, v)| !k.contains(u, v))
+                let p = into_camera * nalgebra::Vector3::new(x, y, z) + camera_origin;
+                k.project(&p).is_none_or(|(u, v)| !k.contains(u, v))
             };
             let idx = map.index(i, j);
             map.unseen[idx] = outside(low) || outside(centre.z);

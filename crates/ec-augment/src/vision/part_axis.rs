@@ -253,10 +253,9 @@ fn footprint_in_window(
     let (label, parts) = components(&map, &raised);
     // The part the estimate lies on reaches up to the estimate's height (the box's depth is the
     // part's face): a patch of a tilted front that the plane fit left proud does not.
-    let reaches = |part: &Vec<usize>| part.iter().any(|&k| map.height[k] > near.z - params.knob_cut);
+    let reaches: Vec<bool> = parts.iter().map(|part| part.iter().any(|&k| map.height[k] > near.z - params.knob_cut)).collect();
     let reach = (1.5 * grasp_width / map.cell).max(2.0);
-    let nearest =
-        (0..raised.len()).filter(|&k| raised[k] && reaches(&parts[label[k]])).min_by(|&a, &b| from_centre(&map, a).total_cmp(&from_centre(&map, b)))?;
+    let nearest = (0..raised.len()).filter(|&k| raised[k] && reaches[label[k]]).min_by(|&a, &b| from_centre(&map, a).total_cmp(&from_centre(&map, b)))?;
     if from_centre(&map, nearest) > reach {
         return None;
     }

@@ -1,13 +1,10 @@
-//! The dataset file of `ec augment vision`: frames, depth, camera poses, labels and boxes written
-//! on their own thread, the dataset's description (`docs/vision-dataset.md`), the summary.
+//! The dataset file of `ec augment vision`: frames, depth, camera poses, labels and boxes (the
+//! images encoded on any thread, written in order), the dataset's description (`docs/vision-dataset.md`), the summary.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
-use std::thread::JoinHandle;
 use std::time::Instant;
 
-use anyhow::Context;
 use ec_augment::vision::{GraspLabel, LabelReason, Timestamp};
 use ec_control::Intrinsics;
 use ec_rig::frames::{BASE_FRAME, CAMERA_FRAME};
@@ -79,10 +76,29 @@ pub(crate) struct Counts {
     pub occluded: usize,
 }
 
-/// The dataset MCAP being written on its own thread.
+/// A frame with its images encoded: what [`DatasetWriter::write`] records.
+pub(crate) struct EncodedFrame {
+    index: usize,
+    time: f64,
+    rgb_png: Vec<u8>,
+    depth_png: Vec<u8>,
+    label: GraspLabel,
+    camera_pose: Isometry3<f64>,
+}
+
+impl Job {
+    /// The PNGs of the frame (the costly part of writing it, done on any thread).
+    pub(crate) fn encode(self) -> anyhow::Result<EncodedFrame> {
+        let rgb_png = images::png_rgb(self.width, self.height, &self.rgb)?;
+        let depth_png = images::png_depth(self.width, self.height, &self.depth)?;
+        Ok(EncodedFrame { index: self.index, time: self.time, rgb_png, depth_png, label: self.label, camera_pose: self.camera_pose })
+    }
+}
+
+/// The dataset MCAP being written, frame by frame in order.
 pub(crate) struct DatasetWriter {
-    tx: Option<SyncSender<Job>>,
-    handle: Option<JoinHandle<anyhow::Result<(Recorder, Counts)>>>,
+    recorder: Recorder,
+    counts: Counts,
 }
 
 impl DatasetWriter {
@@ -103,42 +119,15 @@ impl DatasetWriter {
         images::add_image_topics(&mut recorder)?;
         recorder.add_topic(TOPIC_LABEL, "ec.GraspLabel", SCHEMA_LABEL)?;
         recorder.calibration_once(time, CAMERA_FRAME, intrinsics)?;
-        // A few frames of slack: rendering and encoding overlap without unbounded memory.
-        let (tx, rx) = sync_channel::<Job>(8);
-        let handle = std::thread::Builder::new().name("dataset-writer".into()).spawn(move || write_jobs(recorder, rx))?;
-        Ok(Self { tx: Some(tx), handle: Some(handle) })
+        Ok(Self { recorder, counts: Counts::default() })
     }
 
-    pub(crate) fn send(&mut self, job: Job) -> anyhow::Result<()> {
-        if let Some(tx) = &self.tx {
-            if tx.send(job).is_ok() {
-                return Ok(());
-            }
-        }
-        // The writer stopped: its error says why.
-        self.tx = None;
-        match self.handle.take().map(|h| h.join()) {
-            Some(Ok(Err(e))) => Err(e),
-            _ => anyhow::bail!("the dataset writer stopped"),
-        }
-    }
-
-    pub(crate) fn finish(mut self) -> anyhow::Result<(Recorder, Counts)> {
-        self.tx = None;
-        let handle = self.handle.take().context("the dataset writer already stopped")?;
-        handle.join().map_err(|_| anyhow::anyhow!("the dataset writer panicked"))?
-    }
-}
-
-pub(crate) fn write_jobs(mut recorder: Recorder, rx: Receiver<Job>) -> anyhow::Result<(Recorder, Counts)> {
-    let mut counts = Counts::default();
-    for job in rx {
-        let rgb = images::png_rgb(job.width, job.height, &job.rgb)?;
-        let depth = images::png_depth(job.width, job.height, &job.depth)?;
-        recorder.json(images::TOPIC_IMAGE, job.time, &images::compressed_image(job.time, CAMERA_FRAME, "png", &rgb))?;
-        recorder.json(images::TOPIC_DEPTH_PNG, job.time, &images::compressed_image(job.time, CAMERA_FRAME, "png", &depth))?;
-        recorder.json(images::TOPIC_CAMERA_POSE, job.time, &images::pose_in_frame(job.time, BASE_FRAME, &job.camera_pose))?;
-        let label = &job.label;
+    pub(crate) fn write(&mut self, frame: EncodedFrame) -> anyhow::Result<()> {
+        let (recorder, time) = (&mut self.recorder, frame.time);
+        recorder.json(images::TOPIC_IMAGE, time, &images::compressed_image(time, CAMERA_FRAME, "png", &frame.rgb_png))?;
+        recorder.json(images::TOPIC_DEPTH_PNG, time, &images::compressed_image(time, CAMERA_FRAME, "png", &frame.depth_png))?;
+        recorder.json(images::TOPIC_CAMERA_POSE, time, &images::pose_in_frame(time, BASE_FRAME, &frame.camera_pose))?;
+        let mut label = frame.label;
         let boxes: Vec<BoxAnnotation> = match (label.visible, label.bbox) {
             (true, Some(b)) => vec![BoxAnnotation {
                 corners: images::box_corners(&b),
@@ -147,19 +136,19 @@ pub(crate) fn write_jobs(mut recorder: Recorder, rx: Receiver<Job>) -> anyhow::R
             }],
             _ => Vec::new(),
         };
-        recorder.json(images::TOPIC_ANNOTATIONS, job.time, &images::annotations(job.time, &boxes))?;
-        let mut label = job.label;
-        label.index = job.index;
-        label.timestamp = Timestamp::from_seconds(job.time);
-        recorder.json(TOPIC_LABEL, job.time, &serde_json::to_value(&label)?)?;
+        recorder.json(images::TOPIC_ANNOTATIONS, time, &images::annotations(time, &boxes))?;
+        label.index = frame.index;
+        label.timestamp = Timestamp::from_seconds(time);
+        recorder.json(TOPIC_LABEL, time, &serde_json::to_value(&label)?)?;
+        let counts = &mut self.counts;
         counts.images += 1;
         match label.reason {
             LabelReason::Visible => counts.positives += 1,
             LabelReason::Occluded => counts.occluded += 1,
             LabelReason::OutOfView => counts.out_of_view += 1,
         }
+        Ok(())
     }
-    Ok((recorder, counts))
 }
 
 pub(crate) fn finish_dataset(
@@ -168,7 +157,7 @@ pub(crate) fn finish_dataset(
     below: Option<f64>,
     interrupted: bool,
 ) -> anyhow::Result<(PathBuf, Counts)> {
-    let (mut recorder, counts) = writer.finish()?;
+    let DatasetWriter { mut recorder, counts } = writer;
     meta.insert("images".into(), counts.images.to_string());
     meta.insert("positives".into(), counts.positives.to_string());
     meta.insert("grasp_below_surface".into(), below.map(|b| format!("{b:.5}")).unwrap_or_else(|| "null".into()));

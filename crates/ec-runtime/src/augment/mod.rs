@@ -5,6 +5,8 @@
 pub mod contact;
 mod dataset;
 pub mod demonstration;
+mod idle_work;
+mod labelling;
 pub mod vision;
 
 pub use dataset::{DatasetMethod, DatasetSummary, DATASET_FORMAT, TOPIC_LABEL};

@@ -14,12 +14,11 @@ use std::time::Instant;
 use anyhow::Context;
 use base64::Engine;
 use ec_augment::vision::{
-    drive_funnel, finger_yaw, funnel, grasp_below_surface, grasped_surface, knob_top, label_with_margin, occlusion_margin, part_footprint, roll_centre_within,
-    surface_offset, upper_median, ApproachFrame, DepthYawParams, FunnelError, FunnelObserver, FunnelParams, GraspLabel, KnobPrior, YawCue, YawPrior,
-    MIN_ELONGATION,
+    drive_funnel, funnel, grasp_below_surface, grasped_surface, occlusion_margin, roll_centre_within, upper_median, ApproachFrame, DepthYawParams, FunnelError,
+    FunnelObserver, FunnelParams,
 };
 use ec_control::{run, ArmEndEffector, Eye, Hold, ImpedanceGains, Intrinsics, JointMove, JointVector, Look, Plant, RunLimits};
-use serde_json::{json, Value};
+use serde_json::Value;
 
 use ec_rig::demo_file;
 use ec_rig::frames::RobotFrames;
@@ -27,8 +26,10 @@ use ec_rig::recorder::{TOPIC_CALIBRATION, TOPIC_DEPTH, TOPIC_RGB, TOPIC_STATE};
 use ec_rig::rig::SimRig;
 use ec_rig::sidecar::{SessionConfig, SimSession};
 
-use super::dataset::{dataset_meta, finish_dataset, summary, DatasetMethod, DatasetSummary, DatasetWriter, Job};
+use super::dataset::{dataset_meta, finish_dataset, summary, DatasetMethod, DatasetSummary, DatasetWriter};
 use super::demonstration::{self, DemoSource};
+use super::idle_work::{in_order, IdleWork, Stopped};
+use super::labelling::{Committed, LabelContext};
 
 #[derive(Debug, thiserror::Error)]
 pub enum VisionDatasetError {
@@ -37,6 +38,9 @@ pub enum VisionDatasetError {
     #[error("--images must be at least 1 (got 0)")]
     NoImages,
 }
+
+/// Images `ec augment vision` captures unless told otherwise (`ec reproduce` and `ec bench vision` too).
+pub const DEFAULT_IMAGES: usize = 2500;
 
 /// `ec augment vision` options.
 #[derive(Debug, Clone)]
@@ -50,82 +54,6 @@ pub struct VisionOptions {
     /// `augmented` (the funnel) or `demonstration` (the baseline: the demonstration's frames).
     pub method: DatasetMethod,
     pub progress: bool,
-}
-
-/// Pairs (cue yaw, demonstrated finger yaw) from the labelled frames for each yaw cue, in the
-/// demonstrated approach's frame, for the [`YawPrior`] the grasp's depth geometry needs: which
-/// cue shows the grasp's yaw, and where the fingers sit relative to it, is learned from the
-/// demonstration, not assumed.
-struct PriorSamples {
-    frame: ApproachFrame,
-    edges: Vec<(f64, f64)>,
-    axes: Vec<(f64, f64)>,
-    /// The grasped part's elongation on every visible frame that showed it.
-    elongations: Vec<f64>,
-    /// (the knob's top, the labelled grasp) and (the middle of the part's footprint, the grasp).
-    knobs: Vec<(nalgebra::Point3<f64>, nalgebra::Point3<f64>)>,
-    bars: Vec<(nalgebra::Point3<f64>, nalgebra::Point3<f64>)>,
-    /// The part's length on the frames that showed it whole.
-    lengths: Vec<f64>,
-    tried: usize,
-}
-
-impl PriorSamples {
-    fn new(demo: &DemoSource) -> Self {
-        let frame = ApproachFrame::of_grasp(&demo.grasp().pose);
-        Self { frame, edges: Vec::new(), axes: Vec::new(), elongations: Vec::new(), knobs: Vec::new(), bars: Vec::new(), lengths: Vec::new(), tried: 0 }
-    }
-
-    fn add(&mut self, look: &Look, label: &GraspLabel, demo: &DemoSource) {
-        if !label.visible {
-            return;
-        }
-        self.tried += 1;
-        let look = self.frame.look(look);
-        let grasp_pose = self.frame.pose_to_work(&demo.grasp().pose);
-        let grasp = nalgebra::Point3::from(grasp_pose.translation.vector);
-        let (width, params) = (demo.grasp().width, DepthYawParams::default());
-        let finger = finger_yaw(&(grasp_pose.rotation * nalgebra::Vector3::y()));
-        if let Some(k) = knob_top(&look, &grasp, width, &params) {
-            self.knobs.push((k.top, grasp));
-        }
-        if let Some(f) = part_footprint(&look, &grasp, width, &params) {
-            self.bars.push((f.grasp_point(&grasp, None), grasp));
-            if !f.clipped {
-                self.lengths.push(f.length());
-            }
-            self.elongations.push(f.elongation);
-            if f.believable(&params) {
-                self.axes.push((f.axis_yaw, finger));
-            }
-        }
-        if let Some(m) = YawCue::Edges.measure(&look, &grasp, width, &params).filter(|m| m.believable) {
-            self.edges.push((m.edge_yaw, finger));
-        }
-    }
-
-    /// The cue: the grasped part's own axis where it has one on most frames (a handle bar), else
-    /// the edges around it (a knob on a lock).
-    fn cue(&self) -> YawCue {
-        let mut elongations = self.elongations.clone();
-        match upper_median(&mut elongations) {
-            Some(e) if e >= MIN_ELONGATION => YawCue::PartAxis,
-            _ => YawCue::Edges,
-        }
-    }
-
-    /// Into the dataset's description: `yaw_prior` (JSON, or null) and how many frames it used.
-    fn describe(&self, meta: &mut BTreeMap<String, String>) {
-        let cue = self.cue();
-        let prior = YawPrior::learn(cue, if cue == YawCue::PartAxis { &self.axes } else { &self.edges });
-        meta.insert("yaw_prior".into(), prior.map(|p| json!(p).to_string()).unwrap_or_else(|| "null".into()));
-        meta.insert("yaw_prior_tried".into(), self.tried.to_string());
-        let knob = match cue {
-            YawCue::PartAxis => KnobPrior::learn(&self.bars).map(|k| KnobPrior { length: upper_median(&mut self.lengths.clone()), ..k }),
-            YawCue::Edges => KnobPrior::learn(&self.knobs),
-        };
-        meta.insert("knob_prior".into(), knob.map(|p| json!(p).to_string()).unwrap_or_else(|| "null".into()));
-    }
 }
 
 fn progress_bar(show: bool, total: usize, what: &str) -> indicatif::ProgressBar {
@@ -158,44 +86,22 @@ pub fn build_dataset(options: &VisionOptions) -> anyhow::Result<DatasetSummary> 
     }
 }
 
-/// Watches the funnel and hands its looks on to the labeller thread as they come: labelling,
-/// the priors and the frame's copy then overlap the next leg and render.
-struct FunnelCapture {
-    looks: std::sync::mpsc::SyncSender<(usize, Look, Vec<u8>, u32, u32)>,
+/// A rendered look with its colour image (row-major RGB8, width, height).
+type CapturedLook = (Look, Vec<u8>, u32, u32);
+
+/// Watches the funnel and hands its looks on as they come: labelling, the priors and encoding
+/// then fill the cores the next leg and render leave idle ([`IdleWork`]).
+struct FunnelCapture<'s> {
+    looks: Box<dyn FnMut(CapturedLook) -> Result<(), Stopped> + 's>,
     bar: indicatif::ProgressBar,
     /// Largest applied force along the funnel (N): it touches nothing.
     max_force: f64,
     front: Option<ec_augment::vision::SurfacePlane>,
-    /// The labeller stopped (writing the dataset failed).
+    /// Labelling or writing stopped (writing the dataset failed).
     error: Option<anyhow::Error>,
 }
 
-/// Labels and writes the looks in order (the dataset is the same as labelling them in the loop).
-struct Labeller<'d> {
-    demo: &'d DemoSource,
-    margin: f64,
-    writer: DatasetWriter,
-    /// The grasp's depth below the visible surface, per positive frame.
-    offsets: Vec<f64>,
-    priors: PriorSamples,
-}
-
-impl Labeller<'_> {
-    fn label(&mut self, index: usize, look: Look, rgb: Vec<u8>, width: u32, height: u32) -> anyhow::Result<()> {
-        let demo = self.demo;
-        let label = label_with_margin(&look.camera_pose, &look.intrinsics, &demo.grasp().pose, demo.grasp().width, Some(&look.depth), self.margin);
-        if label.visible {
-            if let Some(offset) = surface_offset(&self.priors.frame.look(&look), &label) {
-                self.offsets.push(offset);
-            }
-        }
-        self.priors.add(&look, &label, demo);
-        let job = Job { index, time: look.time, width, height, rgb, depth: look.depth, label, camera_pose: look.camera_pose };
-        self.writer.send(job)
-    }
-}
-
-impl FunnelObserver<ArmEndEffector<'_, SimRig<'_>>> for FunnelCapture {
+impl FunnelObserver<ArmEndEffector<'_, SimRig<'_>>> for FunnelCapture<'_> {
     fn step(&mut self, hand: &ArmEndEffector<SimRig>, leg: Option<usize>) -> Result<(), ec_control::Interrupt> {
         if leg.is_some() {
             let f = hand.state().applied.fixed_rows::<3>(0).norm();
@@ -213,15 +119,16 @@ impl FunnelObserver<ArmEndEffector<'_, SimRig<'_>>> for FunnelCapture {
     fn look(&mut self, hand: &ArmEndEffector<SimRig>, index: usize, look: Look) -> Result<(), ec_control::Interrupt> {
         let Some(frame) = hand.inner().last_frame() else { return Err(self.fail(anyhow::anyhow!("funnel frame {index}: no frame"))) };
         let rgb = frame.rgb[..(frame.width * frame.height * 3) as usize].to_vec();
-        if self.looks.send((index, look, rgb, frame.width, frame.height)).is_err() {
-            return Err(self.fail(anyhow::anyhow!("the dataset labeller stopped")));
+        let (width, height) = (frame.width, frame.height);
+        if let Err(e) = (self.looks)((look, rgb, width, height)) {
+            return Err(self.fail(e.into()));
         }
         self.bar.inc(1);
         Ok(())
     }
 }
 
-impl FunnelCapture {
+impl FunnelCapture<'_> {
     fn fail(&mut self, e: anyhow::Error) -> ec_control::Interrupt {
         let message = e.to_string();
         self.error = Some(e);
@@ -279,35 +186,44 @@ fn augmented_dataset(options: &VisionOptions, demo: &DemoSource, robot: &RobotFr
     let mut session_meta = BTreeMap::from([("scene".to_string(), demo.scene.clone()), ("seed".to_string(), demo.seed.to_string())]);
     session_meta.insert("kind".into(), "vision_dataset".into());
     let writer = DatasetWriter::create(&options.out, &session_meta, &meta, options.overwrite, first.time, &intrinsics)?;
-    let mut labeller = Labeller { demo, margin, writer, offsets: Vec::new(), priors: PriorSamples::new(demo) };
-    // A few looks in flight at most: the labeller keeps up with the renders, and memory stays bounded.
-    let (looks, arriving) = std::sync::mpsc::sync_channel(4);
-    let mut capture = FunnelCapture { looks, bar: progress_bar(options.progress, points.len(), "funnel"), max_force: 0.0, front, error: None };
-    let (driven, labelled) = std::thread::scope(|scope| {
-        let labelling = scope.spawn(move || -> anyhow::Result<Labeller> {
-            for (index, look, rgb, width, height) in arriving {
-                labeller.label(index, look, rgb, width, height)?;
+    let context = LabelContext::new(demo, margin);
+    let work = |(index, (look, rgb, width, height)): (usize, CapturedLook)| context.label(index, look, rgb, width, height);
+    let bar = progress_bar(options.progress, points.len(), "funnel");
+    let (driven, committed, capture) = std::thread::scope(|scope| -> anyhow::Result<_> {
+        // A few looks waiting at most: memory stays bounded.
+        let (frames, labelled) = IdleWork::spawn(scope, "dataset-frames", 4, &work)?;
+        let mut committed = Committed::new(writer);
+        let committing = std::thread::Builder::new().name("dataset-writer".into()).spawn_scoped(scope, move || -> anyhow::Result<Committed> {
+            for frame in in_order(labelled) {
+                committed.commit(frame?)?;
             }
-            Ok(labeller)
-        });
+            Ok(committed)
+        })?;
+        let frames = std::cell::RefCell::new(Some(frames));
+        let mut index = 0usize;
+        let submit = |captured| {
+            index += 1;
+            frames.borrow_mut().as_mut().ok_or(Stopped)?.submit((index - 1, captured))
+        };
+        let mut capture = FunnelCapture { looks: Box::new(submit), bar, max_force: 0.0, front, error: None };
         let driven = drive_funnel(&mut hand, &points, open, &mut capture);
-        drop(std::mem::replace(&mut capture.looks, std::sync::mpsc::sync_channel(1).0));
-        (driven, labelling.join())
-    });
-    let labeller = match labelled {
-        Ok(Ok(l)) => l,
+        // The looks still waiting are labelled here; a stopped worker shows as the writer's error.
+        let _ = frames.borrow_mut().take().map(IdleWork::finish);
+        Ok((driven, committing.join(), (capture.bar, capture.max_force, capture.error)))
+    })?;
+    let (bar, max_force, mut capture_error) = capture;
+    let Committed { writer, priors, mut offsets } = match committed {
+        Ok(Ok(c)) => c,
         Ok(Err(e)) => return Err(e),
-        Err(_) => anyhow::bail!("the dataset labeller panicked"),
+        Err(_) => anyhow::bail!("the dataset writer panicked"),
     };
     let stopped = match driven {
         Ok(()) => false,
-        Err(_) if capture.error.is_some() => return Err(capture.error.take().expect("checked")),
+        Err(_) if capture_error.is_some() => return Err(capture_error.take().expect("checked")),
         Err(FunnelError::ToStart(e)) => return Err(anyhow::Error::new(e).context("moving to the funnel's start")),
         Err(_) if ec_rig::interrupt::requested() => true,
         Err(e) => return Err(e.into()),
     };
-    let FunnelCapture { bar, max_force, .. } = capture;
-    let Labeller { writer, mut offsets, priors, .. } = labeller;
     bar.finish_and_clear();
     let sim_s = hand.state().time - t0;
     hand.into_inner().into_sim().shutdown()?;
@@ -416,19 +332,16 @@ fn demonstration_dataset(options: &VisionOptions, demo: &DemoSource, robot: &Rob
         ("seed".to_string(), demo.seed.to_string()),
         ("kind".to_string(), "vision_dataset".to_string()),
     ]);
-    let mut writer = DatasetWriter::create(&options.out, &session_meta, &meta, options.overwrite, frames[0].time, &intrinsics)?;
+    let writer = DatasetWriter::create(&options.out, &session_meta, &meta, options.overwrite, frames[0].time, &intrinsics)?;
     let bar = progress_bar(options.progress, frames.len().min(options.images), "demonstration frames");
     let (width, height) = (intrinsics.width as u32, intrinsics.height as u32);
-    let mut priors = PriorSamples::new(demo);
+    let (context, mut committed) = (LabelContext::new(demo, margin), Committed::new(writer));
     for (index, frame) in frames.into_iter().take(options.images).enumerate() {
-        let look = frame.look;
-        let label = label_with_margin(&look.camera_pose, &intrinsics, &demo.grasp().pose, demo.grasp().width, Some(&look.depth), margin);
-        priors.add(&look, &label, demo);
-        writer.send(Job { index, time: frame.time, width, height, rgb: frame.rgb, depth: look.depth, label, camera_pose: look.camera_pose })?;
+        committed.commit(context.label(index, frame.look, frame.rgb, width, height)?)?;
         bar.inc(1);
     }
     bar.finish_and_clear();
-    priors.describe(&mut meta);
-    let (path, counts) = finish_dataset(writer, meta, below, false)?;
+    committed.priors.describe(&mut meta);
+    let (path, counts) = finish_dataset(committed.writer, meta, below, false)?;
     summary(path, DatasetMethod::Demonstration, counts, wall, 0.0, 0.0, below, false)
 }

@@ -71,7 +71,7 @@ pub enum Command {
         #[arg(long, value_name = "FILE.mcap")]
         out: PathBuf,
         /// Images to capture (the demonstration method: at most this many of its frames).
-        #[arg(long, default_value_t = 2500, allow_negative_numbers = true, value_parser = parse_images)]
+        #[arg(long, default_value_t = ec_runtime::augment::vision::DEFAULT_IMAGES, allow_negative_numbers = true, value_parser = parse_images)]
         images: usize,
         #[arg(long, value_enum, default_value_t = Method::Augmented)]
         method: Method,

@@ -36,27 +36,7 @@ pub enum Command {
     #[command(
         after_help = "Examples:\n  ec bench trials\n  ec bench trials --policy aug.json --model lock1-aug.pt --trials 8 --json\n  ec bench trials --model drawer1-aug.pt --grasp-scene drawer1:background --workers 1,2"
     )]
-    Trials {
-        /// The opening policy (default: recorded and augmented from a lock 1 demonstration first).
-        #[arg(long, value_name = "FILE.json")]
-        policy: Option<std::path::PathBuf>,
-        #[arg(long, default_value = "lock1")]
-        scene: String,
-        /// A grasp detector: grasp trials are measured too.
-        #[arg(long, value_name = "FILE.pt")]
-        model: Option<std::path::PathBuf>,
-        /// The grasp trials' scene (default: --scene).
-        #[arg(long)]
-        grasp_scene: Option<String>,
-        /// Trials per measurement.
-        #[arg(long, default_value_t = 8)]
-        trials: u32,
-        /// Worker counts for the throughput, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
-        workers: Vec<usize>,
-        #[arg(long)]
-        json: bool,
-    },
+    Trials(TrialsBench),
     /// Vision: labelled images/s of `ec augment vision` beside raw render fps (same run), MB per
     /// 1000 images, the detect round trip through the loop and a grasp trial's wall time (with
     /// --model), and training images/s and inference ms per frame of both detector
@@ -69,8 +49,9 @@ pub enum Command {
         /// A trained detector for the round-trip and grasp-trial numbers.
         #[arg(long, value_name = "FILE.pt")]
         model: Option<std::path::PathBuf>,
-        /// Dataset images to capture for the augmentation rate.
-        #[arg(long, default_value_t = 500)]
+        /// Dataset images to capture for the augmentation rate (default: as many as `ec augment
+        /// vision` captures, so that its set-up is shared out as in real use).
+        #[arg(long, default_value_t = ec_runtime::augment::vision::DEFAULT_IMAGES)]
         images: usize,
         /// Grasp trials to time (with --model).
         #[arg(long, default_value_t = 2)]
@@ -80,11 +61,36 @@ pub enum Command {
     },
 }
 
+#[derive(Debug, clap::Args)]
+/// `ec bench trials`' options.
+pub struct TrialsBench {
+    /// The opening policy (default: recorded and augmented from a lock 1 demonstration first).
+    #[arg(long, value_name = "FILE.json")]
+    policy: Option<std::path::PathBuf>,
+    #[arg(long, default_value = "lock1")]
+    scene: String,
+    /// A grasp detector: grasp trials are measured too.
+    #[arg(long, value_name = "FILE.pt")]
+    model: Option<std::path::PathBuf>,
+    /// The grasp trials' scene (default: --scene).
+    #[arg(long)]
+    grasp_scene: Option<String>,
+    /// Trials per measurement.
+    #[arg(long, default_value_t = 8)]
+    trials: u32,
+    /// Worker counts for the throughput, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
+    workers: Vec<usize>,
+    /// Let the scheduler place the workers (as `ec trials --no-pin`).
+    #[arg(long)]
+    no_pin: bool,
+    #[arg(long)]
+    json: bool,
+}
+
 pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     match command {
-        Command::Trials { policy, scene, model, grasp_scene, trials, workers, json } => {
-            bench_trials(policy, &scene, model, grasp_scene, trials, &workers, json)?
-        }
+        Command::Trials(args) => bench_trials(args)?,
         Command::Loop { steps, scene, json } => bench_loop(steps, &scene, json)?,
         Command::Scene { steps, json } => bench_scene(steps, json)?,
         Command::Vision { demo, model, images, trials, json } => bench_vision(demo, model, images, trials, json)?,
@@ -154,15 +160,9 @@ fn lock1_demonstration(dir: &std::path::Path) -> anyhow::Result<std::path::PathB
     Ok(ec_runtime::demo::record(&options)?.out)
 }
 
-fn bench_trials(
-    policy: Option<std::path::PathBuf>,
-    scene: &str,
-    model: Option<std::path::PathBuf>,
-    grasp_scene: Option<String>,
-    trials: u32,
-    workers: &[usize],
-    json: bool,
-) -> anyhow::Result<()> {
+fn bench_trials(args: TrialsBench) -> anyhow::Result<()> {
+    let TrialsBench { policy, scene, model, grasp_scene, trials, workers, no_pin, json } = args;
+    let (scene, workers, pin_workers) = (scene.as_str(), workers.as_slice(), !no_pin);
     anyhow::ensure!(trials >= 2, "--trials: need at least 2, got {trials}");
     anyhow::ensure!(!workers.is_empty() && !workers.contains(&0), "--workers: give worker counts of at least 1, e.g. 1,2,4");
     let work = work_dir("trials")?;
@@ -189,7 +189,7 @@ fn bench_trials(
     if let Some(model) = model {
         kinds.push(BenchKind { experiment: Experiment::Grasp, subject: model, scene: grasp_scene.unwrap_or_else(|| scene.to_string()) });
     }
-    let result = ec_runtime::trials::bench(&kinds, trials, workers, &work.join("trials"), progress);
+    let result = ec_runtime::trials::bench(&kinds, trials, workers, pin_workers, &work.join("trials"), progress);
     let _ = std::fs::remove_dir_all(&work);
     let result = result?;
     if json {
@@ -211,7 +211,11 @@ fn bench_trials(
             k.overhead_ratio,
             100.0 * k.recording_share
         );
-        let rates: Vec<String> = k.throughput.iter().map(|t| format!("{} worker(s) {:.2}/s ({:.2}x)", t.workers, t.trials_per_s, t.speedup)).collect();
+        let rates: Vec<String> = k
+            .throughput
+            .iter()
+            .map(|t| format!("{} worker(s) {:.2}/s ({:.2}x; {:.2}x with the sidecar starts)", t.workers, t.trials_per_s, t.speedup, t.speedup_with_start))
+            .collect();
         println!("  throughput      {}", rates.join(", "));
     }
     Ok(())

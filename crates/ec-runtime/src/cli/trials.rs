@@ -90,6 +90,10 @@ pub struct Common {
     /// outcomes, slower: for comparisons and debugging).
     #[arg(long)]
     fresh_sidecars: bool,
+    /// Let the scheduler move the workers between cores (by default, with 2 or more workers,
+    /// worker i and its sidecar stay on core i mod cores: 2 workers gave 1.58x one worker instead of 1.26x, medians).
+    #[arg(long)]
+    no_pin: bool,
     /// Print the result as one JSON object.
     #[arg(long)]
     json: bool,
@@ -198,6 +202,7 @@ pub fn run(command: Command) -> anyhow::Result<ExitCode> {
     };
     let options = TrialsOptions {
         reuse_sidecars: !c.fresh_sidecars,
+        pin_workers: !c.no_pin,
         ray: c.ray,
         inference_threads: c.inference_threads.map(|n| usize::try_from(n).unwrap_or(usize::MAX)),
         experiment,

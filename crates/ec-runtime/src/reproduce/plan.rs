@@ -43,7 +43,7 @@ impl Sizes {
     /// `ec reproduce --n 50`: the README's table. 600 iterations (6.5–7.5 min per training here)
     /// measured 97 % on the locks' full task at n = 10; a 319-iteration model read 73 %.
     pub fn full(n: u32) -> Self {
-        Self { n, iterations: 600, minutes: 12.0, images: 2500, demonstrators: 10, demonstrator_n: 10 }
+        Self { n, iterations: 600, minutes: 12.0, images: crate::augment::vision::DEFAULT_IMAGES as u32, demonstrators: 10, demonstrator_n: 10 }
     }
 }
 

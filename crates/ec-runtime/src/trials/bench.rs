@@ -93,14 +93,42 @@ impl std::ops::AddAssign for Alone {
 #[derive(Debug, Clone, Serialize)]
 pub struct Throughput {
     pub workers: usize,
+    /// Once the workers are up: trials over the wall time less the first sidecar start (no trial
+    /// can run before it; a worker pays its start once for all its trials, 1,500 for Table I).
     pub trials_per_s: f64,
     /// Over the one-worker rate measured in the same run.
     pub speedup: f64,
+    /// Trials over the whole wall time, the workers' sidecar starts included.
+    pub trials_per_s_with_start: f64,
+    pub speedup_with_start: f64,
+}
+
+/// The shortest sidecar start among `out`'s trial results (s): until then no worker runs a trial.
+fn first_sidecar_start_s(out: &Path) -> anyhow::Result<f64> {
+    let mut shortest = f64::INFINITY;
+    let mut pending = vec![out.join("results")];
+    while let Some(dir) = pending.pop() {
+        for entry in std::fs::read_dir(&dir).with_context(|| format!("cannot list {}", dir.display()))? {
+            let path = entry?.path();
+            if path.is_dir() {
+                pending.push(path);
+            } else if path.extension().is_some_and(|e| e == "json") {
+                let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+                let result: TrialResult = serde_json::from_str(&text).with_context(|| format!("{}: not a trial result", path.display()))?;
+                let start = result.timing.map_or(0.0, |t| t.sidecar.start_s);
+                if start > 0.0 {
+                    shortest = shortest.min(start);
+                }
+            }
+        }
+    }
+    Ok(if shortest.is_finite() { shortest } else { 0.0 })
 }
 
 fn options(kind: &BenchKind, trials: u32, workers: usize, out: PathBuf) -> TrialsOptions {
     TrialsOptions {
         reuse_sidecars: true,
+        pin_workers: false,
         ray: None,
         inference_threads: Some(TrialsOptions::cores_per_worker(workers)),
         experiment: kind.experiment,
@@ -121,7 +149,8 @@ fn options(kind: &BenchKind, trials: u32, workers: usize, out: PathBuf) -> Trial
 }
 
 /// Measures each of `kinds` with `trials` trials per measurement; `worker_counts` for throughput.
-pub fn bench(kinds: &[BenchKind], trials: u32, worker_counts: &[usize], out: &Path, progress: impl Fn(&str)) -> anyhow::Result<TrialsBench> {
+/// `pin_workers`: the throughput's runs with 2 or more workers pin them (`TrialsOptions::pin_workers`).
+pub fn bench(kinds: &[BenchKind], trials: u32, worker_counts: &[usize], pin_workers: bool, out: &Path, progress: impl Fn(&str)) -> anyhow::Result<TrialsBench> {
     let _ = std::fs::remove_dir_all(out);
     let mut results = Vec::new();
     for kind in kinds {
@@ -160,10 +189,18 @@ pub fn bench(kinds: &[BenchKind], trials: u32, worker_counts: &[usize], out: &Pa
         let mut throughput = Vec::new();
         for &workers in worker_counts {
             progress(&format!("{name}: {trials} trials with {workers} worker(s)"));
-            let report = run_trials(&options(kind, trials, workers, out.join(format!("{name}-{workers}w"))))?;
-            let rate = f64::from(trials) / report.wall_s;
-            let one = throughput.first().map_or(rate, |t: &Throughput| t.trials_per_s);
-            throughput.push(Throughput { workers, trials_per_s: rate, speedup: rate / one });
+            let dir = out.join(format!("{name}-{workers}w"));
+            let report = run_trials(&TrialsOptions { pin_workers, ..options(kind, trials, workers, dir.clone()) })?;
+            let with_start = f64::from(trials) / report.wall_s;
+            let rate = f64::from(trials) / (report.wall_s - first_sidecar_start_s(&dir)?).max(1e-9);
+            let (one, one_with_start) = throughput.first().map_or((rate, with_start), |t: &Throughput| (t.trials_per_s, t.trials_per_s_with_start));
+            throughput.push(Throughput {
+                workers,
+                trials_per_s: rate,
+                speedup: rate / one,
+                trials_per_s_with_start: with_start,
+                speedup_with_start: with_start / one_with_start,
+            });
         }
         progress(&format!("{name}: {trials} trials with a sidecar started for each"));
         let fresh = run_trials(&TrialsOptions { reuse_sidecars: false, ..options(kind, trials, 1, out.join(format!("{name}-fresh"))) })?;

@@ -128,9 +128,15 @@ fn local_workers(
     let total = jobs.len();
     let queue = Arc::new(Mutex::new(jobs));
     let mut handles = Vec::new();
-    for _ in 0..options.workers.min(total.max(1)) {
+    for worker_index in 0..options.workers.min(total.max(1)) {
         let (queue, tx, policies, options) = (Arc::clone(&queue), tx.clone(), Arc::clone(policies), options.clone());
         handles.push(std::thread::spawn(move || -> anyhow::Result<()> {
+            if options.pin_workers && options.workers > 1 {
+                match ec_rig::cpu::pin_current_thread(worker_index) {
+                    Ok(cpu) => tracing::debug!(worker_index, cpu, "worker and its sidecar pinned"),
+                    Err(e) => tracing::warn!(worker_index, error = %e, "worker not pinned to a core"),
+                }
+            }
             let robot = RobotFrames::load(&options.urdf)?;
             let mut sidecars = SidecarPool::new(options.reuse_sidecars);
             loop {

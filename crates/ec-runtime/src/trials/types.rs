@@ -77,6 +77,10 @@ pub struct TrialsOptions {
     pub grasp_params: Option<PathBuf>,
     /// One sidecar per worker, its scene rebuilt in place for each trial (else one per trial).
     pub reuse_sidecars: bool,
+    /// With 2 or more local workers: worker i and its sidecar stay on core i mod cores
+    /// (`ec_rig::cpu`); the scheduler places them when false.
+    #[serde(default)]
+    pub pin_workers: bool,
     /// Run the trials as tasks on this Ray cluster (`auto` or `HOST:PORT`) instead of local workers.
     #[serde(default)]
     pub ray: Option<String>,
