@@ -266,8 +266,11 @@ pub fn run_scenes(steps: u64, mut progress: impl FnMut(&str)) -> anyhow::Result<
 #[derive(Debug, Clone, Serialize)]
 pub struct VisionBench {
     pub scene: String,
-    /// Raw RGB-D renders through the loop (a step with RENDER, nothing else), frames/s …
+    /// Raw RGB-D renders through the loop (a step with RENDER, nothing else), frames/s, before
+    /// and after the augmentation pooled …
     pub raw_render_fps: f64,
+    /// The raw rate before and after the augmentation on their own.
+    pub raw_render_fps_before_after: [f64; 2],
     /// … and the labelled dataset images/s of `ec augment vision` measured in the same run
     /// (moving along the funnel, labelling, PNG encoding, writing).
     pub augmentation_images_per_s: f64,
@@ -282,6 +285,19 @@ pub struct VisionBench {
     pub grasp_trial_wall_s: Option<f64>,
     /// Training images/s and inference ms/frame of each configuration (Python, same machine).
     pub detector: serde_json::Value,
+}
+
+const RAW_FRAMES: usize = 300;
+
+/// Seconds for [`RAW_FRAMES`] wrist frames of a held arm (after one that creates the GL context).
+fn raw_render_s(sim: &mut SimSession, hold: &ec_control::ArmCommand) -> anyhow::Result<f64> {
+    sim.step_rendered(hold)?;
+    let t = Instant::now();
+    for _ in 0..RAW_FRAMES {
+        let frame = sim.step_rendered(hold)?.context("the sidecar sent no camera frame")?;
+        std::hint::black_box(frame.rgb[0]);
+    }
+    Ok(t.elapsed().as_secs_f64())
 }
 
 /// Measures vision augmentation from `demo` (`images` frames) against raw renders; with `model`,
@@ -300,14 +316,7 @@ pub fn run_vision(
     progress("raw renders");
     let mut sim = SimSession::start(&session)?;
     let hold = ec_control::ArmCommand { tau: sim.state().coriolis, gripper_width: 0.08, gripper_force: 20.0 };
-    sim.step_rendered(&hold)?; // the first render creates the GL context
-    let frames = 300;
-    let t = Instant::now();
-    for _ in 0..frames {
-        let frame = sim.step_rendered(&hold)?.context("the sidecar sent no camera frame")?;
-        std::hint::black_box(frame.rgb[0]);
-    }
-    let raw_fps = frames as f64 / t.elapsed().as_secs_f64();
+    let raw_before_s = raw_render_s(&mut sim, &hold)?;
     let (detect_ms, inference_ms) = match model {
         Some(_) => {
             progress("detect requests");
@@ -322,7 +331,7 @@ pub fn run_vision(
                 inference_us += d.inference_us;
             }
             let per_detect = t.elapsed().as_secs_f64() / f64::from(n);
-            (Some(1000.0 * (per_detect - 1.0 / raw_fps)), Some(inference_us as f64 / 1000.0 / f64::from(n)))
+            (Some(1000.0 * (per_detect - raw_before_s / RAW_FRAMES as f64)), Some(inference_us as f64 / 1000.0 / f64::from(n)))
         }
         None => (None, None),
     };
@@ -340,6 +349,13 @@ pub fn run_vision(
         progress: false,
     };
     let dataset = crate::augment::vision::build_dataset(&options)?;
+    // Raw renders again after the augmentation: this VM's speed drifts over a minute, so the
+    // ratio's raw rate is both runs' frames over both runs' time.
+    progress("raw renders again");
+    let mut sim = SimSession::start(&SessionConfig { model: None, ..session.clone() })?;
+    let raw_after_s = raw_render_s(&mut sim, &hold)?;
+    sim.shutdown()?;
+    let raw_fps = 2.0 * RAW_FRAMES as f64 / (raw_before_s + raw_after_s);
 
     let grasp_trial_wall_s = match model {
         Some(m) if trials > 0 => {
@@ -380,6 +396,7 @@ pub fn run_vision(
     Ok(VisionBench {
         scene: grasp_demo.scene,
         raw_render_fps: raw_fps,
+        raw_render_fps_before_after: [RAW_FRAMES as f64 / raw_before_s, RAW_FRAMES as f64 / raw_after_s],
         augmentation_images_per_s: dataset.images_per_s,
         augmentation_over_raw: dataset.images_per_s / raw_fps,
         augmentation_images: dataset.images,

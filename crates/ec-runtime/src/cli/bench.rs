@@ -237,7 +237,10 @@ fn bench_vision(demo: Option<std::path::PathBuf>, model: Option<std::path::PathB
         println!("{}", serde_json::to_string(&result)?);
         return Ok(());
     }
-    println!("raw renders        {:.1} frames/s (RGB-D 320x240 through the loop)", result.raw_render_fps);
+    println!(
+        "raw renders        {:.1} frames/s (RGB-D 320x240 through the loop; {:.1} before, {:.1} after the augmentation)",
+        result.raw_render_fps, result.raw_render_fps_before_after[0], result.raw_render_fps_before_after[1]
+    );
     println!(
         "augmentation       {:.1} labelled images/s = {:.2} of raw (goal >= 0.8), {} images, {:.0} MB per 1000 images (goal <= 100)",
         result.augmentation_images_per_s, result.augmentation_over_raw, result.augmentation_images, result.dataset_mb_per_1000_images
