@@ -105,9 +105,14 @@ pub const TOPIC_VIEW: &str = "/camera/view";
 /// camera's calibration the first time.
 pub fn record_png_frame(rec: &mut Recorder, time: f64, frame_id: &str, frame: &crate::messages::CameraFrame) -> Result<(), RecordError> {
     let (w, h) = (frame.width, frame.height);
-    let rgb = png_rgb(w, h, &frame.rgb[..(w * h * 3) as usize]).map_err(|e| RecordError::Write { path: rec.path().into(), message: e.to_string() })?;
     rec.calibration_once(time, frame_id, &frame.intrinsics())?;
-    rec.json(TOPIC_IMAGE, time, &compressed_image(time, frame_id, "png", &rgb))
+    record_png(rec, TOPIC_IMAGE, time, frame_id, (w, h), &frame.rgb[..(w * h * 3) as usize])
+}
+
+/// Writes `rgb` (`size` = width, height) as a PNG `foxglove.CompressedImage` on `topic`.
+fn record_png(rec: &mut Recorder, topic: &'static str, time: f64, frame_id: &str, size: (u32, u32), rgb: &[u8]) -> Result<(), RecordError> {
+    let png = png_rgb(size.0, size.1, rgb).map_err(|e| RecordError::Write { path: rec.path().into(), message: e.to_string() })?;
+    rec.json(topic, time, &compressed_image(time, frame_id, "png", &png))
 }
 
 /// A third-person view's colour, copied out of its camera frame.
@@ -129,8 +134,7 @@ impl ViewImage {
 
 /// Writes a third-person view as a PNG on [`TOPIC_VIEW`] at its time.
 pub fn record_view(rec: &mut Recorder, view: &ViewImage) -> Result<(), RecordError> {
-    let png = png_rgb(view.width, view.height, &view.rgb).map_err(|e| RecordError::Write { path: rec.path().into(), message: e.to_string() })?;
-    rec.json(TOPIC_VIEW, view.time, &compressed_image(view.time, "view", "png", &png))
+    record_png(rec, TOPIC_VIEW, view.time, "view", (view.width, view.height), &view.rgb)
 }
 
 /// Registers the compressed-image topics on `recorder`.

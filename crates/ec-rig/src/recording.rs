@@ -262,6 +262,10 @@ impl Reader {
         };
         match record {
             Record::Chunk { header, data } => {
+                let (header, data) = match checked_chunk(header, &data) {
+                    Ok(chunk) => chunk,
+                    Err(what) => return Ok(Some(Stop::Corrupt(format!("chunk at byte {start}: {what}")))),
+                };
                 let records = match mcap::read::ChunkReader::new(header, &data).and_then(|r| r.collect::<Result<Vec<_>, _>>()) {
                     Ok(records) => records,
                     Err(e) => return Ok(Some(Stop::Corrupt(format!("chunk at byte {start}: {e}")))),
@@ -363,4 +367,34 @@ impl Iterator for Reader {
             }
         }
     }
+}
+
+/// The largest chunk a reader unpacks: our chunks are [`crate::recorder::CHUNK_SIZE`] plus at most
+/// one message (an image); a larger size is a corrupt header, not a reason to allocate it.
+const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
+/// A chunk's records uncompressed, with their CRC checked before any record is parsed: a flipped
+/// byte in compressed data can decode to a record length of terabytes, which the mcap crate
+/// would try to allocate.
+fn checked_chunk(header: mcap::records::ChunkHeader, data: &[u8]) -> Result<(mcap::records::ChunkHeader, std::borrow::Cow<'_, [u8]>), String> {
+    if header.uncompressed_size > MAX_CHUNK_BYTES {
+        return Err(format!("it claims {} bytes uncompressed (at most {MAX_CHUNK_BYTES} expected)", header.uncompressed_size));
+    }
+    let records: std::borrow::Cow<'_, [u8]> = match header.compression.as_str() {
+        "" => data.into(),
+        "zstd" => {
+            let unpacked = zstd::bulk::decompress(data, header.uncompressed_size as usize).map_err(|e| format!("zstd: {e}"))?;
+            if unpacked.len() as u64 != header.uncompressed_size {
+                return Err(format!("{} bytes uncompressed, its header says {}", unpacked.len(), header.uncompressed_size));
+            }
+            unpacked.into()
+        }
+        // Other compressions (lz4) are left to the mcap crate, which checks their CRC itself.
+        _ => return Ok((header, data.to_vec().into())),
+    };
+    if header.uncompressed_crc != 0 && crc32fast::hash(&records) != header.uncompressed_crc {
+        return Err(format!("CRC mismatch (stored {:08x}, computed {:08x})", header.uncompressed_crc, crc32fast::hash(&records)));
+    }
+    let plain = mcap::records::ChunkHeader { compression: String::new(), compressed_size: records.len() as u64, ..header };
+    Ok((plain, records))
 }

@@ -143,14 +143,7 @@ fn all_steps(options: &ReproduceOptions) -> Vec<Step> {
         });
         let policy = |method: &str| dir.join("policies").join(format!("{}-{method}.json", f.demo));
         for (method, file) in [("augmented", policy("augmented")), ("demonstration", policy("baseline"))] {
-            steps.push(Step {
-                name: format!("policy-{}-{method}", f.demo),
-                group: "contact augmentation",
-                args: vec![s("augment"), s("contact"), s("--demo"), path(&demo), s("--method"), s(method), s("--out"), path(&file), s("--force")],
-                inputs: vec![demo.clone()],
-                outputs: vec![file],
-                expected_s: 5.0,
-            });
+            steps.push(policy_step(format!("policy-{}-{method}", f.demo), "contact augmentation", &demo, method, &file));
         }
         let dataset = |kind: &str| dir.join("datasets").join(format!("{}-{kind}.mcap", f.demo));
         for (method, file) in [("augmented", dataset("funnel")), ("demonstration", dataset("demo-frames"))] {
@@ -209,25 +202,25 @@ fn all_steps(options: &ReproduceOptions) -> Vec<Step> {
         let grasp_out = dir.join("trials").join(format!("grasp-{}", f.name));
         let mut args = vec![s("trials"), s("grasp"), s("--model"), path(&aug_pt), s("--model"), path(&base_pt), s("--scene"), scenes.clone()];
         args.extend(trial_common(z.n, &grasp_out));
-        steps.push(Step {
-            name: format!("trials-grasp-{}", f.name),
-            group: "trials",
+        steps.push(trials_step(
+            format!("trials-grasp-{}", f.name),
+            "trials",
             args,
-            inputs: vec![aug_pt.clone(), base_pt.clone()],
-            outputs: vec![grasp_out.join("summary.json")],
-            expected_s: cells(f.scenes.len()) * 7.0 + 15.0,
-        });
+            vec![aug_pt.clone(), base_pt.clone()],
+            &grasp_out,
+            cells(f.scenes.len()) * 7.0 + 15.0,
+        ));
         let open_out = dir.join("trials").join(format!("open-{}", f.name));
         let mut args = vec![s("trials"), s("open"), s("--policy"), path(&aug_json), s("--policy"), path(&base_json), s("--scene"), scenes];
         args.extend(trial_common(z.n, &open_out));
-        steps.push(Step {
-            name: format!("trials-open-{}", f.name),
-            group: "trials",
+        steps.push(trials_step(
+            format!("trials-open-{}", f.name),
+            "trials",
             args,
-            inputs: vec![aug_json.clone(), base_json.clone()],
-            outputs: vec![open_out.join("summary.json")],
-            expected_s: cells(f.scenes.len()) * 1.5 + 5.0,
-        });
+            vec![aug_json.clone(), base_json.clone()],
+            &open_out,
+            cells(f.scenes.len()) * 1.5 + 5.0,
+        ));
         let task_out = dir.join("trials").join(format!("task-{}", f.name));
         let mut args = vec![
             s("trials"),
@@ -244,42 +237,42 @@ fn all_steps(options: &ReproduceOptions) -> Vec<Step> {
             f.task_scenes.join(","),
         ];
         args.extend(trial_common(z.n, &task_out));
-        steps.push(Step {
-            name: format!("trials-task-{}", f.name),
-            group: "trials",
+        steps.push(trials_step(
+            format!("trials-task-{}", f.name),
+            "trials",
             args,
-            inputs: vec![aug_pt.clone(), base_pt, aug_json.clone(), base_json],
-            outputs: vec![task_out.join("summary.json")],
-            expected_s: cells(f.task_scenes.len()) * 10.0 + 15.0,
-        });
+            vec![aug_pt.clone(), base_pt, aug_json.clone(), base_json],
+            &task_out,
+            cells(f.task_scenes.len()) * 10.0 + 15.0,
+        ));
         // The report's clips: trial 0 of each augmented full-task cell again, with the
         // third-person view recorded (the report checks it against the table's trial 0).
         let clips_out = trials_dir(dir, "clips", f.name);
         let mut args = vec![s("trials"), s("task"), s("--model"), path(&aug_pt), s("--policy"), path(&aug_json), s("--scene"), f.task_scenes.join(",")];
         args.extend([s("--record-view"), s(CLIP_VIEW_EVERY)]);
         args.extend(trial_common(1, &clips_out));
-        steps.push(Step {
-            name: format!("clips-{}", f.name),
-            group: "report clips",
+        steps.push(trials_step(
+            format!("clips-{}", f.name),
+            "report clips",
             args,
-            inputs: vec![aug_pt.clone(), aug_json.clone()],
-            outputs: vec![clips_out.join("summary.json")],
-            expected_s: (f.task_scenes.len() as f64 / workers).ceil() * 25.0 + 5.0,
-        });
+            vec![aug_pt.clone(), aug_json.clone()],
+            &clips_out,
+            (f.task_scenes.len() as f64 / workers).ceil() * 25.0 + 5.0,
+        ));
         // The search row: the full task with the lock outside the first view (augmented only).
         if f.name == "locks" {
             let search_out = trials_dir(dir, "search", f.name);
             let aside: Vec<String> = f.scenes.iter().map(|m| format!("{m}:aside")).collect();
             let mut args = vec![s("trials"), s("task"), s("--model"), path(&aug_pt), s("--policy"), path(&aug_json), s("--scene"), aside.join(",")];
             args.extend(trial_common(z.n, &search_out));
-            steps.push(Step {
-                name: format!("trials-search-{}", f.name),
-                group: "trials",
+            steps.push(trials_step(
+                format!("trials-search-{}", f.name),
+                "trials",
                 args,
-                inputs: vec![aug_pt, aug_json],
-                outputs: vec![search_out.join("summary.json")],
-                expected_s: f64::from(z.n) * f.scenes.len() as f64 / workers * 25.0 + 15.0,
-            });
+                vec![aug_pt, aug_json],
+                &search_out,
+                f64::from(z.n) * f.scenes.len() as f64 / workers * 25.0 + 15.0,
+            ));
         }
     }
     steps.extend(demonstrators(options));
@@ -320,14 +313,7 @@ fn demonstrators(options: &ReproduceOptions) -> Vec<Step> {
         });
         for (method, kind) in [("augmented", "augmented"), ("demonstration", "baseline")] {
             let file = people.join(format!("lock1-person{person}-{kind}.json"));
-            steps.push(Step {
-                name: format!("policy-lock1-person{person}-{method}"),
-                group: "demonstrators",
-                args: vec![s("augment"), s("contact"), s("--demo"), path(&demo), s("--method"), s(method), s("--out"), path(&file), s("--force")],
-                inputs: vec![demo.clone()],
-                outputs: vec![file.clone()],
-                expected_s: 5.0,
-            });
+            steps.push(policy_step(format!("policy-lock1-person{person}-{method}"), "demonstrators", &demo, method, &file));
             policies.push(file);
         }
     }
@@ -342,15 +328,19 @@ fn demonstrators(options: &ReproduceOptions) -> Vec<Step> {
         args.extend([s("--ray"), r.clone()]);
     }
     let trials = policies.len() as f64 * 3.0 * f64::from(z.demonstrator_n);
-    steps.push(Step {
-        name: "trials-open-demonstrators".into(),
-        group: "demonstrators",
-        args,
-        inputs: policies,
-        outputs: vec![out.join("summary.json")],
-        expected_s: trials * 1.5 / options.workers.max(1) as f64 + 5.0,
-    });
+    steps.push(trials_step("trials-open-demonstrators".into(), "demonstrators", args, policies, &out, trials * 1.5 / options.workers.max(1) as f64 + 5.0));
     steps
+}
+
+/// A step that augments `demo`'s contact with `method` into the policy `file`.
+fn policy_step(name: String, group: &'static str, demo: &Path, method: &str, file: &Path) -> Step {
+    let args = vec![s("augment"), s("contact"), s("--demo"), path(demo), s("--method"), s(method), s("--out"), path(file), s("--force")];
+    Step { name, group, args, inputs: vec![demo.to_path_buf()], outputs: vec![file.to_path_buf()], expected_s: 5.0 }
+}
+
+/// A step that runs trials into `out` (done once its `summary.json` is there).
+fn trials_step(name: String, group: &'static str, args: Vec<String>, inputs: Vec<PathBuf>, out: &Path, expected_s: f64) -> Step {
+    Step { name, group, args, inputs, outputs: vec![out.join("summary.json")], expected_s }
 }
 
 /// Where a family's trial run of `row` (`grasp`, `open`, `task`) writes.

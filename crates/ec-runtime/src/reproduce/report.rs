@@ -274,6 +274,7 @@ fn pictures(report: &mut Report, dir: &Path, out: &Path, cells: &RowCells) -> an
     };
     let families = [("locks", ["lock1", "lock2", "lock3"].as_slice()), ("drawers", ["drawer1", "drawer2"].as_slice())];
     for (family, mechanisms) in families {
+        let (clip_runs, task_runs) = (read_results(&trials_dir(dir, "clips", family)), read_results(&trials_dir(dir, "task", family)));
         for m in mechanisms {
             // Force and progress: one augmented and one baseline opening.
             if let (Some(a), Some(b)) = (first("open", family, "augmented", m), first("open", family, "demonstration", m)) {
@@ -322,7 +323,7 @@ fn pictures(report: &mut Report, dir: &Path, out: &Path, cells: &RowCells) -> an
             // A full-task clip: trial 0 again with the third-person view (the clips step), else
             // the table's first recording, its wrist view only.
             let file = out.join(format!("task-{m}.gif"));
-            if let Some((recording, caption)) = task_clip(dir, family, m) {
+            if let Some((recording, caption)) = task_clip(&clip_runs, &task_runs, m) {
                 if clip(&recording, &file) {
                     report.pictures.push((caption, file));
                 }
@@ -342,12 +343,10 @@ fn pictures(report: &mut Report, dir: &Path, out: &Path, cells: &RowCells) -> an
 /// The clips step's rerun of `mechanism`'s augmented full-task trial 0 (recorded with the
 /// third-person view): its recording and a caption that says whether the rerun matched the
 /// table's trial 0 (outcome and state digest: the same seed must give the same trial).
-fn task_clip(dir: &Path, family: &str, mechanism: &str) -> Option<(String, String)> {
-    let rerun =
-        read_results(&trials_dir(dir, "clips", family)).into_iter().find(|r| r.method == "augmented" && crate::trials::mechanism_of(&r.scene) == mechanism)?;
+fn task_clip(clip_runs: &[TrialResult], task_runs: &[TrialResult], mechanism: &str) -> Option<(String, String)> {
+    let rerun = clip_runs.iter().find(|r| r.method == "augmented" && crate::trials::mechanism_of(&r.scene) == mechanism)?;
     let recording = rerun.recording.clone()?;
-    let table =
-        read_results(&trials_dir(dir, "task", family)).into_iter().find(|r| r.policy == rerun.policy && r.scene == rerun.scene && r.index == rerun.index);
+    let table = task_runs.iter().find(|r| r.policy == rerun.policy && r.scene == rerun.scene && r.index == rerun.index);
     let outcome =
         |r: &TrialResult| format!("{}{}", format!("{:?}", r.outcome).to_lowercase(), r.reason.as_ref().map(|x| format!(" ({x})")).unwrap_or_default());
     let check = match &table {
@@ -360,7 +359,7 @@ fn task_clip(dir: &Path, family: &str, mechanism: &str) -> Option<(String, Strin
     let caption = format!(
         "Full task {mechanism} (augmented), trial {}: {}; wrist camera with its detections (left) and the scene (right); {check}",
         rerun.index,
-        outcome(&rerun)
+        outcome(rerun)
     );
     Some((recording, caption))
 }
