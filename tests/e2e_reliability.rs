@@ -127,15 +127,35 @@ fn a_scene_or_policy_named_twice_runs_once_and_a_busy_output_folder_is_refused()
 }
 
 fn sigint_after(args: &[&str], after: std::time::Duration) -> std::process::Output {
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_ec"))
+    sigint_when(args, || true, after)
+}
+
+/// Runs `ec args`, sends SIGINT once `ready()` holds and `after` has passed since then.
+fn sigint_when(args: &[&str], ready: impl Fn() -> bool, after: std::time::Duration) -> std::process::Output {
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ec"))
         .args(args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
+    let start = std::time::Instant::now();
+    while !ready() {
+        assert!(child.try_wait().unwrap().is_none(), "ec {args:?} ended before it was ready to interrupt");
+        assert!(start.elapsed() < std::time::Duration::from_secs(60), "ec {args:?} never got ready to interrupt");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
     std::thread::sleep(after);
     unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
     child.wait_with_output().unwrap()
+}
+
+/// Whether a recording of `path` is being written (its `.partial` file exists).
+fn recording_started(path: &Path) -> bool {
+    let name = path.file_name().unwrap().to_string_lossy().into_owned();
+    std::fs::read_dir(path.parent().unwrap()).unwrap().flatten().any(|e| {
+        let f = e.file_name().to_string_lossy().into_owned();
+        f.starts_with(&name) && f.ends_with(".partial")
+    })
 }
 
 #[test]
@@ -151,8 +171,10 @@ fn force_never_loses_the_old_file_when_the_new_run_fails_or_is_interrupted() {
     // An unknown scene, forced: refused, the old pair stays.
     assert_error_last_line(&ec(&["demo", "record", "--scene", "kitchen", "--out", s(&demo), "--force"]), &["kitchen"]);
     unchanged();
-    // Interrupted halfway through a forced recording: the old pair stays.
-    let out = sigint_after(&["demo", "record", "--scene", "lock2", "--out", s(&demo), "--force"], std::time::Duration::from_millis(2500));
+    // Interrupted halfway through a forced recording (a demonstration takes ~2 s once it
+    // records): the old pair stays.
+    let args = ["demo", "record", "--scene", "lock2", "--out", s(&demo), "--force"];
+    let out = sigint_when(&args, || recording_started(&demo), std::time::Duration::from_millis(300));
     assert_eq!(out.status.code(), Some(130), "{}", String::from_utf8_lossy(&out.stderr));
     unchanged();
     // A policy replaced by a failing augmentation stays too.
