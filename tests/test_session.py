@@ -118,7 +118,8 @@ def interrupted_session(arguments: str, ready) -> tuple[str, str]:
 def test_ctrl_c_stops_a_session_without_a_recording_at_once():
     def sidecar_running(proc):
         deadline = time.time() + 60
-        while not children(proc.pid) and time.time() < deadline:
+        while not children(proc.pid):
+            assert time.time() < deadline and proc.poll() is None, "no sidecar started"
             time.sleep(0.1)
         time.sleep(1.0)
 
@@ -128,11 +129,15 @@ def test_ctrl_c_stops_a_session_without_a_recording_at_once():
 
 
 def children(pid: int) -> list[int]:
-    try:
-        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
-    except FileNotFoundError:
-        return []
-    return [int(p) for p in text.split()]
+    """The children of every thread of `pid` (`run_session` starts its sidecar from a worker
+    thread, so the main thread's list alone is empty)."""
+    found = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            found += [int(p) for p in (task / "children").read_text().split()]
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+    return found
 
 
 def gone(pid: int) -> bool:
