@@ -390,7 +390,7 @@ fn checked_chunk(header: mcap::records::ChunkHeader, data: &[u8]) -> Result<(mca
             unpacked.into()
         }
         // Other compressions (lz4) are left to the mcap crate, which checks their CRC itself.
-        _ => return Ok((header, data.to_vec().into())),
+        _ => return Ok((header, data.into())),
     };
     if header.uncompressed_crc != 0 && crc32fast::hash(&records) != header.uncompressed_crc {
         return Err(format!("CRC mismatch (stored {:08x}, computed {:08x})", header.uncompressed_crc, crc32fast::hash(&records)));

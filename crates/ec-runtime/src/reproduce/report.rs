@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use super::html::{html, relative, Report};
 use super::plan::{trials_dir, ReproduceOptions};
 use super::steps::{Ledger, Step};
-use crate::trials::{wilson, TrialResult};
+use crate::trials::{read_results, wilson, TrialResult};
 
 /// The paper's Table I (10 trials per lock); the drawer section reports 10/10 on both drawers.
 const PAPER: &[(&str, &str, [Option<u32>; 3])] = &[
@@ -40,22 +40,6 @@ struct CellTrials {
     /// A recording of a success and of a failure.
     success_recording: Option<String>,
     peak_force: f64,
-}
-
-fn read_results(dir: &Path) -> Vec<TrialResult> {
-    let mut out = Vec::new();
-    let Ok(policies) = std::fs::read_dir(dir.join("results")) else { return out };
-    for policy in policies.flatten() {
-        for scene in std::fs::read_dir(policy.path()).into_iter().flatten().flatten() {
-            for file in std::fs::read_dir(scene.path()).into_iter().flatten().flatten() {
-                if let Some(r) = std::fs::read_to_string(file.path()).ok().and_then(|t| serde_json::from_str::<TrialResult>(&t).ok()) {
-                    out.push(r);
-                }
-            }
-        }
-    }
-    out.sort_by(|a, b| (&a.method, &a.scene, a.index).cmp(&(&b.method, &b.scene, b.index)));
-    out
 }
 
 /// Results by (method, scene) of the current policies of a run (its summary names them).

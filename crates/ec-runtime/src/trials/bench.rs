@@ -104,25 +104,9 @@ pub struct Throughput {
 }
 
 /// The shortest sidecar start among `out`'s trial results (s): until then no worker runs a trial.
-fn first_sidecar_start_s(out: &Path) -> anyhow::Result<f64> {
-    let mut shortest = f64::INFINITY;
-    let mut pending = vec![out.join("results")];
-    while let Some(dir) = pending.pop() {
-        for entry in std::fs::read_dir(&dir).with_context(|| format!("cannot list {}", dir.display()))? {
-            let path = entry?.path();
-            if path.is_dir() {
-                pending.push(path);
-            } else if path.extension().is_some_and(|e| e == "json") {
-                let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
-                let result: TrialResult = serde_json::from_str(&text).with_context(|| format!("{}: not a trial result", path.display()))?;
-                let start = result.timing.map_or(0.0, |t| t.sidecar.start_s);
-                if start > 0.0 {
-                    shortest = shortest.min(start);
-                }
-            }
-        }
-    }
-    Ok(if shortest.is_finite() { shortest } else { 0.0 })
+fn first_sidecar_start_s(out: &Path) -> f64 {
+    let starts = super::types::read_results(out).into_iter().filter_map(|r| r.timing).map(|t| t.sidecar.start_s).filter(|&s| s > 0.0);
+    starts.reduce(f64::min).unwrap_or(0.0)
 }
 
 fn options(kind: &BenchKind, trials: u32, workers: usize, out: PathBuf) -> TrialsOptions {
@@ -192,7 +176,7 @@ pub fn bench(kinds: &[BenchKind], trials: u32, worker_counts: &[usize], pin_work
             let dir = out.join(format!("{name}-{workers}w"));
             let report = run_trials(&TrialsOptions { pin_workers, ..options(kind, trials, workers, dir.clone()) })?;
             let with_start = f64::from(trials) / report.wall_s;
-            let rate = f64::from(trials) / (report.wall_s - first_sidecar_start_s(&dir)?).max(1e-9);
+            let rate = f64::from(trials) / (report.wall_s - first_sidecar_start_s(&dir)).max(1e-9);
             let (one, one_with_start) = throughput.first().map_or((rate, with_start), |t: &Throughput| (t.trials_per_s, t.trials_per_s_with_start));
             throughput.push(Throughput {
                 workers,

@@ -35,6 +35,7 @@ pub use grasp::{grasp_params, GraspParamsError};
 pub use queue::{run_trials, TrialsReport};
 pub use table::{csv, markdown, wilson, Cell};
 pub use task::TOPIC_POLICY_STEP;
+pub(crate) use types::read_results;
 pub(crate) use types::write_atomic as write_file_atomic;
 pub use types::{
     available_mechanisms, mechanism_kind, mechanism_of, mechanisms_dir, scene_seed, Experiment, GraspDetails, TrialResult, TrialsError, TrialsOptions,

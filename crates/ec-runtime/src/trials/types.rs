@@ -314,6 +314,23 @@ pub(crate) fn write_atomic(path: &Path, text: &str) -> std::io::Result<()> {
     written
 }
 
+/// Every trial result a run wrote under `dir` (unreadable files left out), by method, scene and index.
+pub(crate) fn read_results(dir: &Path) -> Vec<TrialResult> {
+    let mut out = Vec::new();
+    let Ok(policies) = std::fs::read_dir(dir.join("results")) else { return out };
+    for policy in policies.flatten() {
+        for scene in std::fs::read_dir(policy.path()).into_iter().flatten().flatten() {
+            for file in std::fs::read_dir(scene.path()).into_iter().flatten().flatten() {
+                if let Some(r) = std::fs::read_to_string(file.path()).ok().and_then(|t| serde_json::from_str::<TrialResult>(&t).ok()) {
+                    out.push(r);
+                }
+            }
+        }
+    }
+    out.sort_by(|a, b| (&a.method, &a.scene, a.index).cmp(&(&b.method, &b.scene, b.index)));
+    out
+}
+
 pub(crate) fn result_path(out: &Path, policy_id: &str, scene: &str, index: u32) -> PathBuf {
     out.join("results").join(policy_id).join(scene.replace(':', "_")).join(format!("trial-{index:03}.json"))
 }
