@@ -20,8 +20,12 @@ use crate::segment::Segment;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ContactParams {
-    /// Force of a linear hypothesis and of a step's regulated force (N).
+    /// Force of a linear hypothesis (N): it must move a free direction clearly within a test.
     pub force_n: f64,
+    /// A written step's regulated linear force (N): it only has to keep the hand against the
+    /// constraint. Half the test's force halved the chatter against channel walls and the push at
+    /// stops (ARCHITECTURE.md, "Contact chatter").
+    pub step_force_n: f64,
     /// Torque of an angular hypothesis (N·m).
     pub torque_nm: f64,
     /// Speed of a linear (m/s) and an angular (rad/s) step.
@@ -48,6 +52,7 @@ impl Default for ContactParams {
     fn default() -> Self {
         Self {
             force_n: 5.0,
+            step_force_n: 2.5,
             torque_nm: 1.0,
             speed: 0.02,
             angular_speed: 0.4,
@@ -144,7 +149,7 @@ fn step_for(segment: &Segment, force: Option<Direction>, frame: &Isometry3<f64>,
     let linear = segment.motion.is_linear();
     let margin = if linear { params.length_margin_m } else { params.length_margin_rad };
     let magnitude = match &force {
-        Some(f) if f.is_linear() => params.force_n,
+        Some(f) if f.is_linear() => params.step_force_n,
         Some(_) => params.torque_nm,
         None => 0.0,
     };

@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use crate::cartesian::{EeCommand, EeState};
 use crate::control_loop::{Control, Controller};
 use crate::events::{displacement_along, Event, EventMonitor, EventThresholds, MonitorInput};
-use crate::gentle::{ChatterGovernor, GentleParams, StopRamp};
+use crate::gentle::{ChatterGovernor, ContactWatch, GentleParams, StopRamp};
 use crate::limits::{within, LimitError, RUNTIME_LIMITS};
 
 /// A direction of motion or force: linear (translation / force) or angular (rotation / torque
@@ -104,7 +104,7 @@ pub struct AdaptiveGains {
     pub beta_rot: f64,
     pub gamma_rot: f64,
     /// How far the set point may lead the hand along the motion (m, rad): with the impedance's
-    /// stiffness this bounds the push at the end of travel (1500 N/m × 6 mm = 9 N; 80 N·m/rad ×
+    /// stiffness this bounds the push at the end of travel (1500 N/m × 4 mm = 6 N; 80 N·m/rad ×
     /// 0.035 rad = 2.8 N·m).
     pub max_lead_m: f64,
     pub max_lead_rad: f64,
@@ -131,7 +131,7 @@ impl Default for AdaptiveGains {
             alpha_rot: 0.3,
             beta_rot: 0.2,
             gamma_rot: 20.0,
-            max_lead_m: 0.006,
+            max_lead_m: 0.004,
             max_lead_rad: 0.035,
             max_offset_m: 0.012,
             max_offset_rad: 0.25,
@@ -161,11 +161,14 @@ pub const MAX_GAINS: AdaptiveGains = AdaptiveGains {
         min_speed_fraction: 1.0,
         slow_down_rate: 100.0,
         speed_up_rate: 100.0,
+        govern_after_s: 2.0,
         stop_ramp_s: 2.0,
         stop_fraction: 1.0,
         stop_speed_fraction: 1.0,
         stop_after_s: 1.0,
         stop_lead_fraction: 1.0,
+        approach_fraction: 1.0,
+        lost_contact_motion_fraction: 1.0,
     },
 };
 
@@ -188,11 +191,14 @@ impl AdaptiveGains {
             ("gentle.min_speed_fraction", self.gentle.min_speed_fraction, b.gentle.min_speed_fraction, "of the speed"),
             ("gentle.slow_down_rate", self.gentle.slow_down_rate, b.gentle.slow_down_rate, "1/s"),
             ("gentle.speed_up_rate", self.gentle.speed_up_rate, b.gentle.speed_up_rate, "1/s"),
+            ("gentle.govern_after_s", self.gentle.govern_after_s, b.gentle.govern_after_s, "s"),
             ("gentle.stop_ramp_s", self.gentle.stop_ramp_s, b.gentle.stop_ramp_s, "s"),
             ("gentle.stop_fraction", self.gentle.stop_fraction, b.gentle.stop_fraction, "of the force"),
             ("gentle.stop_speed_fraction", self.gentle.stop_speed_fraction, b.gentle.stop_speed_fraction, "of the speed"),
             ("gentle.stop_after_s", self.gentle.stop_after_s, b.gentle.stop_after_s, "s"),
             ("gentle.stop_lead_fraction", self.gentle.stop_lead_fraction, b.gentle.stop_lead_fraction, "of the lead"),
+            ("gentle.approach_fraction", self.gentle.approach_fraction, b.gentle.approach_fraction, "of the speed bound"),
+            ("gentle.lost_contact_motion_fraction", self.gentle.lost_contact_motion_fraction, b.gentle.lost_contact_motion_fraction, "of the speed"),
         ] {
             within(name, value, max, unit, true)?;
         }
@@ -233,6 +239,7 @@ pub struct AdaptiveCompliant {
     monitor: EventMonitor,
     governor: ChatterGovernor,
     ramp: StopRamp,
+    contact: ContactWatch,
     /// The speed this period (the task's, slowed by the governor) and the motion's time at the
     /// task's speed (s): the duration limit counts that, so a slowed motion may cover its length.
     speed: f64,
@@ -254,6 +261,7 @@ impl AdaptiveCompliant {
             monitor,
             governor: ChatterGovernor::new(gains.gentle),
             ramp: StopRamp::new(gains.gentle),
+            contact: ContactWatch::new(gains.gentle),
             speed: task.speed,
             nominal_time: 0.0,
         }
@@ -298,6 +306,7 @@ impl AdaptiveCompliant {
         // The runtime bounds how fast the force loop moves the set point: the speed at which the
         // hand meets a wall or a stop, whatever force the task asks for.
         let bound = if linear { RUNTIME_LIMITS.force_loop_speed } else { RUNTIME_LIMITS.force_loop_angular_speed };
+        let bound = if self.task.force.is_some_and(|f| f.is_linear() == linear) { bound * self.contact.approach_fraction() } else { bound };
         let v_f = if v_f.norm() > bound { v_f * (bound / v_f.norm()) } else { v_f };
         let mut v_ref = -v_f;
         if self.task.motion.is_some_and(|m| m.is_linear() == linear) {
@@ -311,6 +320,10 @@ impl AdaptiveCompliant {
         v_ref
     }
 }
+
+/// The speed along the regulated force (m/s, rad/s) above which the hand goes with it.
+const GIVING_WAY_M_S: f64 = 0.005;
+const GIVING_WAY_RAD_S: f64 = 0.05;
 
 /// The force direction whose giving way is a constraint change: across the motion when both are
 /// of one kind (motion along the force is just the motion), none when hardly any is left.
@@ -335,13 +348,38 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
         let task = self.task;
         let g = self.gains;
         let linear_motion = task.motion.filter(|m| m.is_linear());
+
+        // The regulated force lives across the motion: a component along it would only push the
+        // motion on.
+        let keep = self.ramp.fraction();
+        let mut desired = task.force.map_or_else(Vector6::zeros, |f| f.wrench(task.force_magnitude));
+        if let Some(m) = task.motion {
+            let block = if m.is_linear() { 0 } else { 3 };
+            let along = m.vector() * desired.fixed_rows::<3>(block).dot(&m.vector());
+            let across = desired.fixed_rows::<3>(block) - along;
+            desired.fixed_rows_mut::<3>(block).copy_from(&across);
+        }
+        desired *= keep;
+        // Out of contact across the motion (the wall it pressed gave way: a junction, a notch),
+        // the motion slows and its lead shrinks, so the force carries the hand across before the
+        // motion carries it past, and the set point follows slowly, so the hand lands softly.
+        let magnitude_squared = desired.norm_squared();
+        let (measured, giving_way) = if magnitude_squared > 1e-12 {
+            let along_force = state.twist.dot(&desired) / magnitude_squared.sqrt();
+            let moving = if task.force.is_some_and(|f| f.is_linear()) { GIVING_WAY_M_S } else { GIVING_WAY_RAD_S };
+            (state.applied.dot(&desired) / magnitude_squared, along_force > moving)
+        } else {
+            (1.0, false)
+        };
+        self.contact.update(measured, giving_way, dt);
+        let contact = self.contact.motion_fraction();
+
         // Linear motions only: a drawer handle's turn chattered as much at a fifth of its speed.
         // Not while the step starts (its force builds up and the stall window needs the speed).
-        let governed = linear_motion.is_some() && self.nominal_time >= task.thresholds.settle_s + task.thresholds.stall_window_s;
-        let fraction = if governed { self.governor.update(state.applied.fixed_rows::<3>(0).norm(), dt) } else { 1.0 };
+        let governed = linear_motion.is_some() && self.nominal_time >= g.gentle.govern_after_s;
+        let fraction = contact * if governed { self.governor.update(state.applied.fixed_rows::<3>(0).norm(), dt) } else { 1.0 };
         self.speed = task.speed * fraction;
         self.nominal_time += fraction * dt;
-        let keep = self.ramp.fraction();
 
         // Events first: a controller that stops sends nothing more.
         let motion = task.motion.map(|m| (m.is_linear(), self.estimate, self.speed));
@@ -365,16 +403,6 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
             }
         }
 
-        // The regulated force lives across the motion: a component along it would only push the
-        // motion on.
-        let mut desired = task.force.map_or_else(Vector6::zeros, |f| f.wrench(task.force_magnitude));
-        if let Some(m) = task.motion {
-            let block = if m.is_linear() { 0 } else { 3 };
-            let along = m.vector() * desired.fixed_rows::<3>(block).dot(&m.vector());
-            let across = desired.fixed_rows::<3>(block) - along;
-            desired.fixed_rows_mut::<3>(block).copy_from(&across);
-        }
-        desired *= keep;
         let error = state.applied - desired;
         let angular_motion = task.motion.filter(|m| !m.is_linear());
         let linear_force = task.force.is_some_and(|f| f.is_linear());
@@ -398,10 +426,6 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
             None => (Vector3::zeros(), offset),
         };
         let lead = along.dot(&self.estimate);
-        let max_lead = g.max_lead_m * keep;
-        // A stop: the lead at its bound and the hand hardly moving along the motion (a slow
-        // drawer under friction also saturates the lead, and must not lose its push).
-        // A stop: the hand hardly moving along the motion once the step is under way.
         // A stop: the hand still along the motion under the full lead's push, once the step is
         // under way; it lasts until the hand moves again.
         let under_way = self.nominal_time >= g.gentle.stop_after_s;
@@ -411,6 +435,7 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
             (under_way && v < gs.stop_speed_fraction * speed && lead_fraction >= gs.stop_lead_fraction, v > 3.0 * gs.stop_speed_fraction * speed)
         };
         let (mut stopped, mut moving) = if linear_motion.is_some() { stop_of(0, &self.estimate, lead / g.max_lead_m) } else { (false, false) };
+        let max_lead = g.max_lead_m * keep * contact;
         let along = if lead > max_lead {
             // Blocked: no feed-forward velocity either, or damping would push on.
             twist.fixed_rows_mut::<3>(0).fill(0.0);
@@ -439,10 +464,10 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
             let axis = angular_motion.map(|_| self.estimate);
             let along = axis.map_or(0.0, |a| offset.dot(&a));
             let across = axis.map_or(offset, |a| offset - a * along);
-            let max_lead = g.max_lead_rad * keep;
             if angular_motion.is_some() {
                 (stopped, moving) = stop_of(3, &self.estimate, along / g.max_lead_rad);
             }
+            let max_lead = g.max_lead_rad * keep * if angular_motion.is_some() { contact } else { 1.0 };
             if along > max_lead {
                 twist.fixed_rows_mut::<3>(3).fill(0.0);
             }

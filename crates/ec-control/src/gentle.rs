@@ -1,5 +1,5 @@
-//! Gentle contact for the adaptive controller: a speed governor against wall chatter and a force
-//! ramp-down at stops.
+//! Gentle contact for the adaptive controller: a speed governor against wall chatter, a soft
+//! approach where contact is lost, and a force ramp-down at stops.
 //!
 //! Measured on the simulated locks (ARCHITECTURE.md, "Contact chatter"): while the pin slides
 //! along a channel wall at 20 mm/s the wrist force jumps between ~2 and ~17 N at 140–330 Hz, with
@@ -11,6 +11,13 @@
 //! high-frequency part is above a level and speeds it up again when it is quiet; free motion and
 //! smooth walls keep the full speed.
 //!
+//! Where the wall a step pressed against gives way (a pin passing its junction, a pin over its
+//! notch), the force fed forward accelerated the hand and the motion carried it on: a lock 3 pin
+//! lifted past its junction after a visual grasp, and a lock 1 pin hit the notch floor at 38 mm/s
+//! (a 20 N filtered peak). [`ContactWatch`] sees the measured force along the regulated one fall
+//! under half of it; then the motion slows (with its lead bound) and the force loop moves its set
+//! point slower, so the force carries the hand across and it lands softly.
+//!
 //! At a stop (the end of travel, a pin at the bottom of its notch) the set point's lead saturates
 //! and the hand pushes with the lead's force plus the regulated one until the stall event fires
 //! 0.3–0.6 s later. [`StopRamp`] ramps both down while the hand is blocked.
@@ -19,7 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::events::LowPass;
 
-/// Parameters of [`ChatterGovernor`] and [`StopRamp`] (part of [`crate::AdaptiveGains`]).
+/// Parameters of [`ChatterGovernor`], [`ContactWatch`] and [`StopRamp`] (part of [`crate::AdaptiveGains`]).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GentleParams {
@@ -31,6 +38,8 @@ pub struct GentleParams {
     /// How fast the speed fraction falls while chattering and rises while quiet (1/s).
     pub slow_down_rate: f64,
     pub speed_up_rate: f64,
+    /// The governor acts from this long into a step (s of motion at the commanded speed).
+    pub govern_after_s: f64,
     /// Blocked this long (s) along the motion, the lead and the regulated force are down to
     /// `stop_fraction` of theirs (0 s: no ramp).
     pub stop_ramp_s: f64,
@@ -42,23 +51,33 @@ pub struct GentleParams {
     pub stop_after_s: f64,
     /// … and the set point's lead at least this fraction of its bound (the push built up).
     pub stop_lead_fraction: f64,
+    /// While the force measured along the regulated one is under half of it (out of contact),
+    /// the force loop moves the set point at most this fraction of its speed bound …
+    pub approach_fraction: f64,
+    /// … and the motion moves at this fraction of its speed, with its lead bound as much.
+    pub lost_contact_motion_fraction: f64,
 }
 
 impl Default for GentleParams {
-    /// Chosen on the Open and full-task tables (ARCHITECTURE.md, "Contact chatter"): the ramp is
-    /// off, because ramping down while the hand is still took away the push a lift after a
-    /// visual grasp needed to break away (lock 2's full task 8/10 with it, 10/10 without).
+    /// Chosen on the Open and full-task tables (ARCHITECTURE.md, "Contact chatter"): governing
+    /// from 0.3 s at 0.8 N, 20/s, took the locks' raw std from 1.6–2.6 N to 1.1–1.3; the soft
+    /// approach took lock 1's peak from 20 to 8 N. The ramp is off, because ramping down while
+    /// the hand is still took away the push a lift after a visual grasp needed to break away
+    /// (lock 2's full task 8/10 with it, 10/10 without).
     fn default() -> Self {
         Self {
-            chatter_n: 1.5,
+            chatter_n: 0.8,
             min_speed_fraction: 0.2,
-            slow_down_rate: 4.0,
+            slow_down_rate: 20.0,
             speed_up_rate: 0.5,
+            govern_after_s: 0.3,
             stop_ramp_s: 0.0,
             stop_fraction: 0.2,
             stop_speed_fraction: 0.1,
             stop_after_s: 0.1,
             stop_lead_fraction: 0.3,
+            approach_fraction: 0.33,
+            lost_contact_motion_fraction: 0.2,
         }
     }
 }
@@ -134,6 +153,52 @@ impl StopRamp {
     }
 }
 
+/// Whether the force measured along the regulated one holds up: out of contact, the force loop's
+/// set point and the motion slow down; see the module docs.
+#[derive(Debug, Clone)]
+pub struct ContactWatch {
+    params: GentleParams,
+    measured: LowPass<f64>,
+    out_of_contact: bool,
+}
+
+impl ContactWatch {
+    pub fn new(params: GentleParams) -> Self {
+        Self { params, measured: LowPass::new(SMOOTH_S), out_of_contact: false }
+    }
+
+    /// One period: the force measured along the regulated one as a fraction of it (1 with none
+    /// regulated), whether the hand moves along the regulated force, and the period (s). Out of
+    /// contact is both: the wall gave way and the hand goes with the force (a loose drawer handle
+    /// pressed down does not move, and keeps its motion).
+    pub fn update(&mut self, measured_fraction: f64, giving_way: bool, dt: f64) {
+        self.out_of_contact = self.measured.update(measured_fraction, dt) < 0.5 && giving_way;
+    }
+
+    pub fn out_of_contact(&self) -> bool {
+        self.out_of_contact
+    }
+
+    /// The fraction of the force loop's speed bound to move the set point at.
+    pub fn approach_fraction(&self) -> f64 {
+        if self.out_of_contact {
+            self.params.approach_fraction.clamp(0.05, 1.0)
+        } else {
+            1.0
+        }
+    }
+
+    /// The fraction of the motion's speed and of its lead bound to keep (never 0: a step that
+    /// never regains contact still ends by its events or its duration).
+    pub fn motion_fraction(&self) -> f64 {
+        if self.out_of_contact {
+            self.params.lost_contact_motion_fraction.clamp(0.05, 1.0)
+        } else {
+            1.0
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -181,5 +246,34 @@ mod tests {
             r.update(false, true, 0.001);
         }
         assert!((r.fraction() - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn contact_is_lost_when_the_force_falls_and_the_hand_goes_with_it() {
+        let mut w = ContactWatch::new(GentleParams::default());
+        let dt = 0.001;
+        // Pressing with the full force: in contact.
+        for _ in 0..100 {
+            w.update(1.0, false, dt);
+        }
+        assert!(!w.out_of_contact() && w.motion_fraction() == 1.0 && w.approach_fraction() == 1.0);
+        // No force, but the hand does not move along it (a loose handle): still in contact.
+        for _ in 0..100 {
+            w.update(0.0, false, dt);
+        }
+        assert!(!w.out_of_contact());
+        // No force and the hand goes with it (the wall gave way): out of contact once the
+        // filtered force is under half.
+        w.update(1.0, true, dt);
+        for _ in 0..100 {
+            w.update(0.0, true, dt);
+        }
+        assert!(w.out_of_contact());
+        assert!((w.motion_fraction() - 0.2).abs() < 1e-12 && (w.approach_fraction() - 0.33).abs() < 1e-12);
+        // Pressing again: back in contact.
+        for _ in 0..100 {
+            w.update(1.0, true, dt);
+        }
+        assert!(!w.out_of_contact());
     }
 }

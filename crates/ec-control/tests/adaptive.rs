@@ -1,5 +1,6 @@
 //! The adaptive compliant controller and its events on the pure-Rust test plants.
 
+use ec_control::gentle::GentleParams;
 use ec_control::testing::{PassageGeometry, PassagePlant, PrismaticPlant, RevolutePlant};
 use ec_control::{run_quiet, AdaptiveCompliant, AdaptiveGains, AdaptiveTask, Direction, Event, EventThresholds, Plant, RunLimits};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
@@ -156,4 +157,30 @@ fn at_the_runtimes_gain_and_speed_bounds_the_controller_still_enters_the_passage
     assert_eq!(outcome.event, Event::Timeout);
     let applied = plant.state().applied.fixed_rows::<3>(0).dot(&along);
     assert!((applied - 0.8 * RUNTIME_LIMITS.force_n).abs() < 1.5, "regulated to {applied:.1} N");
+}
+
+/// A lift that starts just under the junction with a light force across (lock 3 after a visual
+/// grasp: the grasp's own lift took the pin there): `gentle` as given.
+fn lift_from_the_junction(gentle: GentleParams) -> PassagePlant {
+    let frame = Isometry3::from_parts(Translation3::new(0.55, -0.05, 0.1), UnitQuaternion::from_euler_angles(0.0, 0.0, 0.7));
+    let geometry = PassageGeometry { overshoot: 0.007, ..PassageGeometry::default() };
+    let mut plant = PassagePlant::new(frame, geometry);
+    plant.mass = 0.1;
+    plant.set_pin(0.0, geometry.lift - 0.001);
+    let up = frame.rotation * Vector3::z();
+    let across = frame.rotation * Vector3::x();
+    let gains = AdaptiveGains { gentle, ..AdaptiveGains::default() };
+    let mut controller =
+        AdaptiveCompliant::new(AdaptiveTask { max_length: 0.06, ..task(Some(Direction::linear(up)), 0.02, Some(Direction::linear(across)), 2.5) }, gains);
+    run_quiet(&mut plant, &mut controller, RunLimits::seconds(10.0, 0.001)).unwrap();
+    plant
+}
+
+#[test]
+fn where_the_wall_gives_way_the_force_carries_the_pin_across_before_the_lift_carries_it_past() {
+    let plant = lift_from_the_junction(GentleParams::default());
+    assert!(plant.in_channel() && !plant.overshot(), "pin at {:?}", plant.pin);
+    // Without the contact watch the same lift goes past the junction.
+    let plant = lift_from_the_junction(GentleParams { approach_fraction: 1.0, lost_contact_motion_fraction: 1.0, ..GentleParams::default() });
+    assert!(plant.overshot(), "pin at {:?}", plant.pin);
 }
