@@ -45,6 +45,9 @@ pub struct ContactParams {
     pub step_timeout_s: f64,
     /// Gravity direction, base frame.
     pub gravity: [f64; 3],
+    /// Grip while opening (N). A drawer handle squeezed at 40 N stuck and slipped in the pads as
+    /// it turned (one-tick 26 N spikes every 18 ms: raw std 4.4 N); at 10 N it turns with the
+    /// hand (1.5 N), and no lock or drawer lost its grasp (ARCHITECTURE.md, "Contact chatter").
     pub gripper_force: f64,
 }
 
@@ -65,7 +68,7 @@ impl Default for ContactParams {
             length_margin_rad: 0.3,
             step_timeout_s: 15.0,
             gravity: [0.0, 0.0, -1.0],
-            gripper_force: 40.0,
+            gripper_force: 10.0,
         }
     }
 }
