@@ -46,8 +46,9 @@ pub struct ContactParams {
     /// Gravity direction, base frame.
     pub gravity: [f64; 3],
     /// Grip while opening (N). A drawer handle squeezed at 40 N stuck and slipped in the pads as
-    /// it turned (one-tick 26 N spikes every 18 ms: raw std 4.4 N); at 10 N it turns with the
-    /// hand (1.5 N), and no lock or drawer lost its grasp (ARCHITECTURE.md, "Contact chatter").
+    /// it turned (one-tick 26 N spikes every 18 ms: raw std 4.4 N); at 20 N 1.8–2.6 N, at 10 N
+    /// 1.5 N, but at 10 N a heavier drawer (3 N of friction) stalled in 4 of 10 pulls
+    /// (ARCHITECTURE.md, "Contact chatter").
     pub gripper_force: f64,
 }
 
@@ -68,7 +69,7 @@ impl Default for ContactParams {
             length_margin_rad: 0.3,
             step_timeout_s: 15.0,
             gravity: [0.0, 0.0, -1.0],
-            gripper_force: 10.0,
+            gripper_force: 20.0,
         }
     }
 }

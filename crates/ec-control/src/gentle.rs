@@ -60,8 +60,8 @@ pub struct GentleParams {
 
 impl Default for GentleParams {
     /// Chosen on the Open and full-task tables (ARCHITECTURE.md, "Contact chatter"): governing
-    /// from 0.3 s at 0.8 N, 20/s, took the locks' raw std from 1.6–2.6 N to 1.1–1.3; the soft
-    /// approach took lock 1's peak from 20 to 8 N. The ramp is off, because ramping down while
+    /// from 0.45 s at 0.8 N, 20/s, took the locks' raw std from 1.6–2.6 N to 1.1–1.4 (from 0.3 s a
+    /// tighter lock's lift stalled); the contact watch took lock 1's peak from 20 to 8 N. The ramp is off, because ramping down while
     /// the hand is still took away the push a lift after a visual grasp needed to break away
     /// (lock 2's full task 8/10 with it, 10/10 without).
     fn default() -> Self {
@@ -70,7 +70,7 @@ impl Default for GentleParams {
             min_speed_fraction: 0.2,
             slow_down_rate: 20.0,
             speed_up_rate: 0.5,
-            govern_after_s: 0.3,
+            govern_after_s: 0.45,
             stop_ramp_s: 0.0,
             stop_fraction: 0.2,
             stop_speed_fraction: 0.1,
