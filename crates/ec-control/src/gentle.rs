@@ -60,10 +60,10 @@ pub struct GentleParams {
 
 impl Default for GentleParams {
     /// Chosen on the Open and full-task tables (ARCHITECTURE.md, "Contact chatter"): governing
-    /// from 0.45 s at 0.8 N, 20/s, took the locks' raw std from 1.6–2.6 N to 1.1–1.4 (from 0.3 s a
-    /// tighter lock's lift stalled); the contact watch took lock 1's peak from 20 to 8 N. The ramp is off, because ramping down while
-    /// the hand is still took away the push a lift after a visual grasp needed to break away
-    /// (lock 2's full task 8/10 with it, 10/10 without).
+    /// from 0.45 s at 0.8 N, 20/s, took the locks' raw std from 1.6–2.6 N to 1.1–1.4 (from 0.3 s
+    /// a tighter lock's lift stalled); the contact watch took lock 1's peak from 20 to 8 N. The
+    /// ramp is off, because ramping down while the hand is still took away the push a lift after
+    /// a visual grasp needed to break away (lock 2's full task 8/10 with it, 10/10 without).
     fn default() -> Self {
         Self {
             chatter_n: 0.8,
