@@ -172,6 +172,19 @@ fn step_for(segment: &Segment, force: Option<Direction>, frame: &Isometry3<f64>,
     }
 }
 
+/// Grip per newton of a step's regulated linear force: a harder push is held harder, as people
+/// couple grip to load. A 30 N push held at 20 N made the knob jerk in the fingers and the guard's
+/// filtered force overshoot to 34.3 N (40 N of grip: 30.8 N).
+const GRIP_PER_NEWTON: f64 = 4.0 / 3.0;
+
+/// The grip for a step: `gripper_force`, or more for a step that pushes harder.
+fn grip_for(step: &PolicyStep, gripper_force: f64) -> f64 {
+    match step.force {
+        Some(f) if f.is_linear() => gripper_force.max(GRIP_PER_NEWTON * step.force_magnitude),
+        _ => gripper_force,
+    }
+}
+
 /// The task of a policy step in the base frame, given the canonical grasp frame of this grasp.
 pub fn task_for(step: &PolicyStep, frame: &Isometry3<f64>, gripper_force: f64) -> AdaptiveTask {
     AdaptiveTask {
@@ -183,7 +196,7 @@ pub fn task_for(step: &PolicyStep, frame: &Isometry3<f64>, gripper_force: f64) -
         max_duration: step.max_duration,
         thresholds: step.thresholds,
         gripper_width: 0.0,
-        gripper_force,
+        gripper_force: grip_for(step, gripper_force),
     }
 }
 
@@ -418,4 +431,34 @@ where
     let dt = plant.dt();
     run(plant, &mut hold, RunLimits::seconds(final_hold_s + 1.0, dt), |p: &P, c: &EeCommand| observe(p, c, &Phase::Hold))?;
     Ok(Execution { completed: aborted_by.is_none(), steps: records, aborted_by })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_harder_push_is_held_harder() {
+        let mut step = PolicyStep {
+            controller: Policy::CONTROLLER.into(),
+            motion: Direction::Linear([0.0, 0.0, 1.0]),
+            speed: 0.02,
+            force: Some(Direction::Linear([1.0, 0.0, 0.0])),
+            force_magnitude: 2.5,
+            end_on: vec![Event::Stall],
+            thresholds: EventThresholds::default(),
+            max_length: 0.05,
+            max_duration: 10.0,
+            demonstrated_extent: 0.03,
+            fallback: false,
+        };
+        let grip = |step: &PolicyStep| task_for(step, &Isometry3::identity(), 20.0).gripper_force;
+        assert_eq!(grip(&step), 20.0);
+        step.force_magnitude = 30.0;
+        assert!((grip(&step) - 40.0).abs() < 1e-9);
+        // A torque is not a load on the grip's friction along the fingers' pads.
+        step.force = Some(Direction::Angular([1.0, 0.0, 0.0]));
+        step.force_magnitude = 3.0;
+        assert_eq!(grip(&step), 20.0);
+    }
 }
