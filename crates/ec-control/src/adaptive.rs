@@ -240,8 +240,9 @@ pub struct AdaptiveCompliant {
     governor: ChatterGovernor,
     ramp: StopRamp,
     contact: ContactWatch,
-    /// The speed this period (the task's, slowed by the governor) and the motion's time at the
-    /// task's speed (s): the duration limit counts that, so a slowed motion may cover its length.
+    /// The speed this period (the task's, slowed by the governor and the contact watch) and the
+    /// motion's time at the task's speed (s): the duration limit counts that, so a slowed motion
+    /// may cover its length.
     speed: f64,
     nominal_time: f64,
 }
@@ -374,8 +375,9 @@ impl Controller<EeState, EeCommand> for AdaptiveCompliant {
         self.contact.update(measured, giving_way, dt);
         let contact = self.contact.motion_fraction();
 
-        // Linear motions only: a drawer handle's turn chattered as much at a fifth of its speed.
-        // Not while the step starts (its force builds up and the stall window needs the speed).
+        // Linear motions only: a drawer handle's turn chattered as much at a fifth of its speed
+        // (its grip, not its speed, made it). Not while the step starts (its force builds up and
+        // the stall window needs the speed).
         let governed = linear_motion.is_some() && self.nominal_time >= g.gentle.govern_after_s;
         let fraction = contact * if governed { self.governor.update(state.applied.fixed_rows::<3>(0).norm(), dt) } else { 1.0 };
         self.speed = task.speed * fraction;
