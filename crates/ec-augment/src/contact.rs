@@ -414,7 +414,27 @@ pub fn execute<P>(plant: &mut P, policy: &Policy, gripper_force: f64, final_hold
 where
     P: EePlant,
 {
-    let frame = canonical_grasp_frame(&plant.state().pose);
+    execute_held(plant, policy, &Isometry3::identity(), gripper_force, final_hold_s, observe)
+}
+
+/// [`execute`] for a hand that holds the part by `held` (TCP frame) off the grasp the policy was
+/// demonstrated from: its directions are read in the canonical frame of `TCP · held⁻¹`. A bar
+/// held turned about the finger axis (the visual grasp's choice for the joints) still turns
+/// about its hinge and pulls along its drawer; read in the turned TCP's frame both tilt with the
+/// turn (up to 0.75 rad), and 6 of 20 drawer full tasks ended the handle's turn on a constraint
+/// change at 0.3 rad, the handle not released.
+pub fn execute_held<P>(
+    plant: &mut P,
+    policy: &Policy,
+    held: &Isometry3<f64>,
+    gripper_force: f64,
+    final_hold_s: f64,
+    observe: &mut Observer<P>,
+) -> RunResult<Execution, P::Error>
+where
+    P: EePlant,
+{
+    let frame = canonical_grasp_frame(&(plant.state().pose * held.inverse()));
     let mut records = Vec::new();
     let mut aborted_by = None;
     for (i, step) in policy.steps.iter().enumerate() {

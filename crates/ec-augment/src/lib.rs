@@ -17,8 +17,8 @@ pub mod policy;
 pub mod segment;
 pub mod vision;
 
-pub use contact::{augment_contact, baseline_policy, execute, ContactParams, DemoInfo, Execution, Phase};
+pub use contact::{augment_contact, baseline_policy, execute, execute_held, ContactParams, DemoInfo, Execution, Phase};
 pub use demonstrated_grasp::{take_demonstrated_grasp, DemonstratedGrasp, TakeGraspError};
 pub use demonstration::{DemoSample, Demonstration};
-pub use policy::{canonical_grasp_frame, Policy, PolicyError, PolicyKind, PolicyStep, POLICY_VERSION};
+pub use policy::{canonical_grasp_frame, PlannedMotion, Policy, PolicyError, PolicyKind, PolicyStep, POLICY_VERSION};
 pub use segment::{segment, Segment, SegmentError, SegmentationParams};

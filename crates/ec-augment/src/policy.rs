@@ -10,7 +10,7 @@ use std::path::Path;
 
 use ec_control::limits::within;
 use ec_control::{AdaptiveGains, Direction, Event, EventThresholds, LimitError, RuntimeLimits, RUNTIME_LIMITS};
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// The policy file format this build reads and writes.
@@ -133,6 +133,37 @@ pub struct Policy {
     pub provenance: Provenance,
 }
 
+/// A motion of the hand with the grasped part: along or about `direction` (canonical grasp frame)
+/// by `extent` (m or rad).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlannedMotion {
+    pub direction: Direction,
+    pub extent: f64,
+}
+
+impl PlannedMotion {
+    /// The TCP poses (base frame) a hand grasping at `grasp` passes through when it makes
+    /// `motions` in turn, one pose after each, read in `frame` (the canonical frame of the part's
+    /// grasp, base frame); a turn pivots about that frame's origin as it has moved so far.
+    pub fn poses_after(motions: &[PlannedMotion], frame: &Isometry3<f64>, grasp: &Isometry3<f64>) -> Vec<Isometry3<f64>> {
+        let (mut pose, mut pivot) = (*grasp, Translation3::from(frame.translation.vector));
+        motions
+            .iter()
+            .map(|m| {
+                let axis = frame.rotation * m.direction.vector();
+                let motion = if m.direction.is_linear() {
+                    Isometry3::from(Translation3::from(axis * m.extent))
+                } else {
+                    pivot * UnitQuaternion::from_scaled_axis(axis * m.extent) * pivot.inverse()
+                };
+                pose = motion * pose;
+                pivot = Translation3::from((motion * Point3::from(pivot.vector)).coords);
+                pose
+            })
+            .collect()
+    }
+}
+
 /// Why a policy file cannot be used; every message names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum PolicyError {
@@ -151,6 +182,14 @@ pub enum PolicyError {
 impl Policy {
     pub const FRAME: &'static str = "canonical_grasp";
     pub const CONTROLLER: &'static str = "adaptive_compliant";
+
+    /// What the steps do with the part after the grasp, each as far as the demonstration went:
+    /// for a grasp the arm can hold through the whole opening. (Planned 1.3 times as far, for a
+    /// drawer that pulls farther than the demonstrated one, the drawers' full tasks lost more to
+    /// collisions than they gained in pull: 51 of 60 against 55.)
+    pub fn planned_motions(&self) -> Vec<PlannedMotion> {
+        self.steps.iter().map(|s| PlannedMotion { direction: s.motion, extent: s.demonstrated_extent }).collect()
+    }
 
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("a policy serialises")
@@ -328,7 +367,6 @@ fn check_thresholds(t: &EventThresholds, limits: &RuntimeLimits) -> Result<(), L
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Translation3, UnitQuaternion};
 
     #[test]
     fn the_two_symmetric_grasps_give_one_canonical_frame() {
@@ -345,5 +383,31 @@ mod tests {
         let a = Isometry3::from_parts(Translation3::new(0.6, 0.0, 0.25), r);
         let c = canonical_grasp_frame(&a);
         assert!((c.rotation * Vector3::y()).z >= 0.0);
+    }
+
+    #[test]
+    fn a_planned_turn_pivots_about_the_parts_grasp_and_a_pull_follows_its_axis() {
+        // A level grasp facing +x at a handle; the hand holds it 1 cm off the axis, turned.
+        let level = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
+        let frame = Isometry3::from_parts(Translation3::new(0.6, 0.05, 0.26), level);
+        let grasp = frame * Isometry3::from_parts(Translation3::new(0.01, 0.0, 0.0), UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.45));
+        let motions = [
+            PlannedMotion { direction: Direction::angular(-Vector3::z()), extent: 1.0 },
+            PlannedMotion { direction: Direction::linear(-Vector3::z()), extent: 0.17 },
+        ];
+        let poses = PlannedMotion::poses_after(&motions, &frame, &grasp);
+        assert_eq!(poses.len(), 2);
+        let pivot = frame.translation.vector;
+        // The turn: 1 rad about the frame's −z (base −x) through its origin; the hand keeps its
+        // distance to the axis and its hold on the part.
+        let turn = UnitQuaternion::from_scaled_axis(frame.rotation * -Vector3::z());
+        assert!((turn.angle() - 1.0).abs() < 1e-12);
+        assert!(((poses[0].translation.vector - pivot).norm() - 0.01).abs() < 1e-12);
+        assert!((poses[0].rotation.angle_to(&(turn * grasp.rotation))).abs() < 1e-12);
+        assert!((poses[0].translation.vector - (pivot + turn * (grasp.translation.vector - pivot))).norm() < 1e-12);
+        // The pull: 0.17 m along base −x, the turned hand carried along.
+        let pulled = poses[1].translation.vector - poses[0].translation.vector;
+        assert!((pulled - Vector3::new(-0.17, 0.0, 0.0)).norm() < 1e-12, "{pulled:?}");
+        assert!(poses[1].rotation.angle_to(&poses[0].rotation) < 1e-12);
     }
 }

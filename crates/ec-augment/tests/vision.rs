@@ -128,6 +128,10 @@ impl ArmReach for Rig {
         Some(IkSolution { q: JointVector::zeros(), position_error: 0.0, orientation_error: 0.0, limit_margin: f64::INFINITY })
     }
 
+    fn margin_through(&self, start: &IkSolution, _from: &Isometry3<f64>, _poses: &[Isometry3<f64>]) -> f64 {
+        start.limit_margin
+    }
+
     fn aim_posture(&mut self, _q: JointVector) {}
 }
 

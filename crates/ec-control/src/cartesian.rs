@@ -186,6 +186,11 @@ pub trait ArmReach {
     /// started at (so on their branch, pulled toward mid-range), the farther from the limits; or
     /// None where the solver finds none within a millimetre and 0.01 rad.
     fn joints_for(&self, pose: &Isometry3<f64>) -> Option<IkSolution>;
+    /// The least joint-limit margin (rad) on the way from `start` (the joints at `from`) through
+    /// `poses` in turn, in short increments on `start`'s branch: lowered where a pose is not
+    /// reached or the branch changes (see [`crate::grasp`]). What a hand that grasped at `from`
+    /// keeps while it turns and pulls a part through `poses`.
+    fn margin_through(&self, start: &IkSolution, from: &Isometry3<f64>, poses: &[Isometry3<f64>]) -> f64;
     /// Heads the nullspace posture for `q`.
     fn aim_posture(&mut self, q: JointVector);
 }
@@ -205,6 +210,16 @@ where
             // Reached as a grasp plan counts it reached: what the impedance controller tracks.
             .filter(|s| s.position_error < crate::grasp::REACHED_M && s.orientation_error < crate::grasp::REACHED_RAD)
             .max_by(|a, b| a.limit_margin.total_cmp(&b.limit_margin))
+    }
+
+    fn margin_through(&self, start: &IkSolution, from: &Isometry3<f64>, poses: &[Isometry3<f64>]) -> f64 {
+        let (mut q, mut pose, mut worst) = (start.q, *from, start.limit_margin);
+        for next in poses {
+            let (q_next, score) = crate::grasp::chain(self.model, self.frames.tcp, &q, &pose, next);
+            worst = worst.min(score);
+            (q, pose) = (q_next, *next);
+        }
+        worst
     }
 
     fn aim_posture(&mut self, q: JointVector) {

@@ -88,7 +88,7 @@ fn score_of(sol: &IkSolution) -> f64 {
 
 /// Solves from `q` at `from` to `target` through increments of at most [`STEP_M`] /
 /// [`STEP_RAD`]; returns the final configuration and the worst score along the way.
-fn chain(model: &RobotModel, tcp: FrameId, q: &JointVector, from: &Isometry3<f64>, target: &Isometry3<f64>) -> (JointVector, f64) {
+pub(crate) fn chain(model: &RobotModel, tcp: FrameId, q: &JointVector, from: &Isometry3<f64>, target: &Isometry3<f64>) -> (JointVector, f64) {
     let distance = (target.translation.vector - from.translation.vector).norm();
     let angle = from.rotation.angle_to(&target.rotation);
     let n = ((distance / STEP_M).max(angle / STEP_RAD).ceil() as usize).max(1);

@@ -20,6 +20,7 @@ use super::target::Targets;
 use super::yaw_fusion::YawFusion;
 use super::yaw_prior::YawCue;
 use crate::judge::GraspFailure;
+use crate::policy::PlannedMotion;
 
 use super::grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase};
 
@@ -60,8 +61,10 @@ struct Session<'a, P, O> {
     recent: Vec<Vector3<f64>>,
     /// The bar's length (m) as the latest look that showed it whole measured it.
     bar_length: Option<f64>,
-    /// The grasp chosen for the current target ([`reachable`]).
+    /// The grasp chosen for the current target ([`reachable`]), and what the hand will do with
+    /// the part after it.
     aim: Aim,
+    opening: &'a [PlannedMotion],
     /// When the last estimate was accepted (s since the start), and whether the estimate has
     /// been steady once (from then on the position gate holds).
     accepted_at: f64,
@@ -239,7 +242,7 @@ where
     /// The grasp to servo to for `estimate` and whether to aim at exactly it ([`reachable`]).
     fn reachable(&mut self, estimate: &Isometry3<f64>) -> (Isometry3<f64>, bool) {
         let bar = self.params.yaw.geometry_prior().is_some_and(|prior| prior.cue == YawCue::PartAxis);
-        reachable(&mut *self.plant, bar, &mut self.aim, estimate)
+        reachable(&mut *self.plant, bar, &mut self.aim, estimate, self.opening)
     }
 
     /// Forgets the current target (see [`Targets`]); `at`: its place, skipped from now on.
@@ -355,6 +358,7 @@ where
             targets_dropped: self.targets.dropped,
             yaw_unverified: self.yaw.unverified,
             final_estimate: self.last,
+            held: self.aim.held(&state.pose, self.last.as_ref()),
             final_pose: state.pose,
             gripper_width: state.gripper_width,
             duration: self.now(),
@@ -408,6 +412,17 @@ where
     P: EePlant + Eye + ArmReach,
     O: GraspObserver<P>,
 {
+    execute_grasp_for(plant, params, &[], observer)
+}
+
+/// [`execute_grasp`] for a part the hand will then move through `opening` (a policy's
+/// [`crate::Policy::planned_motions`]): of the grasps that hold it alike, the one whose joints
+/// keep their margin through the opening too.
+pub fn execute_grasp_for<P, O>(plant: &mut P, params: &GraspParams, opening: &[PlannedMotion], observer: &mut O) -> Result<GraspOutcome, GraspError<P::Error>>
+where
+    P: EePlant + Eye + ArmReach,
+    O: GraspObserver<P>,
+{
     params.validate()?;
     let start = plant.state().time;
     let frame = params.frame();
@@ -426,6 +441,7 @@ where
         recent: Vec::new(),
         bar_length: None,
         aim: Aim::default(),
+        opening,
         accepted_at: 0.0,
         converged: false,
         position_rejected: 0,

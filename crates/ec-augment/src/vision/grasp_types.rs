@@ -325,6 +325,10 @@ pub struct GraspOutcome {
     pub targets_dropped: usize,
     /// The estimate the grasp went to (the last one).
     pub final_estimate: Option<Isometry3<f64>>,
+    /// The TCP's pose in the frame of the part's grasp as seen: a bar held turned about the
+    /// finger axis for the joints (the part's grasp frame is `final_pose · held⁻¹`).
+    #[serde(default = "Isometry3::identity")]
+    pub held: Isometry3<f64>,
     /// TCP pose and finger opening at the end.
     pub final_pose: Isometry3<f64>,
     pub gripper_width: f64,

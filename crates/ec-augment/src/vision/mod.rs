@@ -31,7 +31,7 @@ pub use ec_control::half_turn::{finger_yaw, finger_yaw_error, wrap_half_turn};
 pub use error::VisionError;
 pub use estimate::{estimate_grasp, grasp_below_surface, surface_offset, upper_median, with_finger_yaw, GraspEstimate};
 pub use funnel::{funnel, interpolate, roll_centre_within, FunnelParams, FunnelPoint};
-pub use grasp::execute_grasp;
+pub use grasp::{execute_grasp, execute_grasp_for};
 pub use grasp_types::{GraspError, GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, YawParams, YawSource, DEFAULT_FLOOR};
 pub use hand::{clearance_from, lowest_point};
 pub use height_map::DepthYawParams;

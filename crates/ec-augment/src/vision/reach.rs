@@ -5,14 +5,19 @@ use ec_control::half_turn::half_turned;
 use ec_control::{symmetric_goal, ArmReach, EePlant, IkSolution};
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 
+use crate::policy::{canonical_grasp_frame, PlannedMotion};
+
 /// A grasp's turn is chosen again when its estimate has moved this far (m, rad).
 const AIM_AGAIN: (f64, f64) = (0.01, 0.05);
 /// The turns (rad) about the finger axis a bar may be grasped with, least first. A cabinet 3–4 cm
 /// to the side and turned 0.15 rad away needed 0.6 (drawer 1: 3 of 50 trials stalled on joint 5
 /// with ±0.45 at most).
 const BAR_TURNS: [f64; 11] = [0.0, 0.15, -0.15, 0.3, -0.3, 0.45, -0.45, 0.6, -0.6, 0.75, -0.75];
-/// A grasp whose joints keep this far (rad) from every limit needs no other turn.
+/// A grasp whose joints keep this far (rad) from every limit needs no other turn …
 const GOOD_MARGIN: f64 = 0.15;
+/// … when they keep this far through the opening after it too: the torque guard repels a joint
+/// from 0.05 rad of its limit.
+const OPENING_MARGIN: f64 = 0.1;
 
 /// What was chosen for the current target.
 #[derive(Debug, Clone, Copy, Default)]
@@ -22,6 +27,36 @@ pub(super) struct Aim {
     /// A knob's grasp, chosen once per target (while the hand turns, the nearer twin changes):
     /// `Some(None)` the usual, `Some(Some(goal))` the twin of each estimate nearest `goal`.
     knob: Option<Option<UnitQuaternion<f64>>>,
+}
+
+impl Aim {
+    /// The TCP's pose in the frame of the part's grasp as seen (`seen`, base frame), for a hand
+    /// at `tcp` that holds the last chosen grasp: a bar held turned about the finger axis
+    /// (identity for a bar held square and for a knob). The servo goes to the nearer of the
+    /// turned grasp and its half turn about the approach, and turned back the half-turned one's
+    /// way, the other's frame tilts by twice the turn (drawer 2: up to 1.5 rad; every handle held
+    /// with a turn of 0.45 rad or more stuck at 0.2–0.3 rad), so of the two the one nearer `seen`
+    /// is the hold.
+    pub(super) fn held(&self, tcp: &Isometry3<f64>, seen: Option<&Isometry3<f64>>) -> Isometry3<f64> {
+        let (Some((_, turn)), Some(seen)) = (self.bar_turn, seen) else { return Isometry3::identity() };
+        let off = |held: &Isometry3<f64>| {
+            let part = (tcp * held.inverse()).rotation;
+            part.angle_to(&seen.rotation).min(half_turned(&part).angle_to(&seen.rotation))
+        };
+        let (square, back) = (held_by(turn), held_by(-turn));
+        if off(&square) <= off(&back) {
+            square
+        } else {
+            back
+        }
+    }
+}
+
+/// A bar held turned about the finger axis by `turn`, as deep as held square (the demonstrator's
+/// 15 mm deeper hold put the TCP 10–13 mm off the seen grasp and the fingertips into the
+/// drawer front: 3 collisions and 3 position errors in 20 drawer full tasks).
+fn held_by(turn: f64) -> Isometry3<f64> {
+    Isometry3::rotation(Vector3::y() * turn)
 }
 
 /// The grasp to servo to for `estimate` (base frame), with the arm's posture aimed at its joints,
@@ -41,17 +76,23 @@ pub(super) struct Aim {
 /// turns the hand to that one. A search that wound the wrist (joint 7 at 2.7 of its 2.9 rad after a
 /// tour to the table's side) otherwise drove it into its limit, the hand tilted and hit the lock
 /// (the n = 50 search row: 12 collisions and 4 failed lifts, all with joint 7 at its limit).
-pub(super) fn reachable<P: EePlant + ArmReach>(plant: &mut P, bar: bool, aim: &mut Aim, estimate: &Isometry3<f64>) -> (Isometry3<f64>, bool) {
+pub(super) fn reachable<P: EePlant + ArmReach>(
+    plant: &mut P,
+    bar: bool,
+    aim: &mut Aim,
+    estimate: &Isometry3<f64>,
+    opening: &[PlannedMotion],
+) -> (Isometry3<f64>, bool) {
     let hand = plant.state().pose.rotation;
     let twin = |grasp: &Isometry3<f64>| Isometry3::from_parts(grasp.translation, symmetric_goal(&hand, &grasp.rotation, None));
     if !bar {
         let knob = *aim.knob.get_or_insert_with(|| {
             let near = twin(estimate);
             let far = Isometry3::from_parts(near.translation, half_turned(&near.rotation));
-            let margin = |s: &Option<IkSolution>| s.as_ref().map_or(f64::NEG_INFINITY, |s| s.limit_margin);
-            let (near_ik, far_ik) = (plant.joints_for(&near), plant.joints_for(&far));
+            let margin = |s: &Option<(f64, IkSolution)>| s.as_ref().map_or(f64::NEG_INFINITY, |s| s.0);
+            let (near_ik, far_ik) = (holding(plant, &near, estimate, opening), holding(plant, &far, estimate, opening));
             let flip = margin(&near_ik) < GOOD_MARGIN && margin(&far_ik) > margin(&near_ik);
-            let solution = far_ik.filter(|_| flip)?;
+            let (_, solution) = far_ik.filter(|_| flip)?;
             plant.aim_posture(solution.q);
             Some(far.rotation)
         });
@@ -63,23 +104,23 @@ pub(super) fn reachable<P: EePlant + ArmReach>(plant: &mut P, bar: bool, aim: &m
     let moved = |(last, _): &(Isometry3<f64>, f64)| {
         (last.translation.vector - estimate.translation.vector).norm() > AIM_AGAIN.0 || last.rotation.angle_to(&estimate.rotation) > AIM_AGAIN.1
     };
-    let turned = |turn: f64| estimate * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), turn);
+    let turned = |turn: f64| estimate * held_by(turn);
     if let Some((_, turn)) = aim.bar_turn.filter(|a| !moved(a)) {
         return (turned(turn), false);
     }
-    let mut best: Option<(f64, IkSolution)> = None;
+    let mut best: Option<(f64, f64, IkSolution)> = None;
     for turn in BAR_TURNS {
-        let Some(solution) = plant.joints_for(&twin(&turned(turn))) else { continue };
-        if best.as_ref().is_none_or(|(_, b)| solution.limit_margin > b.limit_margin) {
-            let good = solution.limit_margin >= GOOD_MARGIN;
-            best = Some((turn, solution));
+        let Some((margin, solution)) = holding(plant, &twin(&turned(turn)), estimate, opening) else { continue };
+        if best.as_ref().is_none_or(|(_, b, _)| margin > *b) {
+            let good = margin >= GOOD_MARGIN;
+            best = Some((turn, margin, solution));
             if good {
                 break;
             }
         }
     }
     let turn = match best {
-        Some((turn, solution)) => {
+        Some((turn, _, solution)) => {
             plant.aim_posture(solution.q);
             turn
         }
@@ -87,4 +128,46 @@ pub(super) fn reachable<P: EePlant + ArmReach>(plant: &mut P, bar: bool, aim: &m
     };
     aim.bar_turn = Some((*estimate, turn));
     (turned(turn), false)
+}
+
+/// The joints that hold `grasp` and the margin they keep to the limits there and (less
+/// [`OPENING_MARGIN`]'s allowance) through the `opening` the part is then made (read in the
+/// canonical frame of `estimate`, the part's
+/// grasp as seen: a turn about the finger axis changes how the bar is held, not where the drawer
+/// goes); None where the arm cannot reach `grasp`. Judged at the grasp alone, 2 of 10 drawer 1
+/// full tasks stalled on joint 5 during the handle's turn or on joint 4 at the end of the pull.
+fn holding<P: ArmReach>(plant: &P, grasp: &Isometry3<f64>, estimate: &Isometry3<f64>, opening: &[PlannedMotion]) -> Option<(f64, IkSolution)> {
+    let solution = plant.joints_for(grasp)?;
+    let poses = PlannedMotion::poses_after(opening, &canonical_grasp_frame(estimate), grasp);
+    let through = plant.margin_through(&solution, grasp, &poses);
+    Some((solution.limit_margin.min(through + GOOD_MARGIN - OPENING_MARGIN), solution))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Translation3;
+
+    #[test]
+    fn a_bar_held_turned_is_turned_back_to_the_grasp_as_seen_for_either_twin() {
+        let level = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
+        let seen = Isometry3::from_parts(Translation3::new(0.6, 0.05, 0.26), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.5) * level);
+        let half = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
+        let off_seen = |part: &Isometry3<f64>| canonical_grasp_frame(part).rotation.angle_to(&canonical_grasp_frame(&seen).rotation);
+        for turn in [0.45, -0.75] {
+            let aim = Aim { bar_turn: Some((seen, turn)), knob: None };
+            for tcp in [seen * held_by(turn), seen * held_by(turn) * half] {
+                let held = aim.held(&tcp, Some(&seen));
+                assert!(off_seen(&(tcp * held.inverse())) < 1e-9, "turn {turn}");
+            }
+            // Turned back the one way for the half-turned twin, the frame tilts by twice the turn.
+            let twin = seen * held_by(turn) * half;
+            assert!((off_seen(&(twin * held_by(turn).inverse())) - 2.0 * turn.abs()).abs() < 1e-9);
+        }
+        // Held square, or nothing seen: the TCP is the part's grasp.
+        let square = Aim { bar_turn: Some((seen, 0.0)), knob: None };
+        assert_eq!(square.held(&seen, Some(&seen)), Isometry3::identity());
+        assert_eq!(Aim::default().held(&seen, Some(&seen)), Isometry3::identity());
+        assert_eq!(Aim { bar_turn: Some((seen, 0.3)), knob: None }.held(&seen, None), Isometry3::identity());
+    }
 }

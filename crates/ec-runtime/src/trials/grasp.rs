@@ -9,7 +9,7 @@ use std::time::Instant;
 use anyhow::Context;
 use ec_augment::demonstrator::{MechanismKind, MechanismTruth};
 use ec_augment::judge::{judge_grasp, GraspEvidence, GraspFailure};
-use ec_augment::vision::{execute_grasp, observation_q_at, GraspEstimate, GraspObserver, GraspOutcome, GraspParams, GraspPhase};
+use ec_augment::vision::{execute_grasp_for, observation_q_at, GraspEstimate, GraspObserver, GraspOutcome, GraspParams, GraspPhase};
 use ec_control::half_turn::finger_yaw_error;
 use ec_control::{run, ArmEndEffector, EeCommand, ImpedanceGains, Interrupt, JointMove, Look, Plant, RunLimits};
 use nalgebra::{Isometry3, Vector3};
@@ -187,6 +187,7 @@ pub(crate) fn visual_grasp<'a>(
     job: &Job,
     topics: &[(&'static str, &str, &str)],
     time_limit_s: f64,
+    opening: &[ec_augment::PlannedMotion],
 ) -> anyhow::Result<VisualGrasp<'a>> {
     let seed = scene_seed(options.seed, job.index);
     let session = SessionConfig {
@@ -225,7 +226,7 @@ pub(crate) fn visual_grasp<'a>(
     hand.set_posture(q_obs);
     let trial = TrialWatch::new(robot, recorder, options.record_every, time_limit_s, t0, dt);
     let mut watch = Watch { trial, phase: None, at_close: None };
-    let outcome = execute_grasp(&mut hand, params, &mut watch);
+    let outcome = execute_grasp_for(&mut hand, params, opening, &mut watch);
     let outcome = match outcome {
         Ok(o) => o,
         Err(ec_augment::vision::GraspError::Run(ec_control::RunError::Interrupted(_))) if watch.trial.timed_out() => GraspOutcome {
@@ -241,6 +242,7 @@ pub(crate) fn visual_grasp<'a>(
             yaw_unverified: 0,
             targets_dropped: 0,
             final_estimate: None,
+            held: nalgebra::Isometry3::identity(),
             final_pose: hand.state().pose,
             gripper_width: hand.state().gripper_width,
             duration: hand.state().time - t0,
@@ -300,6 +302,7 @@ impl GraspSummary<'_> {
             position_jumps_rejected: outcome.position_jumps_rejected,
             yaw_unverified: outcome.yaw_unverified,
             targets_dropped: outcome.targets_dropped,
+            held_turn_rad: outcome.held.rotation.scaled_axis().y,
             params: Some(*params),
         }
     }
@@ -326,7 +329,7 @@ pub(crate) fn run_grasp_trial(
     job: &Job,
 ) -> anyhow::Result<TrialResult> {
     let wall = Instant::now();
-    let grasped = visual_grasp(options, sidecars, robot, entry, params, job, &[], options.time_limit_s)?;
+    let grasped = visual_grasp(options, sidecars, robot, entry, params, job, &[], options.time_limit_s, &[])?;
     let sim_time = grasped.hand.state().time - grasped.t0;
     let judging = Instant::now();
     let VisualGrasp { hand, mut watch, session, start_truth, moved, outcome, .. } = grasped;

@@ -43,7 +43,9 @@ pub(crate) fn run_task_trial(
 ) -> anyhow::Result<TrialResult> {
     let wall = Instant::now();
     let topics = [(TOPIC_POLICY_STEP, "ec.PolicyPhase", SCHEMA_POLICY_PHASE)];
-    let mut grasped = visual_grasp(options, sidecars, robot, entry, params, job, &topics, options.time_limit_s)?;
+    // The grasp is chosen for the opening the policy will make from it (the joints' margin).
+    let opening = policy.planned_motions();
+    let mut grasped = visual_grasp(options, sidecars, robot, entry, params, job, &topics, options.time_limit_s, &opening)?;
     // The judge's look after the grasp (a truth request, no step: the robot's run is unchanged).
     let after_grasp = grasped.hand.inner_mut().sim_mut().fetch_truth().context("reading the state after the grasp")?;
     let lifted = after_grasp.joint_positions[0] - grasped.start_truth.joint_positions[0];
@@ -123,7 +125,8 @@ struct Opening {
 /// The policy from the grasp vision made, watched like an opening trial, with the wrist camera
 /// recorded at [`OPENING_FRAME_EVERY`].
 fn open(grasped: &mut VisualGrasp<'_>, policy: &Policy) -> anyhow::Result<Opening> {
-    let VisualGrasp { hand, watch, .. } = grasped;
+    let VisualGrasp { hand, watch, outcome, .. } = grasped;
+    let held = outcome.held;
     let watch = &mut watch.trial;
     watch.peak_force = 0.0;
     let recording = watch.recorder.is_some();
@@ -150,7 +153,7 @@ fn open(grasped: &mut VisualGrasp<'_>, policy: &Policy) -> anyhow::Result<Openin
         watch.record_tick(&raw, &p.last_command, &p.last_safety, truth)
     };
     let gripper_force = ContactParams::default().gripper_force;
-    let outcome = ec_augment::execute(hand, policy, gripper_force, 0.3, &mut observe);
+    let outcome = ec_augment::execute_held(hand, policy, &held, gripper_force, 0.3, &mut observe);
     hand.inner_mut().set_schedule(RenderSchedule::Never);
     let execution = watch.execution(outcome)?;
     Ok(Opening { execution, peak_force_n: watch.peak_force, max_first_joint: max_first, timed_out: watch.timed_out() })

@@ -369,6 +369,9 @@ pub struct GraspDetails {
     /// again after.
     #[serde(default)]
     pub targets_dropped: usize,
+    /// The turn about the finger axis (rad) the bar was held by, chosen for the joints.
+    #[serde(default)]
+    pub held_turn_rad: f64,
     /// The parameters the grasp ran with.
     #[serde(default)]
     pub params: Option<GraspParams>,
