@@ -184,9 +184,10 @@ impl Policy {
     pub const CONTROLLER: &'static str = "adaptive_compliant";
 
     /// What the steps do with the part after the grasp, each as far as the demonstration went:
-    /// for a grasp the arm can hold through the whole opening. (Planned 1.3 times as far, for a
-    /// drawer that pulls farther than the demonstrated one, the drawers' full tasks lost more to
-    /// collisions than they gained in pull: 51 of 60 against 55.)
+    /// for a grasp the arm can hold through the whole opening. (Planned farther, for a drawer that
+    /// pulls farther than the demonstrated one, the grasp turned farther sideways and the arm met
+    /// the cabinet: drawer 2's full task, n = 50, 39 opened as demonstrated, 37 at 1.15 times, 29
+    /// at 1.3 times.)
     pub fn planned_motions(&self) -> Vec<PlannedMotion> {
         self.steps.iter().map(|s| PlannedMotion { direction: s.motion, extent: s.demonstrated_extent }).collect()
     }
