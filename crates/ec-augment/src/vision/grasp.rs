@@ -13,7 +13,7 @@ use nalgebra::{Isometry3, Translation3, Vector3};
 
 use super::approach::ApproachFrame;
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
-use super::look_estimate::{in_base, measure_yaw, refine, shows_a_bar};
+use super::look_estimate::{in_base, is_outlier, measure_yaw, refine, shows_a_bar};
 use super::moves::{above, above_floor, aligned, stops};
 use super::reach::{reachable, Aim};
 use super::target::Targets;
@@ -127,7 +127,9 @@ where
         let chosen = chosen.map(|e| in_base(&frame, self.with_fused_yaw(&work, e)));
         let believable = self.yaw.believable > believable_before;
         let gate = p.position_gate + p.part_speed * (self.now() - self.accepted_at).min(1.0);
-        let outlier = |e: &GraspEstimate, last: &Isometry3<f64>| (e.pose.translation.vector - last.translation.vector).norm() > gate;
+        // On the way down a jump deeper than `position_gate` is an outlier however long the look took.
+        let depth_gate = (self.phase == GraspPhase::Descend).then_some(p.position_gate);
+        let outlier = |e: &GraspEstimate, last: &Isometry3<f64>| is_outlier(&e.pose, last, gate, depth_gate);
         let chosen = match (chosen, self.last) {
             (Some(e), Some(last)) if self.converged && outlier(&e, &last) => {
                 self.position_rejected += 1;

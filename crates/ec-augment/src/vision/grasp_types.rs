@@ -121,7 +121,8 @@ pub struct GraspParams {
     /// `part_speed` (m/s) times the time since the last accepted one (at most 1 s of it) is an
     /// outlier and is dropped: close to a bar a detection may fire on another part of the cabinet
     /// (drawer 2: 3 of 4 failures, an estimate 4–16 cm off late in the approach, taken as the
-    /// target). A hook moves a part by a few cm/s.
+    /// target). A hook moves a part by a few cm/s. During the descent an estimate deeper along the
+    /// approach than the last by more than `position_gate` is an outlier too, however long since.
     pub position_gate: f64,
     pub part_speed: f64,
     pub score_threshold: f64,

@@ -17,6 +17,18 @@ pub(super) fn in_base(frame: &ApproachFrame, estimate: GraspEstimate) -> GraspEs
     GraspEstimate { pose: turned_about_vertical(&frame.pose_to_base(&estimate.pose), estimate.facing), ..estimate }
 }
 
+/// An estimate (base frame) that lies farther than `gate` (m) from the last accepted grasp `last`,
+/// or, with `depth_gate`, deeper than it along `last`'s approach axis by more than that: an
+/// outlier. On the way down a bar fills little of its box and the box's median depth may fall on
+/// what stands behind it: drawer 2's last estimates jumped 32–35 mm deep, onto the drawer front,
+/// inside a distance gate grown to 6 cm by a second without a look, and the hand drove into the
+/// front (2 of its 4 collisions at n = 50).
+pub(super) fn is_outlier(estimate: &Isometry3<f64>, last: &Isometry3<f64>, gate: f64, depth_gate: Option<f64>) -> bool {
+    let moved = estimate.translation.vector - last.translation.vector;
+    let deeper = moved.dot(&(last.rotation * nalgebra::Vector3::z()));
+    moved.norm() > gate || depth_gate.is_some_and(|g| deeper > g)
+}
+
 /// The depth at `estimate` (approach frame) shows a part with an axis.
 pub(super) fn shows_a_bar(look: &Look, estimate: &GraspEstimate, params: &GraspParams) -> bool {
     let near = nalgebra::Point3::from(estimate.pose.translation.vector);
@@ -81,4 +93,26 @@ pub fn estimate_grasp_with_yaw(look: &Look, detection: &Detection, params: &Gras
         _ => estimate,
     };
     Some((in_base(&frame, estimate), measured))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    #[test]
+    fn a_jump_deeper_along_the_approach_is_an_outlier_on_the_way_down() {
+        // A level grasp approaching along base +x.
+        let level = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
+        let last = Isometry3::from_parts(Translation3::new(0.6, 0.1, 0.27), level);
+        let at = |dx: f64, dy: f64| Isometry3::from_parts(Translation3::new(0.6 + dx, 0.1 + dy, 0.27), level);
+        // 3.3 cm deeper: within a grown 6 cm gate, an outlier only with the depth gate.
+        assert!(!is_outlier(&at(0.033, 0.0), &last, 0.06, None));
+        assert!(is_outlier(&at(0.033, 0.0), &last, 0.06, Some(0.03)));
+        // As far toward the camera or to the side: not deeper, kept.
+        assert!(!is_outlier(&at(-0.033, 0.0), &last, 0.06, Some(0.03)));
+        assert!(!is_outlier(&at(0.0, 0.033), &last, 0.06, Some(0.03)));
+        // Beyond the distance gate: an outlier either way.
+        assert!(is_outlier(&at(0.0, 0.07), &last, 0.06, None));
+    }
 }
