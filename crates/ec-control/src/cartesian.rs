@@ -213,13 +213,8 @@ where
     }
 
     fn margin_through(&self, start: &IkSolution, from: &Isometry3<f64>, poses: &[Isometry3<f64>]) -> f64 {
-        let (mut q, mut pose, mut worst) = (start.q, *from, start.limit_margin);
-        for next in poses {
-            let (q_next, score) = crate::grasp::chain(self.model, self.frames.tcp, &q, &pose, next);
-            worst = worst.min(score);
-            (q, pose) = (q_next, *next);
-        }
-        worst
+        let (_, worst) = crate::grasp::chain_through(self.model, self.frames.tcp, &start.q, from, poses.iter().copied());
+        start.limit_margin.min(worst)
     }
 
     fn aim_posture(&mut self, q: JointVector) {

@@ -88,7 +88,7 @@ fn score_of(sol: &IkSolution) -> f64 {
 
 /// Solves from `q` at `from` to `target` through increments of at most [`STEP_M`] /
 /// [`STEP_RAD`]; returns the final configuration and the worst score along the way.
-pub(crate) fn chain(model: &RobotModel, tcp: FrameId, q: &JointVector, from: &Isometry3<f64>, target: &Isometry3<f64>) -> (JointVector, f64) {
+fn chain(model: &RobotModel, tcp: FrameId, q: &JointVector, from: &Isometry3<f64>, target: &Isometry3<f64>) -> (JointVector, f64) {
     let distance = (target.translation.vector - from.translation.vector).norm();
     let angle = from.rotation.angle_to(&target.rotation);
     let n = ((distance / STEP_M).max(angle / STEP_RAD).ceil() as usize).max(1);
@@ -103,6 +103,25 @@ pub(crate) fn chain(model: &RobotModel, tcp: FrameId, q: &JointVector, from: &Is
         q = sol.q;
     }
     (q, worst)
+}
+
+/// [`chain`] from `q` at `from` through `poses` in turn, each from the last's configuration:
+/// the configuration at each pose and the worst score along the whole way (∞ for no poses).
+pub(crate) fn chain_through(
+    model: &RobotModel,
+    tcp: FrameId,
+    q: &JointVector,
+    from: &Isometry3<f64>,
+    poses: impl IntoIterator<Item = Isometry3<f64>>,
+) -> (Vec<JointVector>, f64) {
+    let (mut q, mut from, mut worst, mut configurations) = (*q, *from, f64::INFINITY, Vec::new());
+    for pose in poses {
+        let (q_next, score) = chain(model, tcp, &q, &from, &pose);
+        worst = worst.min(score);
+        configurations.push(q_next);
+        (q, from) = (q_next, pose);
+    }
+    (configurations, worst)
 }
 
 /// Plans `request` for the arm at `q` (see the module docs).
@@ -134,14 +153,8 @@ pub fn plan_grasp(model: &RobotModel, tcp: FrameId, q: &JointVector, request: &G
             }
             let (q_start, start_score) = chain(model, tcp, &at_grasp.q, grasp, &start);
             score = score.min(start_score - penalty);
-            let (mut q_prev, mut pose_prev, mut q_after) = (at_grasp.q, *grasp, Vec::new());
-            for m in &request.after {
-                let pose = m * grasp;
-                let (q_next, s) = chain(model, tcp, &q_prev, &pose_prev, &pose);
-                score = score.min(s - penalty);
-                q_after.push(q_next);
-                (q_prev, pose_prev) = (q_next, pose);
-            }
+            let (q_after, after_score) = chain_through(model, tcp, &at_grasp.q, grasp, request.after.iter().map(|m| m * grasp));
+            score = score.min(after_score - penalty);
             if best.as_ref().is_none_or(|b| score > b.score) {
                 *best = Some(GraspPlan { grasp: *grasp, q_start, q_grasp: at_grasp.q, q_after, score, variant, flipped, nominal_score: f64::NAN });
             }

@@ -61,12 +61,6 @@ const BAR_TURN_PENALTY: f64 = 0.1;
 /// (the fingertips stay > 10 mm from the drawer front, 40 mm behind the bar's centre).
 const BAR_TURN_DEPTH: f64 = 0.015;
 
-/// A bar held turned about the finger axis by `angle` (rad), [`BAR_TURN_DEPTH`] deeper: the TCP's
-/// pose in the frame of the bar held square.
-fn bar_held_turned(angle: f64) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::y_axis(), angle)) * Translation3::new(0.0, 0.0, BAR_TURN_DEPTH)
-}
-
 /// The grasp to plan for the mechanism: for a drawer, with the handle's turn and the pull after
 /// it, and — with `turns`, where the arm cannot hold the handle square with [`GraspRequest::min_margin`]
 /// to spare (a level hand low in front of the robot needs joint 5 beyond its limit when the
@@ -84,7 +78,9 @@ fn grasp_request(truth: &MechanismTruth, approach_distance: f64, turns: bool) ->
             request.after = vec![Isometry3::from(turn), pull];
             if turns {
                 for angle in BAR_TURNS {
-                    request.variants.push((bar_held_turned(angle), BAR_TURN_PENALTY * angle.abs()));
+                    let variant = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&Vector3::y_axis(), angle))
+                        * Translation3::new(0.0, 0.0, BAR_TURN_DEPTH);
+                    request.variants.push((variant, BAR_TURN_PENALTY * angle.abs()));
                 }
             }
             request
