@@ -13,7 +13,7 @@ use nalgebra::{Isometry3, Translation3, Vector3};
 
 use super::approach::ApproachFrame;
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
-use super::look_estimate::{in_base, is_outlier, measure_yaw, refine, shows_a_bar};
+use super::look_estimate::{in_base, is_followed, is_outlier, is_steady, measure_yaw, refine, shows_a_bar};
 use super::moves::{above, above_floor, aligned, stops};
 use super::reach::{reachable, Aim};
 use super::target::Targets;
@@ -66,7 +66,7 @@ struct Session<'a, P, O> {
     aim: Aim,
     opening: &'a [PlannedMotion],
     /// When the last estimate was accepted (s since the start), and whether the estimate has
-    /// been steady once (from then on the position gate holds).
+    /// been steady or followed once (from then on the position gate holds).
     accepted_at: f64,
     converged: bool,
     position_rejected: usize,
@@ -146,7 +146,7 @@ where
             self.recent.push(e.pose.translation.vector);
             let excess = self.recent.len().saturating_sub(p.steady_looks.max(1));
             self.recent.drain(..excess);
-            self.converged |= self.steady();
+            self.converged |= self.steady() || is_followed(&self.recent, p.steady_looks, p.steady_tolerance);
         }
         self.observer.look(self.plant, look, chosen.as_ref())?;
         Ok(chosen)
@@ -174,9 +174,7 @@ where
     /// The part stands still: the last `steady_looks` estimates lie within `steady_tolerance` of
     /// the newest.
     fn steady(&self) -> bool {
-        let p = self.params;
-        let Some(newest) = self.recent.last() else { return false };
-        self.recent.len() >= p.steady_looks && self.recent.iter().all(|e| (e - newest).norm() <= p.steady_tolerance)
+        is_steady(&self.recent, self.params.steady_looks, self.params.steady_tolerance)
     }
 
     /// Holds still, then looks.

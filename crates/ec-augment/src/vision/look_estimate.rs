@@ -2,7 +2,7 @@
 //! its yaw cue measured, and the single-frame estimate evaluations use.
 
 use ec_control::{Detection, Look};
-use nalgebra::{Isometry3, Translation3};
+use nalgebra::{Isometry3, Translation3, Vector3};
 
 use super::approach::{facing_turn, turned_about_vertical, ApproachFrame};
 use super::depth_yaw::DepthYaw;
@@ -27,6 +27,21 @@ pub(super) fn is_outlier(estimate: &Isometry3<f64>, last: &Isometry3<f64>, gate:
     let moved = estimate.translation.vector - last.translation.vector;
     let deeper = moved.dot(&(last.rotation * nalgebra::Vector3::z()));
     moved.norm() > gate || depth_gate.is_some_and(|g| deeper > g)
+}
+
+/// The part stands still: the last `looks` estimates (`recent`, newest last) lie within
+/// `tolerance` (m) of the newest.
+pub(super) fn is_steady(recent: &[Vector3<f64>], looks: usize, tolerance: f64) -> bool {
+    let Some(newest) = recent.last() else { return false };
+    recent.len() >= looks && recent.iter().all(|e| (e - newest).norm() <= tolerance)
+}
+
+/// The part is followed while it moves: the last `looks` estimates each lie within `tolerance`
+/// (m) of the one before. A cabinet pushed during the approach never stood still, so the position
+/// gate never held, and a box on the front or the cabinet 5–8 cm from the bar was taken (drawer
+/// 2: 3 of the 4 failed grasps recorded).
+pub(super) fn is_followed(recent: &[Vector3<f64>], looks: usize, tolerance: f64) -> bool {
+    recent.len() >= looks.max(2) && recent.windows(2).all(|w| (w[1] - w[0]).norm() <= tolerance)
 }
 
 /// The depth at `estimate` (approach frame) shows a part with an axis.
@@ -98,7 +113,23 @@ pub fn estimate_grasp_with_yaw(look: &Look, detection: &Detection, params: &Gras
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{UnitQuaternion, Vector3};
+    use nalgebra::UnitQuaternion;
+
+    #[test]
+    fn a_part_moved_at_a_steady_pace_is_followed_but_not_steady() {
+        // 1.5 mm per look, as drawer 2's cabinet pushed during the approach (0.1 s between looks).
+        let moving: Vec<Vector3<f64>> = (0..6).map(|i| Vector3::new(0.6 + 0.0015 * f64::from(i), 0.0, 0.27)).collect();
+        assert!(!is_steady(&moving, 6, 0.003));
+        assert!(is_followed(&moving, 6, 0.003));
+        // Too few looks, or one jump onto what stands behind the bar: not followed.
+        assert!(!is_followed(&moving[..5], 6, 0.003));
+        let mut jumped = moving.clone();
+        jumped[3].x += 0.05;
+        assert!(!is_followed(&jumped, 6, 0.003));
+        // Standing still is both.
+        let still = vec![Vector3::new(0.6, 0.0, 0.27); 6];
+        assert!(is_steady(&still, 6, 0.003) && is_followed(&still, 6, 0.003));
+    }
 
     #[test]
     fn a_jump_deeper_along_the_approach_is_an_outlier_on_the_way_down() {
