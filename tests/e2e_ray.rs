@@ -1,5 +1,5 @@
-//! Trials on Ray, end to end: a local Ray head with 2 CPUs (`ray start --head`), the same table
-//! through it and through the local runner, and a worker killed mid-run. Needs Ray in the venv
+//! Trials on Ray, end to end: a local Ray head with 2 CPUs (`ray start --head`), the same tables
+//! (opening and full task) through it and through the local runner, and a worker killed mid-run. Needs Ray in the venv
 //! (./test.sh installs it: ./scripts/setup.sh --with-ray).
 
 use std::collections::BTreeMap;
@@ -125,6 +125,26 @@ fn ray_gives_the_local_runners_outcomes_and_a_killed_worker_loses_no_finished_tr
     assert_eq!(recordings(&on_ray), recordings(&local), "the recordings come back where a local run writes them");
     assert_eq!(std::fs::read_to_string(on_ray.join("table.md")).unwrap(), std::fs::read_to_string(local.join("table.md")).unwrap());
     assert!(!on_ray.join(".ray-incoming").exists());
+
+    // The full task (detector and PBVS, then the policy) through the same head: a tiny model's
+    // trials, whatever they do, come back as the local runner's, state digests and all.
+    let dataset = work.join("funnel.mcap");
+    ok(ec(&["augment", "vision", "--demo", s(&demo), "--out", s(&dataset), "--images", "60"]));
+    let model = work.join("tiny.pt");
+    ok(ec(&["train", "detector", "--dataset", s(&dataset), "--config", "fast", "--out", s(&model), "--iterations", "2", "--minutes", "1"]));
+    let task = |out: &Path, extra: &[&str]| {
+        let mut args =
+            vec!["trials", "task", "--model", s(&model), "--policy", s(&policy), "--scene", "lock1", "--n", "2", "--seed", "5", "--out", s(out), "--json"];
+        args.extend_from_slice(extra);
+        ok(ec(&args))
+    };
+    let (task_local, task_ray) = (work.join("task-local"), work.join("task-ray"));
+    task(&task_local, &["--workers", "2"]);
+    task(&task_ray, &["--ray", &head.address]);
+    let expected_task = outcomes(&task_local);
+    assert_eq!(expected_task.len(), 2);
+    assert_eq!(outcomes(&task_ray), expected_task, "Ray and the local runner disagree on the full task");
+    assert_eq!(std::fs::read_to_string(task_ray.join("table.md")).unwrap(), std::fs::read_to_string(task_local.join("table.md")).unwrap());
 
     // A worker killed after the first trial came back: the run says what is missing, keeps
     // what finished, and the rerun completes the same table.

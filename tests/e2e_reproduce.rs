@@ -57,6 +57,13 @@ fn the_open_rows_from_nothing_survive_a_kill_resume_and_rerun_only_what_changed(
     ] {
         assert!(report.contains(needle), "'{needle}' missing from the report:\n{report}");
     }
+    // The report names the code that ran the steps, as each step's stamp records it.
+    let built = String::from_utf8(ok(ec(&["--version"])).stdout).unwrap();
+    let commit = built.trim().split_once(" (").map(|(_, c)| c.trim_end_matches(')')).unwrap().to_string();
+    assert!(commit.len() >= 40, "ec --version names the commit it was built from: {built}");
+    let stamp: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("steps").join("trials-open-locks.json")).unwrap()).unwrap();
+    assert_eq!(stamp["commit"], commit.as_str());
+    assert!(report.contains(&format!("that ran the steps (`+changes`: built with uncommitted changes): `{commit}`")), "{report}");
     // Each Open cell holds one trial: k/1.
     assert!(report.contains("(1/1)") || report.contains("(0/1)"), "{report}");
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();

@@ -21,7 +21,7 @@ use clap::{Parser, Subcommand};
 #[derive(Debug, Parser)]
 #[command(
     name = "ec",
-    version,
+    version = concat!(env!("CARGO_PKG_VERSION"), " (", env!("EC_BUILD_COMMIT"), ")"),
     about = "One-shot learning from demonstration with environmental constraints, in MuJoCo",
     after_help = "Examples:\n  ec doctor\n  ec run --scene empty --target 0.45,0.1,0.35,0.3 --duration 2 --record runs/reach.mcap\n  ec kin fk --q 0,-0.785,0,-2.356,0,1.571,0.785\n  ec bench loop --json\n  ec scene render --scene lock2 --seed 3 --out lock2.png\n  ec demo record --scene lock1 --seed 0 --out demo.mcap\n  ec demo segments demo.mcap --json\n  ec demo plot demo.mcap --out force.png"
 )]

@@ -367,9 +367,19 @@ fn provenance(md: &mut String, options: &ReproduceOptions, steps: &[Step], ledge
             .filter(|o| o.status.success())
             .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
     };
-    let commit = git(&["rev-parse", "HEAD"]).unwrap_or_else(|| "unknown (not a git checkout)".into());
+    // The code that ran each step, from its stamp; the checkout only where it differs.
+    let mut ran_at: BTreeMap<String, usize> = BTreeMap::new();
+    for stamp in steps.iter().filter_map(|s| ledger.stamp(&s.name)) {
+        *ran_at.entry(if stamp.commit.is_empty() { "unrecorded".into() } else { stamp.commit }).or_default() += 1;
+    }
+    let commits: Vec<String> = ran_at.iter().map(|(c, n)| format!("`{c}` ({n} steps)")).collect();
+    writeln!(md, "- commit of the `ec` that ran the steps (`+changes`: built with uncommitted changes): {}", commits.join(", "))?;
+    let checkout = git(&["rev-parse", "HEAD"]).unwrap_or_else(|| "unknown (not a git checkout)".into());
     let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
-    writeln!(md, "- commit: `{commit}`{}", if dirty { " (with uncommitted changes)" } else { "" })?;
+    let checkout = format!("{checkout}{}", if dirty { "+changes" } else { "" });
+    if ran_at.keys().any(|c| *c != checkout) {
+        writeln!(md, "- the checkout when this report was written: `{checkout}`")?;
+    }
     let people = match options.sizes.demonstrators {
         0 => "no demonstrators row".to_string(),
         k => format!("demonstrator seeds 0–{}", k - 1),

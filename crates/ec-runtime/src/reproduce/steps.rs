@@ -29,6 +29,9 @@ pub struct Step {
     pub expected_s: f64,
 }
 
+/// The commit this binary was built from (`build.rs`).
+pub const BUILD_COMMIT: &str = env!("EC_BUILD_COMMIT");
+
 /// What `DIR/steps/<name>.json` records of a finished step.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Stamp {
@@ -38,6 +41,9 @@ pub struct Stamp {
     pub wall_s: f64,
     pub finished: String,
     pub args: Vec<String>,
+    /// The commit the `ec` that ran the step was built from (empty in stamps from before).
+    #[serde(default)]
+    pub commit: String,
 }
 
 /// Why the pipeline stopped.
@@ -140,7 +146,15 @@ impl Ledger {
                 log: log_path.display().to_string(),
             });
         }
-        let stamp = Stamp { name: step.name.clone(), group: step.group.into(), digest: digest.into(), wall_s, finished: now_utc(), args: step.args.clone() };
+        let stamp = Stamp {
+            name: step.name.clone(),
+            group: step.group.into(),
+            digest: digest.into(),
+            wall_s,
+            finished: now_utc(),
+            args: step.args.clone(),
+            commit: BUILD_COMMIT.into(),
+        };
         let path = self.stamp_path(&step.name);
         crate::trials::write_file_atomic(&path, &serde_json::to_string_pretty(&stamp).unwrap_or_default()).map_err(|e| write_error(&path, e))?;
         Ok(stamp)
