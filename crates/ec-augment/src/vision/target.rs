@@ -3,8 +3,8 @@
 //! geometry around a detection tells them apart, because it is measured against the
 //! demonstrated part's shape ([`super::YawPrior`]): every grasp that succeeded had a believable
 //! look within its first 4 estimates, and every grasp of a distractor had none in 6–45. So a target
-//! whose geometry has not been believable within [`super::GraspParams::verify_within`] estimates
-//! is dropped, its place is remembered and skipped, and the grasp searches again.
+//! whose geometry is believable on fewer than one in [`super::GraspParams::verify_within`]
+//! estimates is dropped, its place is remembered and skipped, and the grasp searches again.
 
 use nalgebra::Vector3;
 
@@ -12,9 +12,9 @@ use nalgebra::Vector3;
 #[derive(Debug, Default)]
 pub(super) struct Targets {
     rejected: Vec<Vector3<f64>>,
-    /// Estimates of the current target, and whether one of them had believable geometry.
+    /// Estimates of the current target, and how many of them had believable geometry.
     estimates: usize,
-    verified: bool,
+    believable: usize,
     /// Targets dropped: unverified ones and lost ones.
     pub(super) dropped: usize,
 }
@@ -28,12 +28,15 @@ impl Targets {
     /// One more estimate of the current target; `believable`: its geometry was.
     pub(super) fn note(&mut self, believable: bool) {
         self.estimates += 1;
-        self.verified |= believable;
+        self.believable += usize::from(believable);
     }
 
-    /// The current target has had `within` estimates and none believable (`within` 0: never).
+    /// The current target has had `within` estimates or more and fewer than one believable per
+    /// `within` (`within` 0: never). One lucky look verified a distractor for good: in the n = 50
+    /// search row every grasp of a distractor (13) had 1–4 believable looks in 32–62 estimates,
+    /// every grasp of the lock 21 or more, at least one in four.
     pub(super) fn unverified(&self, within: usize) -> bool {
-        within > 0 && !self.verified && self.estimates >= within
+        within > 0 && self.estimates >= within && self.believable * within < self.estimates
     }
 
     /// Drops the current target; `at`: its place, to be skipped from now on (None: it was lost,
@@ -41,7 +44,7 @@ impl Targets {
     pub(super) fn drop_target(&mut self, at: Option<Vector3<f64>>) {
         self.rejected.extend(at);
         self.estimates = 0;
-        self.verified = false;
+        self.believable = 0;
         self.dropped += 1;
     }
 }
@@ -51,7 +54,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_target_is_dropped_only_without_a_believable_look_and_its_place_is_skipped() {
+    fn a_target_is_dropped_below_one_believable_look_per_verify_within_and_its_place_is_skipped() {
         let mut t = Targets::default();
         for _ in 0..7 {
             t.note(false);
@@ -65,10 +68,12 @@ mod tests {
         assert!(!t.unverified(8), "a new target starts without evidence");
         assert!(t.rejected_near(&(place + Vector3::new(0.03, 0.0, 0.0)), 0.05));
         assert!(!t.rejected_near(&(place + Vector3::new(0.08, 0.0, 0.0)), 0.05));
-        for i in 0..20 {
-            t.note(i == 3);
+        for i in 0..16 {
+            t.note(i == 3 || i == 10);
         }
-        assert!(!t.unverified(8), "one believable look verifies the target");
+        assert!(!t.unverified(8), "one believable look per 8 keeps the target");
+        t.note(false);
+        assert!(t.unverified(8), "one in 17 does not (a distractor's lucky look)");
         t.drop_target(None);
         assert_eq!(t.dropped, 2);
     }
