@@ -1,6 +1,6 @@
 //! Trials on Ray, end to end: a local Ray head with 2 CPUs (`ray start --head`), the same tables
-//! (opening and full task) through it and through the local runner, and a worker killed mid-run. Needs Ray in the venv
-//! (./test.sh installs it: ./scripts/setup.sh --with-ray).
+//! (opening and full task) through it and through the local runner, and a worker killed mid-run.
+//! Needs Ray in the venv (./test.sh installs it: ./scripts/setup.sh --with-ray).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -184,10 +184,10 @@ impl Policy {
     pub const CONTROLLER: &'static str = "adaptive_compliant";
 
     /// What the steps do with the part after the grasp, each as far as the demonstration went:
-    /// for a grasp the arm can hold through the whole opening. (Planned farther, for a drawer that
-    /// pulls farther than the demonstrated one, the grasp turned farther sideways and the arm met
-    /// the cabinet: drawer 2's full task, n = 50, 39 opened as demonstrated, 37 at 1.15 times, 29
-    /// at 1.3 times.)
+    /// for a grasp the arm can hold through the whole opening. (Judged 1.15 or 1.3 times as far,
+    /// for a drawer that pulls farther than the demonstrated one: drawer 2's full task, n = 50,
+    /// 40 → 43 opened, but the held-out drawers 34 → 32 of 40; ARCHITECTURE.md, "Following a moving
+    /// part".)
     pub fn planned_motions(&self) -> Vec<PlannedMotion> {
         self.steps.iter().map(|s| PlannedMotion { direction: s.motion, extent: s.demonstrated_extent }).collect()
     }

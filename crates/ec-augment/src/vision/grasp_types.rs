@@ -142,9 +142,10 @@ pub struct GraspParams {
     /// last estimate is kept).
     pub lost_timeout: f64,
     pub search: SearchParams,
-    /// A target whose depth geometry is believable on fewer than one in this many estimates (checked
-    /// from this many on) is not the demonstrated part: it is dropped and the grasp searches again, skipping detections
-    /// within `reject_radius` (m) of it (0: never dropped). Only with a geometry yaw prior.
+    /// A target whose depth geometry is believable on fewer than one in this many estimates
+    /// (checked from this many on) is not the demonstrated part: it is dropped and the grasp
+    /// searches again, skipping detections within `reject_radius` (m) of it (0: never dropped).
+    /// Only with a geometry yaw prior.
     pub verify_within: usize,
     pub reject_radius: f64,
     pub pbvs: PbvsGains,

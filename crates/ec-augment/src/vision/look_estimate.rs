@@ -25,7 +25,7 @@ pub(super) fn in_base(frame: &ApproachFrame, estimate: GraspEstimate) -> GraspEs
 /// front (2 of its 4 collisions at n = 50).
 pub(super) fn is_outlier(estimate: &Isometry3<f64>, last: &Isometry3<f64>, gate: f64, depth_gate: Option<f64>) -> bool {
     let moved = estimate.translation.vector - last.translation.vector;
-    let deeper = moved.dot(&(last.rotation * nalgebra::Vector3::z()));
+    let deeper = moved.dot(&(last.rotation * Vector3::z()));
     moved.norm() > gate || depth_gate.is_some_and(|g| deeper > g)
 }
 

@@ -133,8 +133,9 @@ pub(super) fn reachable<P: EePlant + ArmReach>(
 /// The joints that hold `grasp` and the margin they keep to the limits there and (less
 /// [`OPENING_MARGIN`]'s allowance) through the `opening` the part is then made (read in the
 /// canonical frame of `estimate`, the part's grasp as seen: a turn about the finger axis changes
-/// how the bar is held, not where the drawer goes); None where the arm cannot reach `grasp`. Judged at the grasp alone, 2 of 10 drawer 1
-/// full tasks stalled on joint 5 during the handle's turn or on joint 4 at the end of the pull.
+/// how the bar is held, not where the drawer goes); None where the arm cannot reach `grasp`.
+/// Judged at the grasp alone, 2 of 10 drawer 1 full tasks stalled on joint 5 during the handle's
+/// turn or on joint 4 at the end of the pull.
 fn holding<P: ArmReach>(plant: &P, grasp: &Isometry3<f64>, estimate: &Isometry3<f64>, opening: &[PlannedMotion]) -> Option<(f64, IkSolution)> {
     let solution = plant.joints_for(grasp)?;
     let poses = PlannedMotion::poses_after(opening, &canonical_grasp_frame(estimate), grasp);
