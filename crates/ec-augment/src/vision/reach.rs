@@ -18,6 +18,12 @@ const GOOD_MARGIN: f64 = 0.15;
 /// … when they keep this far through the opening after it too: the torque guard repels a joint
 /// from 0.05 rad of its limit.
 const OPENING_MARGIN: f64 = 0.1;
+/// A bar's turn is the least that keeps this much: a part unseen may turn and pull farther than
+/// the demonstrated one, where the plan cannot follow it (drawer 2's handle turns 70° against the
+/// demonstrated 50°, its drawer slides 22 cm against 18: with [`GOOD_MARGIN`] the least turn
+/// predicted 0.1 rad through the opening and 9 of 50 pulls stalled on the elbow's limit; with 0.2
+/// 5, with 0.25 4 but 2 collisions on the way in).
+const BAR_MARGIN: f64 = 0.2;
 
 /// What was chosen for the current target.
 #[derive(Debug, Clone, Copy, Default)]
@@ -66,7 +72,7 @@ fn held_by(turn: f64) -> Isometry3<f64> {
 /// hand at a drawer's handle is near the Panda's reach: a handle 13–17 cm to the side of the
 /// demonstrated one could not be reached with the demonstrated approach from the arm's branch
 /// (joint 5 at its limit; 5 of 50 drawer 1 trials pushed into the cabinet). So of the turns in
-/// [`BAR_TURNS`] the least that the arm reaches from its joints with [`GOOD_MARGIN`] to the
+/// [`BAR_TURNS`] the least that the arm reaches from its joints with [`BAR_MARGIN`] to the
 /// limits wins, else the one with the most. Each turn is judged for the symmetric twin the servo
 /// will turn to, the nearer the hand (the posture aimed at the other twin's joints pulls the wrist
 /// the other way); chosen again once the estimate has moved by [`AIM_AGAIN`].
@@ -112,7 +118,7 @@ pub(super) fn reachable<P: EePlant + ArmReach>(
     for turn in BAR_TURNS {
         let Some((margin, solution)) = holding(plant, &twin(&turned(turn)), estimate, opening) else { continue };
         if best.as_ref().is_none_or(|(_, b, _)| margin > *b) {
-            let good = margin >= GOOD_MARGIN;
+            let good = margin >= BAR_MARGIN;
             best = Some((turn, margin, solution));
             if good {
                 break;
