@@ -152,7 +152,82 @@ fn holding<P: ArmReach>(plant: &P, grasp: &Isometry3<f64>, estimate: &Isometry3<
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ec_control::testing::{FreeHand, Never};
+    use ec_control::{EeCommand, EeState, JointVector, Plant};
     use nalgebra::Translation3;
+
+    /// A hand whose joints keep `margin(turn)` to their limits when it holds the bar `seen` turned
+    /// by `turn` about the finger axis (read from the approach axis, which either twin shares).
+    struct TurnedHand<F> {
+        hand: FreeHand,
+        seen: Isometry3<f64>,
+        margin: F,
+        aimed: Option<JointVector>,
+    }
+
+    impl<F> Plant for TurnedHand<F> {
+        type State = EeState;
+        type Command = EeCommand;
+        type Error = Never;
+        fn state(&self) -> &EeState {
+            self.hand.state()
+        }
+        fn step(&mut self, c: &EeCommand) -> Result<&EeState, Never> {
+            self.hand.step(c)
+        }
+        fn dt(&self) -> f64 {
+            self.hand.dt()
+        }
+    }
+
+    impl<F: Fn(f64) -> f64> ArmReach for TurnedHand<F> {
+        fn joints_for(&self, pose: &Isometry3<f64>) -> Option<IkSolution> {
+            let approach = self.seen.rotation.inverse() * (pose.rotation * Vector3::z());
+            let turn = approach.x.atan2(approach.z);
+            let q = JointVector::from_element(turn);
+            Some(IkSolution { q, position_error: 0.0, orientation_error: 0.0, limit_margin: (self.margin)(turn) })
+        }
+        fn margin_through(&self, start: &IkSolution, _from: &Isometry3<f64>, _poses: &[Isometry3<f64>]) -> f64 {
+            start.limit_margin
+        }
+        fn aim_posture(&mut self, q: JointVector) {
+            self.aimed = Some(q);
+        }
+    }
+
+    fn chosen_turn(margin: impl Fn(f64) -> f64) -> f64 {
+        let level = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
+        let seen = Isometry3::from_parts(Translation3::new(0.55, 0.0, 0.27), level);
+        let mut hand = TurnedHand { hand: FreeHand::at(seen * Isometry3::translation(0.0, 0.0, -0.2)), seen, margin, aimed: None };
+        let mut aim = Aim::default();
+        let (grasp, exact) = reachable(&mut hand, true, &mut aim, &seen, &[]);
+        assert!(!exact);
+        let (_, turn) = aim.bar_turn.expect("a bar's turn is chosen");
+        // The servo goes to the bar turned so, with the posture aimed at those joints.
+        assert!(grasp.rotation.angle_to(&(seen * held_by(turn)).rotation) < 1e-9);
+        assert!((hand.aimed.expect("the posture is aimed")[0].abs() - turn.abs()).abs() < 1e-9);
+        turn
+    }
+
+    #[test]
+    fn a_bar_is_held_with_the_least_turn_that_keeps_room_for_a_longer_opening() {
+        // 0.15 rad of room at the square grasp is not enough for an opening that goes farther
+        // than planned; the least turn with BAR_MARGIN is taken.
+        let margin = |turn: f64| {
+            if turn.abs() < 0.2 {
+                0.16
+            } else if turn.abs() < 0.4 {
+                BAR_MARGIN - 0.01
+            } else {
+                BAR_MARGIN + 0.02
+            }
+        };
+        assert!((chosen_turn(margin).abs() - 0.45).abs() < 1e-9);
+        // Where the square grasp keeps it, the bar is held square.
+        assert_eq!(chosen_turn(|_| BAR_MARGIN + 0.1), 0.0);
+        // Where no turn keeps it, the one with the most room.
+        assert!((chosen_turn(|turn: f64| 0.1 - (turn.abs() - 0.6).abs() * 0.1).abs() - 0.6).abs() < 1e-9);
+    }
 
     #[test]
     fn a_bar_held_turned_is_turned_back_to_the_grasp_as_seen_for_either_twin() {
