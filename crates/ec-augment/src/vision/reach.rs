@@ -21,8 +21,8 @@ const OPENING_MARGIN: f64 = 0.1;
 /// A bar's turn is the least that keeps this much: a part unseen may turn and pull farther than
 /// the demonstrated one, where the plan cannot follow it (drawer 2's handle turns 70° against the
 /// demonstrated 50°, its drawer slides 22 cm against 18: with [`GOOD_MARGIN`] the least turn
-/// predicted 0.1 rad through the opening and 9 of 50 pulls stalled on the elbow's limit; with 0.2
-/// 5, with 0.25 4 but 2 collisions on the way in).
+/// predicted 0.1 rad through the opening and 9 of 50 pulls stalled on the elbow's limit; with 0.2,
+/// 5 stalled; with 0.25, 4 and 2 collisions on the way in).
 const BAR_MARGIN: f64 = 0.2;
 
 /// What was chosen for the current target.
