@@ -176,6 +176,13 @@ def test_bad_drawer_spec_names_the_file_and_field(tmp_path):
     path = write_variant(tmp_path, "drawer1", lambda t: t.replace("travel = 0.18", "travel = 0.10"))
     with pytest.raises(M.SpecError, match=r"drawer.travel: must be >= 0.15"):
         M.load_spec(path)
+    # A handle so high that the latch would stand in the cabinet's top panel (the drawer would
+    # be built jammed); 1 cm lower it loads.
+    path = write_variant(tmp_path, "drawer1", lambda t: t.replace("handle_height = 0.26", "handle_height = 0.29"))
+    with pytest.raises(M.SpecError, match=r"drawer.handle_height: 0.29 m puts the latch's top at 0.400 m.*at most 0.275 m"):
+        M.load_spec(path)
+    path = write_variant(tmp_path, "drawer1", lambda t: t.replace("handle_height = 0.26", "handle_height = 0.27"))
+    assert M.load_spec(path).drawer.handle_height == 0.27
 
 
 def test_not_toml_is_a_clear_error(tmp_path):

@@ -9,7 +9,9 @@ use ec_augment::vision::{
     GraspObserver, GraspOutcome, GraspParams, GraspPhase, SearchParams, SurfacePlane, VisionError,
 };
 use ec_control::testing::{FreeHand, Never};
-use ec_control::{ArmReach, Detection, EeCommand, EeState, Eye, IkSolution, Interrupt, Intrinsics, JointVector, Look, Plant, RunError};
+use ec_control::{
+    ArmReach, Detection, EeCommand, EeState, Event, Eye, IkSolution, Interrupt, Intrinsics, JointVector, Look, Plant, RunError, RunLimits, RunOutcome,
+};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
 fn intrinsics() -> Intrinsics {
@@ -133,6 +135,32 @@ impl ArmReach for Rig {
     }
 
     fn aim_posture(&mut self, _q: JointVector) {}
+
+    fn joints_on_branches(&self, _pose: &Isometry3<f64>) -> Vec<IkSolution> {
+        Vec::new()
+    }
+
+    fn joints_toward(&self, start: &JointVector, _from: &Isometry3<f64>, _to: &Isometry3<f64>) -> Option<(JointVector, f64)> {
+        Some((*start, f64::INFINITY))
+    }
+
+    fn joints(&self) -> JointVector {
+        JointVector::zeros()
+    }
+
+    fn pose_at(&self, _q: &JointVector) -> Isometry3<f64> {
+        self.state().pose
+    }
+
+    fn move_joints(
+        &mut self,
+        _q: JointVector,
+        _gripper_width: f64,
+        _limits: RunLimits,
+        _each: &mut dyn FnMut(&Self) -> Result<(), Interrupt>,
+    ) -> Result<RunOutcome, RunError<Never>> {
+        Ok(RunOutcome { event: Event::Reached, ticks: 0 })
+    }
 }
 
 impl Eye for Rig {

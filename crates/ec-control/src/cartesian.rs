@@ -10,9 +10,8 @@
 use nalgebra::{Isometry3, Vector3, Vector6};
 
 use crate::control_loop::{CheckedCommand, Plant};
-use crate::ik::IkSolution;
 use crate::impedance::{CartesianImpedance, ImpedanceGains};
-use crate::robot::{FrameId, JointVector, RobotModel};
+use crate::robot::{FrameId, RobotModel};
 use crate::safety::{SafetyFlags, TorqueGuard};
 use crate::wrench::ToolLoad;
 use crate::{ArmCommand, ArmState};
@@ -86,8 +85,8 @@ pub struct ArmEndEffector<'m, P> {
     pub last_safety: SafetyFlags,
     /// The last joint command sent.
     pub last_command: ArmCommand,
-    /// The joints the hand started from: [`ArmReach::joints_for`] also solves from them.
-    start_q: crate::JointVector,
+    /// The joints the hand started from: [`crate::ArmReach::joints_for`] also solves from them.
+    pub(crate) start_q: crate::JointVector,
 }
 
 impl<'m, P> ArmEndEffector<'m, P>
@@ -177,48 +176,6 @@ where
     /// this adapter's Cartesian state current and shares its torque-rate history.
     pub fn joint_space(&mut self) -> JointSpace<'_, 'm, P> {
         JointSpace { hand: self }
-    }
-}
-
-/// What a redundant arm can still reach from its joints, and which joints it heads for.
-pub trait ArmReach {
-    /// Joints that hold the TCP at `pose`, solved from the arm's current ones and from those it
-    /// started at (so on their branch, pulled toward mid-range), the farther from the limits; or
-    /// None where the solver finds none within a millimetre and 0.01 rad.
-    fn joints_for(&self, pose: &Isometry3<f64>) -> Option<IkSolution>;
-    /// The least joint-limit margin (rad) on the way from `start` (the joints at `from`) through
-    /// `poses` in turn, in short increments on `start`'s branch: lowered where a pose is not
-    /// reached or the branch changes (see [`crate::grasp`]). What a hand that grasped at `from`
-    /// keeps while it turns and pulls a part through `poses`.
-    fn margin_through(&self, start: &IkSolution, from: &Isometry3<f64>, poses: &[Isometry3<f64>]) -> f64;
-    /// Heads the nullspace posture for `q`.
-    fn aim_posture(&mut self, q: JointVector);
-}
-
-impl<P> ArmReach for ArmEndEffector<'_, P>
-where
-    P: Plant<State = ArmState, Command = ArmCommand>,
-{
-    fn joints_for(&self, pose: &Isometry3<f64>) -> Option<IkSolution> {
-        let arm = self.plant.state();
-        // A servoing arm drifts along its self-motion, and the solver started from there settles
-        // nearer the limits than from the start (a level hand at a drawer: joint 5's margin 0.07
-        // rad from the current joints, 0.5 from the start).
-        [arm.q, self.start_q]
-            .iter()
-            .map(|q| self.model.inverse_kinematics(q, self.frames.tcp, pose, 0.5 * arm.gripper_width))
-            // Reached as a grasp plan counts it reached: what the impedance controller tracks.
-            .filter(|s| s.position_error < crate::grasp::REACHED_M && s.orientation_error < crate::grasp::REACHED_RAD)
-            .max_by(|a, b| a.limit_margin.total_cmp(&b.limit_margin))
-    }
-
-    fn margin_through(&self, start: &IkSolution, from: &Isometry3<f64>, poses: &[Isometry3<f64>]) -> f64 {
-        let (_, worst) = crate::grasp::chain_through(self.model, self.frames.tcp, &start.q, from, poses.iter().copied());
-        start.limit_margin.min(worst)
-    }
-
-    fn aim_posture(&mut self, q: JointVector) {
-        self.set_posture(q);
     }
 }
 

@@ -124,14 +124,12 @@ pub(crate) fn chain_through(
     (configurations, worst)
 }
 
-/// Plans `request` for the arm at `q` (see the module docs).
-pub fn plan_grasp(model: &RobotModel, tcp: FrameId, q: &JointVector, request: &GraspRequest) -> GraspPlan {
-    let facing = request.grasp.translation.y.atan2(request.grasp.translation.x);
-    // Seeds: the current arm (with random restarts), elbow-up postures facing the target (both
-    // wrist turns), and the same with the wrist turned over (joint 5 near either limit: a hand
-    // held level in front of the robot, low and close, is only reached that way).
+/// Seeds of the arm's branches for a TCP at `at`: elbow-up postures facing it (both wrist
+/// turns), and the same with the wrist turned over (joint 5 near either limit: a hand held level
+/// in front of the robot, low and close, is only reached that way).
+pub fn branch_seeds(at: &Vector3<f64>) -> Vec<JointVector> {
+    let facing = at.y.atan2(at.x);
     let mut seeds = vec![
-        *q,
         JointVector::from([facing, 0.1, 0.0, -2.0, 0.0, 2.1, 0.785]),
         JointVector::from([facing, 0.1, 0.0, -2.0, 0.0, 2.1, -0.785]),
         JointVector::from([facing, -0.3, 0.0, -2.3, 0.0, 2.0, 2.0]),
@@ -142,6 +140,22 @@ pub fn plan_grasp(model: &RobotModel, tcp: FrameId, q: &JointVector, request: &G
             seeds.push(JointVector::from([facing, 0.2, 0.0, -2.4, q5, 2.1, q7]));
         }
     }
+    seeds
+}
+
+/// [`chain`]'s configuration at `to` from `q` at `from`, with the least margin on the way; None
+/// where a pose is not reached or the branch changes.
+pub(crate) fn chain_to(model: &RobotModel, tcp: FrameId, q: &JointVector, from: &Isometry3<f64>, to: &Isometry3<f64>) -> Option<(JointVector, f64)> {
+    let (q, worst) = chain(model, tcp, q, from, to);
+    // Penalties take a score below 0; a margin is never below.
+    (worst >= 0.0).then_some((q, worst))
+}
+
+/// Plans `request` for the arm at `q` (see the module docs).
+pub fn plan_grasp(model: &RobotModel, tcp: FrameId, q: &JointVector, request: &GraspRequest) -> GraspPlan {
+    // Seeds: the current arm (with random restarts), then [`branch_seeds`].
+    let mut seeds = vec![*q];
+    seeds.extend(branch_seeds(&request.grasp.translation.vector));
     let evaluate = |grasp: &Isometry3<f64>, penalty: f64, variant: Option<usize>, flipped: bool, best: &mut Option<GraspPlan>| {
         let start = grasp * request.approach;
         for (k, seed) in seeds.iter().enumerate() {

@@ -7,6 +7,7 @@
 
 pub mod adaptive;
 pub mod arm;
+pub mod arm_reach;
 pub mod cartesian;
 pub mod control_loop;
 pub mod events;
@@ -28,10 +29,11 @@ pub mod wrench;
 
 pub use adaptive::{AdaptiveCompliant, AdaptiveGains, AdaptiveTask, Direction};
 pub use arm::{ArmCommand, ArmState};
-pub use cartesian::{ArmEndEffector, ArmReach, EeCommand, EePlant, EeState, EndEffectorFrames, JointSpace};
+pub use arm_reach::ArmReach;
+pub use cartesian::{ArmEndEffector, EeCommand, EePlant, EeState, EndEffectorFrames, JointSpace};
 pub use control_loop::{run, run_quiet, CheckedCommand, Control, Controller, Interrupt, Plant, RunError, RunLimits, RunOutcome};
 pub use events::{Event, EventMonitor, EventThresholds};
-pub use grasp::{plan_grasp, GraspPlan, GraspRequest};
+pub use grasp::{branch_seeds, plan_grasp, GraspPlan, GraspRequest};
 pub use ik::IkSolution;
 pub use impedance::{CartesianImpedance, ImpedanceGains, ImpedanceOutput};
 pub use limits::{LimitError, RuntimeLimits, RUNTIME_LIMITS};

@@ -162,3 +162,34 @@ fn the_arm_reaches_poses_on_its_branch_and_heads_for_the_aimed_joints() {
     let q = hand.inner().state().q;
     assert!((q - solution.q).amax() < 0.05, "{:?} vs {:?}", q, solution.q);
 }
+
+#[test]
+fn the_arm_finds_a_pose_on_other_branches_and_moves_to_one_in_joint_space() {
+    let model = panda();
+    let mut hand = hand(&model);
+    let tcp = hand.frames().tcp;
+    let finger = 0.5 * hand.state().gripper_width;
+    // A level hand in front of the robot, fingers closing up and down: a drawer's handle.
+    let level = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), FRAC_PI_2) * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FRAC_PI_2);
+    let handle = Isometry3::from_parts(Translation3::new(0.5, 0.05, 0.5), level);
+    let branches = hand.joints_on_branches(&handle);
+    for s in &branches {
+        let at = model.forward_kinematics(&s.q, tcp, finger);
+        assert!((at.translation.vector - handle.translation.vector).norm() < 1e-3 && at.rotation.angle_to(&handle.rotation) < 1e-2);
+    }
+    let apart = |a: &JointVector, b: &JointVector| (a - b).amax() > 0.5;
+    let (a, b) =
+        branches.iter().flat_map(|a| branches.iter().map(move |b| (a, b))).find(|(a, b)| apart(&a.q, &b.q)).expect("at least two branches reach the handle");
+    // 10 cm back along the approach, each solution's own branch: near it, not near the other.
+    let back = handle * Translation3::new(0.0, 0.0, -0.1);
+    let (qa, margin) = hand.joints_toward(&a.q, &handle, &back).expect("reached on the branch");
+    assert!(margin >= 0.0 && (qa - a.q).amax() < 0.5 && apart(&qa, &b.q), "{qa:?}");
+    assert!((hand.pose_at(&qa).translation.vector - back.translation.vector).norm() < 1e-3);
+    assert!(hand.joints_toward(&a.q, &handle, &(Translation3::new(1.5, 0.0, 0.0) * back)).is_none());
+    // The move ends there, and the pose is then solved on that branch.
+    let outcome = hand.move_joints(qa, 0.08, RunLimits::seconds(10.0, 0.001), &mut |_| Ok(())).unwrap();
+    assert_eq!(outcome.event, Event::Reached);
+    assert!((hand.joints() - qa).amax() < 0.02, "{:?}", hand.joints() - qa);
+    let solved = hand.joints_for(&back).expect("reached from there");
+    assert!((solved.q - qa).amax() < 0.1, "{:?} vs {qa:?}", solved.q);
+}

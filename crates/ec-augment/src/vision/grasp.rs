@@ -15,7 +15,7 @@ use super::approach::ApproachFrame;
 use super::estimate::{estimate_grasp, with_finger_yaw, GraspEstimate};
 use super::look_estimate::{in_base, is_followed, is_outlier, is_steady, measure_yaw, refine, shows_a_bar};
 use super::moves::{above, above_floor, aligned, stops};
-use super::reach::{reachable, Aim};
+use super::reach::{other_branch, reachable, Aim, BRANCH_MOVE_S};
 use super::target::Targets;
 use super::yaw_fusion::YawFusion;
 use super::yaw_prior::YawCue;
@@ -64,6 +64,8 @@ struct Session<'a, P, O> {
     /// The grasp chosen for the current target ([`reachable`]), and what the hand will do with
     /// the part after it.
     aim: Aim,
+    /// The arm was moved to another branch for the current target ([`other_branch`]).
+    rebranched: bool,
     opening: &'a [PlannedMotion],
     /// When the last estimate was accepted (s since the start), and whether the estimate has
     /// been steady or followed once (from then on the position gate holds).
@@ -252,6 +254,7 @@ where
         self.recent.clear();
         self.converged = false;
         self.aim = Aim::default();
+        self.rebranched = false;
         self.bar_length = None;
         self.yaw.forget();
         self.accepted_at = self.now();
@@ -264,9 +267,13 @@ where
         self.enter(GraspPhase::Approach)?;
         let (mut estimate, exact) = self.reachable(&first.pose);
         let approach = PbvsGains { reached_distance: p.pregrasp_tolerance.max(p.pbvs.reached_distance), ..p.pbvs };
-        let mut servo = Pbvs::new(above(&estimate, p.pregrasp_height), approach, p.open_width);
-        servo.aim_exactly(exact);
-        servo.gripper_force = p.close_force;
+        let to_pregrasp = |estimate: &Isometry3<f64>, exact: bool| {
+            let mut servo = Pbvs::new(above(estimate, p.pregrasp_height), approach, p.open_width);
+            servo.aim_exactly(exact);
+            servo.gripper_force = p.close_force;
+            servo
+        };
+        let mut servo = to_pregrasp(&estimate, exact);
         let chunk = ((p.refresh_period / self.plant.dt()).round() as u64).max(1);
         let (mut refreshing, mut seen) = (true, self.now());
         loop {
@@ -326,6 +333,24 @@ where
                 // turned to (closing on the other would swing the hand half a turn).
                 Some(Event::Reached) if descending => return Ok(Some(servo.goal().copied().unwrap_or(estimate))),
                 Some(Event::Reached) | None if !descending && (near || event.is_some()) && (self.steady() || !refreshing) => {
+                    // Judged on the steady estimate: the part may be moved on the way.
+                    let seen = self.last.unwrap_or(estimate);
+                    if let Some(q) = other_branch(&*self.plant, &self.aim, &seen, self.opening, p.pregrasp_height).filter(|_| !self.rebranched) {
+                        self.rebranched = true;
+                        self.enter(GraspPhase::Rebranch)?;
+                        let (limits, width) = (RunLimits { max_ticks: self.ticks(BRANCH_MOVE_S) }, p.open_width);
+                        let (phase, observer) = (self.phase, &mut *self.observer);
+                        let hold = |p: &P| EeCommand::hold(p.state().pose, width, 0.0);
+                        self.plant.move_joints(q, width, limits, &mut |p: &P| observer.step(p, &hold(p), phase))?;
+                        self.enter(GraspPhase::Approach)?;
+                        self.aim = Aim::default();
+                        let exact;
+                        (estimate, exact) = self.reachable(&seen);
+                        // A new servo: the old one's set point and force reference are where
+                        // the hand was.
+                        servo = to_pregrasp(&estimate, exact);
+                        continue;
+                    }
                     self.enter(GraspPhase::Descend)?;
                     servo.gains = p.pbvs;
                     servo.set_target(estimate);
@@ -441,6 +466,7 @@ where
         recent: Vec::new(),
         bar_length: None,
         aim: Aim::default(),
+        rebranched: false,
         opening,
         accepted_at: 0.0,
         converged: false,

@@ -276,6 +276,9 @@ pub enum GraspPhase {
     Observe,
     Search,
     Approach,
+    /// At the pre-grasp pose, to another branch of the arm in joint space (see
+    /// [`super::reach::other_branch`]), then the approach again.
+    Rebranch,
     Descend,
     Close,
     Lift,

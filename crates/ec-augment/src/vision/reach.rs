@@ -2,9 +2,10 @@
 //! with room to their limits.
 
 use ec_control::half_turn::half_turned;
-use ec_control::{symmetric_goal, ArmReach, EePlant, IkSolution};
+use ec_control::{symmetric_goal, ArmReach, EePlant, IkSolution, JointVector};
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 
+use super::moves::above;
 use crate::policy::{canonical_grasp_frame, PlannedMotion};
 
 /// A grasp's turn is chosen again when its estimate has moved this far (m, rad).
@@ -25,11 +26,20 @@ const OPENING_MARGIN: f64 = 0.1;
 /// 5 stalled; with 0.25, 4 and 2 collisions on the way in).
 const BAR_MARGIN: f64 = 0.2;
 
+/// Another branch of the arm is moved to when it keeps this much more room (rad) through a bar's
+/// grasp and opening than the arm's own branch, which keeps less than [`BAR_MARGIN`].
+const BRANCH_GAIN: f64 = 0.1;
+/// The most a move to another branch of the arm may take (s): joints swing by up to ~3 rad.
+pub(super) const BRANCH_MOVE_S: f64 = 8.0;
+/// The move to another branch sweeps the hand; it may not come nearer the part's face, along the
+/// approach, than this share of the pre-grasp distance.
+const BRANCH_SWEEP_CLEARANCE: f64 = 0.6;
+
 /// What was chosen for the current target.
 #[derive(Debug, Clone, Copy, Default)]
 pub(super) struct Aim {
-    /// The estimate a bar's turn was last chosen for, and the turn.
-    bar_turn: Option<(Isometry3<f64>, f64)>,
+    /// The estimate a bar's turn was last chosen for, the turn and the room it keeps (rad).
+    bar_turn: Option<(Isometry3<f64>, f64, f64)>,
     /// A knob's grasp, chosen once per target (while the hand turns, the nearer twin changes):
     /// `Some(None)` the usual, `Some(Some(goal))` the twin of each estimate nearest `goal`.
     knob: Option<Option<UnitQuaternion<f64>>>,
@@ -44,7 +54,7 @@ impl Aim {
     /// with a turn of 0.45 rad or more stuck at 0.2–0.3 rad), so of the two the one nearer `seen`
     /// is the hold.
     pub(super) fn held(&self, tcp: &Isometry3<f64>, seen: Option<&Isometry3<f64>>) -> Isometry3<f64> {
-        let (Some((_, turn)), Some(seen)) = (self.bar_turn, seen) else { return Isometry3::identity() };
+        let (Some((_, turn, _)), Some(seen)) = (self.bar_turn, seen) else { return Isometry3::identity() };
         let off = |held: &Isometry3<f64>| {
             let part = (tcp * held.inverse()).rotation;
             part.angle_to(&seen.rotation).min(half_turned(&part).angle_to(&seen.rotation))
@@ -107,33 +117,85 @@ pub(super) fn reachable<P: EePlant + ArmReach>(
             None => (*estimate, false),
         };
     }
-    let moved = |(last, _): &(Isometry3<f64>, f64)| {
+    let moved = |(last, _, _): &(Isometry3<f64>, f64, f64)| {
         (last.translation.vector - estimate.translation.vector).norm() > AIM_AGAIN.0 || last.rotation.angle_to(&estimate.rotation) > AIM_AGAIN.1
     };
     let turned = |turn: f64| estimate * held_by(turn);
-    if let Some((_, turn)) = aim.bar_turn.filter(|a| !moved(a)) {
+    if let Some((_, turn, _)) = aim.bar_turn.filter(|a| !moved(a)) {
         return (turned(turn), false);
     }
+    let best = least_turn(|grasp| holding(plant, grasp, estimate, opening).into_iter().collect(), &twin, estimate);
+    let (turn, margin) = match best {
+        Some((turn, margin, solution)) => {
+            plant.aim_posture(solution.q);
+            (turn, margin)
+        }
+        None => (0.0, f64::NEG_INFINITY),
+    };
+    aim.bar_turn = Some((*estimate, turn, margin));
+    (turned(turn), false)
+}
+
+/// Of the turns in [`BAR_TURNS`], the least whose grasp of `estimate` (its `twin`) some joints
+/// of `solve` hold with [`BAR_MARGIN`], else the one with the most room: the turn, the room and
+/// the joints.
+fn least_turn(
+    solve: impl Fn(&Isometry3<f64>) -> Vec<(f64, IkSolution)>,
+    twin: &impl Fn(&Isometry3<f64>) -> Isometry3<f64>,
+    estimate: &Isometry3<f64>,
+) -> Option<(f64, f64, IkSolution)> {
     let mut best: Option<(f64, f64, IkSolution)> = None;
     for turn in BAR_TURNS {
-        let Some((margin, solution)) = holding(plant, &twin(&turned(turn)), estimate, opening) else { continue };
-        if best.as_ref().is_none_or(|(_, b, _)| margin > *b) {
-            let good = margin >= BAR_MARGIN;
-            best = Some((turn, margin, solution));
-            if good {
-                break;
+        for (margin, solution) in solve(&twin(&(estimate * held_by(turn)))) {
+            if best.as_ref().is_none_or(|(_, b, _)| margin > *b) {
+                best = Some((turn, margin, solution));
             }
         }
-    }
-    let turn = match best {
-        Some((turn, _, solution)) => {
-            plant.aim_posture(solution.q);
-            turn
+        if best.as_ref().is_some_and(|(_, b, _)| *b >= BAR_MARGIN) {
+            break;
         }
-        None => 0.0,
-    };
-    aim.bar_turn = Some((*estimate, turn));
-    (turned(turn), false)
+    }
+    best
+}
+
+/// Joints on another branch of the arm to move to at the pre-grasp pose, before descending to
+/// the bar chosen by [`reachable`] (call that first): where the arm's own branch keeps less than
+/// [`BAR_MARGIN`] through the grasp and the opening and another keeps [`BRANCH_GAIN`] more, the
+/// joints on that branch at the pre-grasp pose, `pregrasp` m back along the approach. None for a
+/// knob, where no branch does better, or where the joint-space move would bring the hand nearer
+/// the part's face than [`BRANCH_SWEEP_CLEARANCE`] of `pregrasp`.
+///
+/// Drawer 2 (its handle turns 70° and its drawer slides 22 cm, the demonstrated 50° and 18 cm):
+/// 5 of 50 pulls stalled with the elbow on its limit at the most turn the arm's branch could
+/// take; with the move, 2. Judged at the first look instead (the part is still to be moved, the
+/// hand 10–20 cm back, out of the other branch's reach), 2 of 6 moves ended in a collision or a
+/// position error and 4 stalls stayed.
+pub(super) fn other_branch<P: EePlant + ArmReach>(
+    plant: &P,
+    aim: &Aim,
+    estimate: &Isometry3<f64>,
+    opening: &[PlannedMotion],
+    pregrasp: f64,
+) -> Option<JointVector> {
+    let (_, _, own) = aim.bar_turn?;
+    if own >= BAR_MARGIN {
+        return None;
+    }
+    let here = plant.state().pose;
+    let twin = |grasp: &Isometry3<f64>| Isometry3::from_parts(grasp.translation, symmetric_goal(&here.rotation, &grasp.rotation, None));
+    let solve = |grasp: &Isometry3<f64>| plant.joints_on_branches(grasp).into_iter().map(|s| (through(plant, &s, grasp, estimate, opening), s)).collect();
+    let (turn, margin, solution) = least_turn(solve, &twin, estimate)?;
+    if margin < own + BRANCH_GAIN {
+        return None;
+    }
+    let grasp = twin(&(estimate * held_by(turn)));
+    let (q, _) = plant.joints_toward(&solution.q, &grasp, &above(&grasp, pregrasp))?;
+    let now = plant.joints();
+    // The part's face is square to its approach as seen, whatever turn the hand holds it with.
+    let approach = estimate.rotation * Vector3::z();
+    let depth = |pose: &Isometry3<f64>| (pose.translation.vector - estimate.translation.vector).dot(&approach);
+    let sweeps_near = (1..=20).any(|k| depth(&plant.pose_at(&now.lerp(&q, k as f64 / 20.0))) > -BRANCH_SWEEP_CLEARANCE * pregrasp);
+    (!sweeps_near).then_some(q)
 }
 
 /// The joints that hold `grasp` and the margin they keep to the limits there and (less
@@ -144,25 +206,34 @@ pub(super) fn reachable<P: EePlant + ArmReach>(
 /// turn or on joint 4 at the end of the pull.
 fn holding<P: ArmReach>(plant: &P, grasp: &Isometry3<f64>, estimate: &Isometry3<f64>, opening: &[PlannedMotion]) -> Option<(f64, IkSolution)> {
     let solution = plant.joints_for(grasp)?;
+    Some((through(plant, &solution, grasp, estimate, opening), solution))
+}
+
+/// [`holding`]'s margin for `solution`'s joints at `grasp`.
+fn through<P: ArmReach>(plant: &P, solution: &IkSolution, grasp: &Isometry3<f64>, estimate: &Isometry3<f64>, opening: &[PlannedMotion]) -> f64 {
     let poses = PlannedMotion::poses_after(opening, &canonical_grasp_frame(estimate), grasp);
-    let through = plant.margin_through(&solution, grasp, &poses);
-    Some((solution.limit_margin.min(through + GOOD_MARGIN - OPENING_MARGIN), solution))
+    let through = plant.margin_through(solution, grasp, &poses);
+    solution.limit_margin.min(through + GOOD_MARGIN - OPENING_MARGIN)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use ec_control::testing::{FreeHand, Never};
-    use ec_control::{EeCommand, EeState, JointVector, Plant};
+    use ec_control::{EeCommand, EeState, Event, Interrupt, JointVector, Plant, RunError, RunLimits, RunOutcome};
     use nalgebra::Translation3;
 
     /// A hand whose joints keep `margin(turn)` to their limits when it holds the bar `seen` turned
-    /// by `turn` about the finger axis (read from the approach axis, which either twin shares).
+    /// by `turn` about the finger axis (read from the approach axis, which either twin shares);
+    /// another branch (its joints all 2.0) keeps `other` at every turn, and a move there passes
+    /// the TCP through `sweep`.
     struct TurnedHand<F> {
         hand: FreeHand,
         seen: Isometry3<f64>,
         margin: F,
         aimed: Option<JointVector>,
+        other: Option<f64>,
+        sweep: Option<Isometry3<f64>>,
     }
 
     impl<F> Plant for TurnedHand<F> {
@@ -193,16 +264,51 @@ mod tests {
         fn aim_posture(&mut self, q: JointVector) {
             self.aimed = Some(q);
         }
+
+        fn joints_on_branches(&self, _pose: &Isometry3<f64>) -> Vec<IkSolution> {
+            let q = JointVector::from_element(2.0);
+            self.other.map(|m| IkSolution { q, position_error: 0.0, orientation_error: 0.0, limit_margin: m }).into_iter().collect()
+        }
+
+        fn joints_toward(&self, start: &JointVector, _from: &Isometry3<f64>, _to: &Isometry3<f64>) -> Option<(JointVector, f64)> {
+            Some((*start, f64::INFINITY))
+        }
+
+        fn joints(&self) -> JointVector {
+            JointVector::zeros()
+        }
+
+        fn pose_at(&self, _q: &JointVector) -> Isometry3<f64> {
+            self.sweep.unwrap_or(self.state().pose)
+        }
+
+        fn move_joints(
+            &mut self,
+            _q: JointVector,
+            _gripper_width: f64,
+            _limits: RunLimits,
+            _each: &mut dyn FnMut(&Self) -> Result<(), Interrupt>,
+        ) -> Result<RunOutcome, RunError<Never>> {
+            Ok(RunOutcome { event: Event::Reached, ticks: 0 })
+        }
+    }
+
+    fn level_bar() -> Isometry3<f64> {
+        let level = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
+        Isometry3::from_parts(Translation3::new(0.55, 0.0, 0.27), level)
+    }
+
+    fn hand_before<F>(seen: Isometry3<f64>, margin: F) -> TurnedHand<F> {
+        TurnedHand { hand: FreeHand::at(seen * Isometry3::translation(0.0, 0.0, -0.2)), seen, margin, aimed: None, other: None, sweep: None }
     }
 
     fn chosen_turn(margin: impl Fn(f64) -> f64) -> f64 {
-        let level = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
-        let seen = Isometry3::from_parts(Translation3::new(0.55, 0.0, 0.27), level);
-        let mut hand = TurnedHand { hand: FreeHand::at(seen * Isometry3::translation(0.0, 0.0, -0.2)), seen, margin, aimed: None };
+        let seen = level_bar();
+        let mut hand = hand_before(seen, margin);
         let mut aim = Aim::default();
         let (grasp, exact) = reachable(&mut hand, true, &mut aim, &seen, &[]);
         assert!(!exact);
-        let (_, turn) = aim.bar_turn.expect("a bar's turn is chosen");
+        let (_, turn, _) = aim.bar_turn.expect("a bar's turn is chosen");
         // The servo goes to the bar turned so, with the posture aimed at those joints.
         assert!(grasp.rotation.angle_to(&(seen * held_by(turn)).rotation) < 1e-9);
         assert!((hand.aimed.expect("the posture is aimed")[0].abs() - turn.abs()).abs() < 1e-9);
@@ -230,13 +336,40 @@ mod tests {
     }
 
     #[test]
+    fn the_arm_moves_to_another_branch_only_for_room_its_own_lacks_and_clear_of_the_part() {
+        let seen = level_bar();
+        let moved_to = |own: f64, other: f64, sweep: Option<Isometry3<f64>>| {
+            let mut hand = hand_before(seen, move |_| own);
+            (hand.other, hand.sweep) = (Some(other), sweep);
+            let mut aim = Aim::default();
+            reachable(&mut hand, true, &mut aim, &seen, &[]);
+            other_branch(&hand, &aim, &seen, &[], 0.1)
+        };
+        // The own branch keeps too little and the other enough more: the joints of the other.
+        assert_eq!(moved_to(0.05, 0.3, None), Some(JointVector::from_element(2.0)));
+        // Enough room on the own branch, or too little gained: the arm stays on it.
+        assert_eq!(moved_to(BAR_MARGIN, 0.5, None), None);
+        assert_eq!(moved_to(0.1, 0.1 + BRANCH_GAIN - 0.01, None), None);
+        // A move that would sweep the hand to 3 cm before the part's face (of a 10 cm pre-grasp
+        // distance) is not made; to 10 cm before it, it is.
+        assert_eq!(moved_to(0.05, 0.3, Some(seen * Isometry3::translation(0.03, 0.0, -0.03))), None);
+        assert!(moved_to(0.05, 0.3, Some(seen * Isometry3::translation(0.03, 0.0, -0.1))).is_some());
+        // A knob is never moved for.
+        let mut hand = hand_before(seen, |_| 0.0);
+        hand.other = Some(1.0);
+        let mut aim = Aim::default();
+        reachable(&mut hand, false, &mut aim, &seen, &[]);
+        assert_eq!(other_branch(&hand, &aim, &seen, &[], 0.1), None);
+    }
+
+    #[test]
     fn a_bar_held_turned_is_turned_back_to_the_grasp_as_seen_for_either_twin() {
         let level = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
         let seen = Isometry3::from_parts(Translation3::new(0.6, 0.05, 0.26), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.5) * level);
         let half = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
         let off_seen = |part: &Isometry3<f64>| canonical_grasp_frame(part).rotation.angle_to(&canonical_grasp_frame(&seen).rotation);
         for turn in [0.45, -0.75] {
-            let aim = Aim { bar_turn: Some((seen, turn)), knob: None };
+            let aim = Aim { bar_turn: Some((seen, turn, 0.0)), knob: None };
             for tcp in [seen * held_by(turn), seen * held_by(turn) * half] {
                 let held = aim.held(&tcp, Some(&seen));
                 assert!(off_seen(&(tcp * held.inverse())) < 1e-9, "turn {turn}");
@@ -246,9 +379,9 @@ mod tests {
             assert!((off_seen(&(twin * held_by(turn).inverse())) - 2.0 * turn.abs()).abs() < 1e-9);
         }
         // Held square, or nothing seen: the TCP is the part's grasp.
-        let square = Aim { bar_turn: Some((seen, 0.0)), knob: None };
+        let square = Aim { bar_turn: Some((seen, 0.0, 0.0)), knob: None };
         assert_eq!(square.held(&seen, Some(&seen)), Isometry3::identity());
         assert_eq!(Aim::default().held(&seen, Some(&seen)), Isometry3::identity());
-        assert_eq!(Aim { bar_turn: Some((seen, 0.3)), knob: None }.held(&seen, None), Isometry3::identity());
+        assert_eq!(Aim { bar_turn: Some((seen, 0.3, 0.0)), knob: None }.held(&seen, None), Isometry3::identity());
     }
 }

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 
 from .mechanism_parts import GRASP_SOLIMP, GRASP_SOLREF, STIFF_SOLIMP, STIFF_SOLREF, Built, axis_quat, box_geom, quat_from_columns, rot_x, rot_x_matrix, stiff_joint, yaw_quat
-from .mechanism_spec import DrawerSpec, SpecError
+from .mechanism_spec import KEEPER_HI, KEEPER_LO, LATCH_LEN, LATCH_LO, LATCH_WIDTH, DrawerSpec, SpecError, keeper_half_width
 
 
 def build_drawer(spec: mujoco.MjSpec, s: DrawerSpec, pos, yaw: float) -> Built:
@@ -70,7 +70,7 @@ def build_drawer(spec: mujoco.MjSpec, s: DrawerSpec, pos, yaw: float) -> Built:
     # between the front plate's back face (x = 0) and the tongue, in the tongue's sector at rest, so
     # pulling is blocked. Turning the handle swings the tongue out of the keeper's sector; the
     # keeper's half-width is solved so that the tongue clears its inner corner at release_angle.
-    latch_lo, latch_len, latch_w = 0.02, 0.08, 0.012
+    latch_lo, latch_len, latch_w = LATCH_LO, LATCH_LEN, LATCH_WIDTH
     latch_x = hd.standoff + t + 0.012  # tongue centre behind the front plate, handle frame
     handle.add_geom(
         name=f"{n}_latch",
@@ -82,9 +82,8 @@ def build_drawer(spec: mujoco.MjSpec, s: DrawerSpec, pos, yaw: float) -> Built:
         solref=STIFF_SOLREF,
         solimp=STIFF_SOLIMP,
     )
-    k_lo = 0.03
-    k_hi = latch_lo + latch_len + 0.01
-    keeper_half = _keeper_half_width(hd.release_angle, k_lo, latch_w / 2)
+    k_lo, k_hi = KEEPER_LO, KEEPER_HI
+    keeper_half = keeper_half_width(hd.release_angle, k_lo, latch_w / 2)
     if math.hypot(keeper_half, k_lo) >= latch_lo + latch_len:
         raise SpecError(f"{s.name}: handle.release_angle: {hd.release_angle} rad needs a keeper wider than the latch reaches")
     # Keeper x ∈ [0.001, 0.004]: 4 mm of play before the tongue (x ≥ 0.008) meets it.
@@ -100,15 +99,3 @@ def build_drawer(spec: mujoco.MjSpec, s: DrawerSpec, pos, yaw: float) -> Built:
         solimp=STIFF_SOLIMP,
     )
     return Built.named(n, "drawer", ["handle", "drawer"], [hd.release_angle, d.travel], hd.thickness, "bar", open_fraction=0.8)
-
-
-def _keeper_half_width(release: float, inner: float, tongue_half: float) -> float:
-    """Half-width h of a keeper whose inner corner (h, inner) a tongue of half-width
-    `tongue_half`, turning about the axis, just clears at angle `release`:
-    atan2(h, inner) + asin(tongue_half / |(h, inner)|) = release (bisection; monotonic in h)."""
-    lo, hi = 1e-4, 1.0
-    for _ in range(60):
-        h = 0.5 * (lo + hi)
-        angle = math.atan2(h, inner) + math.asin(min(1.0, tongue_half / math.hypot(h, inner)))
-        lo, hi = (h, hi) if angle < release else (lo, h)
-    return 0.5 * (lo + hi)

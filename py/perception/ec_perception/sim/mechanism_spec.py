@@ -240,6 +240,24 @@ def _validate_lock(path: Path, s: LockSpec) -> None:
         _check_color(path, name, color)
 
 
+#: A drawer's latch (handle frame, m, along the handle's +z from the hub): the tongue from
+#: LATCH_LO up LATCH_LEN, LATCH_WIDTH wide; the keeper on the cabinet from KEEPER_LO to KEEPER_HI.
+LATCH_LO, LATCH_LEN, LATCH_WIDTH = 0.02, 0.08, 0.012
+KEEPER_LO, KEEPER_HI = 0.03, LATCH_LO + LATCH_LEN + 0.01
+
+
+def keeper_half_width(release: float, inner: float, tongue_half: float) -> float:
+    """Half-width h of a keeper whose inner corner (h, inner) a tongue of half-width
+    `tongue_half`, turning about the axis, just clears at angle `release`:
+    atan2(h, inner) + asin(tongue_half / |(h, inner)|) = release (bisection; monotonic in h)."""
+    lo, hi = 1e-4, 1.0
+    for _ in range(60):
+        h = 0.5 * (lo + hi)
+        angle = math.atan2(h, inner) + math.asin(min(1.0, tongue_half / math.hypot(h, inner)))
+        lo, hi = (h, hi) if angle < release else (lo, h)
+    return 0.5 * (lo + hi)
+
+
 def _validate_drawer(path: Path, s: DrawerSpec) -> None:
     c, d, hd = s.cabinet, s.drawer, s.handle
     _check(path, len(c.size) == 3 and all(v > 0 for v in c.size), "cabinet.size", f"expected [depth, width, height] > 0, got {c.size}")
@@ -250,6 +268,19 @@ def _validate_drawer(path: Path, s: DrawerSpec) -> None:
     bottom = d.handle_height - d.front_size[1] / 2
     _check(path, bottom >= c.wall and d.handle_height + d.front_size[1] / 2 <= c.size[2] - c.wall, "drawer.handle_height", f"{d.handle_height} m puts the drawer outside the cabinet")
     _check(path, hd.release_angle >= math.pi / 4, "handle.release_angle", f"must be >= pi/4 (45 deg), got {hd.release_angle}")
+    # The keeper stands KEEPER_HI above the hub, turned by the rest angle: under the carcass's
+    # top panel, or the drawer is built jammed (a handle 0.29 m up in a 0.40 m cabinet did not
+    # turn for the demonstrator at all).
+    keeper_half = keeper_half_width(hd.release_angle, KEEPER_LO, LATCH_WIDTH / 2)
+    latch_top = d.handle_height + KEEPER_HI * abs(math.cos(hd.rest_angle)) + keeper_half * abs(math.sin(hd.rest_angle))
+    panel = c.size[2] - c.wall
+    _check(
+        path,
+        latch_top <= panel,
+        "drawer.handle_height",
+        f"{d.handle_height} m puts the latch's top at {latch_top:.3f} m, into the cabinet's top panel (from {panel:.3f} m): "
+        f"at most {d.handle_height - (latch_top - panel):.3f} m, or a taller cabinet.size",
+    )
     _check(path, hd.max_angle > hd.release_angle + 0.2, "handle.max_angle", f"must exceed release_angle + 0.2 rad, got {hd.max_angle}")
     for name in ("length", "thickness", "standoff", "stiffness", "friction"):
         v = getattr(hd, name)
