@@ -335,7 +335,7 @@ where
                 Some(Event::Reached) | None if !descending && (near || event.is_some()) && (self.steady() || !refreshing) => {
                     // Judged on the steady estimate: the part may be moved on the way.
                     let seen = self.last.unwrap_or(estimate);
-                    if let Some(q) = other_branch(&*self.plant, &self.aim, &seen, self.opening, p.pregrasp_height).filter(|_| !self.rebranched) {
+                    if let Some(q) = (!self.rebranched).then(|| other_branch(&*self.plant, &self.aim, &seen, self.opening, p.pregrasp_height)).flatten() {
                         self.rebranched = true;
                         self.enter(GraspPhase::Rebranch)?;
                         let (limits, width) = (RunLimits { max_ticks: self.ticks(BRANCH_MOVE_S) }, p.open_width);

@@ -100,7 +100,7 @@ pub(super) fn reachable<P: EePlant + ArmReach>(
     opening: &[PlannedMotion],
 ) -> (Isometry3<f64>, bool) {
     let hand = plant.state().pose.rotation;
-    let twin = |grasp: &Isometry3<f64>| Isometry3::from_parts(grasp.translation, symmetric_goal(&hand, &grasp.rotation, None));
+    let twin = |grasp: &Isometry3<f64>| twin_near(&hand, grasp);
     if !bar {
         let knob = *aim.knob.get_or_insert_with(|| {
             let near = twin(estimate);
@@ -134,6 +134,12 @@ pub(super) fn reachable<P: EePlant + ArmReach>(
     };
     aim.bar_turn = Some((*estimate, turn, margin));
     (turned(turn), false)
+}
+
+/// Of `grasp` and its half turn about the approach, the one nearer a hand turned `hand`: the one
+/// the servo turns to.
+fn twin_near(hand: &UnitQuaternion<f64>, grasp: &Isometry3<f64>) -> Isometry3<f64> {
+    Isometry3::from_parts(grasp.translation, symmetric_goal(hand, &grasp.rotation, None))
 }
 
 /// Of the turns in [`BAR_TURNS`], the least whose grasp of `estimate` (its `twin`) some joints
@@ -182,7 +188,7 @@ pub(super) fn other_branch<P: EePlant + ArmReach>(
         return None;
     }
     let here = plant.state().pose;
-    let twin = |grasp: &Isometry3<f64>| Isometry3::from_parts(grasp.translation, symmetric_goal(&here.rotation, &grasp.rotation, None));
+    let twin = |grasp: &Isometry3<f64>| twin_near(&here.rotation, grasp);
     let solve = |grasp: &Isometry3<f64>| plant.joints_on_branches(grasp).into_iter().map(|s| (through(plant, &s, grasp, estimate, opening), s)).collect();
     let (turn, margin, solution) = least_turn(solve, &twin, estimate)?;
     if margin < own + BRANCH_GAIN {
